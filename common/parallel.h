@@ -1,0 +1,21 @@
+#pragma once
+// parallel_for: split [begin, end) into contiguous chunks run on worker
+// threads. Re-entrant (each call owns its threads), so server workers may call
+// it at the same time. The body gets half-open ranges [lo, hi).
+
+#include <functional>
+
+namespace fwvr {
+
+// Threads used when a caller passes 0: FWVR_THREADS from the environment if
+// set (>= 1), else std::thread::hardware_concurrency().
+int default_thread_count();
+
+// Runs body(lo, hi) over chunks of [begin, end). `threads` <= 0 means
+// default_thread_count(); with one thread (or a range shorter than
+// min_chunk) everything runs on the calling thread. Exceptions thrown by a
+// body are rethrown on the calling thread after all chunks end.
+void parallel_for(int begin, int end, const std::function<void(int lo, int hi)>& body,
+                  int threads = 0, int min_chunk = 1);
+
+}  // namespace fwvr

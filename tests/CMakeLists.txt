@@ -1,0 +1,30 @@
+# One Catch2 binary per test file (tests/<side>/<name>_test.cpp -> test_<side>_<name>),
+# each TEST_CASE discovered as its own ctest test. Tests tagged [slow] get the
+# ctest label "slow"; tests on ../shared/data get the label "data".
+if(EXISTS "${FWVR_DATA_DIR}/cthead_stanford/CThead.nhdr")
+  set(FWVR_HAVE_DATA 1)
+  message(STATUS "fwvr: real volumes found in ${FWVR_DATA_DIR}; data tests enabled")
+else()
+  set(FWVR_HAVE_DATA 0)
+  message(NOTICE "fwvr: no real volumes in FWVR_DATA_DIR=${FWVR_DATA_DIR}; tests on real data are left out")
+endif()
+
+function(fwvr_add_tests side)
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${side}/*_test.cpp)
+  foreach(src ${sources})
+    get_filename_component(stem ${src} NAME_WE)
+    string(REGEX REPLACE "_test$" "" stem ${stem})
+    set(target test_${side}_${stem})
+    add_executable(${target} ${src})
+    target_link_libraries(${target} PRIVATE fwvr_server fwvr_client fwvr_common
+                          Catch2::Catch2WithMain fwvr_warnings fwvr_optimise)
+    target_compile_definitions(${target} PRIVATE
+      FWVR_DATA_DIR="${FWVR_DATA_DIR}" FWVR_HAVE_DATA=${FWVR_HAVE_DATA}
+      FWVR_BINARY_DIR="${CMAKE_BINARY_DIR}" FWVR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+    catch_discover_tests(${target} TEST_PREFIX "${side}/" PROPERTIES TIMEOUT 600)
+  endforeach()
+endfunction()
+
+foreach(side common server client cmd integration)
+  fwvr_add_tests(${side})
+endforeach()
