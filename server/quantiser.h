@@ -1,0 +1,12 @@
+#pragma once
+// Quantiser (server side): HalfSpectrum band -> QuantisedBand, see
+// common/quantised_band.h for the format and its error bound.
+
+#include "common/half_spectrum.h"
+#include "common/quantised_band.h"
+
+namespace fwvr {
+
+QuantisedBand quantise_band(const HalfSpectrum& band, int level, BandKind kind);
+
+}  // namespace fwvr
