@@ -37,8 +37,18 @@ find_package(OpenEXR 3.1 CONFIG REQUIRED)
 find_package(ITK 5.2 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIONRRD ITKIONIFTI ITKIOMeta)
 include(${ITK_USE_FILE})   # registers the IO factories named above
 
+# Streaming: protobuf 3.21 has no CMake config on Debian (FindProtobuf module
+# mode); Boost.Asio 1.74 is header-only (Boost::headers, no Boost::system).
+find_package(Protobuf 3.21 REQUIRED)
+find_package(Boost 1.74 REQUIRED)
+if(FWVR_BUILD_VIEWER)
+  find_package(glfw3 3.3 REQUIRED)
+  find_package(OpenGL REQUIRED)
+endif()
+
 include_directories(${CMAKE_SOURCE_DIR})
 
+add_subdirectory(proto)
 add_subdirectory(common)
 add_subdirectory(server)
 add_subdirectory(client)

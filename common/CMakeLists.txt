@@ -3,5 +3,5 @@
 file(GLOB FWVR_COMMON_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 add_library(fwvr_common STATIC ${FWVR_COMMON_SOURCES})
 target_link_libraries(fwvr_common
-  PUBLIC PkgConfig::FFTW3F Threads::Threads Imath::Imath
+  PUBLIC fwvr_proto PkgConfig::FFTW3F Threads::Threads Imath::Imath
   PRIVATE fwvr_warnings fwvr_optimise ${FFTW3F_THREADS_LIB} OpenEXR::OpenEXR ZLIB::ZLIB ${ITK_LIBRARIES})

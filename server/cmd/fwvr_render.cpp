@@ -1,3 +1,185 @@
-// Placeholder while the engine is assembled; replaced by the real tool.
+// fwvr-render: the offline renderer. Parses options into RenderOptions, runs
+// render_offline (server/offline_render.h) and writes the images. Exit codes:
+// 0 success, 2 bad input (flags, files), 1 anything else.
+
 #include <cstdio>
-int main() { std::fprintf(stderr, "fwvr-render: not built yet\n"); return 2; }
+#include <iostream>
+#include <sstream>
+#include <string>
+
+#include "common/cli.h"
+#include "common/error.h"
+#include "common/image_io.h"
+#include "common/memory.h"
+#include "common/parallel.h"
+#include "server/offline_render.h"
+
+namespace {
+
+using namespace fwvr;
+
+std::string join(const std::vector<std::string>& names) {
+  std::string out;
+  for (const auto& n : names) out += (out.empty() ? "" : ", ") + n;
+  return out;
+}
+
+void print_help() {
+  std::cout <<
+R"(fwvr-render: X-ray image of a volume by Fourier(-wavelet) volume rendering.
+
+Input (exactly one):
+  --volume PATH          .nrrd .nhdr .nii .nii.gz .mha .mhd, or raw with --raw-dims
+  --raw-dims NXxNYxNZ    headerless file: dimensions, e.g. 256x256x113
+  --raw-type T           uint8 | int16 | uint16 | float32 (default uint8)
+  --raw-endian E         little | big (default little)
+  --raw-spacing SX,SY,SZ voxel spacing (default 1,1,1)
+  --raw-header BYTES     bytes to skip before the data (default 0)
+  --phantom N            built-in Kak-Slaney head phantom voxelised at N^3
+  --kak-slaney           phantom with the original Kak-Slaney densities
+                         (default: the high-contrast set)
+View:
+  --direction X,Y,Z      viewing direction (default 1,0,0)
+  --up X,Y,Z             up vector (default 0,0,1)
+  --size M               image size in pixels, even (default: largest volume
+                         dimension, rounded up to a multiple of 2^max(J,1))
+  --pixel S              pixel size in world units (default: smallest spacing)
+Method:
+  --pad F                zero padding fraction per axis, >= 0 (default 0.2)
+  --interp K             interpolation kernel (default cubic): )" << join(kernel_names()) << R"(
+                         append +pre / -pre to switch spatial premultiplication
+  --storage S            spectrum storage (default float): )" << join(storage_names()) << R"(
+  --wavelet W            wavelet (default haar): )" << join(wavelet_names()) << R"(
+  --levels J             Fourier-wavelet levels, 0 = plain FVR (default 0)
+  --stages               also write the level-J approximation and every refined
+                         stage (quantised path), as <stem>_stage<k><ext>
+  --analytic             phantom only: write the exact analytic projection
+  --threads T            worker threads (default: all cores)
+  --measure              FFTW_MEASURE planning (slower start, faster FFT)
+Output:
+  --output PATH, -o PATH .exr (float), .pfm (float, bottom row first), .png (16-bit, auto window)
+  --help                 this text
+)";
+}
+
+RawVolumeSpec parse_raw(const ArgParser& args) {
+  RawVolumeSpec spec;
+  const std::string dims = *args.text("raw-dims");
+  int d[3];
+  char x1 = 0, x2 = 0;
+  std::istringstream in(dims);
+  require(static_cast<bool>(in >> d[0] >> x1 >> d[1] >> x2 >> d[2]) && x1 == 'x' && x2 == 'x' &&
+              in.peek() == EOF,
+          "--raw-dims: expected NXxNYxNZ, got '" + dims + "'");
+  spec.dims = {d[0], d[1], d[2]};
+  spec.type = args.text("raw-type", "uint8");
+  const std::string endian = args.text("raw-endian", "little");
+  require(endian == "little" || endian == "big", "--raw-endian must be little or big");
+  spec.big_endian = endian == "big";
+  if (auto s = args.text("raw-spacing")) {
+    const Vec3 v = parse_vec3(*s, "--raw-spacing");
+    spec.spacing = {v.x, v.y, v.z};
+  }
+  spec.header_bytes = static_cast<size_t>(args.integer("raw-header", 0, 0, 1 << 30));
+  return spec;
+}
+
+std::string stage_path(const std::string& out, size_t stage) {
+  const auto slash = out.find_last_of('/');
+  auto dot = out.find_last_of('.');
+  if (dot == std::string::npos || (slash != std::string::npos && dot < slash)) dot = out.size();
+  if (out.compare(dot, std::string::npos, ".gz") == 0) dot = out.find_last_of('.', dot - 1);
+  return out.substr(0, dot) + "_stage" + std::to_string(stage) + out.substr(dot);
+}
+
+int run(int argc, char** argv) {
+  // "-o" is the one short option: rewrite it before parsing.
+  std::vector<std::string> storage(argv, argv + argc);
+  for (auto& a : storage)
+    if (a == "-o") a = "--output";
+  std::vector<const char*> av;
+  for (auto& a : storage) av.push_back(a.c_str());
+  ArgParser args(static_cast<int>(av.size()), av.data(),
+                 {"help", "stages", "analytic", "kak-slaney", "measure"});
+  if (args.has("help")) {
+    print_help();
+    return 0;
+  }
+  require(args.positional().empty(), "unexpected argument '" +
+                                         (args.positional().empty() ? "" : args.positional()[0]) +
+                                         "' (see --help)");
+
+  RenderOptions o;
+  o.volume_path = args.text("volume", "");
+  o.raw = args.has("raw-dims");
+  if (o.raw) o.raw_spec = parse_raw(args);
+  require(o.raw || (!args.has("raw-type") && !args.has("raw-endian") && !args.has("raw-spacing") &&
+                    !args.has("raw-header")),
+          "--raw-type/--raw-endian/--raw-spacing/--raw-header need --raw-dims");
+  o.phantom_size = args.integer("phantom", 0, 8, 1024);
+  if (args.has("kak-slaney")) o.densities = PhantomDensities::kKakSlaney;
+  if (auto d = args.text("direction")) o.direction = parse_vec3(*d, "--direction");
+  if (auto u = args.text("up")) o.up = parse_vec3(*u, "--up");
+  o.size = args.integer("size", 0, 2, 8192);
+  o.pixel = args.number("pixel", 0, 1e-9, 1e9);
+  o.spectrum.pad = args.number("pad", 0.2, 0.0, 4.0);
+  o.spectrum.kernel = parse_kernel(args.text("interp", "cubic"));
+  o.spectrum.storage = parse_storage(args.text("storage", "float"));
+  o.spectrum.threads = args.integer("threads", 0, 0, 256);
+  o.spectrum.effort = args.has("measure") ? FftEffort::kMeasure : FftEffort::kEstimate;
+  o.wavelet = parse_wavelet(args.text("wavelet", "haar"));
+  o.levels = args.integer("levels", 0, 0, 12);
+  o.analytic = args.has("analytic");
+  const bool stages = args.has("stages");
+  const auto output = args.text("output");
+  args.reject_unknown();
+  require(output.has_value(), "--output PATH is required (see --help)");
+  require(!stages || o.levels >= 1, "--stages needs --levels J >= 1");
+  require(!(o.analytic && o.levels > 0), "--analytic writes the exact projection; drop --levels");
+  if (o.size) require(o.size % 2 == 0, "--size must be even, got " + std::to_string(o.size));
+
+  const RenderResult r = render_offline(o);
+
+  if (stages)
+    for (size_t s = 0; s < r.stages.size(); ++s) write_image(stage_path(*output, s), r.stages[s].image);
+  write_image(*output, r.image);
+
+  const auto& t = r.timings;
+  std::printf("volume     %d x %d x %d, image %d x %d, pixel %g\n", r.volume_dims[0], r.volume_dims[1],
+              r.volume_dims[2], r.size, r.size, r.pixel);
+  std::printf("load       %9.2f ms\n", t.load_ms);
+  if (!o.analytic) {
+    std::printf("spectrum   %9.2f ms (pad %.2f, weight %.2f, fft %.2f, store %.2f) padded %d x %d x %d, "
+                "%s %s, %.1f MiB held\n",
+                t.spectrum_ms, t.spectrum_steps.pad_ms, t.spectrum_steps.weight_ms,
+                t.spectrum_steps.fft_ms, t.spectrum_steps.store_ms, r.padded_dims[0],
+                r.padded_dims[1], r.padded_dims[2], kernel_name(o.spectrum.kernel).c_str(),
+                storage_name(o.spectrum.storage).c_str(), r.spectrum_bytes / 1048576.0);
+    std::printf("slice      %9.2f ms\n", t.slice_ms);
+    if (o.levels > 0) {
+      std::printf("fwd        %9.2f ms (%s, J = %d)\n", t.fwd_ms, wavelet_name(o.wavelet).c_str(), o.levels);
+      std::printf("quantise   %9.2f ms\n", t.quantise_ms);
+      std::printf("fwr        %9.2f ms (nonpyramidal, all stages)\n", t.reconstruct_ms);
+      for (size_t s = 0; s < r.stages.size(); ++s)
+        std::printf("  stage %zu  level %d, %zu bytes\n", s, r.stages[s].level, r.stages[s].bytes);
+    }
+    std::printf("ifft       %9.2f ms%s\n", t.ifft_ms, o.levels > 0 ? " (all stages)" : "");
+  }
+  std::printf("memory     peak RSS %.1f MiB\n", peak_rss_bytes() / 1048576.0);
+  std::printf("wrote      %s\n", output->c_str());
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const fwvr::Error& e) {
+    std::fprintf(stderr, "fwvr-render: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fwvr-render: internal error: %s\n", e.what());
+    return 1;
+  }
+}

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Installs the Debian 12 packages fwvr needs, when any is missing (or always
+# under CI=true, whose machines start fresh). Needs root or sudo.
+set -euo pipefail
+
+PACKAGES=(
+  cmake ninja-build pkg-config g++
+  libfftw3-dev zlib1g-dev libopenexr-dev libimath-dev libinsighttoolkit5-dev
+  libboost-dev protobuf-compiler libprotobuf-dev
+  libglfw3-dev libgl-dev libgl1-mesa-dri xvfb xauth
+  catch2
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+
+if [ "${#missing[@]}" -eq 0 ] && [ "${CI:-}" != "true" ]; then
+  echo "install_deps: all ${#PACKAGES[@]} packages present"
+  exit 0
+fi
+
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+echo "install_deps: installing ${missing[*]:-(refresh under CI)}"
+start=$(date +%s)
+$SUDO apt-get update -q
+DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -q --no-install-recommends "${PACKAGES[@]}"
+echo "install_deps: done in $(( $(date +%s) - start )) s"

@@ -1,0 +1,121 @@
+#include "server/offline_render.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "client/progressive_image.h"
+#include "common/error.h"
+#include "common/image_synthesis.h"
+#include "server/fourier_wavelet_decomposition.h"
+#include "server/quantiser.h"
+#include "server/slice_extractor.h"
+
+namespace fwvr {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+Volume load_input(const RenderOptions& o) {
+  const bool file = !o.volume_path.empty();
+  require(file != (o.phantom_size > 0), "give exactly one of --volume PATH and --phantom N");
+  if (!file) {
+    require(o.phantom_size >= 8 && o.phantom_size <= 1024,
+            "--phantom N must be in [8, 1024], got " + std::to_string(o.phantom_size));
+    return voxelise_phantom({o.phantom_size, o.phantom_size, o.phantom_size}, o.densities);
+  }
+  return o.raw ? read_raw_volume(o.volume_path, o.raw_spec) : read_volume(o.volume_path);
+}
+
+}  // namespace
+
+int default_image_size(const std::array<int, 3>& dims, int levels) {
+  const int n = std::max(dims[0], std::max(dims[1], dims[2]));
+  const int step = 1 << std::max(levels, 1);
+  return (n + step - 1) / step * step;
+}
+
+RenderResult render_offline(const RenderOptions& o) {
+  require(o.levels >= 0, "--levels must be >= 0");
+  require(!o.analytic || o.phantom_size > 0, "--analytic needs --phantom N");
+  require(o.size == 0 || (o.size >= 2 && o.size <= 8192 && o.size % 2 == 0),
+          "--size must be even and in [2, 8192], got " + std::to_string(o.size));
+  require(o.pixel == 0 || (std::isfinite(o.pixel) && o.pixel > 0),
+          "--pixel must be a positive number");
+
+  RenderResult result;
+  const ViewBasis basis = make_view_basis(o.direction, o.up);
+
+  auto t0 = Clock::now();
+  const Volume volume = load_input(o);
+  result.timings.load_ms = ms_since(t0);
+  result.volume_dims = volume.dims;
+  result.size = o.size ? o.size : default_image_size(volume.dims, o.levels);
+  result.pixel = o.pixel ? o.pixel : volume.min_spacing();
+  if (o.levels > 0) check_levels(o.wavelet, result.size, o.levels);
+
+  if (o.analytic) {
+    result.image = project_phantom(head_phantom(o.densities), volume.dims, basis, result.size,
+                                   result.pixel);
+    return result;
+  }
+
+  t0 = Clock::now();
+  const Spectrum spectrum = Spectrum::build(volume, o.spectrum, &result.timings.spectrum_steps);
+  result.timings.spectrum_ms = ms_since(t0);
+  result.padded_dims = spectrum.padded_dims();
+  result.spectrum_bytes = spectrum.bytes_held();
+
+  SliceRequest request{basis, result.size, result.pixel, o.spectrum.kernel};
+  t0 = Clock::now();
+  const HalfSpectrum a0 = extract_slice(spectrum, request, o.spectrum.threads);
+  result.timings.slice_ms = ms_since(t0);
+
+  if (o.levels == 0) {
+    ImageSynthesiser synth(result.size);
+    t0 = Clock::now();
+    result.image = synth.synthesise(a0);
+    result.timings.ifft_ms = ms_since(t0);
+    return result;
+  }
+
+  const FilterBank bank = make_filter_bank(o.wavelet, result.size);
+  t0 = Clock::now();
+  const WaveletBands bands = fourier_wavelet_decompose(a0, bank, o.levels);
+  result.timings.fwd_ms = ms_since(t0);
+
+  // Quantise in streaming order: A_J, then D*_J, ..., D*_1.
+  std::vector<std::vector<QuantisedBand>> stream;  // one entry per stage
+  t0 = Clock::now();
+  stream.push_back({quantise_band(bands.approximation, o.levels, BandKind::kApproximation)});
+  for (int j = o.levels; j >= 1; --j) {
+    std::vector<QuantisedBand> level;
+    for (int b = 0; b < 3; ++b)
+      level.push_back(quantise_band(bands.details[j - 1][b], j, static_cast<BandKind>(b + 1)));
+    stream.push_back(std::move(level));
+  }
+  result.timings.quantise_ms = ms_since(t0);
+
+  ProgressiveImage progressive(bank, o.levels);
+  size_t bytes = 0;
+  for (size_t s = 0; s < stream.size(); ++s) {
+    t0 = Clock::now();
+    for (const QuantisedBand& q : stream[s]) {
+      progressive.add(q);
+      bytes += q.values.size() * sizeof(int16_t);
+    }
+    result.timings.reconstruct_ms += ms_since(t0);
+    t0 = Clock::now();
+    RenderStage stage{o.levels + 1 - static_cast<int>(s), bytes, progressive.image()};
+    result.timings.ifft_ms += ms_since(t0);
+    result.stages.push_back(std::move(stage));
+  }
+  result.image = result.stages.back().image;
+  return result;
+}
+
+}  // namespace fwvr

@@ -1,0 +1,78 @@
+#pragma once
+// The offline renderer behind fwvr-render, and the reference the streaming
+// server is tested against: one volume (file, raw or built-in phantom), one
+// spectrum, one view, through exactly the stages a client sees.
+//
+//   J = 0:  A_0 = extract_slice(...), image = c2r(A_0) / M^2  (plain FVR);
+//   J >= 1: A_0 -> FWD -> quantise every band -> dequantise -> nonpyramidal
+//           FWR into a progressive image; stage 0 is the level-J
+//           approximation, stage s adds the details of level J - s + 1, the
+//           last stage is the full-resolution image of the quantised stream.
+
+#include <array>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "common/geometry.h"
+#include "common/image.h"
+#include "common/phantom.h"
+#include "common/volume.h"
+#include "common/volume_io.h"
+#include "common/wavelet_filters.h"
+#include "server/interpolation_kernel.h"
+#include "server/spectrum.h"
+
+namespace fwvr {
+
+struct RenderOptions {
+  // Input: exactly one of volume_path (with raw set for headerless files) or phantom_size > 0.
+  std::string volume_path;
+  bool raw = false;
+  RawVolumeSpec raw_spec;
+  int phantom_size = 0;
+  PhantomDensities densities = PhantomDensities::kHighContrast;
+
+  // View (common/geometry.h). size 0: the largest volume dimension rounded up
+  // to a multiple of 2^max(J, 1); pixel 0: the smallest spacing.
+  Vec3 direction{1, 0, 0};
+  Vec3 up{0, 0, 1};
+  int size = 0;
+  double pixel = 0;
+
+  SpectrumOptions spectrum;  // pad, storage, kernel (the interpolation kernel), threads, effort
+  Wavelet wavelet = Wavelet::kHaar;
+  int levels = 0;            // J
+  bool analytic = false;     // phantom only: the exact projection instead of FVR
+};
+
+struct RenderStage {
+  int level = 0;          // finest level whose details are included (J + 1: approximation only)
+  size_t bytes = 0;       // quantised payload received so far (2 bytes per component)
+  Image image;
+};
+
+struct RenderTimings {
+  double load_ms = 0, spectrum_ms = 0, slice_ms = 0, fwd_ms = 0, quantise_ms = 0,
+         reconstruct_ms = 0, ifft_ms = 0;
+  SpectrumBuildStats spectrum_steps;
+};
+
+struct RenderResult {
+  Image image;                       // the final picture
+  std::vector<RenderStage> stages;   // J >= 1 only
+  int size = 0;
+  double pixel = 0;
+  std::array<int, 3> volume_dims{0, 0, 0};
+  std::array<int, 3> padded_dims{0, 0, 0};
+  size_t spectrum_bytes = 0;
+  RenderTimings timings;
+};
+
+// Throws fwvr::Error for inconsistent options (see fwvr-render --help).
+RenderResult render_offline(const RenderOptions& options);
+
+// Resolves the default image size and pixel for a volume (see RenderOptions).
+int default_image_size(const std::array<int, 3>& dims, int levels);
+
+}  // namespace fwvr

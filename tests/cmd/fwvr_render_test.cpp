@@ -1,0 +1,124 @@
+// fwvr-render as a user runs it: bad flags and values exit with code 2 and a
+// message naming the problem; good runs write images that read back.
+
+#include <catch2/catch.hpp>
+
+#include <sys/wait.h>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+
+#include "common/image_io.h"
+#include "common/image_metrics.h"
+
+namespace {
+
+struct Run {
+  int status = -1;
+  std::string output;
+};
+
+Run run_render(const std::string& args) {
+  const std::string cmd = std::string(FWVR_BINARY_DIR) + "/server/fwvr-render " + args + " 2>&1";
+  Run r;
+  FILE* p = popen(cmd.c_str(), "r");
+  REQUIRE(p != nullptr);
+  std::array<char, 4096> buf{};
+  size_t n;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.output.append(buf.data(), n);
+  const int st = pclose(p);
+  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return r;
+}
+
+std::string temp_path(const std::string& name) {
+  const auto dir = std::filesystem::temp_directory_path() / "fwvr_render_test";
+  std::filesystem::create_directories(dir);
+  return (dir / name).string();
+}
+
+}  // namespace
+
+TEST_CASE("fwvr-render rejects bad flags and values with a clear message", "[cmd]") {
+  const std::string out = " -o " + temp_path("bad.exr");
+  struct Case {
+    const char* args;
+    const char* message;  // a fragment the message must contain
+  };
+  const Case cases[] = {
+      {"--phantom 16 --direction 0,0,0", "direction"},
+      {"--phantom 16 --direction nan,0,1", "direction"},
+      {"--phantom 16 --direction 1,2", "direction"},
+      {"--phantom 16 --pad -0.5", "--pad"},
+      {"--phantom 16 --pad abc", "--pad"},
+      {"--phantom 16 --size 0", "--size"},
+      {"--phantom 16 --size 31", "even"},
+      {"--phantom 16 --pixel 0", "--pixel"},
+      {"--phantom 16 --interp sinc9", "kernel"},
+      {"--phantom 16 --storage int8", "storage"},
+      {"--phantom 16 --wavelet db4", "wavelet"},
+      {"--phantom 32 --wavelet spline2 --levels 3", "level"},  // 32 / 2^2 = 8 < 41 taps
+      {"--phantom 16 --levels 40", "levels"},
+      {"--phantom 16 --frobnicate 3", "unknown option"},
+      {"--phantom 16 --stages", "--stages"},
+      {"--volume /nonexistent/file.nrrd", "/nonexistent/file.nrrd"},
+      {"--volume a.nrrd --phantom 16", "exactly one"},
+      {"", "exactly one"},
+  };
+  for (const Case& c : cases) {
+    INFO(c.args);
+    const Run r = run_render(std::string(c.args) + out);
+    INFO(r.output);
+    CHECK(r.status == 2);
+    CHECK(r.output.find(c.message) != std::string::npos);
+  }
+  // Missing output and an unwritable extension.
+  CHECK(run_render("--phantom 16").status == 2);
+  CHECK(run_render("--phantom 16 -o " + temp_path("x.tiff")).status == 2);
+}
+
+TEST_CASE("fwvr-render --help lists every kernel, wavelet and storage", "[cmd]") {
+  const Run r = run_render("--help");
+  CHECK(r.status == 0);
+  for (const char* name : {"nearest", "linear", "cubic", "bspline", "kb", "es", "haar", "spline2",
+                           "cdf97", "float", "int16", "half"})
+    CHECK(r.output.find(name) != std::string::npos);
+}
+
+TEST_CASE("fwvr-render writes FVR, analytic and staged images that agree", "[cmd]") {
+  // 64^3 phantom, cubic at 20 % padding against the exact analytic projection:
+  // the NRMSE bound is the one tests/server documents for this configuration
+  // at 128^3, loosened for the coarser grid (smoothing and edge effects grow
+  // as 1/N). The staged run's last stage must equal the plain FVR image within
+  // the quantiser's error (16-bit per band: ~1e-4 of the band range).
+  const std::string fvr = temp_path("fvr.exr"), exact = temp_path("exact.pfm"),
+                    staged = temp_path("staged.exr");
+  const std::string view = " --phantom 64 --direction 1,0.3,0.2";
+  REQUIRE(run_render(view + " -o " + fvr).status == 0);
+  REQUIRE(run_render(view + " --analytic -o " + exact).status == 0);
+  const Run s = run_render(view + " --levels 2 --stages -o " + staged);
+  INFO(s.output);
+  REQUIRE(s.status == 0);
+  CHECK(s.output.find("stage 2") != std::string::npos);
+  const fwvr::Image a = fwvr::read_image(fvr), b = fwvr::read_image(exact),
+                    c = fwvr::read_image(staged);
+  REQUIRE(a.width == 64);
+  REQUIRE(b.width == 64);
+  CHECK(fwvr::nrmse(a, b) < 0.05);
+  CHECK(fwvr::nrmse(c, a) < 1e-3);
+  for (int k = 0; k <= 2; ++k)
+    CHECK(std::filesystem::exists(temp_path("staged_stage" + std::to_string(k) + ".exr")));
+  // PNG output exists and is a PNG.
+  const std::string png = temp_path("fvr.png");
+  REQUIRE(run_render(view + " -o " + png).status == 0);
+  FILE* f = std::fopen(png.c_str(), "rb");
+  REQUIRE(f);
+  unsigned char sig[8];
+  REQUIRE(std::fread(sig, 1, 8, f) == 8);
+  std::fclose(f);
+  CHECK(sig[1] == 'P');
+  CHECK(sig[2] == 'N');
+  CHECK(sig[3] == 'G');
+}
