@@ -1,0 +1,523 @@
+#include "common/volume_io.h"
+
+#include <algorithm>
+#include <bit>
+#include <cctype>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <vector>
+
+#include <zlib.h>
+
+#include <itkImageIOBase.h>
+#include <itkMetaImageIO.h>
+#include <itkNiftiImageIO.h>
+#include <itkNrrdImageIO.h>
+
+#include "common/error.h"
+
+namespace fwvr {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+std::string base_name(const std::string& path) { return fs::path(path).filename().string(); }
+
+void require_regular_file(const std::string& path) {
+  std::error_code ec;
+  const auto status = fs::status(path, ec);
+  require(!ec && fs::exists(status), path + ": no such file");
+  require(fs::is_regular_file(status), path + ": not a regular file");
+}
+
+// Checks sizes before anything is allocated.
+void check_dims(const std::string& path, const std::array<std::uint64_t, 3>& n) {
+  for (int a = 0; a < 3; ++a)
+    require(n[a] >= 1 && n[a] <= static_cast<std::uint64_t>(kMaxVolumeDim),
+            path + ": absurd dims " + std::to_string(n[0]) + "x" + std::to_string(n[1]) + "x" +
+                std::to_string(n[2]) + " (each size must be in [1, " +
+                std::to_string(kMaxVolumeDim) + "])");
+  const std::uint64_t total = n[0] * n[1] * n[2];  // <= 4096^3, no overflow
+  require(total <= kMaxVolumeVoxels,
+          path + ": absurd dims " + std::to_string(n[0]) + "x" + std::to_string(n[1]) + "x" +
+              std::to_string(n[2]) + " (" + std::to_string(total) + " voxels, limit " +
+              std::to_string(kMaxVolumeVoxels) + ")");
+}
+
+void check_spacing(const std::string& path, const std::array<double, 3>& s) {
+  for (int a = 0; a < 3; ++a)
+    require(std::isfinite(s[a]) && s[a] > 0,
+            path + ": bad spacing " + std::to_string(s[a]) + " along axis " + "xyz"[a] +
+                " (must be finite and > 0)");
+}
+
+// Converts `count` voxels of type T (native byte order) to float.
+template <typename T>
+void to_float(const unsigned char* bytes, std::size_t count, float* out) {
+  for (std::size_t i = 0; i < count; ++i) {
+    T v;
+    std::memcpy(&v, bytes + i * sizeof(T), sizeof(T));
+    out[i] = static_cast<float>(v);
+  }
+}
+
+// Byte-swaps `count` items of `width` bytes in place.
+void swap_bytes(unsigned char* bytes, std::size_t count, std::size_t width) {
+  for (std::size_t i = 0; i < count; ++i) std::reverse(bytes + i * width, bytes + (i + 1) * width);
+}
+
+enum class VoxelType { kUint8, kInt16, kUint16, kFloat32 };
+
+VoxelType voxel_type_of(const std::string& canonical) {
+  if (canonical == "uint8") return VoxelType::kUint8;
+  if (canonical == "int16") return VoxelType::kInt16;
+  if (canonical == "uint16") return VoxelType::kUint16;
+  return VoxelType::kFloat32;
+}
+
+void convert(VoxelType type, const unsigned char* bytes, std::size_t count, float* out) {
+  switch (type) {
+    case VoxelType::kUint8: to_float<std::uint8_t>(bytes, count, out); break;
+    case VoxelType::kInt16: to_float<std::int16_t>(bytes, count, out); break;
+    case VoxelType::kUint16: to_float<std::uint16_t>(bytes, count, out); break;
+    case VoxelType::kFloat32: to_float<float>(bytes, count, out); break;
+  }
+}
+
+enum class Format { kNrrd, kNifti, kMeta };
+
+const char* format_name(Format f) {
+  switch (f) {
+    case Format::kNrrd: return "NRRD";
+    case Format::kNifti: return "NIfTI-1";
+    case Format::kMeta: return "MetaImage";
+  }
+  return "";
+}
+
+// The ITK reader for a file name, chosen by extension.
+std::pair<Format, itk::ImageIOBase::Pointer> make_image_io(const std::string& path) {
+  const std::string name = lower(base_name(path));
+  if (ends_with(name, ".nrrd") || ends_with(name, ".nhdr"))
+    return {Format::kNrrd, itk::NrrdImageIO::New().GetPointer()};
+  if (ends_with(name, ".nii") || ends_with(name, ".nii.gz"))
+    return {Format::kNifti, itk::NiftiImageIO::New().GetPointer()};
+  if (ends_with(name, ".mha") || ends_with(name, ".mhd"))
+    return {Format::kMeta, itk::MetaImageIO::New().GetPointer()};
+  throw Error(path + ": unknown volume file extension (expected .nrrd, .nhdr, .nii, .nii.gz, .mha "
+              "or .mhd; headerless raw data needs read_raw_volume with explicit dims and type)");
+}
+
+std::uint64_t file_size_or_throw(const std::string& path, const std::string& what) {
+  std::error_code ec;
+  const std::uint64_t size = fs::file_size(what, ec);
+  require(!ec, path + ": cannot get the size of " + what + ": " + ec.message());
+  return size;
+}
+
+// Two NIfTI quirks ITK does not report, so we read the raw header and count
+// the payload ourselves:
+// * niftilib zero-fills whatever a file lacks and ITK raises no error, so a
+//   truncated .nii or .nii.gz would load with a black tail. The payload must
+//   be vox_offset + voxels * bitpix / 8 bytes; for .nii.gz that means
+//   decompressing once more just to count (zlib's gzread also checks the
+//   gzip CRC and length trailer, so a cut or corrupt stream is caught).
+// * niftilib replaces a zero or non-finite pixdim by 1 before ITK sees it;
+//   we refuse it like any other bad spacing (see the header).
+void check_nifti_file(const std::string& path, unsigned spatial_dims, std::uint64_t voxels) {
+  gzFile gz = gzopen(path.c_str(), "rb");  // reads uncompressed files transparently
+  require(gz != nullptr, path + ": cannot open");
+  gzbuffer(gz, 1 << 17);
+  unsigned char hdr[348];
+  const int got_header = gzread(gz, hdr, sizeof hdr);
+  if (got_header != static_cast<int>(sizeof hdr)) {
+    gzclose(gz);
+    throw Error(path + ": NIfTI header shorter than 348 bytes");
+  }
+  // sizeof_hdr = 348 in the file's byte order tells whether to swap.
+  std::int32_t sizeof_hdr;
+  std::memcpy(&sizeof_hdr, hdr, 4);
+  const bool swap = sizeof_hdr != 348;
+  auto field = [&](std::size_t offset, auto value) {
+    std::memcpy(&value, hdr + offset, sizeof value);
+    if (swap) {
+      unsigned char* p = reinterpret_cast<unsigned char*>(&value);
+      std::reverse(p, p + sizeof value);
+    }
+    return value;
+  };
+  // nifti1.h offsets: bitpix 72 (int16), pixdim[8] 76 (float), vox_offset 108 (float).
+  const int bitpix = field(72, std::int16_t{});
+  const float vox_offset = field(108, float{});
+  for (unsigned a = 0; a < spatial_dims; ++a) {
+    const float pixdim = field(76 + 4 * (a + 1), float{});
+    if (!(std::isfinite(pixdim) && pixdim != 0.f)) {
+      gzclose(gz);
+      throw Error(path + ": bad spacing pixdim[" + std::to_string(a + 1) + "] = " + std::to_string(pixdim) +
+                  " (must be finite and non-zero)");
+    }
+  }
+  if (!(vox_offset >= 348.f && vox_offset < 1e9f && bitpix > 0 && bitpix % 8 == 0 && bitpix <= 128)) {
+    gzclose(gz);
+    throw Error(path + ": bad NIfTI vox_offset " + std::to_string(vox_offset) + " or bitpix " +
+                std::to_string(bitpix));
+  }
+  const std::uint64_t needed =
+      static_cast<std::uint64_t>(vox_offset) + voxels * static_cast<std::uint64_t>(bitpix / 8);
+
+  std::uint64_t total = 0;
+  int got = 0;
+  if (gzdirect(gz)) {
+    gzclose(gz);
+    total = file_size_or_throw(path, path);
+  } else {
+    total = sizeof hdr;
+    std::vector<char> chunk(1 << 18);
+    while ((got = gzread(gz, chunk.data(), static_cast<unsigned>(chunk.size()))) > 0)
+      total += static_cast<unsigned>(got);
+    int status = Z_OK;
+    const std::string zlib_message = got < 0 ? gzerror(gz, &status) : "";
+    gzclose(gz);
+    require(got == 0, path + ": corrupt or cut gzip stream after " + std::to_string(total) +
+                          " bytes (zlib: " + zlib_message + ")");
+  }
+  require(total >= needed, path + ": truncated voxel data: " + std::to_string(total) +
+                               " bytes (after decompression), the header needs " + std::to_string(needed));
+}
+
+// Inflates `size` bytes (or to the end when size < 0) of `file` from
+// `offset`, returning the number of bytes produced; zlib or gzip headers.
+std::uint64_t inflated_size(const std::string& path, const std::string& file, std::uint64_t offset,
+                            long long size) {
+  std::ifstream in(file, std::ios::binary);
+  require(in.good(), path + ": cannot open " + file);
+  in.seekg(static_cast<std::streamoff>(offset));
+  z_stream zs{};
+  require(inflateInit2(&zs, 15 + 32) == Z_OK, path + ": zlib inflateInit failed");
+  std::vector<unsigned char> input(1 << 16), output(1 << 18);
+  std::uint64_t produced = 0;
+  long long left = size;
+  int rc = Z_OK;
+  while (rc != Z_STREAM_END) {
+    if (zs.avail_in == 0) {
+      std::streamsize want = static_cast<std::streamsize>(input.size());
+      if (left >= 0) want = std::min<std::streamsize>(want, left);
+      in.read(reinterpret_cast<char*>(input.data()), want);
+      const std::streamsize n = in.gcount();
+      if (n == 0) break;  // input ended before the stream did
+      if (left >= 0) left -= n;
+      zs.next_in = input.data();
+      zs.avail_in = static_cast<uInt>(n);
+    }
+    zs.next_out = output.data();
+    zs.avail_out = static_cast<uInt>(output.size());
+    rc = inflate(&zs, Z_NO_FLUSH);
+    produced += output.size() - zs.avail_out;
+    if (rc != Z_OK && rc != Z_STREAM_END && rc != Z_BUF_ERROR) break;
+  }
+  inflateEnd(&zs);
+  require(rc == Z_STREAM_END, path + ": corrupt or cut zlib data in " + file + " after " +
+                                  std::to_string(produced) + " bytes");
+  return produced;
+}
+
+// MetaIO prints "M_ReadElementsData: data not read completely" to stderr
+// for a short uncompressed data block and ITK then returns the partly filled
+// buffer without an error. We read the header ourselves to find where the
+// data lies: ElementDataFile is by definition the last key; LOCAL data
+// starts right after its line, an external file is named relative to the
+// header (HeaderSize bytes skipped, -1 = data at the end of the file).
+// MetaIO also only prints "Uncompress failed" for a cut or corrupt
+// compressed block, so compressed data is inflated once to check it.
+// File lists and patterns (several data files) are left to MetaIO.
+void check_meta_payload(const std::string& path, std::uint64_t data_bytes) {
+  std::ifstream in(path, std::ios::binary);
+  require(in.good(), path + ": cannot open");
+  std::string line, data_file;
+  bool compressed = false;
+  long long header_size = 0, compressed_size = -1;
+  std::uint64_t data_offset = 0;
+  constexpr std::streamoff kMaxHeader = 1 << 20;
+  while (std::getline(in, line) && in.tellg() < kMaxHeader) {
+    const std::size_t eq = line.find('=');
+    if (eq == std::string::npos) continue;
+    auto trim = [](std::string t) {
+      const char* ws = " \t\r";
+      const std::size_t b = t.find_first_not_of(ws);
+      if (b == std::string::npos) return std::string();
+      return t.substr(b, t.find_last_not_of(ws) - b + 1);
+    };
+    const std::string key = trim(line.substr(0, eq)), value = trim(line.substr(eq + 1));
+    if (key == "CompressedData") compressed = lower(value) == "true";
+    if (key == "HeaderSize") header_size = std::atoll(value.c_str());
+    if (key == "CompressedDataSize") compressed_size = std::atoll(value.c_str());
+    if (key == "ElementDataFile") {
+      data_file = value;
+      data_offset = static_cast<std::uint64_t>(in.tellg());
+      break;
+    }
+  }
+  if (data_file.empty()) return;
+  const std::string ldf = lower(data_file);
+  if (ldf.rfind("list", 0) == 0 || data_file.find('%') != std::string::npos) return;
+
+  std::string holder = path;
+  std::uint64_t start = data_offset;
+  std::uint64_t size = 0;
+  if (ldf == "local") {
+    size = file_size_or_throw(path, path);
+  } else {
+    fs::path external(data_file);
+    if (external.is_relative()) external = fs::path(path).parent_path() / external;
+    holder = external.string();
+    require(fs::is_regular_file(external), path + ": data file " + holder + " does not exist");
+    size = file_size_or_throw(path, holder);
+    start = header_size < 0 ? 0 : static_cast<std::uint64_t>(header_size);
+  }
+  start = std::min(start, size);
+  std::uint64_t available = size - start;
+  if (compressed) {
+    available = inflated_size(path, holder, start, compressed_size);
+  } else if (header_size < 0 && ldf != "local") {
+    available = size;  // HeaderSize = -1: the data is the last data_bytes of the file
+  }
+  require(available >= data_bytes, path + ": truncated voxel data: " + holder + " holds " +
+                                       std::to_string(available) + " data bytes, the header needs " +
+                                       std::to_string(data_bytes));
+}
+
+// ITK's descriptions start with "itk::ERROR: NrrdImageIO(0x55d1...): " (the
+// object address) and carry teem's multi-line error stack; drop the prefix
+// and keep the rest on one line.
+std::string itk_message(const itk::ExceptionObject& e) {
+  std::string d = e.GetDescription();
+  const std::size_t error = d.find("ERROR: ");
+  if (error != std::string::npos) {
+    const std::size_t close = d.find("): ", error);
+    if (close != std::string::npos) d = d.substr(close + 3);
+  }
+  std::replace(d.begin(), d.end(), '\n', ' ');
+  while (!d.empty() && d.back() == ' ') d.pop_back();
+  return d;
+}
+
+}  // namespace
+
+Volume read_volume(const std::string& path) {
+  require_regular_file(path);
+  const auto [format, io] = make_image_io(path);
+
+  // CanReadFile checks the magic / header sanity (NRRD: "NRRD000x" line,
+  // NIfTI: sizeof_hdr and magic, MetaImage: an NDims/ObjectType key).
+  require(io->CanReadFile(path.c_str()),
+          path + ": not a readable " + format_name(format) + " file (bad or missing header)");
+  io->SetFileName(path);
+  try {
+    io->ReadImageInformation();
+  } catch (const itk::ExceptionObject& e) {
+    throw Error(path + ": cannot read header: " + itk_message(e));
+  }
+
+  const unsigned nd = io->GetNumberOfDimensions();
+  require(nd >= 2, path + ": " + std::to_string(nd) + "-D image, expected a 3-D volume");
+  for (unsigned a = 3; a < nd; ++a)
+    require(io->GetDimensions(a) == 1,
+            path + ": " + std::to_string(nd) + "-D image with size " +
+                std::to_string(io->GetDimensions(a)) + " along axis " + std::to_string(a) +
+                ", expected a 3-D volume");
+  require(io->GetNumberOfComponents() == 1,
+          path + ": " + std::to_string(io->GetNumberOfComponents()) +
+              " components per voxel, expected a scalar volume");
+
+  const auto component = io->GetComponentType();
+  VoxelType type;
+  switch (component) {
+    case itk::IOComponentEnum::UCHAR: type = VoxelType::kUint8; break;
+    case itk::IOComponentEnum::SHORT: type = VoxelType::kInt16; break;
+    case itk::IOComponentEnum::USHORT: type = VoxelType::kUint16; break;
+    case itk::IOComponentEnum::FLOAT: type = VoxelType::kFloat32; break;
+    default:
+      throw Error(path + ": unsupported voxel type " +
+                  itk::ImageIOBase::GetComponentTypeAsString(component) +
+                  " (supported: uint8, int16, uint16, float32)");
+  }
+
+  std::array<std::uint64_t, 3> n{1, 1, 1};
+  std::array<double, 3> spacing{1, 1, 1};
+  for (unsigned a = 0; a < std::min(nd, 3u); ++a) {
+    n[a] = io->GetDimensions(a);
+    // A negative spacing (NIfTI pixdim of old writers, NRRD "spacings") means
+    // a flipped axis; orientation is not applied, so only the size counts.
+    spacing[a] = std::abs(io->GetSpacing(a));
+  }
+  check_dims(path, n);
+  check_spacing(path, spacing);
+
+  Volume volume;
+  volume.dims = {static_cast<int>(n[0]), static_cast<int>(n[1]), static_cast<int>(n[2])};
+  volume.spacing = spacing;
+  volume.name = base_name(path);
+  const std::size_t count = volume.voxel_count();
+  const std::size_t width = io->GetComponentSize();
+  if (format == Format::kNifti) check_nifti_file(path, std::min(nd, 3u), count);
+  if (format == Format::kMeta) check_meta_payload(path, count * width);
+
+  // ITK reads into the buffer in native byte order; the region must be set
+  // (ImageFileReader normally does it) or some IOs read nothing.
+  itk::ImageIORegion region(nd);
+  for (unsigned a = 0; a < nd; ++a) {
+    region.SetIndex(a, 0);
+    region.SetSize(a, io->GetDimensions(a));
+  }
+  io->SetIORegion(region);
+  std::vector<unsigned char> raw(count * width);
+  try {
+    io->Read(raw.data());
+  } catch (const itk::ExceptionObject& e) {
+    throw Error(path + ": cannot read voxel data: " + itk_message(e));
+  }
+
+  volume.data.resize(count);
+  convert(type, raw.data(), count, volume.data.data());
+  return volume;
+}
+
+std::string parse_voxel_type_name(const std::string& text) {
+  const std::string t = lower(text);
+  if (t == "uint8" || t == "u8" || t == "uchar") return "uint8";
+  if (t == "int16" || t == "i16" || t == "short") return "int16";
+  if (t == "uint16" || t == "u16" || t == "ushort") return "uint16";
+  if (t == "float32" || t == "f32" || t == "float") return "float32";
+  throw Error("unsupported voxel type " + text + " (supported: uint8, int16, uint16, float32)");
+}
+
+std::size_t voxel_type_bytes(const std::string& type) {
+  const std::string t = parse_voxel_type_name(type);
+  if (t == "uint8") return 1;
+  if (t == "float32") return 4;
+  return 2;
+}
+
+std::array<int, 3> parse_dims(const std::string& text, const std::string& what) {
+  std::array<int, 3> dims{0, 0, 0};
+  std::size_t pos = 0;
+  for (int a = 0; a < 3; ++a) {
+    std::size_t end = pos;
+    while (end < text.size() && std::isdigit(static_cast<unsigned char>(text[end]))) ++end;
+    const bool last = a == 2;
+    const bool sep_ok = last ? end == text.size()
+                             : end < text.size() && (text[end] == 'x' || text[end] == 'X' || text[end] == ',');
+    require(end > pos && end - pos <= 9 && sep_ok,
+            what + ": expected three sizes like 256x256x113, got \"" + text + "\"");
+    dims[a] = std::stoi(text.substr(pos, end - pos));
+    require(dims[a] >= 1 && dims[a] <= kMaxVolumeDim,
+            what + ": size " + std::to_string(dims[a]) + " out of [1, " + std::to_string(kMaxVolumeDim) + "]");
+    pos = end + 1;
+  }
+  return dims;
+}
+
+std::array<double, 3> parse_spacing(const std::string& text, const std::string& what) {
+  std::vector<double> values;
+  std::size_t pos = 0;
+  while (true) {
+    const std::size_t comma = text.find(',', pos);
+    const std::string item = text.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+    std::size_t used = 0;
+    double v = 0;
+    try {
+      v = std::stod(item, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    require(used > 0 && used == item.size(), what + ": \"" + text + "\" is not a number or x,y,z");
+    values.push_back(v);
+    if (comma == std::string::npos) break;
+    pos = comma + 1;
+  }
+  require(values.size() == 1 || values.size() == 3,
+          what + ": expected one value or three (x,y,z), got \"" + text + "\"");
+  std::array<double, 3> s{values[0], values[0], values[0]};
+  if (values.size() == 3) s = {values[0], values[1], values[2]};
+  for (double v : s) require(std::isfinite(v) && v > 0, what + ": spacing must be finite and > 0, got \"" + text + "\"");
+  return s;
+}
+
+RawVolumeSpec parse_raw_spec(const std::string& dims, const std::string& type, const std::string& endian,
+                             const std::string& spacing, std::size_t header_bytes) {
+  RawVolumeSpec spec;
+  spec.dims = parse_dims(dims);
+  spec.type = parse_voxel_type_name(type);
+  const std::string e = lower(endian);
+  require(e == "little" || e == "big", "endian: expected \"little\" or \"big\", got \"" + endian + "\"");
+  spec.big_endian = e == "big";
+  spec.spacing = parse_spacing(spacing);
+  spec.header_bytes = header_bytes;
+  return spec;
+}
+
+Volume read_raw_volume(const std::string& path, const RawVolumeSpec& spec) {
+  require_regular_file(path);
+  std::string type_name;
+  try {
+    type_name = parse_voxel_type_name(spec.type);
+  } catch (const Error& e) {
+    throw Error(path + ": " + e.what());
+  }
+  const VoxelType type = voxel_type_of(type_name);
+  const std::size_t width = voxel_type_bytes(type_name);
+  std::array<std::uint64_t, 3> n{};
+  for (int a = 0; a < 3; ++a) {
+    require(spec.dims[a] >= 1, path + ": absurd dims, size " + std::to_string(spec.dims[a]) +
+                                   " along axis " + "xyz"[a] + " (must be >= 1)");
+    n[a] = static_cast<std::uint64_t>(spec.dims[a]);
+  }
+  check_dims(path, n);
+  check_spacing(path, spec.spacing);
+
+  const std::uint64_t count = n[0] * n[1] * n[2];
+  const std::uint64_t data_bytes = count * width;
+  std::error_code ec;
+  const std::uint64_t file_bytes = fs::file_size(path, ec);
+  require(!ec, path + ": cannot get file size: " + ec.message());
+  require(spec.header_bytes <= std::numeric_limits<std::uint64_t>::max() - data_bytes &&
+              file_bytes == spec.header_bytes + data_bytes,
+          path + ": file is " + std::to_string(file_bytes) + " bytes, expected " +
+              std::to_string(spec.header_bytes) + " header + " + std::to_string(count) + " voxels x " +
+              std::to_string(width) + " bytes = " + std::to_string(spec.header_bytes + data_bytes));
+
+  std::ifstream in(path, std::ios::binary);
+  require(in.good(), path + ": cannot open");
+  in.seekg(static_cast<std::streamoff>(spec.header_bytes));
+  std::vector<unsigned char> raw(data_bytes);
+  in.read(reinterpret_cast<char*>(raw.data()), static_cast<std::streamsize>(data_bytes));
+  require(static_cast<std::uint64_t>(in.gcount()) == data_bytes,
+          path + ": read only " + std::to_string(in.gcount()) + " of " + std::to_string(data_bytes) +
+              " data bytes");
+
+  const bool native_big = std::endian::native == std::endian::big;
+  if (width > 1 && spec.big_endian != native_big) swap_bytes(raw.data(), count, width);
+
+  Volume volume;
+  volume.dims = spec.dims;
+  volume.spacing = spec.spacing;
+  volume.name = base_name(path);
+  volume.data.resize(count);
+  convert(type, raw.data(), count, volume.data.data());
+  return volume;
+}
+
+}  // namespace fwvr
