@@ -3,7 +3,11 @@
 // streaming format): every real and imaginary component x of the Hermitian
 // half array becomes q = round(x / scale), |q| <= 32767, with
 // scale = max |component| / 32767 (scale = 0 for an all-zero band). Decoding
-// is x' = q * scale, so |x - x'| <= scale / 2 per component.
+// is x' = q * scale (in float), so per component
+//   |x - x'| <= scale / 2 + 2^-24 |x'|  <= 0.502 scale,
+// the second term being the float rounding of the product (|q| <= 32767).
+// Every value of the stored half array is quantised independently, including
+// the self-conjugate columns k1 = 0 and L/2.
 
 #include <cstdint>
 #include <vector>
@@ -13,7 +17,7 @@
 namespace fwvr {
 
 struct QuantisedBand {
-  int level = 0;                          // j (the approximation carries J)
+  int level = 0;                          // j >= 1 (the approximation carries J)
   BandKind kind = BandKind::kApproximation;
   int size = 0;                           // L_j, the band's HalfSpectrum size
   float scale = 0.f;                      // world units of one step

@@ -7,6 +7,8 @@
 
 namespace fwvr {
 
+// Throws fwvr::Error for an empty band, level < 1, an invalid kind, or a
+// non-finite component (a scale could not represent it).
 QuantisedBand quantise_band(const HalfSpectrum& band, int level, BandKind kind);
 
 }  // namespace fwvr

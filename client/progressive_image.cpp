@@ -1,0 +1,73 @@
+#include "client/progressive_image.h"
+
+#include "client/dequantiser.h"
+#include "common/error.h"
+
+namespace fwvr {
+namespace {
+
+int checked_levels(int levels) {
+  require(levels >= 1, "progressive image: needs at least one wavelet level, got " + std::to_string(levels));
+  return levels;
+}
+
+}  // namespace
+
+ProgressiveImage::ProgressiveImage(const FilterBank& bank, int levels, FftEffort effort)
+    : reconstructor_(bank, checked_levels(levels)),
+      synthesiser_(bank.size, effort),
+      acc_(bank.size),
+      details_seen_(levels + 1, 0) {}
+
+void ProgressiveImage::add(const QuantisedBand& band) {
+  add(band.level, band.kind, dequantise_band(band));
+}
+
+bool ProgressiveImage::has_band(int level, BandKind kind) const {
+  if (kind == BandKind::kApproximation) return have_approx_ && level == levels();
+  const int k = static_cast<int>(kind);
+  if (level < 1 || level > levels() || k < 1 || k > 3) return false;
+  return (details_seen_[level] >> (k - 1)) & 1;
+}
+
+void ProgressiveImage::add(int level, BandKind kind, const HalfSpectrum& band) {
+  const int J = levels(), M = size();
+  const int k = static_cast<int>(kind);
+  require(k >= 0 && k <= 3, "progressive image: invalid band kind " + std::to_string(k));
+  if (kind == BandKind::kApproximation) {
+    require(level == J, "progressive image: approximation of level " + std::to_string(level) +
+                            ", this view has J = " + std::to_string(J));
+    require(!have_approx_, "progressive image: the approximation has already arrived");
+  } else {
+    require(level >= 1 && level <= J, "progressive image: detail band of level " + std::to_string(level) +
+                                          " outside 1.." + std::to_string(J));
+    require(!has_band(level, kind), "progressive image: detail D" + std::to_string(k) + " of level " +
+                                        std::to_string(level) + " has already arrived");
+  }
+  require(band.size() == (M >> level), "progressive image: band of level " + std::to_string(level) +
+                                           " has size " + std::to_string(band.size()) + ", expected " +
+                                           std::to_string(M >> level));
+  reconstructor_.add(acc_, level, kind, band);
+  if (kind == BandKind::kApproximation) have_approx_ = true;
+  else details_seen_[level] |= 1 << (k - 1);
+}
+
+Image ProgressiveImage::image() { return synthesiser_.synthesise(acc_); }
+
+int ProgressiveImage::finest_complete_level() const {
+  int j = levels() + 1;
+  while (j - 1 >= 1 && details_seen_[j - 1] == 7) --j;
+  return j;
+}
+
+int ProgressiveImage::stage() const {
+  return have_approx_ ? levels() + 1 - finest_complete_level() : -1;
+}
+
+void ProgressiveImage::reset() {
+  acc_.fill_zero();
+  have_approx_ = false;
+  std::fill(details_seen_.begin(), details_seen_.end(), 0);
+}
+
+}  // namespace fwvr
