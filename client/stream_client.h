@@ -1,0 +1,174 @@
+#pragma once
+// StreamClient: one client session of the streaming protocol
+// (docs/protocol.md), for fwvr-client, the tests, the benchmarks and the
+// GLFW viewer.
+//
+// Synchronous and single-threaded: one thread owns the object and calls every
+// method (a viewer runs it on a network thread and hands it view requests
+// through its own queue). Every blocking call takes a timeout, implemented
+// with Asio's run_for on a private io_context, and throws fwvr::Error when
+// it expires or the server answers with an error.
+//
+// Views: request_view() sends a ViewRequest and makes it the current view,
+// superseding the previous one (its late bands, already in flight, are
+// ignored by request id: the server stops sending them). poll() receives
+// one message; bands of the current view go into a ProgressiveImage (the
+// engine's nonpyramidal FWR + one c2r per stage), and each completed stage
+// (the approximation, then every level whose three details have arrived) is
+// reported as a StageEvent with its image and timings.
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/tcp.hpp>
+
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <tuple>
+#include <vector>
+
+#include "client/progressive_image.h"
+#include "common/fft.h"
+#include "common/geometry.h"
+#include "common/image.h"
+#include "common/wire.h"
+#include "proto/fwvr.pb.h"
+
+namespace fwvr {
+
+struct StreamClientOptions {
+  std::string host = "127.0.0.1";
+  uint16_t port = 0;
+  int viewport_width = 0;           // pixels of the display area; 0 = unknown (no limit)
+  int viewport_height = 0;
+  std::string token;
+  std::string client_name = "fwvr-client";
+  uint32_t max_version = kProtocolVersion;
+  uint32_t min_version = kMinProtocolVersion;
+  size_t max_frame_bytes = kDefaultMaxServerFrameBytes;
+  std::chrono::milliseconds timeout{10000};  // connect and each blocking exchange
+  FftEffort effort = FftEffort::kEstimate;
+  int receive_buffer = 0;           // SO_RCVBUF before connecting; 0 = OS default
+};
+
+struct ViewParams {
+  Vec3 direction{1, 0, 0};
+  Vec3 up{0, 0, 1};
+  int size = 0;                     // 0: dataset default
+  double pixel = 0;                 // 0: dataset default
+  bool fit = false;                 // s = largest extent / M
+  int levels = 3;
+  std::string wavelet = "haar";
+  std::string kernel;               // "": the dataset's
+  int finest_level = 0;             // 0: as fine as the viewport allows
+  bool interacting = false;
+  int viewport_width = 0;           // 0: the hello's
+  int viewport_height = 0;
+};
+
+// One refinement stage of the current view.
+struct StageEvent {
+  uint64_t request_id = 0;
+  int stage = 0;                    // 0 = approximation, s = after the details of level J - s + 1
+  int level = 0;                    // finest level included (J + 1: approximation only)
+  uint64_t bytes_received = 0;      // frames of this view so far, prefixes included
+  double ms_since_request = 0;      // request sent -> this stage's last band received
+  double reconstruction_ms = 0;     // dequantise + FWR add of this stage's bands + c2r
+  double c2r_ms = 0;                // the inverse FFT alone
+  bool last = false;                // no more bands will follow for this view
+  const Image* image = nullptr;     // valid until the next poll()
+};
+
+struct ViewSummary {
+  uint64_t request_id = 0;
+  v1::ViewHeader header;
+  v1::ViewDone done;
+  std::vector<StageEvent> stages;   // image pointers cleared
+  Image final_image;
+  uint64_t bytes_received = 0;
+  double ms_total = 0;
+};
+
+class StreamClient {
+ public:
+  using Clock = std::chrono::steady_clock;
+
+  explicit StreamClient(StreamClientOptions options);
+  ~StreamClient();
+  StreamClient(const StreamClient&) = delete;
+  StreamClient& operator=(const StreamClient&) = delete;
+
+  // Connects and (with send_hello) exchanges hellos. Throws fwvr::Error (a
+  // ProtocolError when the server refuses).
+  void connect(bool send_hello = true);
+  const v1::ServerHello& server_hello() const { return server_hello_; }
+
+  std::vector<v1::DatasetSummary> list_datasets();
+  v1::DatasetInfo open_dataset(const std::string& name);
+
+  // Sends a view request (new id) and makes it the current view.
+  uint64_t request_view(const ViewParams& params);
+  void cancel(uint64_t request_id);
+
+  // Receives and handles one message, waiting up to `timeout`. Returns the
+  // message (nullopt on timeout). Stages of the current view go to
+  // `on_stage`. An ErrorReply is returned as a message, not thrown; a fatal
+  // one closes the connection.
+  std::optional<v1::ServerMessage> poll(std::chrono::milliseconds timeout,
+                                        const std::function<void(const StageEvent&)>& on_stage = {});
+
+  // Runs poll() until view `id` is done. Throws on an error about it, a fatal
+  // error, or a timeout between messages.
+  ViewSummary receive_view(uint64_t id, const std::function<void(const StageEvent&)>& on_stage = {});
+  // request_view + receive_view.
+  ViewSummary render(const ViewParams& params, const std::function<void(const StageEvent&)>& on_stage = {});
+
+  uint64_t current_request() const { return current_id_; }
+  const Image* current_image() const { return have_image_ ? &image_ : nullptr; }
+  bool connected() const;
+  void close();
+
+  // Raw access for protocol tests and tools: send bytes or one message,
+  // read one message (no handling).
+  void send_raw(const std::string& bytes);
+  void send(const v1::ClientMessage& message);
+  std::optional<v1::ServerMessage> read_message(std::chrono::milliseconds timeout, size_t* frame_bytes = nullptr);
+  uint64_t bytes_received_total() const { return bytes_total_; }
+
+ private:
+  void run_for(std::chrono::milliseconds timeout, const bool& done);
+  void handle_header(const v1::ViewHeader& header);
+  void handle_band(const v1::Band& band, size_t frame_bytes, const std::function<void(const StageEvent&)>& on_stage);
+  v1::ServerMessage expect(v1::ServerMessage::BodyCase body, const char* what);
+
+  StreamClientOptions options_;
+  boost::asio::io_context io_;
+  boost::asio::ip::tcp::socket socket_;
+  FrameDecoder decoder_;
+  std::vector<char> read_buffer_;
+  v1::ServerHello server_hello_;
+  uint64_t bytes_total_ = 0;
+
+  // Current view.
+  uint64_t next_id_ = 1;
+  uint64_t current_id_ = 0;
+  Clock::time_point sent_at_;
+  uint64_t view_bytes_ = 0;
+  bool have_header_ = false;
+  v1::ViewHeader header_;
+  std::vector<bool> band_seen_;
+  int stage_ = 0;
+  double stage_work_ms_ = 0;
+  size_t bands_received_ = 0;
+  // ProgressiveImage per (wavelet, M, J): FFT plans and filter tables are
+  // made once and reused by later views of the same shape.
+  std::map<std::tuple<int, int, int>, std::unique_ptr<ProgressiveImage>> images_;
+  ProgressiveImage* progressive_ = nullptr;
+  Image image_;
+  bool have_image_ = false;
+};
+
+}  // namespace fwvr

@@ -1,0 +1,193 @@
+#include "common/wire.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include <google/protobuf/io/coded_stream.h>
+#include <google/protobuf/io/zero_copy_stream_impl_lite.h>
+#include <google/protobuf/message_lite.h>
+#include <google/protobuf/util/delimited_message_util.h>
+
+namespace fwvr {
+
+std::string encode_frame(const google::protobuf::MessageLite& message, size_t max_frame_bytes) {
+  const size_t body = message.ByteSizeLong();
+  const size_t total = frame_size(body);
+  if (total > max_frame_bytes) {
+    throw ProtocolError(v1::ERROR_FRAME_TOO_LARGE,
+                        "frame of " + std::to_string(total) + " bytes exceeds the limit of " +
+                            std::to_string(max_frame_bytes),
+                        true);
+  }
+  std::string out;
+  out.reserve(total);
+  {
+    google::protobuf::io::StringOutputStream stream(&out);
+    if (!google::protobuf::util::SerializeDelimitedToZeroCopyStream(message, &stream)) {
+      throw ProtocolError(v1::ERROR_INTERNAL, "message serialisation failed", true);
+    }
+  }
+  return out;
+}
+
+size_t frame_size(size_t body_bytes) {
+  return body_bytes + google::protobuf::io::CodedOutputStream::VarintSize64(body_bytes);
+}
+
+bool FramePrefixDecoder::feed(uint8_t byte) {
+  if (done_) reset();
+  if (bytes_ >= kMaxPrefixBytes) {
+    throw ProtocolError(v1::ERROR_BAD_FRAME, "frame length prefix longer than 5 bytes", true);
+  }
+  value_ |= static_cast<uint64_t>(byte & 0x7f) << (7 * bytes_);
+  ++bytes_;
+  // Refuse as soon as the bits seen so far exceed the maximum: later bytes
+  // can only add to the value.
+  if (value_ > max_) {
+    throw ProtocolError(v1::ERROR_FRAME_TOO_LARGE,
+                        "frame length " + std::string((byte & 0x80) ? ">= " : "") +
+                            std::to_string(value_) + " exceeds the limit of " + std::to_string(max_) +
+                            " bytes",
+                        true);
+  }
+  if (byte & 0x80) return false;
+  done_ = true;
+  return true;
+}
+
+void parse_frame_body(const void* data, size_t size, google::protobuf::MessageLite& message) {
+  message.Clear();
+  if (size > static_cast<size_t>(INT32_MAX) ||
+      !message.ParseFromArray(data, static_cast<int>(size))) {
+    throw ProtocolError(v1::ERROR_BAD_FRAME,
+                        "frame of " + std::to_string(size) + " bytes is not a valid " +
+                            message.GetTypeName(),
+                        true);
+  }
+}
+
+void FrameDecoder::feed(const void* data, size_t size) {
+  const auto* p = static_cast<const uint8_t*>(data);
+  const uint8_t* end = p + size;
+  while (p < end) {
+    if (!have_length_) {
+      if (prefix_.feed(*p++)) {
+        length_ = prefix_.length();
+        prefix_.reset();
+        have_length_ = true;
+        body_.clear();
+        body_.reserve(length_);
+        prefix_bytes_ = static_cast<int>(frame_size(length_) - length_);
+      }
+    } else {
+      const size_t take = std::min(static_cast<size_t>(end - p), length_ - body_.size());
+      body_.append(reinterpret_cast<const char*>(p), take);
+      p += take;
+    }
+    if (have_length_ && body_.size() == length_) {
+      ready_.emplace_back(std::move(body_), length_ + prefix_bytes_);
+      body_ = std::string();
+      have_length_ = false;
+    }
+  }
+}
+
+bool FrameDecoder::next(google::protobuf::MessageLite& message, size_t* frame_bytes) {
+  if (ready_.empty()) return false;
+  auto [body, bytes] = std::move(ready_.front());
+  ready_.pop_front();
+  parse_frame_body(body.data(), body.size(), message);
+  if (frame_bytes) *frame_bytes = bytes;
+  return true;
+}
+
+bool valid_dataset_name(std::string_view name) {
+  if (name.empty() || name.size() > 64) return false;
+  for (char c : name) {
+    const bool ok = (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') ||
+                    c == '_' || c == '.' || c == '-';
+    if (!ok) return false;
+  }
+  return name.find("..") == std::string_view::npos && name != ".";
+}
+
+void check_dataset_name(std::string_view name) {
+  if (!valid_dataset_name(name)) {
+    std::string shown(name.substr(0, 80));
+    for (char& c : shown) {
+      if (static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) > 0x7e) c = '?';
+    }
+    throw ProtocolError(v1::ERROR_BAD_NAME,
+                        "dataset name '" + shown +
+                            "' is not a name: expected [A-Za-z0-9_.-]{1,64} without '..'",
+                        false);
+  }
+}
+
+std::string pack_int16_le(const std::vector<int16_t>& values) {
+  std::string out(values.size() * 2, '\0');
+  for (size_t i = 0; i < values.size(); ++i) {
+    const auto u = static_cast<uint16_t>(values[i]);
+    out[2 * i] = static_cast<char>(u & 0xff);
+    out[2 * i + 1] = static_cast<char>(u >> 8);
+  }
+  return out;
+}
+
+std::vector<int16_t> unpack_int16_le(std::string_view bytes, size_t expected_count) {
+  if (bytes.size() != 2 * expected_count) {
+    throw ProtocolError(v1::ERROR_BAD_FRAME,
+                        "band payload has " + std::to_string(bytes.size()) + " bytes, expected " +
+                            std::to_string(2 * expected_count),
+                        true);
+  }
+  std::vector<int16_t> out(expected_count);
+  const auto* p = reinterpret_cast<const uint8_t*>(bytes.data());
+  for (size_t i = 0; i < expected_count; ++i) {
+    out[i] = static_cast<int16_t>(static_cast<uint16_t>(p[2 * i] | (p[2 * i + 1] << 8)));
+  }
+  return out;
+}
+
+size_t band_payload_bytes(int size) {
+  return size_t{4} * static_cast<size_t>(size) * static_cast<size_t>(size / 2 + 1);
+}
+
+v1::BandKind to_wire(BandKind kind) { return static_cast<v1::BandKind>(static_cast<int>(kind)); }
+
+BandKind from_wire(v1::BandKind kind) { return static_cast<BandKind>(static_cast<int>(kind)); }
+
+void band_to_message(const QuantisedBand& band, uint64_t request_id, uint32_t index, v1::Band& out) {
+  out.Clear();
+  out.set_request_id(request_id);
+  out.set_level(static_cast<uint32_t>(band.level));
+  out.set_kind(to_wire(band.kind));
+  out.set_size(static_cast<uint32_t>(band.size));
+  out.set_scale(band.scale);
+  out.set_index(index);
+  out.set_payload(pack_int16_le(band.values));
+}
+
+QuantisedBand band_from_message(const v1::Band& message, int max_size) {
+  const auto bad = [](const std::string& what) {
+    return ProtocolError(v1::ERROR_BAD_FRAME, "bad band: " + what, true, 0);
+  };
+  if (message.size() < 2 || message.size() % 2 != 0 || message.size() > static_cast<uint32_t>(max_size)) {
+    throw bad("size " + std::to_string(message.size()));
+  }
+  if (message.kind() < v1::BAND_APPROXIMATION || message.kind() > v1::BAND_DETAIL3) {
+    throw bad("kind " + std::to_string(message.kind()));
+  }
+  if (message.level() > 30) throw bad("level " + std::to_string(message.level()));
+  if (!std::isfinite(message.scale()) || message.scale() < 0) throw bad("scale");
+  QuantisedBand band;
+  band.level = static_cast<int>(message.level());
+  band.kind = from_wire(message.kind());
+  band.size = static_cast<int>(message.size());
+  band.scale = message.scale();
+  band.values = unpack_int16_le(message.payload(), band_payload_bytes(band.size) / 2);
+  return band;
+}
+
+}  // namespace fwvr

@@ -1,0 +1,134 @@
+#pragma once
+// Wire format of the streaming protocol (docs/protocol.md), without sockets.
+//
+// A frame is protobuf's length-delimited encoding of one message: a base-128
+// varint byte count (little-endian groups of 7 bits, high bit = "more"),
+// then that many bytes. Encoding uses protobuf's own delimited helpers.
+// Decoding reads the prefix here, one byte at a time, and refuses a length
+// above the receiver's maximum as soon as the varint shows it, before any
+// buffer for the body exists; only then are exactly `length` bytes parsed.
+//
+// Errors from the network are ProtocolError: an fwvr::Error with the
+// protocol's ErrorCode and whether the session must end (framing errors leave
+// the stream unsynchronised, so they are always fatal).
+
+#include <cstddef>
+#include <cstdint>
+#include <deque>
+#include <utility>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "common/error.h"
+#include "common/quantised_band.h"
+#include "proto/fwvr.pb.h"
+
+namespace google::protobuf {
+class MessageLite;
+}
+
+namespace fwvr {
+
+// Protocol versions this build speaks (Hello.min_version..max_version).
+inline constexpr uint32_t kProtocolVersion = 1;
+inline constexpr uint32_t kMinProtocolVersion = 1;
+
+// Client -> server frames are small (the largest, a ViewRequest, is ~100 bytes).
+inline constexpr size_t kMaxClientFrameBytes = 64 * 1024;
+// Default limit of a client for server frames (bands): 64 MiB, a J = 0 band of
+// M = 4096. The server announces its own maximum in ServerHello.
+inline constexpr size_t kDefaultMaxServerFrameBytes = size_t{64} << 20;
+// A varint of a 32-bit length has at most 5 bytes; longer is garbage.
+inline constexpr int kMaxPrefixBytes = 5;
+
+class ProtocolError : public Error {
+ public:
+  ProtocolError(v1::ErrorCode code, const std::string& message, bool fatal, uint64_t request_id = 0)
+      : Error(message), code_(code), fatal_(fatal), request_id_(request_id) {}
+  v1::ErrorCode code() const { return code_; }
+  bool fatal() const { return fatal_; }
+  uint64_t request_id() const { return request_id_; }
+
+ private:
+  v1::ErrorCode code_;
+  bool fatal_;
+  uint64_t request_id_;
+};
+
+// Serialised frame (prefix + body) of `message`, with protobuf's
+// SerializeDelimitedToZeroCopyStream. Throws ProtocolError(FRAME_TOO_LARGE,
+// fatal) when the frame would exceed `max_frame_bytes` (prefix included).
+std::string encode_frame(const google::protobuf::MessageLite& message, size_t max_frame_bytes);
+// Frame size of a body of `body_bytes` bytes (prefix included).
+size_t frame_size(size_t body_bytes);
+
+// Incremental reader of one length prefix.
+class FramePrefixDecoder {
+ public:
+  explicit FramePrefixDecoder(size_t max_body_bytes) : max_(max_body_bytes) {}
+  // Consumes one byte; true when the prefix is complete (length() valid).
+  // Throws ProtocolError: FRAME_TOO_LARGE once the value exceeds the maximum,
+  // BAD_FRAME for a prefix longer than kMaxPrefixBytes. Both fatal.
+  bool feed(uint8_t byte);
+  size_t length() const { return value_; }
+  bool started() const { return bytes_ > 0; }
+  void reset() { value_ = 0, bytes_ = 0, done_ = false; }
+
+ private:
+  size_t max_;
+  uint64_t value_ = 0;
+  int bytes_ = 0;
+  bool done_ = false;
+};
+
+// Parses a frame body of exactly `size` bytes into `message` (cleared first:
+// protobuf parsing merges). Throws ProtocolError(BAD_FRAME, fatal) when the
+// bytes are not a valid message.
+void parse_frame_body(const void* data, size_t size, google::protobuf::MessageLite& message);
+
+// Buffer-level decoder: feed received bytes, take complete messages out. A
+// frame's body buffer is reserved only after its prefix has been checked.
+class FrameDecoder {
+ public:
+  explicit FrameDecoder(size_t max_body_bytes) : prefix_(max_body_bytes) {}
+  // Appends bytes; throws ProtocolError on a bad prefix as soon as its bytes arrive.
+  void feed(const void* data, size_t size);
+  // Parses the next complete frame into `message`; false when none is
+  // complete yet. `frame_bytes` (optional) gets the frame's size with prefix.
+  bool next(google::protobuf::MessageLite& message, size_t* frame_bytes = nullptr);
+  // True while a frame has begun but not ended (a truncated stream at EOF).
+  bool mid_frame() const { return prefix_.started() || have_length_; }
+
+ private:
+  FramePrefixDecoder prefix_;
+  int prefix_bytes_ = 0;
+  bool have_length_ = false;
+  size_t length_ = 0;
+  std::string body_;
+  std::deque<std::pair<std::string, size_t>> ready_;  // complete bodies and frame sizes
+};
+
+// Dataset names: [A-Za-z0-9_.-]{1,64}, not "." or "..", containing no "..".
+// A name is never interpreted as a path.
+bool valid_dataset_name(std::string_view name);
+// Throws ProtocolError(BAD_NAME, not fatal) naming the rule.
+void check_dataset_name(std::string_view name);
+
+// int16 values <-> little-endian bytes (the Band payload).
+std::string pack_int16_le(const std::vector<int16_t>& values);
+// Throws ProtocolError(BAD_FRAME, fatal) unless bytes.size() == 2 * expected_count.
+std::vector<int16_t> unpack_int16_le(std::string_view bytes, size_t expected_count);
+
+// Band message <-> QuantisedBand. band_from_message checks the level, kind,
+// size (even, >= 2, <= max_size) and payload length against each other
+// (ProtocolError BAD_FRAME, fatal: a server that sends that is broken).
+void band_to_message(const QuantisedBand& band, uint64_t request_id, uint32_t index, v1::Band& out);
+QuantisedBand band_from_message(const v1::Band& message, int max_size);
+// Bytes of the int16 payload of an L x L band: 2 components x L x (L/2 + 1) x 2 bytes.
+size_t band_payload_bytes(int size);
+
+v1::BandKind to_wire(BandKind kind);
+BandKind from_wire(v1::BandKind kind);
+
+}  // namespace fwvr

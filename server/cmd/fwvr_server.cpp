@@ -1,0 +1,202 @@
+// fwvr-server: the progressive streaming daemon (docs/protocol.md). Parses
+// options (command line, optionally a --config file) into
+// StreamServerOptions, builds one spectrum per dataset, runs a StreamServer
+// until SIGINT/SIGTERM. Exit codes: 0 clean shutdown, 2 bad input (flags,
+// files), 1 anything else.
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/signal_set.hpp>
+
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "common/cli.h"
+#include "common/error.h"
+#include "common/fft.h"
+#include "common/memory.h"
+#include "common/phantom.h"
+#include "common/volume_io.h"
+#include "server/dataset_registry.h"
+#include "server/stream_server.h"
+
+namespace {
+
+using namespace fwvr;
+
+std::string join(const std::vector<std::string>& names) {
+  std::string out;
+  for (const auto& n : names) out += (out.empty() ? "" : ", ") + n;
+  return out;
+}
+
+void print_help() {
+  std::cout <<
+R"(fwvr-server: streams Fourier-wavelet X-ray renderings progressively (docs/protocol.md).
+
+Datasets (default: the built-in phantom, name "phantom"):
+  --volume NAME=PATH     serve the volume at PATH as NAME (repeatable); NAME is
+                         [A-Za-z0-9_.-]{1,64}; clients only ever see NAME
+  --phantom NAME=N       serve a phantom voxelised at N^3 as NAME (repeatable)
+  --phantom-size N       size of the default phantom (default 128)
+  --config FILE          key = value lines: volume = NAME=PATH, phantom = NAME=N,
+                         or any long option below without "--" (e.g. port = 7000);
+                         '#' starts a comment; command-line options win
+Spectrum (preprocessing, once per dataset):
+  --pad F                zero padding fraction (default 0.2)
+  --kernel K             interpolation kernel the spectrum is built for (default cubic): )"
+            << join(kernel_names()) << R"(
+  --storage S            spectrum storage (default float): )" << join(storage_names()) << R"(
+  --measure              FFTW_MEASURE planning
+Network:
+  --bind ADDR            address to listen on (default 127.0.0.1)
+  --port P               TCP port, 0 = ephemeral (default 7341); prints
+                         "listening on ADDR:PORT" on stdout
+  --token T              clients must send this token in their hello
+  --max-sessions N       concurrent sessions (default 64)
+  --io-threads N         I/O threads (default 1)
+  --workers N            compute threads (default: all cores)
+  --job-threads N        threads per slice extraction (default 1)
+Limits:
+  --max-image-size M     largest image size (default 2048)
+  --max-levels J         largest J (default 8)
+  --queue-cap BYTES      per-session send queue (default 8388608)
+  --max-rate R           view requests per second per session (default 100)
+  --burst B              request burst (default 50)
+  --hello-timeout S      seconds from connect to hello (default 10)
+  --idle-timeout S       seconds without reading or writing (default 300)
+  --read-timeout S       seconds for one frame once it has begun (default 10)
+Link shaping (per connection, for benchmarks and slow-link tests):
+  --link-kbps R          token bucket rate in kbit/s (0 = off)
+  --link-latency-ms L    added one-way delay
+  --link-burst BYTES     bucket depth (default max(1500, 2 ms of rate))
+  --quiet                no per-view log lines
+  --help
+)";
+}
+
+std::vector<std::string> merged_arguments(int argc, char** argv) {
+  // Configuration file values go first: ArgParser keeps the last value of an
+  // option, so the command line overrides the file.
+  std::vector<std::string> args{argv[0]};
+  std::string config;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--config" && i + 1 < argc) config = argv[i + 1];
+    if (a.rfind("--config=", 0) == 0) config = a.substr(9);
+  }
+  if (!config.empty()) {
+    for (const auto& [key, value] : read_config_file(config)) {
+      require(key != "config", config + ": a configuration file cannot include another");
+      if (value == "true" || value == "on") {
+        args.push_back("--" + key);
+      } else {
+        args.push_back("--" + key);
+        args.push_back(value);
+      }
+    }
+  }
+  for (int i = 1; i < argc; ++i) args.emplace_back(argv[i]);
+  return args;
+}
+
+int run(int argc, char** argv) {
+  const std::vector<std::string> merged = merged_arguments(argc, argv);
+  std::vector<const char*> cargs;
+  for (const auto& a : merged) cargs.push_back(a.c_str());
+  const ArgParser args(static_cast<int>(cargs.size()), cargs.data(), {"help", "measure", "quiet"});
+  if (args.has("help")) {
+    print_help();
+    return 0;
+  }
+  (void)args.text("config");
+
+  SpectrumOptions spectrum;
+  spectrum.pad = args.number("pad", 0.2, 0.0, 4.0);
+  spectrum.kernel = parse_kernel(args.text("kernel", "cubic"));
+  spectrum.storage = parse_storage(args.text("storage", "float"));
+  spectrum.effort = args.has("measure") ? FftEffort::kMeasure : FftEffort::kEstimate;
+
+  StreamServerOptions o;
+  o.bind = args.text("bind", "127.0.0.1");
+  o.port = static_cast<uint16_t>(args.integer("port", 7341, 0, 65535));
+  o.token = args.text("token", "");
+  o.max_sessions = args.integer("max-sessions", 64, 1, 100000);
+  o.io_threads = args.integer("io-threads", 1, 1, 64);
+  o.workers = args.integer("workers", 0, 0, 256);
+  o.job_threads = args.integer("job-threads", 1, 0, 256);
+  o.max_image_size = args.integer("max-image-size", 2048, 2, 8192);
+  o.max_levels = args.integer("max-levels", 8, 0, 16);
+  o.queue_cap_bytes = static_cast<size_t>(args.number("queue-cap", 8 << 20, 64 * 1024, 2147483648.0));
+  o.max_requests_per_second = args.number("max-rate", 100, 0.01, 1e6);
+  o.request_burst = args.number("burst", 50, 1, 1e6);
+  o.hello_timeout_s = args.number("hello-timeout", 10, 0.01, 86400);
+  o.idle_timeout_s = args.number("idle-timeout", 300, 0.01, 86400 * 7);
+  o.read_timeout_s = args.number("read-timeout", 10, 0.01, 86400);
+  o.link.kbps = args.number("link-kbps", 0, 0, 1e8);
+  o.link.latency_ms = args.number("link-latency-ms", 0, 0, 60000);
+  o.link.burst_bytes = static_cast<size_t>(args.integer("link-burst", 0, 0, 1 << 30));
+  o.log_requests = !args.has("quiet");
+
+  std::vector<std::pair<std::string, std::string>> volumes;
+  for (const auto& v : args.all("volume")) volumes.push_back(parse_named_value(v, "--volume"));
+  std::vector<std::pair<std::string, int>> phantoms;
+  for (const auto& p : args.all("phantom")) {
+    const auto [name, n] = parse_named_value(p, "--phantom");
+    phantoms.emplace_back(name, parse_int(n, "--phantom " + name));
+  }
+  const int phantom_size = args.integer("phantom-size", 128, 4, 1024);
+  args.reject_unknown();
+  if (volumes.empty() && phantoms.empty()) phantoms.emplace_back("phantom", phantom_size);
+
+  init_fft();
+  auto registry = std::make_shared<DatasetRegistry>();
+  const auto progress = [](const std::string& line) {
+    std::fprintf(stderr, "%s\n", line.c_str());
+    std::fflush(stderr);
+  };
+  for (const auto& [name, path] : volumes) {
+    progress("dataset " + name + ": reading " + path);
+    Volume volume = read_volume(path);
+    registry->add(name, volume, spectrum, progress);
+  }
+  for (const auto& [name, n] : phantoms) {
+    require(n >= 4 && n <= 1024, "--phantom " + name + ": size must be in [4, 1024]");
+    progress("dataset " + name + ": voxelising the head phantom at " + std::to_string(n) + "^3");
+    Volume volume = voxelise_phantom({n, n, n});
+    registry->add(name, volume, spectrum, progress);
+  }
+  progress("spectra hold " + std::to_string(registry->bytes_held() / (1024 * 1024)) + " MiB; process RSS " +
+           std::to_string(current_rss_bytes() / (1024 * 1024)) + " MiB");
+
+  StreamServer server(registry, o);
+  server.start();
+  std::printf("listening on %s\n", server.address().c_str());
+  std::fflush(stdout);
+
+  boost::asio::io_context signals_io;
+  boost::asio::signal_set signals(signals_io, SIGINT, SIGTERM);
+  signals.async_wait([](const boost::system::error_code&, int signal) {
+    std::fprintf(stderr, "signal %d: shutting down\n", signal);
+  });
+  signals_io.run();
+  server.stop();
+  std::fprintf(stderr, "stopped\n");
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const fwvr::Error& e) {
+    std::fprintf(stderr, "fwvr-server: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fwvr-server: internal error: %s\n", e.what());
+    return 1;
+  }
+}

@@ -1,0 +1,122 @@
+#include "server/dataset_registry.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+#include "common/error.h"
+#include "common/wire.h"
+#include "server/interpolation_kernel.h"
+
+namespace fwvr {
+
+int Dataset::default_size(int levels) const {
+  const int n = std::max(dims[0], std::max(dims[1], dims[2]));
+  const int step = 1 << std::max(levels, 1);
+  return (n + step - 1) / step * step;
+}
+
+double Dataset::default_pixel() const { return std::min(spacing[0], std::min(spacing[1], spacing[2])); }
+
+double Dataset::max_extent() const {
+  double e = 0;
+  for (int i = 0; i < 3; ++i) e = std::max(e, dims[i] * spacing[i]);
+  return e;
+}
+
+void DatasetRegistry::add(std::string name, const Volume& volume, const SpectrumOptions& options,
+                          const std::function<void(const std::string&)>& progress) {
+  require(valid_dataset_name(name), "dataset name '" + name + "' breaks the rule [A-Za-z0-9_.-]{1,64} without '..'");
+  require(find(name) == nullptr, "dataset '" + name + "' is given twice");
+  require(volume.voxel_count() > 0 && volume.data.size() == volume.voxel_count(),
+          "dataset '" + name + "': empty or inconsistent volume");
+  const auto t0 = std::chrono::steady_clock::now();
+  if (progress) {
+    progress("dataset " + name + ": " + std::to_string(volume.dims[0]) + "x" +
+             std::to_string(volume.dims[1]) + "x" + std::to_string(volume.dims[2]) +
+             ", building spectrum (kernel " + kernel_name(options.kernel) + ", storage " +
+             storage_name(options.storage) + ")");
+  }
+  const auto [lo, hi] = std::minmax_element(volume.data.begin(), volume.data.end());
+  auto d = std::make_unique<Dataset>(Dataset{std::move(name), volume.dims, volume.spacing, *lo, *hi,
+                                             Spectrum::build(volume, options), {}, 0});
+  d->build_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  d->kernels.push_back(kernel_name(options.kernel));
+  for (const std::string& base : kernel_names()) {
+    for (const std::string& variant : {base, base + "+pre", base + "-pre"}) {
+      const KernelSpec k = parse_kernel(variant);
+      const std::string canonical = kernel_name(k);
+      if (d->spectrum.supports(k) &&
+          std::find(d->kernels.begin(), d->kernels.end(), canonical) == d->kernels.end()) {
+        d->kernels.push_back(canonical);
+      }
+    }
+  }
+  if (progress) {
+    const auto& p = d->spectrum.padded_dims();
+    std::ostringstream line;
+    line << "dataset " << d->name << ": spectrum " << p[0] << "x" << p[1] << "x" << p[2] << ", "
+         << d->spectrum.bytes_held() / (1024.0 * 1024.0) << " MiB, " << d->build_ms << " ms";
+    progress(line.str());
+  }
+  datasets_.push_back(std::move(d));
+}
+
+const Dataset* DatasetRegistry::find(std::string_view name) const {
+  for (const auto& d : datasets_) {
+    if (d->name == name) return d.get();
+  }
+  return nullptr;
+}
+
+size_t DatasetRegistry::bytes_held() const {
+  size_t total = 0;
+  for (const auto& d : datasets_) total += d->spectrum.bytes_held();
+  return total;
+}
+
+std::pair<std::string, std::string> parse_named_value(const std::string& text, const std::string& what) {
+  const size_t eq = text.find('=');
+  require(eq != std::string::npos && eq > 0 && eq + 1 < text.size(),
+          what + ": expected NAME=VALUE, got '" + text + "'");
+  return {text.substr(0, eq), text.substr(eq + 1)};
+}
+
+namespace {
+
+std::string trim(const std::string& s) {
+  const size_t b = s.find_first_not_of(" \t\r");
+  if (b == std::string::npos) return {};
+  const size_t e = s.find_last_not_of(" \t\r");
+  return s.substr(b, e - b + 1);
+}
+
+}  // namespace
+
+std::vector<std::pair<std::string, std::string>> read_config_file(const std::string& path) {
+  std::ifstream in(path);
+  require(static_cast<bool>(in), path + ": cannot open configuration file");
+  std::vector<std::pair<std::string, std::string>> out;
+  std::string line;
+  int number = 0;
+  while (std::getline(in, line)) {
+    ++number;
+    const size_t hash = line.find('#');
+    if (hash != std::string::npos) line.resize(hash);
+    line = trim(line);
+    if (line.empty()) continue;
+    const size_t eq = line.find('=');
+    require(eq != std::string::npos && eq > 0,
+            path + ":" + std::to_string(number) + ": expected 'key = value', got '" + line + "'");
+    const std::string key = trim(line.substr(0, eq));
+    const std::string value = trim(line.substr(eq + 1));
+    require(!key.empty() && !value.empty(),
+            path + ":" + std::to_string(number) + ": empty key or value");
+    out.emplace_back(key, value);
+  }
+  return out;
+}
+
+}  // namespace fwvr

@@ -1,0 +1,65 @@
+#pragma once
+// DatasetRegistry: the volumes a streaming server serves, each held only as
+// its padded spectrum (built once at start-up) plus the metadata a client
+// needs. Datasets are addressed by name (common/wire.h name rule), never by
+// path; paths appear only in the server's own configuration.
+//
+// Configuration file (--config FILE), one setting per line, '#' comments:
+//   volume = NAME=PATH        repeatable; PATH as read_volume() accepts
+//   phantom = NAME=N          a built-in phantom voxelised at N^3 (repeatable)
+//   any other key = value     the same as the long option --key value
+// Blank lines are ignored; keys and values are trimmed.
+
+#include <array>
+#include <functional>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include "common/volume.h"
+#include "server/spectrum.h"
+
+namespace fwvr {
+
+struct Dataset {
+  std::string name;
+  std::array<int, 3> dims{0, 0, 0};
+  std::array<double, 3> spacing{1, 1, 1};
+  double value_min = 0, value_max = 0;
+  Spectrum spectrum;
+  std::vector<std::string> kernels;  // names the spectrum supports; first = the one it was built for
+  double build_ms = 0;
+
+  // Defaults for a view (as fwvr-render): M = largest dimension rounded up to
+  // a multiple of 2^max(J, 1), s = smallest spacing.
+  int default_size(int levels) const;
+  double default_pixel() const;
+  // Largest physical extent max_i N_i s_i (world units): "fit" uses s = extent / M.
+  double max_extent() const;
+};
+
+class DatasetRegistry {
+ public:
+  // Builds the spectrum of `volume` under `name` (checked by the name rule;
+  // duplicates refused). `progress` gets one line per step. Throws fwvr::Error.
+  void add(std::string name, const Volume& volume, const SpectrumOptions& options,
+           const std::function<void(const std::string&)>& progress = {});
+
+  const Dataset* find(std::string_view name) const;
+  const std::vector<std::unique_ptr<Dataset>>& datasets() const { return datasets_; }
+  size_t bytes_held() const;
+
+ private:
+  std::vector<std::unique_ptr<Dataset>> datasets_;
+};
+
+// "NAME=VALUE" -> {NAME, VALUE}; throws fwvr::Error naming `what`.
+std::pair<std::string, std::string> parse_named_value(const std::string& text, const std::string& what);
+
+// Reads a configuration file into (key, value) pairs in file order. Throws
+// fwvr::Error with the file name and line number for a malformed line.
+std::vector<std::pair<std::string, std::string>> read_config_file(const std::string& path);
+
+}  // namespace fwvr

@@ -1,0 +1,633 @@
+#include "server/session.h"
+
+#include <boost/asio/co_spawn.hpp>
+#include <boost/asio/detached.hpp>
+#include <boost/asio/post.hpp>
+#include <boost/asio/read.hpp>
+#include <boost/asio/redirect_error.hpp>
+#include <boost/asio/use_awaitable.hpp>
+#include <boost/asio/write.hpp>
+
+#include <algorithm>
+#include <cinttypes>
+#include <cstdio>
+
+#include "common/wire.h"
+#include "server/quantiser.h"
+
+namespace fwvr {
+
+// One view request from acceptance to its ViewDone. Written by the pool task
+// that owns it at the time (compute, then one band at a time) and read on the
+// strand after that task's completion is posted back, so the post orders
+// every access; `cancelled` alone is read by running pool tasks.
+struct ViewJob {
+  ViewPlan plan;
+  Session::Clock::time_point received;
+  std::atomic<bool> cancelled{false};
+  bool computed = false;
+  bool finished = false;
+  std::optional<ViewComputation> result;
+  std::string error;          // a pool task's exception, reported on the strand
+  size_t next_band = 0;
+  double quantise_ms = 0;
+  uint64_t bytes_sent = 0;    // header and band frames queued
+  uint32_t bands_sent = 0;
+};
+
+namespace {
+
+using Clock = Session::Clock;
+
+double ms_between(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double, std::milli>(b - a).count();
+}
+
+Clock::duration seconds(double s) {
+  return std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s));
+}
+
+bool constant_time_equal(const std::string& a, const std::string& b) {
+  if (a.size() != b.size()) return false;
+  unsigned char diff = 0;
+  for (size_t i = 0; i < a.size(); ++i) diff |= static_cast<unsigned char>(a[i] ^ b[i]);
+  return diff == 0;
+}
+
+void set_vec(v1::Vec3* out, const Vec3& v) {
+  out->set_x(v.x);
+  out->set_y(v.y);
+  out->set_z(v.z);
+}
+
+bool is_disconnect(const boost::system::error_code& ec) {
+  return ec == asio::error::eof || ec == asio::error::connection_reset ||
+         ec == asio::error::operation_aborted || ec == asio::error::broken_pipe ||
+         ec == asio::error::bad_descriptor;
+}
+
+}  // namespace
+
+Session::Session(tcp::socket socket, Strand strand, SessionContext& context, uint64_t id)
+    : socket_(std::move(socket)),
+      strand_(std::move(strand)),
+      ctx_(context),
+      id_(id),
+      wake_(strand_),
+      shape_timer_(strand_),
+      watchdog_timer_(strand_) {
+  boost::system::error_code ec;
+  const auto ep = socket_.remote_endpoint(ec);
+  peer_ = ec ? std::string("?") : ep.address().to_string() + ":" + std::to_string(ep.port());
+  socket_.set_option(tcp::no_delay(true), ec);
+  if (ctx_.options.socket_send_buffer > 0) {
+    socket_.set_option(asio::socket_base::send_buffer_size(ctx_.options.socket_send_buffer), ec);
+  }
+  if (ctx_.options.link.active()) shaper_.emplace(ctx_.options.link);
+  const auto& o = ctx_.options;
+  band_budget_ = o.queue_cap_bytes - std::min(o.queue_cap_bytes, o.control_reserve_bytes);
+  request_tokens_ = o.request_burst;
+  request_tokens_at_ = last_activity_ = Clock::now();
+  frame_deadline_ = last_activity_ + seconds(o.hello_timeout_s);
+}
+
+Session::~Session() = default;
+
+void Session::start(std::optional<v1::ErrorCode> reject, const std::string& why) {
+  auto self = shared_from_this();
+  asio::dispatch(strand_, [self, reject, why] {
+    if (reject) self->fail(*reject, why);
+    asio::co_spawn(self->strand_, self->reader(self), asio::detached);
+    asio::co_spawn(self->strand_, self->writer(self), asio::detached);
+    asio::co_spawn(self->strand_, self->watchdog(self), asio::detached);
+  });
+}
+
+void Session::shutdown(v1::ErrorCode code, const std::string& message) {
+  auto self = shared_from_this();
+  asio::post(strand_, [self, code, message] { self->fail(code, message); });
+}
+
+SessionStats Session::stats() const {
+  SessionStats s;
+  s.id = id_;
+  s.queued_bytes = stat_queued_.load();
+  s.peak_queued_bytes = stat_peak_.load();
+  s.bytes_written = stat_written_.load();
+  s.views_completed = stat_views_.load();
+  s.open = stat_open_.load();
+  return s;
+}
+
+// ------------------------------------------------------------------ reading
+
+asio::awaitable<void> Session::read_message(v1::ClientMessage& message) {
+  FramePrefixDecoder prefix(kMaxClientFrameBytes);
+  uint8_t byte = 0;
+  bool first = true;
+  do {
+    co_await asio::async_read(socket_, asio::buffer(&byte, 1), asio::use_awaitable);
+    if (first && hello_done_) {
+      frame_deadline_ = Clock::now() + seconds(ctx_.options.read_timeout_s);
+      watchdog_timer_.cancel();  // re-arm at the (earlier) frame deadline
+    }
+    first = false;
+  } while (!prefix.feed(byte));
+  body_.resize(prefix.length());
+  if (!body_.empty()) co_await asio::async_read(socket_, asio::buffer(body_), asio::use_awaitable);
+  if (hello_done_) frame_deadline_ = Clock::time_point::max();
+  parse_frame_body(body_.data(), body_.size(), message);
+}
+
+asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
+  (void)self;
+  bool peer_gone = false;
+  try {
+    v1::ClientMessage message;
+    while (!closing_ && !closed_) {
+      co_await read_message(message);
+      if (closing_ || closed_) break;
+      last_activity_ = Clock::now();
+      handle(message);
+    }
+  } catch (const ProtocolError& e) {
+    fail(e.code(), e.what(), e.request_id());
+  } catch (const boost::system::system_error& e) {
+    peer_gone = true;
+    if (!closing_ && !closed_ && !is_disconnect(e.code()) && ctx_.log) {
+      ctx_.log("session " + std::to_string(id_) + " " + peer_ + ": read error: " + e.code().message());
+    }
+  } catch (const std::exception& e) {
+    fail(v1::ERROR_INTERNAL, e.what());
+  }
+  // Lingering close: after a fatal error, keep reading (and discarding) until
+  // the peer closes or the goodbye deadline passes. Closing with unread bytes
+  // would make the kernel answer with a reset, which can destroy the error
+  // reply before the client reads it.
+  if (!peer_gone) {
+    char sink[2048];
+    while (!closed_) {
+      boost::system::error_code ec;
+      co_await socket_.async_read_some(asio::buffer(sink), asio::redirect_error(asio::use_awaitable, ec));
+      if (ec) break;
+    }
+  }
+  close();
+}
+
+void Session::handle(const v1::ClientMessage& message) {
+  try {
+    if (!hello_done_ && message.body_case() != v1::ClientMessage::kHello) {
+      throw ProtocolError(v1::ERROR_PROTOCOL_STATE, "the first message must be hello", true);
+    }
+    switch (message.body_case()) {
+      case v1::ClientMessage::kHello: on_hello(message.hello()); break;
+      case v1::ClientMessage::kListDatasets: on_list(); break;
+      case v1::ClientMessage::kOpenDataset: on_open(message.open_dataset()); break;
+      case v1::ClientMessage::kViewRequest: on_view(message.view_request()); break;
+      case v1::ClientMessage::kCancel: on_cancel(message.cancel()); break;
+      case v1::ClientMessage::BODY_NOT_SET:
+        throw ProtocolError(v1::ERROR_BAD_FRAME, "message without a body (unknown message type?)", true);
+    }
+  } catch (const ProtocolError& e) {
+    if (e.fatal()) throw;
+    send_error(e);
+  }
+}
+
+void Session::on_hello(const v1::Hello& hello) {
+  if (hello_done_) throw ProtocolError(v1::ERROR_PROTOCOL_STATE, "hello sent twice", true);
+  const uint32_t max = hello.max_version();
+  const uint32_t min = hello.min_version() ? hello.min_version() : max;
+  const uint32_t chosen = std::min(max, kProtocolVersion);
+  if (max == 0 || min > max || chosen < std::max(min, kMinProtocolVersion)) {
+    throw ProtocolError(v1::ERROR_UNSUPPORTED_VERSION,
+                        "client speaks protocol versions " + std::to_string(min) + ".." + std::to_string(max) +
+                            ", this server " + std::to_string(kMinProtocolVersion) + ".." +
+                            std::to_string(kProtocolVersion),
+                        true);
+  }
+  if (!ctx_.options.token.empty() && !constant_time_equal(hello.token(), ctx_.options.token)) {
+    throw ProtocolError(v1::ERROR_UNAUTHORISED, "missing or wrong token", true);
+  }
+  hello_done_ = true;
+  version_ = chosen;
+  viewport_ = static_cast<int>(std::min<uint32_t>(std::max(hello.viewport_width(), hello.viewport_height()), 1u << 20));
+  frame_deadline_ = Clock::time_point::max();
+  watchdog_timer_.cancel();
+
+  v1::ServerMessage reply;
+  auto* h = reply.mutable_hello();
+  h->set_version(chosen);
+  h->set_server_name(ctx_.options.server_name);
+  h->set_max_frame_bytes(ctx_.options.queue_cap_bytes);
+  h->set_max_client_frame_bytes(kMaxClientFrameBytes);
+  h->set_max_image_size(static_cast<uint32_t>(ctx_.options.max_image_size));
+  h->set_max_levels(static_cast<uint32_t>(ctx_.options.max_levels));
+  h->set_max_requests_per_second(ctx_.options.max_requests_per_second);
+  enqueue(reply, 0);
+}
+
+void Session::on_list() {
+  v1::ServerMessage reply;
+  auto* list = reply.mutable_dataset_list();
+  for (const auto& d : ctx_.datasets->datasets()) {
+    auto* s = list->add_datasets();
+    s->set_name(d->name);
+    for (int n : d->dims) s->add_dims(static_cast<uint32_t>(n));
+  }
+  enqueue(reply, 0);
+}
+
+void Session::on_open(const v1::OpenDataset& open) {
+  check_dataset_name(open.name());
+  const Dataset* d = ctx_.datasets->find(open.name());
+  if (!d) throw ProtocolError(v1::ERROR_UNKNOWN_DATASET, "no dataset named '" + open.name() + "'", false);
+  dataset_ = d;
+  v1::ServerMessage reply;
+  auto* info = reply.mutable_dataset_info();
+  info->set_name(d->name);
+  for (int n : d->dims) info->add_dims(static_cast<uint32_t>(n));
+  for (double s : d->spacing) info->add_spacing(s);
+  info->set_value_min(d->value_min);
+  info->set_value_max(d->value_max);
+  for (int p : d->spectrum.padded_dims()) info->add_padded_dims(static_cast<uint32_t>(p));
+  info->set_storage(storage_name(d->spectrum.options().storage));
+  for (const auto& k : d->kernels) info->add_kernels(k);
+  for (const auto& w : wavelet_names()) info->add_wavelets(w);
+  info->set_max_levels(static_cast<uint32_t>(ctx_.options.max_levels));
+  info->set_max_image_size(static_cast<uint32_t>(ctx_.options.max_image_size));
+  info->set_default_image_size(static_cast<uint32_t>(d->default_size(1)));
+  info->set_default_pixel_size(d->default_pixel());
+  enqueue(reply, 0);
+}
+
+void Session::on_view(const v1::ViewRequest& request) {
+  const uint64_t id = request.request_id();
+  if (!dataset_) throw ProtocolError(v1::ERROR_BAD_REQUEST, "no dataset is open", false, id);
+  if (id <= last_request_id_) {
+    throw ProtocolError(v1::ERROR_BAD_REQUEST,
+                        "request id " + std::to_string(id) + " is not above the last one (" +
+                            std::to_string(last_request_id_) + ")",
+                        false, id);
+  }
+  const auto now = Clock::now();
+  const auto& o = ctx_.options;
+  request_tokens_ = std::min(o.request_burst, request_tokens_ + std::chrono::duration<double>(now - request_tokens_at_).count() *
+                                                                    o.max_requests_per_second);
+  request_tokens_at_ = now;
+  if (request_tokens_ < 1) {
+    throw ProtocolError(v1::ERROR_RATE_LIMITED,
+                        "more than " + std::to_string(o.max_requests_per_second) + " view requests per second",
+                        false, id);
+  }
+  request_tokens_ -= 1;
+
+  int viewport = viewport_;
+  if (request.viewport_width() || request.viewport_height()) {
+    viewport = static_cast<int>(std::min<uint32_t>(std::max(request.viewport_width(), request.viewport_height()), 1u << 20));
+  }
+  ViewLimits limits;
+  limits.max_image_size = o.max_image_size;
+  limits.max_levels = o.max_levels;
+  limits.max_band_frame_bytes = band_budget_;
+  ViewPlan plan = plan_view(request, *dataset_, viewport, limits);
+
+  last_request_id_ = id;
+  if (job_ && !job_->finished) {
+    job_->cancelled = true;
+    log_view(*job_, "superseded");
+  }
+  purge_view_frames();
+  job_ = std::make_shared<ViewJob>();
+  job_->plan = std::move(plan);
+  job_->received = now;
+
+  const ViewPlan& p = job_->plan;
+  v1::ServerMessage header;
+  auto* h = header.mutable_view_header();
+  h->set_request_id(id);
+  h->set_dataset(dataset_->name);
+  set_vec(h->mutable_d(), p.basis.d);
+  set_vec(h->mutable_u(), p.basis.u);
+  set_vec(h->mutable_v(), p.basis.v);
+  h->set_size(static_cast<uint32_t>(p.size));
+  h->set_pixel_size(p.pixel);
+  h->set_levels(static_cast<uint32_t>(p.levels));
+  h->set_wavelet(wavelet_name(p.wavelet));
+  h->set_kernel(kernel_name(p.kernel));
+  for (const BandSlot& b : p.bands) {
+    auto* r = h->add_bands();
+    r->set_level(static_cast<uint32_t>(b.level));
+    r->set_kind(to_wire(b.kind));
+    r->set_size(static_cast<uint32_t>(b.size));
+  }
+  h->set_quantisation(v1::QUANTISATION_INT16_LE);
+  h->set_interacting(p.interacting);
+  h->set_finest_level(static_cast<uint32_t>(p.finest_level));
+  enqueue(header, id);
+  job_->bytes_sent += frame_size(header.ByteSizeLong());
+  pump();
+}
+
+void Session::on_cancel(const v1::Cancel& cancel) {
+  const uint64_t id = cancel.request_id();
+  if (!job_ || job_->plan.request_id != id) {
+    throw ProtocolError(v1::ERROR_UNKNOWN_REQUEST,
+                        "request " + std::to_string(id) + " is not the session's current view", false, id);
+  }
+  job_->cancelled = true;
+  purge_view_frames();
+  finish_view(*job_, true);
+}
+
+// ------------------------------------------------------------------ producing
+
+void Session::pump() {
+  if (closed_ || closing_ || producing_ || !job_ || job_->finished) return;
+  auto job = job_;
+  auto self = shared_from_this();
+  if (!job->computed) {
+    producing_ = true;
+    const int threads = ctx_.options.job_threads;
+    asio::post(*ctx_.pool, [self, job, threads] {
+      if (!job->cancelled) {
+        try {
+          job->result = compute_view(job->plan, threads);
+        } catch (const std::exception& e) {
+          job->error = e.what();
+        }
+      }
+      asio::post(self->strand_, [self, job] {
+        self->producing_ = false;
+        self->on_computed(job);
+        self->pump();
+      });
+    });
+    return;
+  }
+  if (job->next_band < job->plan.bands.size()) {
+    const size_t index = job->next_band;
+    const BandSlot slot = job->plan.bands[index];
+    // Resumed by the writer once enough queued bytes have been written.
+    if (queued_bytes_ + band_frame_bytes_bound(slot.size) > band_budget_) return;
+    producing_ = true;
+    const size_t max_frame = ctx_.options.queue_cap_bytes;
+    asio::post(*ctx_.pool, [self, job, index, slot, max_frame] {
+      std::string frame;
+      double ms = 0;
+      if (!job->cancelled) {
+        try {
+          const auto t0 = Clock::now();
+          const QuantisedBand q = quantise_band(band_of(job->result->bands, slot), slot.level, slot.kind);
+          v1::ServerMessage m;
+          band_to_message(q, job->plan.request_id, static_cast<uint32_t>(index), *m.mutable_band());
+          frame = encode_frame(m, max_frame);
+          ms = ms_between(t0, Clock::now());
+        } catch (const std::exception& e) {
+          job->error = e.what();
+        }
+      }
+      asio::post(self->strand_, [self, job, frame = std::move(frame), ms]() mutable {
+        self->producing_ = false;
+        self->on_band_encoded(job, std::move(frame), ms);
+        self->pump();
+      });
+    });
+    return;
+  }
+  finish_view(*job, false);
+}
+
+void Session::on_computed(const std::shared_ptr<ViewJob>& job) {
+  if (job != job_ || job->cancelled || closed_ || closing_) {
+    job->result.reset();
+    return;
+  }
+  if (!job->error.empty()) {
+    job->finished = true;
+    send_error(ProtocolError(v1::ERROR_INTERNAL, "view computation failed: " + job->error, false,
+                             job->plan.request_id));
+    log_view(*job, "failed");
+    return;
+  }
+  job->computed = true;
+}
+
+void Session::on_band_encoded(const std::shared_ptr<ViewJob>& job, std::string frame, double ms) {
+  if (job != job_ || job->cancelled || closed_ || closing_) return;
+  if (!job->error.empty()) {
+    job->finished = true;
+    job->result.reset();
+    send_error(ProtocolError(v1::ERROR_INTERNAL, "band encoding failed: " + job->error, false,
+                             job->plan.request_id));
+    return;
+  }
+  const size_t bytes = frame.size();
+  queued_bytes_ += bytes;
+  queue_.push_back(Frame{std::move(frame), job->plan.request_id, Clock::now()});
+  stat_queued_ = queued_bytes_;
+  stat_peak_ = std::max(stat_peak_.load(), queued_bytes_);
+  wake_.cancel();
+  job->next_band++;
+  job->bands_sent++;
+  job->bytes_sent += bytes;
+  job->quantise_ms += ms;
+}
+
+void Session::finish_view(ViewJob& job, bool cancelled) {
+  job.finished = true;
+  const double slice_ms = job.result ? job.result->slice_ms : 0;
+  const double fwd_ms = job.result ? job.result->fwd_ms : 0;
+  job.result.reset();
+  v1::ServerMessage m;
+  auto* done = m.mutable_view_done();
+  done->set_request_id(job.plan.request_id);
+  done->set_slice_ms(slice_ms);
+  done->set_fwd_ms(fwd_ms);
+  done->set_quantise_ms(job.quantise_ms);
+  done->set_total_ms(ms_between(job.received, Clock::now()));
+  done->set_bytes_sent(job.bytes_sent);
+  done->set_bands_sent(job.bands_sent);
+  done->set_cancelled(cancelled);
+  enqueue(m, job.plan.request_id);
+  if (!cancelled) stat_views_++;
+  if (ctx_.options.log_requests && ctx_.log) {
+    char line[512];
+    std::snprintf(line, sizeof line,
+                  "view session=%" PRIu64 " request=%" PRIu64
+                  " dataset=%s dir=(%.3f,%.3f,%.3f) M=%d s=%.4g J=%d finest=%d wavelet=%s kernel=%s%s"
+                  " bands=%u bytes=%" PRIu64 " slice=%.1fms fwd=%.1fms quantise=%.1fms total=%.1fms%s",
+                  id_, job.plan.request_id, job.plan.dataset->name.c_str(), job.plan.basis.d.x,
+                  job.plan.basis.d.y, job.plan.basis.d.z, job.plan.size, job.plan.pixel, job.plan.levels,
+                  job.plan.finest_level, wavelet_name(job.plan.wavelet).c_str(),
+                  kernel_name(job.plan.kernel).c_str(), job.plan.interacting ? " interacting" : "",
+                  job.bands_sent, job.bytes_sent, slice_ms, fwd_ms, job.quantise_ms, done->total_ms(),
+                  cancelled ? " cancelled" : "");
+    ctx_.log(line);
+  }
+}
+
+void Session::log_view(const ViewJob& job, const char* outcome) {
+  if (!ctx_.options.log_requests || !ctx_.log) return;
+  ctx_.log("view session=" + std::to_string(id_) + " request=" + std::to_string(job.plan.request_id) +
+           " dataset=" + job.plan.dataset->name + " bands=" + std::to_string(job.bands_sent) +
+           " bytes=" + std::to_string(job.bytes_sent) + " " + outcome);
+}
+
+// ------------------------------------------------------------------ queue and writing
+
+void Session::enqueue(const v1::ServerMessage& message, uint64_t request_id) {
+  std::string frame = encode_frame(message, ctx_.options.queue_cap_bytes);
+  if (queued_bytes_ + frame.size() > ctx_.options.queue_cap_bytes) {
+    throw ProtocolError(v1::ERROR_SLOW_CONSUMER,
+                        "send queue full (" + std::to_string(queued_bytes_) + " bytes): the client does not read",
+                        true);
+  }
+  queued_bytes_ += frame.size();
+  queue_.push_back(Frame{std::move(frame), request_id, Clock::now()});
+  stat_queued_ = queued_bytes_;
+  stat_peak_ = std::max(stat_peak_.load(), queued_bytes_);
+  wake_.cancel();
+}
+
+void Session::purge_view_frames() {
+  auto keep = queue_.begin();
+  for (auto it = queue_.begin(); it != queue_.end(); ++it) {
+    if (it->request_id != 0) {
+      queued_bytes_ -= it->bytes.size();
+    } else {
+      if (keep != it) *keep = std::move(*it);
+      ++keep;
+    }
+  }
+  queue_.erase(keep, queue_.end());
+  stat_queued_ = queued_bytes_;
+}
+
+void Session::send_error(const ProtocolError& error) {
+  v1::ServerMessage m;
+  auto* e = m.mutable_error();
+  e->set_code(error.code());
+  e->set_message(error.what());
+  e->set_request_id(error.request_id());
+  e->set_fatal(error.fatal());
+  if (ctx_.log) {
+    ctx_.log("session " + std::to_string(id_) + " " + peer_ + ": error " + v1::ErrorCode_Name(error.code()) +
+             " (request " + std::to_string(error.request_id()) + "): " + error.what());
+  }
+  enqueue(m, 0);
+}
+
+void Session::fail(v1::ErrorCode code, const std::string& message, uint64_t request_id) {
+  if (closing_ || closed_) return;
+  if (job_) job_->cancelled = true;
+  // The goodbye replaces everything not yet being written, so it fits.
+  for (const Frame& f : queue_) queued_bytes_ -= f.bytes.size();
+  queue_.clear();
+  try {
+    send_error(ProtocolError(code, message, true, request_id));
+  } catch (const std::exception&) {
+    // Cannot happen (the queue is empty but for one frame); close hard.
+    close();
+    return;
+  }
+  closing_ = true;
+  goodbye_deadline_ = Clock::now() + std::chrono::seconds(2);
+  watchdog_timer_.cancel();
+}
+
+void Session::close() {
+  if (closed_) return;
+  closed_ = true;
+  closing_ = true;
+  if (job_) job_->cancelled = true;
+  boost::system::error_code ec;
+  socket_.shutdown(tcp::socket::shutdown_both, ec);
+  socket_.close(ec);
+  wake_.cancel();
+  shape_timer_.cancel();
+  watchdog_timer_.cancel();
+  queue_.clear();
+  queued_bytes_ = 0;
+  stat_queued_ = 0;
+  stat_open_ = false;
+}
+
+asio::awaitable<void> Session::write_shaped(const std::string& bytes, Clock::time_point queued) {
+  if (!shaper_) {
+    co_await asio::async_write(socket_, asio::buffer(bytes), asio::use_awaitable);
+    stat_written_ += bytes.size();
+    last_activity_ = Clock::now();
+    co_return;
+  }
+  size_t pos = 0;
+  while (pos < bytes.size()) {
+    const size_t n = std::min(shaper_->chunk_bytes(), bytes.size() - pos);
+    const auto when = shaper_->schedule(n, queued);
+    if (when > Clock::now()) {
+      shape_timer_.expires_at(when);
+      co_await shape_timer_.async_wait(asio::use_awaitable);
+    }
+    co_await asio::async_write(socket_, asio::buffer(bytes.data() + pos, n), asio::use_awaitable);
+    pos += n;
+    stat_written_ += n;
+    last_activity_ = Clock::now();
+  }
+}
+
+asio::awaitable<void> Session::writer(std::shared_ptr<Session> self) {
+  (void)self;
+  try {
+    while (!closed_) {
+      if (queue_.empty()) {
+        if (closing_) {
+          // Goodbye written: half-close; the reader drains until the peer closes.
+          boost::system::error_code ec;
+          socket_.shutdown(tcp::socket::shutdown_send, ec);
+          break;
+        }
+        wake_.expires_at(Clock::time_point::max());
+        boost::system::error_code ec;
+        co_await wake_.async_wait(asio::redirect_error(asio::use_awaitable, ec));
+        continue;
+      }
+      Frame frame = std::move(queue_.front());
+      queue_.pop_front();
+      co_await write_shaped(frame.bytes, frame.queued);
+      if (closed_) break;
+      queued_bytes_ -= frame.bytes.size();
+      stat_queued_ = queued_bytes_;
+      pump();
+    }
+  } catch (const std::exception&) {
+    close();
+  }
+}
+
+asio::awaitable<void> Session::watchdog(std::shared_ptr<Session> self) {
+  (void)self;
+  const auto idle = seconds(ctx_.options.idle_timeout_s);
+  while (!closed_) {
+    const auto now = Clock::now();
+    if (closing_) {
+      if (now >= goodbye_deadline_) {
+        close();
+        break;
+      }
+    } else if (now >= frame_deadline_) {
+      fail(v1::ERROR_TIMEOUT, hello_done_ ? "frame not completed within the read timeout"
+                                          : "no hello within the hello timeout");
+      continue;
+    } else if (now >= last_activity_ + idle) {
+      fail(v1::ERROR_TIMEOUT, "idle timeout");
+      continue;
+    }
+    const auto deadline = closing_ ? goodbye_deadline_ : std::min(frame_deadline_, last_activity_ + idle);
+    watchdog_timer_.expires_at(deadline);
+    boost::system::error_code ec;
+    co_await watchdog_timer_.async_wait(asio::redirect_error(asio::use_awaitable, ec));
+  }
+}
+
+}  // namespace fwvr

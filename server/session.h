@@ -1,0 +1,152 @@
+#pragma once
+// Session: one client connection of the StreamServer (Asio, C++20 coroutines,
+// all state on the session's strand).
+//
+// Three coroutines share the state: reader (frames in, one message at a time:
+// length prefix checked before the body buffer exists, then dispatch), writer
+// (send queue out, through the LinkShaper when shaping is on) and watchdog
+// (hello / idle / read / goodbye deadlines). A view is a ViewJob: compute
+// (slice + FWD) on the worker pool, then one pool task per band (quantise +
+// encode), each started only when the band fits under the queue cap, so a
+// client that does not read stops production instead of growing the queue.
+// A new request supersedes the current one: its job is flagged, its queued
+// bands are purged (the frame being written completes; frames are never cut),
+// and no further band of it is produced. Errors: request-level errors
+// (ProtocolError, not fatal) get an ErrorReply and the session goes on; every
+// other failure ends in the reader's one catch, which sends a fatal
+// ErrorReply when the socket still works and closes.
+
+#include <utility>  // before awaitable.hpp: Boost 1.74 uses std::exchange without it
+
+#include <boost/asio/awaitable.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/steady_timer.hpp>
+#include <boost/asio/strand.hpp>
+#include <boost/asio/thread_pool.hpp>
+
+#include <atomic>
+#include <chrono>
+#include <deque>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "common/wire.h"
+#include "proto/fwvr.pb.h"
+#include "server/link_shaper.h"
+#include "server/stream_server.h"
+#include "server/view_plan.h"
+
+namespace fwvr {
+
+namespace asio = boost::asio;
+using tcp = asio::ip::tcp;
+
+// What every session shares: owned by the StreamServer, outlives sessions.
+struct SessionContext {
+  std::shared_ptr<const DatasetRegistry> datasets;
+  StreamServerOptions options;
+  asio::thread_pool* pool = nullptr;
+  std::function<void(const std::string&)> log;
+  std::atomic<bool> stopping{false};
+};
+
+struct ViewJob;
+
+class Session : public std::enable_shared_from_this<Session> {
+ public:
+  using Clock = std::chrono::steady_clock;
+  using Strand = asio::strand<asio::io_context::executor_type>;
+
+  Session(tcp::socket socket, Strand strand, SessionContext& context, uint64_t id);
+  ~Session();
+
+  // Starts the coroutines. With `reject`, sends that fatal error and closes.
+  void start(std::optional<v1::ErrorCode> reject = std::nullopt, const std::string& why = {});
+  // Thread-safe: ends the session with a fatal error (e.g. SHUTTING_DOWN).
+  void shutdown(v1::ErrorCode code, const std::string& message);
+  SessionStats stats() const;
+  uint64_t id() const { return id_; }
+
+ private:
+  struct Frame {
+    std::string bytes;
+    uint64_t request_id = 0;    // view frames: the request they belong to; 0 = control
+    Clock::time_point queued;
+  };
+
+  // `self` keeps the session alive for the whole coroutine (a parameter is
+  // copied into the frame before co_spawn starts it).
+  asio::awaitable<void> reader(std::shared_ptr<Session> self);
+  asio::awaitable<void> writer(std::shared_ptr<Session> self);
+  asio::awaitable<void> watchdog(std::shared_ptr<Session> self);
+  asio::awaitable<void> read_message(v1::ClientMessage& message);
+  asio::awaitable<void> write_shaped(const std::string& bytes, Clock::time_point queued);
+
+  void handle(const v1::ClientMessage& message);
+  void on_hello(const v1::Hello& hello);
+  void on_list();
+  void on_open(const v1::OpenDataset& open);
+  void on_view(const v1::ViewRequest& request);
+  void on_cancel(const v1::Cancel& cancel);
+
+  // Producer: starts the next pool task of the current job when allowed.
+  void pump();
+  void on_computed(const std::shared_ptr<ViewJob>& job);
+  void on_band_encoded(const std::shared_ptr<ViewJob>& job, std::string frame, double ms);
+  void finish_view(ViewJob& job, bool cancelled);
+
+  // Queue: control frames must fit under the cap (else SLOW_CONSUMER);
+  // bands are only produced when they fit under cap - control reserve.
+  void enqueue(const v1::ServerMessage& message, uint64_t request_id);
+  void purge_view_frames();
+  void send_error(const ProtocolError& error);
+  void fail(v1::ErrorCode code, const std::string& message, uint64_t request_id = 0);
+  void close();
+  void log_view(const ViewJob& job, const char* outcome);
+
+  tcp::socket socket_;
+  Strand strand_;
+  SessionContext& ctx_;
+  const uint64_t id_;
+  std::string peer_;
+  asio::steady_timer wake_;       // writer: queue became non-empty
+  asio::steady_timer shape_timer_;
+  asio::steady_timer watchdog_timer_;
+  std::optional<LinkShaper> shaper_;
+
+  // Reader state.
+  std::string body_;
+  bool hello_done_ = false;
+  uint32_t version_ = 0;
+  int viewport_ = 0;              // max(width, height) from Hello, 0 = unknown
+  const Dataset* dataset_ = nullptr;
+  uint64_t last_request_id_ = 0;
+  double request_tokens_ = 0;
+  Clock::time_point request_tokens_at_;
+
+  // Deadlines (watchdog).
+  Clock::time_point last_activity_;
+  Clock::time_point frame_deadline_ = Clock::time_point::max();  // hello or mid-frame
+  Clock::time_point goodbye_deadline_ = Clock::time_point::max();
+
+  // Send queue.
+  std::deque<Frame> queue_;
+  size_t queued_bytes_ = 0;       // queue_ + the frame being written
+  size_t band_budget_ = 0;
+
+  // Current view.
+  std::shared_ptr<ViewJob> job_;
+  bool producing_ = false;        // a pool task of this session is in flight
+
+  bool closing_ = false;          // fatal error queued: write it, then close
+  bool closed_ = false;
+
+  std::atomic<size_t> stat_queued_{0};
+  std::atomic<size_t> stat_peak_{0};
+  std::atomic<uint64_t> stat_written_{0};
+  std::atomic<uint64_t> stat_views_{0};
+  std::atomic<bool> stat_open_{true};
+};
+
+}  // namespace fwvr

@@ -1,0 +1,97 @@
+#pragma once
+// StreamServer: the progressive streaming daemon (docs/protocol.md) as a
+// class with start/stop, so tests and benchmarks run it in-process.
+//
+// Threads: `io_threads` run one io_context (accept, read, write, timers);
+// every session lives on its own strand, so its state needs no locks.
+// Slice extraction, FWD and quantisation run on a separate pool of `workers`
+// threads (asio::thread_pool): a session has at most one task in that pool
+// at a time (compute of its current view, or encoding of its next band), so
+// one slow view never stalls another session's I/O, and a client with many
+// requests cannot take more than its share of the pool.
+//
+// Memory: the spectra (shared, read-only), and per session its send queue
+// (at most queue_cap_bytes, see server/session.h) and the bands of its one
+// current view (bounded by max_image_size).
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "server/dataset_registry.h"
+#include "server/link_shaper.h"
+
+namespace fwvr {
+
+struct StreamServerOptions {
+  std::string bind = "127.0.0.1";  // address to listen on
+  uint16_t port = 0;               // 0: ephemeral (see StreamServer::port())
+  int io_threads = 1;
+  int workers = 0;                 // compute pool threads; 0: hardware concurrency
+  int job_threads = 1;             // threads per slice extraction (parallel_for)
+  int max_sessions = 64;
+  std::string token;               // required in Hello when not empty
+  std::string server_name = "fwvr-server";
+
+  // Limits (untrusted input).
+  int max_image_size = 2048;       // M
+  int max_levels = 8;              // J
+  size_t queue_cap_bytes = size_t{8} << 20;  // per-session send queue, all frames
+  size_t control_reserve_bytes = 16 * 1024;  // part of the cap kept for non-band frames
+  double max_requests_per_second = 100;      // view requests, token bucket ...
+  double request_burst = 50;                 // ... of this depth
+  double hello_timeout_s = 10;     // connect -> hello
+  double idle_timeout_s = 300;     // no message read and no byte written
+  double read_timeout_s = 10;      // first byte of a frame -> its last byte
+
+  LinkShape link;                  // per-connection shaping of the bytes sent
+  int socket_send_buffer = 0;      // SO_SNDBUF of accepted sockets; 0: OS default
+  bool log_requests = true;        // one stderr line per view
+  std::function<void(const std::string&)> log;  // sink for log lines; default stderr
+};
+
+// Per-session counters, readable from any thread (tests, benchmarks).
+struct SessionStats {
+  uint64_t id = 0;
+  size_t queued_bytes = 0;        // frames queued or being written
+  size_t peak_queued_bytes = 0;
+  uint64_t bytes_written = 0;
+  uint64_t views_completed = 0;
+  bool open = false;
+};
+
+class Session;
+struct SessionContext;
+
+class StreamServer {
+ public:
+  StreamServer(std::shared_ptr<const DatasetRegistry> datasets, StreamServerOptions options);
+  ~StreamServer();
+  StreamServer(const StreamServer&) = delete;
+  StreamServer& operator=(const StreamServer&) = delete;
+
+  // Binds, listens and starts the threads. Throws fwvr::Error (bad options,
+  // address in use).
+  void start();
+  // Sends SHUTTING_DOWN to every session, closes them (waiting up to
+  // `grace_ms` for the goodbyes to be written), stops every thread. Idempotent;
+  // not to be called from a server thread.
+  void stop(int grace_ms = 1000);
+
+  uint16_t port() const { return port_; }
+  std::string address() const;  // "127.0.0.1:PORT"
+  std::vector<SessionStats> session_stats() const;
+  size_t session_count() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  uint16_t port_ = 0;
+};
+
+}  // namespace fwvr

@@ -1,0 +1,560 @@
+// End-to-end tests of the streaming system: an in-process StreamServer on
+// 127.0.0.1 (ephemeral port) and StreamClient sessions. Every wait is bounded
+// (client timeouts, deadlines in loops). The phantom is small (32^3) so the
+// whole file runs in seconds.
+
+#include <catch2/catch.hpp>
+
+#include <atomic>
+#include <cmath>
+#include <mutex>
+#include <thread>
+
+#include "client/fourier_wavelet_reconstruction.h"
+#include "client/stream_client.h"
+#include "common/image_synthesis.h"
+#include "common/phantom.h"
+#include "common/wire.h"
+#include "server/fourier_wavelet_decomposition.h"
+#include "server/slice_extractor.h"
+#include "server/stream_server.h"
+#include "server/view_plan.h"
+
+using namespace fwvr;
+using namespace std::chrono_literals;
+
+namespace {
+
+std::shared_ptr<const DatasetRegistry> registry() {
+  static const std::shared_ptr<const DatasetRegistry> r = [] {
+    init_fft();
+    auto reg = std::make_shared<DatasetRegistry>();
+    SpectrumOptions o;
+    o.threads = 1;
+    reg->add("phantom", voxelise_phantom({32, 32, 32}), o);
+    return reg;
+  }();
+  return r;
+}
+
+struct TestServer {
+  explicit TestServer(StreamServerOptions o = {}) {
+    o.port = 0;
+    o.workers = o.workers ? o.workers : 2;
+    o.log = [this](const std::string& line) {
+      std::lock_guard lock(mutex);
+      log.push_back(line);
+    };
+    server = std::make_unique<StreamServer>(registry(), o);
+    server->start();
+  }
+  ~TestServer() { server->stop(500); }
+  StreamClientOptions client(int viewport = 0) const {
+    StreamClientOptions c;
+    c.port = server->port();
+    c.viewport_width = c.viewport_height = viewport;
+    c.timeout = 10s;
+    return c;
+  }
+  std::unique_ptr<StreamServer> server;
+  std::mutex mutex;
+  std::vector<std::string> log;
+};
+
+Vec3 vec(const v1::Vec3& v) { return {v.x(), v.y(), v.z()}; }
+
+// The engine's direct path for the view a header describes: extract_slice,
+// FWD, pyramidal FWR (details of levels below `finest` zeroed), one c2r.
+Image direct_image(const v1::ViewHeader& h, int finest = 1) {
+  const Dataset& d = *registry()->find(h.dataset());
+  SliceRequest r;
+  r.basis = {vec(h.d()), vec(h.u()), vec(h.v())};
+  r.size = static_cast<int>(h.size());
+  r.pixel = h.pixel_size();
+  r.kernel = parse_kernel(h.kernel());
+  const HalfSpectrum a0 = extract_slice(d.spectrum, r, 1);
+  const FilterBank bank = make_filter_bank(parse_wavelet(h.wavelet()), r.size);
+  WaveletBands bands = fourier_wavelet_decompose(a0, bank, static_cast<int>(h.levels()));
+  for (int j = 1; j < finest; ++j) {
+    for (auto& b : bands.details[j - 1]) b.fill_zero();
+  }
+  ImageSynthesiser synth(r.size);
+  return synth.synthesise(reconstruct_pyramidal(bands, bank));
+}
+
+double max_abs(const Image& a) {
+  double m = 0;
+  for (float x : a.pixels) m = std::max(m, static_cast<double>(std::abs(x)));
+  return m;
+}
+
+double max_diff(const Image& a, const Image& b) {
+  REQUIRE(a.pixels.size() == b.pixels.size());
+  double m = 0;
+  for (size_t i = 0; i < a.pixels.size(); ++i) m = std::max(m, static_cast<double>(std::abs(a.pixels[i] - b.pixels[i])));
+  return m;
+}
+
+// Quantisation tolerance: every component of a band is off by at most
+// scale / 2 = peak / 65534 (common/quantised_band.h), ~1.5e-5 of that band's
+// peak. The image is a sum of ~10 band contributions, each through filters of
+// gain <= 2 per axis and level, so the total stays well below 1e-3 of the
+// image's peak; a wrong band order or a missing band is off by > 1e-2.
+constexpr double kQuantTolerance = 1e-3;
+
+ViewParams view(Vec3 d, int size, int levels, const std::string& wavelet = "haar") {
+  ViewParams p;
+  p.direction = d;
+  p.size = size;
+  p.levels = levels;
+  p.wavelet = wavelet;
+  p.fit = true;
+  return p;
+}
+
+// Reads until an ErrorReply arrives (returned) or the server closes (nullopt).
+std::optional<v1::ErrorReply> wait_error(StreamClient& c, std::chrono::milliseconds limit = 5s) {
+  const auto until = std::chrono::steady_clock::now() + limit;
+  while (std::chrono::steady_clock::now() < until) {
+    try {
+      auto m = c.read_message(100ms);
+      if (m && m->has_error()) return m->error();
+    } catch (const Error&) {
+      return std::nullopt;  // closed
+    }
+  }
+  FAIL("neither an error reply nor a close within the time limit");
+  return std::nullopt;
+}
+
+void check_still_serving(const TestServer& s) {
+  StreamClient ok(s.client());
+  ok.connect();
+  ok.open_dataset("phantom");
+  const ViewSummary v = ok.render(view({0, 1, 0}, 32, 2));
+  CHECK(v.stages.size() == 3);
+}
+
+}  // namespace
+
+TEST_CASE("approximation first, then details coarse to fine; stages match the direct path", "[stream]") {
+  TestServer s;
+  for (const std::string wavelet : {"haar", "cdf97"}) {
+    StreamClient c(s.client());
+    c.connect();
+    CHECK(c.server_hello().version() == kProtocolVersion);
+    const auto list = c.list_datasets();
+    REQUIRE(list.size() == 1);
+    CHECK(list[0].name() == "phantom");
+    const v1::DatasetInfo info = c.open_dataset("phantom");
+    CHECK(info.dims_size() == 3);
+    CHECK(info.kernels(0) == "cubic");
+
+    std::vector<Image> stage_images;
+    const int M = 64, J = wavelet == "haar" ? 3 : 2;
+    const ViewSummary v = c.render(view({1, 0.4, 0.2}, M, J, wavelet),
+                                   [&](const StageEvent& e) { stage_images.push_back(*e.image); });
+    const auto& h = v.header;
+    REQUIRE(h.bands_size() == 1 + 3 * J);
+    CHECK(h.bands(0).kind() == v1::BAND_APPROXIMATION);
+    CHECK(h.bands(0).level() == static_cast<uint32_t>(J));
+    for (int i = 1; i < h.bands_size(); ++i) {
+      CHECK(h.bands(i).level() == static_cast<uint32_t>(J - (i - 1) / 3));
+      CHECK(h.bands(i).kind() == static_cast<v1::BandKind>(1 + (i - 1) % 3));
+      CHECK(h.bands(i).size() == static_cast<uint32_t>(M >> h.bands(i).level()));
+    }
+    REQUIRE(v.stages.size() == static_cast<size_t>(J + 1));
+    for (int st = 0; st <= J; ++st) {
+      CHECK(v.stages[st].stage == st);
+      CHECK(v.stages[st].level == J + 1 - st);
+      if (st > 0) CHECK(v.stages[st].bytes_received > v.stages[st - 1].bytes_received);
+      // Stage st holds A_J and the details of levels J .. J - st + 1.
+      const Image direct = direct_image(h, J + 1 - st);
+      INFO(wavelet << " stage " << st);
+      CHECK(max_diff(stage_images[st], direct) <= kQuantTolerance * max_abs(direct));
+    }
+    CHECK(v.stages.back().last);
+    CHECK(v.done.bands_sent() == static_cast<uint32_t>(1 + 3 * J));
+    CHECK_FALSE(v.done.cancelled());
+    CHECK(v.done.bytes_sent() + frame_size(v1::ServerMessage().ByteSizeLong()) > 0);
+    CHECK(v.bytes_received > v.done.bytes_sent());  // + the ViewDone frame itself
+    CHECK(max_diff(v.final_image, direct_image(h)) <= kQuantTolerance * max_abs(direct_image(h)));
+  }
+  std::lock_guard lock(s.mutex);
+  CHECK(std::any_of(s.log.begin(), s.log.end(), [](const std::string& l) { return l.rfind("view session=", 0) == 0; }));
+}
+
+TEST_CASE("interacting requests get the approximation only", "[stream]") {
+  TestServer s;
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  ViewParams p = view({0.3, 1, 0}, 64, 3);
+  p.interacting = true;
+  const ViewSummary v = c.render(p);
+  CHECK(v.header.bands_size() == 1);
+  CHECK(v.header.finest_level() == 4);
+  REQUIRE(v.stages.size() == 1);
+  CHECK(v.stages[0].level == 4);
+  CHECK(v.done.bands_sent() == 1);
+  // Settling: the same view without the flag gets everything.
+  p.interacting = false;
+  CHECK(c.render(p).stages.size() == 4);
+}
+
+TEST_CASE("viewport rule: finest level sent is the smallest j with M < V 2^j", "[stream]") {
+  CHECK(finest_level_for_viewport(256, 0) == 1);
+  CHECK(finest_level_for_viewport(256, 256) == 1);
+  CHECK(finest_level_for_viewport(256, 1000) == 1);
+  CHECK(finest_level_for_viewport(256, 255) == 1);
+  CHECK(finest_level_for_viewport(256, 127) == 2);
+  CHECK(finest_level_for_viewport(256, 128) == 2);
+  CHECK(finest_level_for_viewport(256, 100) == 2);
+  CHECK(finest_level_for_viewport(256, 64) == 3);
+  CHECK(finest_level_for_viewport(256, 32) == 4);
+  CHECK(finest_level_for_viewport(256, 1) == 9);
+
+  TestServer s;
+  StreamClient c(s.client(30));  // a 30-pixel viewport
+  c.connect();
+  c.open_dataset("phantom");
+  // M = 128: 128 < 30 * 2^j first at j = 3, so only A_3 (16^2) and D*_3 come.
+  const ViewSummary v = c.render(view({1, 1, 1}, 128, 3));
+  CHECK(v.header.finest_level() == 3);
+  CHECK(v.header.bands_size() == 4);
+  for (const auto& b : v.header.bands()) CHECK(b.level() >= 3);
+  CHECK(v.done.bands_sent() == 4);
+  CHECK(v.stages.size() == 2);
+  // Per-view override of the viewport and the client's own finest level.
+  ViewParams p = view({1, 1, 1}, 128, 3);
+  p.viewport_width = 1024;
+  p.finest_level = 2;
+  const ViewSummary w = c.render(p);
+  CHECK(w.header.finest_level() == 2);
+  CHECK(w.header.bands_size() == 7);
+  p.finest_level = 0;
+  CHECK(c.render(p).header.bands_size() == 10);
+}
+
+TEST_CASE("a superseding request stops the old view's bands", "[stream]") {
+  StreamServerOptions o;
+  o.link.kbps = 4000;  // 64^2 x 3 levels ~ 33 kB: ~66 ms, long enough to supersede
+  TestServer s(o);
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  const uint64_t first = c.request_view(view({1, 0, 0}, 128, 3));
+  const uint64_t second = c.request_view(view({0, 1, 0}, 64, 2));
+  int first_bands = 0;
+  bool seen_second = false, done_second = false, first_after_second = false, first_done = false;
+  const auto until = std::chrono::steady_clock::now() + 10s;
+  while (!done_second && std::chrono::steady_clock::now() < until) {
+    auto m = c.read_message(200ms);
+    if (!m) continue;
+    uint64_t id = 0;
+    if (m->has_view_header()) id = m->view_header().request_id();
+    if (m->has_band()) id = m->band().request_id();
+    if (m->has_view_done()) id = m->view_done().request_id();
+    if (id == second) seen_second = true;
+    if (id == first) {
+      if (m->has_band()) ++first_bands;
+      if (m->has_view_done()) first_done = true;
+      if (seen_second) first_after_second = true;
+    }
+    if (m->has_view_done() && id == second) done_second = true;
+  }
+  REQUIRE(done_second);
+  CHECK_FALSE(first_after_second);
+  CHECK_FALSE(first_done);
+  CHECK(first_bands < 10);
+
+  // Cancel: the current view ends with ViewDone(cancelled); an unknown id is an error.
+  const uint64_t third = c.request_view(view({0, 0, 1}, 128, 3));
+  c.cancel(third);
+  bool cancelled = false;
+  for (int i = 0; i < 50 && !cancelled; ++i) {
+    auto m = c.read_message(200ms);
+    if (m && m->has_view_done() && m->view_done().request_id() == third) cancelled = m->view_done().cancelled();
+  }
+  CHECK(cancelled);
+  c.cancel(12345);
+  auto e = wait_error(c);
+  REQUIRE(e);
+  CHECK(e->code() == v1::ERROR_UNKNOWN_REQUEST);
+  CHECK(e->request_id() == 12345);
+  CHECK_FALSE(e->fatal());
+  CHECK(c.render(view({0, 1, 1}, 32, 1)).stages.size() == 2);  // the session goes on
+}
+
+TEST_CASE("16 clients with different directions at once, all correct", "[stream][concurrency]") {
+  StreamServerOptions o;
+  o.workers = 2;
+  TestServer s(o);
+  constexpr int kClients = 16;
+  std::atomic<int> good{0};
+  std::vector<std::string> failures(kClients);
+  std::vector<std::thread> threads;
+  for (int i = 0; i < kClients; ++i) {
+    threads.emplace_back([&, i] {
+      try {
+        StreamClient c(s.client());
+        c.connect();
+        c.open_dataset("phantom");
+        const double a = 2 * M_PI * i / kClients;
+        for (int round = 0; round < 2; ++round) {
+          const ViewSummary v = c.render(view({std::cos(a), std::sin(a), 0.3 * round - 0.1}, 64, 2));
+          const Image direct = direct_image(v.header);
+          if (v.stages.size() != 3 || max_diff(v.final_image, direct) > kQuantTolerance * max_abs(direct)) {
+            failures[i] = "client " + std::to_string(i) + ": wrong image";
+            return;
+          }
+        }
+        ++good;
+      } catch (const std::exception& e) {
+        failures[i] = e.what();
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  for (const auto& f : failures) CHECK(f.empty());
+  CHECK(good == kClients);
+}
+
+TEST_CASE("bad input gets an error or a clean close while others are served", "[stream][invalid]") {
+  StreamServerOptions o;
+  o.hello_timeout_s = 0.5;
+  o.read_timeout_s = 0.5;
+  TestServer s(o);
+  StreamClient bystander(s.client());
+  bystander.connect();
+  bystander.open_dataset("phantom");
+
+  const auto fresh = [&](bool hello = true) {
+    auto c = std::make_unique<StreamClient>(s.client());
+    c->connect(hello);
+    return c;
+  };
+  const auto expect_code = [&](StreamClient& c, v1::ErrorCode code, bool fatal) {
+    auto e = wait_error(c);
+    REQUIRE(e);
+    CHECK(v1::ErrorCode_Name(e->code()) == v1::ErrorCode_Name(code));
+    CHECK(e->fatal() == fatal);
+    if (fatal) {
+      CHECK_FALSE(wait_error(c).has_value());  // then the server closes
+    }
+  };
+
+  SECTION("garbage bytes before hello") {
+    auto c = fresh(false);
+    c->send_raw(std::string(64, '\xff'));
+    expect_code(*c, v1::ERROR_FRAME_TOO_LARGE, true);
+    auto d = fresh(false);
+    d->send_raw(std::string("\x05\xff\xff\xff\xff\xff", 6));
+    expect_code(*d, v1::ERROR_BAD_FRAME, true);
+    auto h = fresh(false);
+    h->send_raw("GET / HTTP/1.1\r\nHost: x\r\n\r\n");  // 'G' = 71-byte frame that never completes
+    expect_code(*h, v1::ERROR_TIMEOUT, true);
+  }
+  SECTION("a truncated frame: timeout, or a clean close when the client gives up") {
+    v1::ClientMessage m;
+    m.mutable_hello()->set_max_version(1);
+    const std::string frame = encode_frame(m, kMaxClientFrameBytes);
+    auto c = fresh(false);
+    c->send_raw(frame.substr(0, frame.size() - 1));
+    expect_code(*c, v1::ERROR_TIMEOUT, true);
+    auto d = fresh();
+    d->open_dataset("phantom");
+    v1::ClientMessage v;
+    v.mutable_view_request()->set_request_id(1);
+    const std::string vf = encode_frame(v, kMaxClientFrameBytes);
+    d->send_raw(vf.substr(0, 3));
+    d->close();  // disconnect in the middle of a frame
+  }
+  SECTION("an oversized length prefix after hello") {
+    auto c = fresh();
+    c->send_raw(std::string("\x80\x80\x80\x80\x04", 5));  // 2^30
+    expect_code(*c, v1::ERROR_FRAME_TOO_LARGE, true);
+  }
+  SECTION("wrong protocol version, message before hello, hello twice, wrong token") {
+    StreamClientOptions co = s.client();
+    co.max_version = co.min_version = 99;
+    StreamClient c(co);
+    try {
+      c.connect();
+      FAIL("connect with version 99 succeeded");
+    } catch (const ProtocolError& e) {
+      CHECK(e.code() == v1::ERROR_UNSUPPORTED_VERSION);
+    }
+    auto d = fresh(false);
+    v1::ClientMessage open;
+    open.mutable_open_dataset()->set_name("phantom");
+    d->send(open);
+    expect_code(*d, v1::ERROR_PROTOCOL_STATE, true);
+    auto e = fresh();
+    v1::ClientMessage hello;
+    hello.mutable_hello()->set_max_version(1);
+    e->send(hello);
+    expect_code(*e, v1::ERROR_PROTOCOL_STATE, true);
+  }
+  SECTION("unknown dataset, a path instead of a name (session goes on)") {
+    auto c = fresh();
+    for (const auto& [name, code] : std::vector<std::pair<std::string, v1::ErrorCode>>{
+             {"nope", v1::ERROR_UNKNOWN_DATASET},
+             {"../phantom", v1::ERROR_BAD_NAME},
+             {"/etc/passwd", v1::ERROR_BAD_NAME},
+             {"a/b", v1::ERROR_BAD_NAME},
+             {std::string(65, 'a'), v1::ERROR_BAD_NAME}}) {
+      v1::ClientMessage m;
+      m.mutable_open_dataset()->set_name(name);
+      c->send(m);
+      expect_code(*c, code, false);
+    }
+    CHECK(c->open_dataset("phantom").name() == "phantom");
+  }
+  SECTION("bad view requests: zero/NaN direction, absurd size or levels, no dataset") {
+    auto c = fresh();
+    ViewParams p = view({0, 0, 1}, 32, 1);
+    c->request_view(p);
+    expect_code(*c, v1::ERROR_BAD_REQUEST, false);  // no dataset open yet
+    c->open_dataset("phantom");
+    std::vector<ViewParams> bad;
+    bad.push_back(view({0, 0, 0}, 32, 1));
+    bad.push_back(view({std::nan(""), 0, 1}, 32, 1));
+    bad.push_back(view({1, 0, 0}, 1 << 30, 1));
+    bad.push_back(view({1, 0, 0}, 33, 1));
+    bad.push_back(view({1, 0, 0}, 32, 50));
+    bad.push_back(view({1, 0, 0}, 32, 0));  // J = 0: the stream is always a decomposition
+    bad.push_back(view({1, 0, 0}, 32, 5));  // 32 / 2^5 = 1: too deep for the size
+    bad.push_back(view({1, 0, 0}, 32, 1, "db4"));
+    ViewParams k = view({1, 0, 0}, 32, 1);
+    k.kernel = "kb6";  // the spectrum was built for cubic
+    bad.push_back(k);
+    ViewParams px = view({1, 0, 0}, 32, 1);
+    px.fit = false;
+    px.pixel = -1;
+    bad.push_back(px);
+    for (const ViewParams& b : bad) {
+      const uint64_t id = c->request_view(b);
+      auto e = wait_error(*c);
+      REQUIRE(e);
+      CHECK(e->code() == v1::ERROR_BAD_REQUEST);
+      CHECK(e->request_id() == id);
+      CHECK_FALSE(e->fatal());
+    }
+    CHECK(c->render(view({1, 0, 0}, 32, 1)).stages.size() == 2);
+  }
+  SECTION("disconnect in the middle of a stream") {
+    StreamClient c(s.client());
+    c.connect();
+    c.open_dataset("phantom");
+    c.request_view(view({1, 0.5, 0}, 128, 3));
+    (void)c.read_message(1s);
+    c.close();
+  }
+  check_still_serving(s);
+  CHECK(bystander.render(view({1, 0, 0}, 32, 1)).stages.size() == 2);
+}
+
+TEST_CASE("rate limit and token", "[stream][invalid]") {
+  StreamServerOptions o;
+  o.max_requests_per_second = 1;
+  o.request_burst = 3;
+  o.token = "s3cret";
+  TestServer s(o);
+  StreamClient wrong(s.client());
+  try {
+    wrong.connect();
+    FAIL("connect without the token succeeded");
+  } catch (const ProtocolError& e) {
+    CHECK(e.code() == v1::ERROR_UNAUTHORISED);
+  }
+  StreamClientOptions co = s.client();
+  co.token = "s3cret";
+  StreamClient c(co);
+  c.connect();
+  c.open_dataset("phantom");
+  for (int i = 0; i < 6; ++i) c.request_view(view({1, 0, 0}, 32, 1));
+  bool limited = false;
+  for (int i = 0; i < 100 && !limited; ++i) {
+    auto m = c.read_message(100ms);
+    if (m && m->has_error()) limited = m->error().code() == v1::ERROR_RATE_LIMITED && !m->error().fatal();
+  }
+  CHECK(limited);
+}
+
+TEST_CASE("a client that never reads: the send queue stays under its cap", "[stream][memory]") {
+  StreamServerOptions o;
+  o.queue_cap_bytes = 64 * 1024;
+  o.socket_send_buffer = 4096;
+  o.max_image_size = 512;
+  TestServer s(o);
+  StreamClientOptions co = s.client();
+  co.receive_buffer = 4096;
+  StreamClient sleeper(co);
+  sleeper.connect();
+  sleeper.open_dataset("phantom");
+  // 512^2, J = 3, down to level 2: A_3 + 3 x 64^2 + 3 x 128^2 bands, ~133 kB,
+  // far more than the two small socket buffers and the 64 kB queue.
+  ViewParams p = view({1, 0.2, 0.1}, 512, 3);
+  p.finest_level = 2;
+  sleeper.request_view(p);
+  // A band of level 1 (256^2: 132 kB) cannot fit the queue at all: refused up front.
+  std::this_thread::sleep_for(1s);
+  const auto stats = s.server->session_stats();
+  REQUIRE_FALSE(stats.empty());
+  size_t peak = 0;
+  uint64_t written = 0;
+  for (const auto& st : stats) {
+    CHECK(st.peak_queued_bytes <= o.queue_cap_bytes);
+    peak = std::max(peak, st.peak_queued_bytes);
+    written = std::max(written, st.bytes_written);
+  }
+  CHECK(peak > 16 * 1024);   // production really was held back by the cap ...
+  CHECK(written < 133000);   // ... and the view could not complete
+  check_still_serving(s);
+
+  ViewParams too_big = view({1, 0, 0}, 512, 3);
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  c.request_view(too_big);
+  auto e = wait_error(c);
+  REQUIRE(e);
+  CHECK(e->code() == v1::ERROR_BAD_REQUEST);
+}
+
+TEST_CASE("link shaping at 128 kbit/s delays the first stage by bytes / rate", "[stream][shaping]") {
+  StreamServerOptions o;
+  o.link.kbps = 128;
+  TestServer s(o);
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  ViewParams p = view({1, 0, 0}, 128, 1);
+  p.interacting = true;  // A_1 only: 64^2 half array, ~8.5 kB
+  const ViewSummary v = c.render(p);
+  REQUIRE(v.stages.size() == 1);
+  const double bytes = static_cast<double>(v.stages[0].bytes_received);
+  const double ideal_ms = (bytes - 1500) / (128000.0 / 8) * 1000;  // minus the bucket's initial burst
+  INFO("bytes " << bytes << " ideal " << ideal_ms << " ms, got " << v.stages[0].ms_since_request);
+  CHECK(bytes > 8000);
+  CHECK(v.stages[0].ms_since_request >= 0.5 * ideal_ms);
+
+  StreamServerOptions l;
+  l.link.latency_ms = 150;
+  TestServer slow(l);
+  StreamClient d(slow.client());
+  const auto t0 = std::chrono::steady_clock::now();
+  d.connect();  // the ServerHello itself is delayed
+  CHECK(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count() >= 0.5 * 150);
+}
+
+TEST_CASE("stop() says goodbye to connected clients", "[stream]") {
+  auto s = std::make_unique<TestServer>();
+  StreamClient c(s->client());
+  c.connect();
+  s->server->stop(1000);
+  auto e = wait_error(c);
+  REQUIRE(e);
+  CHECK(e->code() == v1::ERROR_SHUTTING_DOWN);
+}
