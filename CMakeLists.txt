@@ -48,6 +48,14 @@ endif()
 
 include_directories(${CMAKE_SOURCE_DIR})
 
+if(FWVR_BUILD_TESTS)
+  # Before the subdirectories, so add_test() in client/viewer registers too.
+  enable_testing()
+  include(CTest)
+  find_package(Catch2 2.13 REQUIRED)
+  include(Catch)
+endif()
+
 add_subdirectory(proto)
 add_subdirectory(common)
 add_subdirectory(server)
@@ -58,9 +66,5 @@ if(FWVR_BUILD_BENCH)
 endif()
 
 if(FWVR_BUILD_TESTS)
-  enable_testing()
-  find_package(Catch2 2.13 REQUIRED)
-  include(CTest)
-  include(Catch)
   add_subdirectory(tests)
 endif()

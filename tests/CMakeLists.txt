@@ -15,9 +15,15 @@ function(fwvr_add_tests side)
     get_filename_component(stem ${src} NAME_WE)
     string(REGEX REPLACE "_test$" "" stem ${stem})
     set(target test_${side}_${stem})
+    if(stem MATCHES "^viewer_" AND NOT TARGET fwvr_viewer_core)
+      continue()  # viewer logic tests need the viewer (FWVR_BUILD_VIEWER=OFF)
+    endif()
     add_executable(${target} ${src})
     target_link_libraries(${target} PRIVATE fwvr_server fwvr_client fwvr_common
                           Catch2::Catch2WithMain fwvr_warnings fwvr_optimise)
+    if(stem MATCHES "^viewer_")
+      target_link_libraries(${target} PRIVATE fwvr_viewer_core)
+    endif()
     target_compile_definitions(${target} PRIVATE
       FWVR_DATA_DIR="${FWVR_DATA_DIR}" FWVR_HAVE_DATA=${FWVR_HAVE_DATA}
       FWVR_BINARY_DIR="${CMAKE_BINARY_DIR}" FWVR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -88,10 +88,13 @@ TEST_CASE("fwvr-render --help lists every kernel, wavelet and storage", "[cmd]")
 }
 
 TEST_CASE("fwvr-render writes FVR, analytic and staged images that agree", "[cmd]") {
-  // 64^3 phantom, cubic at 20 % padding against the exact analytic projection:
-  // the NRMSE bound is the one tests/server documents for this configuration
-  // at 128^3, loosened for the coarser grid (smoothing and edge effects grow
-  // as 1/N). The staged run's last stage must equal the plain FVR image within
+  // 64^3 phantom, cubic at 20 % padding against the exact analytic projection
+  // of the unsmoothed phantom. At 64^3 the voxelisation alone (B-spline
+  // smoothing, half-voxel sampling of the edges) is 3.7-4.4 % NRMSE off the
+  // unsmoothed projection (tests/common/phantom_test.cpp); FVR adds its
+  // interpolation error; measured 7.1 % for this view. The bound 9 % still
+  // catches a wrong geometry: the same image mirrored or shifted by two pixels
+  // is checked to exceed it. The staged run's last stage must equal the plain FVR image within
   // the quantiser's error (16-bit per band: ~1e-4 of the band range).
   const std::string fvr = temp_path("fvr.exr"), exact = temp_path("exact.pfm"),
                     staged = temp_path("staged.exr");
@@ -106,7 +109,15 @@ TEST_CASE("fwvr-render writes FVR, analytic and staged images that agree", "[cmd
                     c = fwvr::read_image(staged);
   REQUIRE(a.width == 64);
   REQUIRE(b.width == 64);
-  CHECK(fwvr::nrmse(a, b) < 0.05);
+  CHECK(fwvr::nrmse(a, b) < 0.09);
+  fwvr::Image mirrored = a, shifted = a;
+  for (int r = 0; r < a.height; ++r)
+    for (int col = 0; col < a.width; ++col) {
+      mirrored.at(col, r) = a.at(a.width - 1 - col, r);
+      shifted.at(col, r) = a.at((col + 2) % a.width, r);
+    }
+  CHECK(fwvr::nrmse(mirrored, b) > 0.09);
+  CHECK(fwvr::nrmse(shifted, b) > 0.09);
   CHECK(fwvr::nrmse(c, a) < 1e-3);
   for (int k = 0; k <= 2; ++k)
     CHECK(std::filesystem::exists(temp_path("staged_stage" + std::to_string(k) + ".exr")));

@@ -150,11 +150,11 @@ TEST_CASE("the parser clears before it parses (ParseDelimited merges)", "[wire]"
 }
 
 TEST_CASE("dataset names are names, never paths", "[wire]") {
-  for (const std::string ok : {std::string("phantom"), std::string("CThead"), std::string("ct-head_2.v1"),
+  for (const std::string& ok : {std::string("phantom"), std::string("CThead"), std::string("ct-head_2.v1"),
                                std::string("a"), std::string("A.b"), std::string(64, 'x')}) {
     CHECK(valid_dataset_name(ok));
   }
-  for (const std::string bad : {std::string(), std::string(65, 'x'), std::string("."), std::string(".."),
+  for (const std::string& bad : {std::string(), std::string(65, 'x'), std::string("."), std::string(".."),
                                 std::string("../etc/passwd"), std::string("/etc/passwd"),
                                 std::string("a/b"), std::string("a..b"), std::string("a b"),
                                 std::string("a\\b"), std::string("na\0me", 5), std::string("caf\xc3\xa9"),

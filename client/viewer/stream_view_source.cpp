@@ -1,0 +1,216 @@
+#include "client/viewer/stream_view_source.h"
+
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <mutex>
+#include <optional>
+#include <set>
+#include <thread>
+
+#include "client/stream_client.h"
+#include "common/error.h"
+
+namespace fwvr {
+namespace {
+
+constexpr std::chrono::milliseconds kPollSlice{5};
+// Wait before resending a rate-limited request (the server's bucket refills
+// at max_requests_per_second; one slot is 1/rate).
+constexpr double kMinResendMs = 50;
+
+ViewParams to_stream(const ViewerRequest& r) {
+  ViewParams p;
+  p.direction = r.orientation.direction;
+  p.up = r.orientation.up;
+  p.size = r.size;
+  p.pixel = r.pixel_size;
+  p.fit = !(r.pixel_size > 0);
+  p.levels = r.levels;
+  p.wavelet = r.wavelet.empty() ? "haar" : r.wavelet;
+  p.kernel = r.kernel;
+  p.interacting = r.interacting;
+  p.viewport_width = r.viewport_width;
+  p.viewport_height = r.viewport_height;
+  return p;
+}
+
+// Stages a view will deliver: the approximation plus one per detail level
+// listed in its header.
+int stage_count(const v1::ViewHeader& h) {
+  std::set<uint32_t> levels;
+  for (const auto& b : h.bands())
+    if (b.kind() != v1::BAND_APPROXIMATION) levels.insert(b.level());
+  return 1 + static_cast<int>(levels.size());
+}
+
+}  // namespace
+
+struct StreamViewSource::Impl {
+  explicit Impl(StreamClientOptions options) : client(std::move(options)) {}
+
+  StreamClient client;  // owned by `thread` once it runs
+  std::thread thread;
+  std::atomic<bool> stop{false};
+  double resend_ms = kMinResendMs;
+
+  // Guarded by `mutex`: window thread <-> network thread.
+  std::mutex mutex;
+  uint64_t next_ticket = 1;
+  uint64_t newest_ticket = 0;  // last ticket handed out
+  uint64_t done_ticket = 0;    // newest ticket known to be finished (or failed)
+  std::optional<std::pair<uint64_t, ViewerRequest>> inbox;
+  SourceUpdate outbox;
+  std::string failure;  // set once; the link is dead
+
+  // Network thread only.
+  uint64_t ticket = 0;     // of the view in flight
+  uint64_t request_id = 0;
+  ViewerRequest sent;
+  std::optional<v1::ViewHeader> header;
+  std::optional<std::chrono::steady_clock::time_point> resend_at;
+
+  void note(const std::string& text) {
+    std::lock_guard<std::mutex> lock(mutex);
+    outbox.notes.push_back(text);
+  }
+
+  void finish_ticket() {
+    std::lock_guard<std::mutex> lock(mutex);
+    done_ticket = std::max(done_ticket, ticket);
+  }
+
+  void send_newest() {
+    std::optional<std::pair<uint64_t, ViewerRequest>> next;
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      next.swap(inbox);
+    }
+    if (!next && resend_at && std::chrono::steady_clock::now() >= *resend_at) next.emplace(ticket, sent);
+    if (!next) return;
+    resend_at.reset();
+    ticket = next->first;
+    sent = next->second;
+    header.reset();
+    request_id = client.request_view(to_stream(sent));
+  }
+
+  void on_stage(const StageEvent& e) {
+    StageImage s;
+    s.ticket = ticket;
+    s.view = sent;
+    s.stats.request_id = e.request_id;
+    s.stats.stage = e.stage;
+    s.stats.interacting = sent.interacting;
+    s.stats.final = e.last;
+    s.stats.bytes = e.bytes_received;
+    s.stats.latency_ms = e.ms_since_request;
+    s.stats.reconstruct_ms = e.reconstruction_ms;
+    if (header) {
+      const int levels = static_cast<int>(header->levels());
+      s.stats.stages = stage_count(*header);
+      s.stats.level = e.stage == 0 ? levels : levels - e.stage + 1;
+      s.size = static_cast<int>(header->size());
+      s.pixel_size = header->pixel_size();
+      s.view.levels = levels;
+    }
+    if (e.image) s.image = *e.image;
+    std::lock_guard<std::mutex> lock(mutex);
+    outbox.stages.push_back(std::move(s));
+    if (e.last) done_ticket = std::max(done_ticket, ticket);
+  }
+
+  void handle(const v1::ServerMessage& m) {
+    if (m.has_view_header() && m.view_header().request_id() == request_id) header = m.view_header();
+    if (m.has_view_done() && m.view_done().request_id() == request_id && m.view_done().bands_sent() == 0)
+      finish_ticket();
+    if (!m.has_error()) return;
+    const v1::ErrorReply& e = m.error();
+    const std::string text = v1::ErrorCode_Name(e.code()) + ": " + e.message();
+    if (e.fatal()) throw Error("server ended the session: " + text);
+    if (e.request_id() != request_id || request_id == 0) {
+      note("server: " + text);
+      return;
+    }
+    if (e.code() == v1::ERROR_RATE_LIMITED) {
+      // Dropped by the server; unless a newer request supersedes it, send it
+      // again once the server's bucket has room.
+      resend_at = std::chrono::steady_clock::now() +
+                  std::chrono::microseconds(static_cast<long long>(resend_ms * 1000));
+      return;
+    }
+    note("server refused the view: " + text);
+    finish_ticket();
+  }
+
+  void run() {
+    try {
+      while (!stop.load()) {
+        send_newest();
+        if (auto m = client.poll(kPollSlice, [this](const StageEvent& e) { on_stage(e); })) handle(*m);
+      }
+    } catch (const std::exception& e) {
+      std::lock_guard<std::mutex> lock(mutex);
+      failure = e.what();
+    }
+  }
+};
+
+StreamViewSource::StreamViewSource(const StreamSourceOptions& options) {
+  StreamClientOptions c;
+  c.host = options.host;
+  c.port = static_cast<uint16_t>(options.port);
+  c.viewport_width = options.viewport_width;
+  c.viewport_height = options.viewport_height;
+  c.token = options.token;
+  c.client_name = options.client_name;
+  impl_ = std::make_unique<Impl>(c);
+  impl_->client.connect();
+  const v1::ServerHello& hello = impl_->client.server_hello();
+  const v1::DatasetInfo dataset = impl_->client.open_dataset(options.dataset);
+
+  info_.server = options.host + ":" + std::to_string(options.port);
+  info_.dataset = dataset.name();
+  for (int i = 0; i < 3 && i < dataset.dims_size(); ++i) info_.dims[i] = static_cast<int>(dataset.dims(i));
+  for (int i = 0; i < 3 && i < dataset.spacing_size(); ++i) info_.spacing[i] = dataset.spacing(i);
+  auto smaller = [](uint32_t a, uint32_t b) { return static_cast<int>(a && b ? std::min(a, b) : std::max(a, b)); };
+  info_.max_image_size = smaller(hello.max_image_size(), dataset.max_image_size());
+  info_.max_levels = smaller(hello.max_levels(), dataset.max_levels());
+  info_.max_requests_per_second = hello.max_requests_per_second();
+  info_.default_image_size = static_cast<int>(dataset.default_image_size());
+  info_.default_pixel_size = dataset.default_pixel_size();
+  if (info_.max_requests_per_second > 0)
+    impl_->resend_ms = std::max(kMinResendMs, 1000.0 / info_.max_requests_per_second);
+
+  impl_->thread = std::thread([impl = impl_.get()] { impl->run(); });
+}
+
+StreamViewSource::~StreamViewSource() {
+  impl_->stop.store(true);
+  if (impl_->thread.joinable()) impl_->thread.join();
+}
+
+uint64_t StreamViewSource::request(const ViewerRequest& request) {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  if (!impl_->failure.empty()) throw Error(impl_->failure);
+  const uint64_t t = impl_->next_ticket++;
+  impl_->inbox.emplace(t, request);
+  impl_->newest_ticket = t;
+  return t;
+}
+
+SourceUpdate StreamViewSource::poll() {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  SourceUpdate out;
+  out.stages.swap(impl_->outbox.stages);
+  out.notes.swap(impl_->outbox.notes);
+  if (out.stages.empty() && out.notes.empty() && !impl_->failure.empty()) throw Error(impl_->failure);
+  return out;
+}
+
+bool StreamViewSource::busy() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  return impl_->failure.empty() && impl_->done_ticket < impl_->newest_ticket;
+}
+
+}  // namespace fwvr

@@ -1,0 +1,47 @@
+#pragma once
+// StreamViewSource: the ViewSource over the stream client
+// (client/stream_client.h). StreamClient is synchronous and single-threaded,
+// so it lives on a network thread of its own: the constructor connects (hello
+// with the viewport) and opens the dataset on the caller's thread, then hands
+// the client to the thread. The thread sends the newest queued request (older
+// unsent ones are dropped: only the latest view matters), polls the socket in
+// 5 ms slices so a new request waits at most that long, copies each stage
+// image into the outbox, and resends a request the server rate-limited. The
+// window thread only touches the two mutex-guarded queues.
+
+#include <memory>
+#include <string>
+
+#include "client/viewer/view_source.h"
+
+namespace fwvr {
+
+struct StreamSourceOptions {
+  std::string host = "127.0.0.1";
+  int port = 0;
+  std::string dataset = "phantom";
+  std::string token;            // "" = none
+  std::string client_name = "fwvr-viewer";
+  int viewport_width = 0;       // first viewport, told in the hello
+  int viewport_height = 0;
+};
+
+class StreamViewSource : public ViewSource {
+ public:
+  // Connects and opens the dataset; throws fwvr::Error naming the server or
+  // the dataset when that fails.
+  explicit StreamViewSource(const StreamSourceOptions& options);
+  ~StreamViewSource() override;
+
+  const SourceInfo& info() const override { return info_; }
+  uint64_t request(const ViewerRequest& request) override;
+  SourceUpdate poll() override;
+  bool busy() const override;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  SourceInfo info_;
+};
+
+}  // namespace fwvr

@@ -1,0 +1,91 @@
+#pragma once
+// ViewSource: what the viewer needs from the network, and nothing more. The
+// viewer asks for a view (each request supersedes the one in flight) and
+// polls for the stages that arrived since; it never blocks on the network.
+// The one implementation is StreamViewSource (stream_view_source.h), the
+// adapter over the stream client; keeping the GL loop behind this interface
+// keeps it free of protocol details.
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "client/viewer/arcball.h"
+#include "common/image.h"
+
+namespace fwvr {
+
+// One view request of the viewer (the stream client's own request type is
+// fwvr::ViewParams; the adapter converts).
+struct ViewerRequest {
+  ViewOrientation orientation;
+  int size = 0;            // M (even); 0 = the dataset's default
+  double pixel_size = 0;   // s, world units; 0 = fit the volume (server rule)
+  int levels = 0;          // J
+  std::string wavelet;     // "" = haar
+  std::string kernel;      // "" = the dataset's
+  bool interacting = false;  // true: approximation only
+  int viewport_width = 0;  // the display area the server is told about (pixels)
+  int viewport_height = 0;
+};
+
+// What the source learned at connection time.
+struct SourceInfo {
+  std::string server;      // "host:port"
+  std::string dataset;
+  std::array<int, 3> dims{0, 0, 0};
+  std::array<double, 3> spacing{1, 1, 1};
+  int max_image_size = 0;  // 0 = no limit announced
+  int max_levels = 0;      // 0 = no limit announced
+  double max_requests_per_second = 0;  // 0 = no limit announced
+  int default_image_size = 0;
+  double default_pixel_size = 0;
+};
+
+// Numbers of one stage, as the stream client measured them.
+struct StageStats {
+  uint64_t request_id = 0;
+  int stage = 0;            // 0 = approximation, s = after the details of level J - s + 1
+  int stages = 1;           // stages this request will deliver
+  int level = 0;            // level of the bands that completed the stage
+  bool interacting = false;
+  bool final = false;       // last stage of the request
+  uint64_t bytes = 0;       // received for this request so far (frames, prefixes included)
+  double latency_ms = 0;    // request sent -> stage image ready
+  double reconstruct_ms = 0;  // FWR + inverse FFT of this stage
+};
+
+struct StageImage {
+  uint64_t ticket = 0;      // ViewSource::request's return value for this view
+  StageStats stats;
+  ViewerRequest view;       // the request it answers, as sent
+  int size = 0;             // M the server used
+  double pixel_size = 0;    // s the server used
+  Image image;
+};
+
+// What arrived since the last poll.
+struct SourceUpdate {
+  // Oldest first. A stage that arrived just before a newer request was made
+  // is still delivered (showing it beats showing nothing on a slow link);
+  // the stream client drops bands of requests it has already superseded.
+  std::vector<StageImage> stages;
+  std::vector<std::string> notes;  // non-fatal server replies ("rate limited, resent")
+};
+
+class ViewSource {
+ public:
+  virtual ~ViewSource() = default;
+  virtual const SourceInfo& info() const = 0;
+  // Queues the request; it supersedes every earlier one (requests not yet
+  // sent are dropped, the server stops the one in flight). Returns a ticket,
+  // increasing from 1, that the stages of this view carry.
+  virtual uint64_t request(const ViewerRequest& request) = 0;
+  // Never blocks. Throws fwvr::Error once the link has failed.
+  virtual SourceUpdate poll() = 0;
+  // True while the newest request has not delivered its final stage.
+  virtual bool busy() const = 0;
+};
+
+}  // namespace fwvr
