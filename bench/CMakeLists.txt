@@ -1,8 +1,20 @@
 # Benchmarks: separate programs writing CSV; built, never run by ctest.
+# bench/baselines/ holds the comparison renderers of the study (spatial ray
+# casting, wavelet splatting) as a library, so tests/bench can check them.
+file(GLOB FWVR_BASELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/baselines/*.cpp)
+if(FWVR_BASELINE_SOURCES)
+  add_library(fwvr_baselines STATIC ${FWVR_BASELINE_SOURCES})
+  target_link_libraries(fwvr_baselines PUBLIC fwvr_server fwvr_client fwvr_common
+                        PRIVATE fwvr_warnings fwvr_optimise)
+endif()
+
 file(GLOB FWVR_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_bench.cpp)
 foreach(src ${FWVR_BENCH_SOURCES})
   get_filename_component(stem ${src} NAME_WE)
   string(REPLACE "_" "-" exe ${stem})
   add_executable(fwvr-${exe} ${src})
   target_link_libraries(fwvr-${exe} PRIVATE fwvr_server fwvr_client fwvr_common fwvr_warnings fwvr_optimise)
+  if(TARGET fwvr_baselines)
+    target_link_libraries(fwvr-${exe} PRIVATE fwvr_baselines)
+  endif()
 endforeach()
