@@ -27,6 +27,8 @@
 #include <string>
 #include <vector>
 
+#include <Imath/half.h>
+
 #include "common/fft.h"
 #include "common/volume.h"
 #include "server/interpolation_kernel.h"
@@ -47,7 +49,10 @@ struct SpectrumOptions {
   FftEffort effort = FftEffort::kEstimate;
 };
 
-// Times and sizes of one build, for the tool's report and the benchmarks.
+// Times of one build (ms), for the tool's report and the benchmarks. pad_ms
+// includes allocating and first touching the FFT input and output arrays;
+// fft_ms is the r2c execution alone (the plan is made before, untimed);
+// store_ms covers the range scan, quantisation and the ghost columns.
 struct SpectrumBuildStats {
   double pad_ms = 0, weight_ms = 0, fft_ms = 0, store_ms = 0;
 };
@@ -83,6 +88,47 @@ class Spectrum {
  private:
   explicit Spectrum(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
+};
+
+// Stored layout, shared with the slice extractor (server/slice_extractor.cpp).
+// Rows (kz, ky), kz in [0, P_z), ky in [0, P_y), each of row_len = P_x/2 + 1 + 2G
+// complex values for kx in [-G, P_x/2 + G]: the columns outside [0, P_x/2] are
+// ghosts filled by Hermitian symmetry and periodicity, so a tap window of width
+// W <= kMaxKernelWidth around any kx in [0, P_x/2] needs no test. ky and kz wrap
+// through tables: element of (kx, ky, kz), -G <= ky < P_y + G (same for kz),
+//   z_offset[kz + G] + y_offset[ky + G] + (kx + G).
+// Decoding: float32 is F itself; int16 stores each component c as
+// q = round((c - offset) / scale), decoded c = q scale + offset; half stores
+// c / scale (scale = max |component| / 2^15), decoded c = h scale.
+struct Spectrum::Impl {
+  static constexpr int kMaxKernelWidth = 8;
+  static constexpr int kGhost = kMaxKernelWidth / 2 + 1;  // G
+
+  std::array<int, 3> dims{};     // N
+  std::array<int, 3> padded{};   // P
+  std::array<double, 3> spacing{};
+  SpectrumOptions options;
+  int row_len = 0;
+  AlignedVector<cfloat> f32;     // row_len * P_y * P_z, float32 storage
+  AlignedVector<int16_t> i16;    // 2 per element (re, im), int16 storage
+  AlignedVector<Imath::half> f16;  // 2 per element, half storage
+  float scale = 1.f, offset = 0.f;
+  std::vector<int> y_offset, z_offset;  // P + 2G + 1 entries each
+
+  size_t element(int kx, int ky, int kz) const {
+    return static_cast<size_t>(z_offset[kz + kGhost]) + y_offset[ky + kGhost] + (kx + kGhost);
+  }
+  // Decoded stored value at a stored element index.
+  cfloat decode(size_t e) const {
+    switch (options.storage) {
+      case SpectrumStorage::kFloat32: return f32[e];
+      case SpectrumStorage::kInt16:
+        return {i16[2 * e] * scale + offset, i16[2 * e + 1] * scale + offset};
+      case SpectrumStorage::kHalf:
+        return {static_cast<float>(f16[2 * e]) * scale, static_cast<float>(f16[2 * e + 1]) * scale};
+    }
+    return {};
+  }
 };
 
 }  // namespace fwvr

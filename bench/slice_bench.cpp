@@ -1,0 +1,200 @@
+// fwvr-slice-bench: preprocessing and slice extraction timings as CSV on
+// stdout (never run by ctest). Columns:
+//   section,N,P,M,kernel,storage,threads,median_ms,ns_per_sample,ratio_c2r,ratio_r2c
+// section "pre_pad", "pre_weight", "pre_fft", "pre_store": Spectrum::build
+// steps for an N^3 volume, pad 0.2 (P its padded length); "bare_r2c": FFTW's
+// 3-D r2c of P^3 alone; "bare_c2r": FFTW's 2-D c2r of M^2 alone; "slice":
+// extract_slice of an M x M view (oblique direction), ns_per_sample over the
+// (M + 1)(M/2 + 1) samples computed. ratio_c2r / ratio_r2c divide median_ms
+// by the bare transforms measured in the same run. Medians of repeats.
+// Usage: fwvr-slice-bench [repeats=7]
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <functional>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "common/error.h"
+#include "common/fft.h"
+#include "common/geometry.h"
+#include "common/parallel.h"
+#include "server/slice_extractor.h"
+#include "server/spectrum.h"
+
+namespace {
+
+using namespace fwvr;
+using Clock = std::chrono::steady_clock;
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
+}
+
+double time_ms(const std::function<void()>& f) {
+  const auto t0 = Clock::now();
+  f();
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+// Phantom-like smooth volume: 24 random ellipsoids with soft (Gaussian
+// smoothed, ~2 voxel) edges and densities 0.1..1, inside a sphere.
+Volume make_volume(int n, unsigned seed) {
+  Volume v;
+  v.dims = {n, n, n};
+  v.name = "bench";
+  v.data.assign(v.voxel_count(), 0.f);
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> uni(0, 1);
+  struct Blob {
+    double cx, cy, cz, ax, ay, az, rho;
+  };
+  std::vector<Blob> blobs;
+  for (int b = 0; b < 24; ++b)
+    blobs.push_back({(uni(rng) - 0.5) * 0.5, (uni(rng) - 0.5) * 0.5, (uni(rng) - 0.5) * 0.5, 0.05 + 0.2 * uni(rng),
+                     0.05 + 0.2 * uni(rng), 0.05 + 0.2 * uni(rng), 0.1 + 0.9 * uni(rng)});
+  const double edge = 2.0 / n;  // soft edge width in units of the box
+  parallel_for(0, n, [&](int lo, int hi) {
+    for (int k = lo; k < hi; ++k)
+      for (int j = 0; j < n; ++j)
+        for (int i = 0; i < n; ++i) {
+          const double x = double(i) / n - 0.5, y = double(j) / n - 0.5, z = double(k) / n - 0.5;
+          double f = 0;
+          for (const Blob& b : blobs) {
+            const double r = std::sqrt(std::pow((x - b.cx) / b.ax, 2) + std::pow((y - b.cy) / b.ay, 2) +
+                                       std::pow((z - b.cz) / b.az, 2));
+            const double dist = (r - 1) * std::min({b.ax, b.ay, b.az});
+            f += b.rho * 0.5 * std::erfc(dist / edge);
+          }
+          v.at(i, j, k) = static_cast<float>(f);
+        }
+  });
+  return v;
+}
+
+void row(const char* section, int n, int p, int m, const std::string& kernel, const std::string& storage,
+         int threads, double ms, double ns_per_sample, double c2r_ms, double r2c_ms) {
+  std::printf("%s,%d,%d,%d,%s,%s,%d,%.4f,%.3f,%.3f,%.4f\n", section, n, p, m, kernel.c_str(), storage.c_str(),
+              threads, ms, ns_per_sample, c2r_ms > 0 ? ms / c2r_ms : 0.0, r2c_ms > 0 ? ms / r2c_ms : 0.0);
+  std::fflush(stdout);
+}
+
+void run(int repeats) {
+  init_fft();
+  const int all = default_thread_count();
+  std::printf("section,N,P,M,kernel,storage,threads,median_ms,ns_per_sample,ratio_c2r,ratio_r2c\n");
+  for (int n : {128, 256}) {
+    const int M = 2 * n;
+    const Volume vol = make_volume(n, 1);
+    SpectrumOptions base;
+    base.pad = 0.2;
+    base.threads = all;
+    base.effort = FftEffort::kMeasure;
+    // Bare transforms of the same sizes, same threads and planner effort.
+    const int P = next_fast_size(static_cast<int>(std::ceil(1.2 * n - 1e-9)));
+    double r2c_ms = 0, c2r_ms = 0;
+    {
+      const FftPlan plan = FftPlan::r2c_3d(P, P, P, FftEffort::kMeasure, all);
+      AlignedVector<float> in(size_t(P) * P * P, 0.f);
+      AlignedVector<cfloat> out(size_t(P) * P * (P / 2 + 1));
+      std::vector<double> t;
+      for (int r = 0; r < repeats; ++r) t.push_back(time_ms([&] { plan.execute_r2c(in.data(), out.data()); }));
+      r2c_ms = median(t);
+    }
+    for (int threads : {1, all}) {
+      const FftPlan plan = FftPlan::c2r_2d(M, M, FftEffort::kMeasure, threads);
+      AlignedVector<cfloat> in(size_t(M) * (M / 2 + 1), cfloat(0, 0)), scratch(in.size());
+      AlignedVector<float> out(size_t(M) * M);
+      std::vector<double> t;
+      for (int r = 0; r < 4 * repeats; ++r) {
+        std::copy(in.begin(), in.end(), scratch.begin());  // c2r destroys its input: copy, as synthesis does
+        t.push_back(time_ms([&] { plan.execute_c2r(scratch.data(), out.data()); }));
+      }
+      const double ms = median(t);
+      if (threads == all) c2r_ms = ms;
+      row("bare_c2r", n, P, M, "-", "-", threads, ms, 0, ms, r2c_ms);
+    }
+    row("bare_r2c", n, P, 0, "-", "-", all, r2c_ms, 0, c2r_ms, r2c_ms);
+    // Preprocessing steps (cubic: no weight; kb6: premultiplication weight).
+    for (const char* kname : {"cubic", "kb6"}) {
+      for (SpectrumStorage st : {SpectrumStorage::kFloat32, SpectrumStorage::kInt16, SpectrumStorage::kHalf}) {
+        if (std::string(kname) == "kb6" && st != SpectrumStorage::kFloat32) continue;
+        SpectrumOptions o = base;
+        o.kernel = parse_kernel(kname);
+        o.storage = st;
+        std::vector<double> pad, weight, fft, store;
+        for (int r = 0; r < std::max(3, repeats / 2); ++r) {
+          SpectrumBuildStats s;
+          (void)Spectrum::build(vol, o, &s);
+          pad.push_back(s.pad_ms);
+          weight.push_back(s.weight_ms);
+          fft.push_back(s.fft_ms);
+          store.push_back(s.store_ms);
+        }
+        const std::string sn = storage_name(st);
+        row("pre_pad", n, P, 0, kname, sn, all, median(pad), 0, c2r_ms, r2c_ms);
+        row("pre_weight", n, P, 0, kname, sn, all, median(weight), 0, c2r_ms, r2c_ms);
+        row("pre_fft", n, P, 0, kname, sn, all, median(fft), 0, c2r_ms, r2c_ms);
+        row("pre_store", n, P, 0, kname, sn, all, median(store), 0, c2r_ms, r2c_ms);
+      }
+    }
+    // Slice extraction per kernel; one spectrum per spatial weight.
+    struct Case {
+      const char* build_kernel;
+      std::vector<const char*> kernels;
+      SpectrumStorage storage;
+    };
+    const std::vector<Case> cases = {
+        {"cubic", {"nearest", "linear", "cubic"}, SpectrumStorage::kFloat32},
+        {"cubic", {"cubic"}, SpectrumStorage::kInt16},
+        {"cubic", {"cubic"}, SpectrumStorage::kHalf},
+        {"bspline", {"bspline"}, SpectrumStorage::kFloat32},
+        {"kb4", {"kb4"}, SpectrumStorage::kFloat32},
+        {"kb6", {"kb6"}, SpectrumStorage::kFloat32},
+        {"kb8", {"kb8"}, SpectrumStorage::kFloat32},
+        {"es6", {"es6"}, SpectrumStorage::kFloat32},
+    };
+    SliceRequest rq;
+    rq.basis = make_view_basis({1, 0.7, 0.4});
+    rq.size = M;
+    rq.pixel = 1.0;
+    const double samples = double(M + 1) * (M / 2 + 1);
+    for (const Case& c : cases) {
+      SpectrumOptions o = base;
+      o.kernel = parse_kernel(c.build_kernel);
+      o.storage = c.storage;
+      o.effort = FftEffort::kEstimate;  // the build is not timed here
+      const Spectrum sp = Spectrum::build(vol, o);
+      for (const char* kname : c.kernels) {
+        rq.kernel = parse_kernel(kname);
+        for (int threads : {1, all}) {
+          std::vector<double> t;
+          (void)extract_slice(sp, rq, threads);  // warm the caches and pages
+          for (int r = 0; r < repeats; ++r) t.push_back(time_ms([&] { (void)extract_slice(sp, rq, threads); }));
+          const double ms = median(t);
+          row("slice", n, sp.padded_dims()[0], M, kname, storage_name(c.storage), threads, ms, ms * 1e6 / samples,
+              c2r_ms, r2c_ms);
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    const int repeats = argc > 1 ? std::atoi(argv[1]) : 7;
+    fwvr::require(repeats >= 1 && repeats <= 1000, "repeats must be 1..1000");
+    run(repeats);
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fwvr-slice-bench: %s\n", e.what());
+    return 1;
+  }
+}

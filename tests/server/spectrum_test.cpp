@@ -1,0 +1,271 @@
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <complex>
+#include <cstdio>
+#include <limits>
+#include <numbers>
+#include <random>
+#include <vector>
+
+#include "common/error.h"
+#include "server/spectrum.h"
+
+using namespace fwvr;
+
+namespace {
+
+using cdouble = std::complex<double>;
+
+Volume random_volume(int nx, int ny, int nz, unsigned seed, std::array<double, 3> spacing = {1, 1, 1}) {
+  Volume v;
+  v.dims = {nx, ny, nz};
+  v.spacing = spacing;
+  v.name = "random";
+  v.data.resize(v.voxel_count());
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> uni(0.f, 1.f);
+  for (auto& x : v.data) x = uni(rng);
+  return v;
+}
+
+// Direct DFT F[k] = sum_n f[n] w(n) exp(-2 pi i k.n / P), n the centred
+// index (i - N/2, ...), w the kernel's spatial weight, in double.
+cdouble direct_dft(const Volume& v, const std::array<int, 3>& P, const KernelSpec& kernel, int kx, int ky,
+                   int kz) {
+  const double two_pi = 2 * std::numbers::pi;
+  cdouble sum = 0;
+  for (int k = 0; k < v.dims[2]; ++k)
+    for (int j = 0; j < v.dims[1]; ++j)
+      for (int i = 0; i < v.dims[0]; ++i) {
+        const int cx = i - v.dims[0] / 2, cy = j - v.dims[1] / 2, cz = k - v.dims[2] / 2;
+        const double w = spatial_weight(kernel, double(cx) / P[0]) * spatial_weight(kernel, double(cy) / P[1]) *
+                         spatial_weight(kernel, double(cz) / P[2]);
+        const double ph = -two_pi * (double(kx) * cx / P[0] + double(ky) * cy / P[1] + double(kz) * cz / P[2]);
+        sum += v.at(i, j, k) * w * cdouble(std::cos(ph), std::sin(ph));
+      }
+  return sum;
+}
+
+SpectrumOptions options_for(const std::string& kernel, double pad = 0.2,
+                            SpectrumStorage storage = SpectrumStorage::kFloat32, int threads = 2) {
+  SpectrumOptions o;
+  o.pad = pad;
+  o.kernel = parse_kernel(kernel);
+  o.storage = storage;
+  o.threads = threads;
+  return o;
+}
+
+}  // namespace
+
+TEST_CASE("padded sizes follow next_fast_size(ceil((1 + pad) N))", "[spectrum]") {
+  const Volume v = random_volume(20, 24, 18, 1);
+  CHECK(Spectrum::build(v, options_for("cubic", 0.2)).padded_dims() == std::array<int, 3>{24, 30, 24});
+  CHECK(Spectrum::build(v, options_for("cubic", 0.0)).padded_dims() == std::array<int, 3>{20, 24, 18});
+  CHECK(Spectrum::build(v, options_for("cubic", 1.0)).padded_dims() == std::array<int, 3>{40, 48, 36});
+  const Volume odd = random_volume(7, 6, 5, 2);
+  CHECK(Spectrum::build(odd, options_for("cubic", 0.3)).padded_dims() == std::array<int, 3>{10, 8, 8});
+}
+
+TEST_CASE("Spectrum::at equals the direct DFT of the weighted, centred volume", "[spectrum]") {
+  // Odd and even sizes, every weight kind (none, B-spline prefilter,
+  // premultiplication). Indices far outside [0, P) check periodic wrap and
+  // Hermitian symmetry. Tolerance: float FFT rounding, ~1e-6 relative to
+  // sum |f w| (a few float ulps times log2(P)); an index or sign mistake is
+  // O(1) of that.
+  const Volume v = random_volume(7, 6, 5, 3, {0.5, 1.0, 2.0});
+  for (const char* name : {"cubic", "bspline", "kb6", "es4", "linear+pre", "bspline+pre"}) {
+    INFO(name);
+    const Spectrum s = Spectrum::build(v, options_for(name, 0.3));
+    const auto P = s.padded_dims();
+    double scale = 0;
+    for (float x : v.data) scale += std::abs(x);
+    scale *= spatial_weight(parse_kernel(name), 0.5) * 8;  // bound on sum |f w|
+    double worst = 0;
+    for (int kz = -P[2]; kz < 2 * P[2]; kz += 3)
+      for (int ky = -P[1]; ky < 2 * P[1]; ky += 2)
+        for (int kx = -P[0] - 1; kx < 2 * P[0]; ++kx) {
+          const cdouble exact = direct_dft(v, P, parse_kernel(name), kx, ky, kz);
+          worst = std::max(worst, std::abs(cdouble(s.at(kx, ky, kz)) - exact));
+        }
+    CHECK(worst < 1e-6 * scale);
+  }
+}
+
+TEST_CASE("threads do not change the spectrum", "[spectrum]") {
+  const Volume v = random_volume(21, 16, 11, 4);
+  const Spectrum a = Spectrum::build(v, options_for("kb6", 0.2, SpectrumStorage::kFloat32, 1));
+  const Spectrum b = Spectrum::build(v, options_for("kb6", 0.2, SpectrumStorage::kFloat32, 2));
+  const auto P = a.padded_dims();
+  double worst = 0, ref = std::abs(a.at(0, 0, 0));
+  for (int kz = 0; kz < P[2]; ++kz)
+    for (int ky = 0; ky < P[1]; ++ky)
+      for (int kx = 0; kx <= P[0] / 2; ++kx) worst = std::max(worst, double(std::abs(a.at(kx, ky, kz) - b.at(kx, ky, kz))));
+  CHECK(worst <= 1e-6 * ref);  // FFTW may pick other codelets per thread count: rounding only
+}
+
+TEST_CASE("the B-spline prefilter is the spatial weight 3 / (2 + cos(2 pi x / P))", "[spectrum]") {
+  // Claim: on the periodic DFT grid the cubic B-spline interpolation
+  // coefficients c of F (solving sum_n b[n] c[k - n] = F[k] per axis, with
+  // b = (1/6, 2/3, 1/6) the sampled B-spline) are the DFT of f(x) times
+  // 3 / (2 + cos(2 pi x_i / P_i)) per axis, because the DFT of the circular
+  // convolution with b is the multiplication by (2 + cos(2 pi x / P)) / 3.
+  // Check: convolve the "bspline" spectrum (built with that weight) with b
+  // along all three axes and compare with the unweighted spectrum. Tolerance:
+  // float FFT rounding relative to |F(0)|; a wrong weight (e.g. 3 / (2 - cos)
+  // or a missing axis) gives O(10%) errors.
+  const Volume v = random_volume(12, 10, 9, 5);
+  const Spectrum c = Spectrum::build(v, options_for("bspline", 0.2));
+  const Spectrum f = Spectrum::build(v, options_for("cubic", 0.2));
+  REQUIRE(c.padded_dims() == f.padded_dims());
+  const auto P = c.padded_dims();
+  const double b[3] = {1.0 / 6, 2.0 / 3, 1.0 / 6};
+  double worst = 0, worst_unfiltered = 0;
+  const double ref = std::abs(f.at(0, 0, 0));
+  for (int kz = 0; kz < P[2]; ++kz)
+    for (int ky = 0; ky < P[1]; ++ky)
+      for (int kx = 0; kx <= P[0] / 2; ++kx) {
+        cdouble sum = 0;
+        for (int a = -1; a <= 1; ++a)
+          for (int bb = -1; bb <= 1; ++bb)
+            for (int cc = -1; cc <= 1; ++cc)
+              sum += b[a + 1] * b[bb + 1] * b[cc + 1] * cdouble(c.at(kx - a, ky - bb, kz - cc));
+        worst = std::max(worst, std::abs(sum - cdouble(f.at(kx, ky, kz))));
+        worst_unfiltered = std::max(worst_unfiltered, double(std::abs(c.at(kx, ky, kz) - f.at(kx, ky, kz))));
+      }
+  CHECK(worst < 2e-6 * ref);
+  CHECK(worst_unfiltered > 1e-2 * ref);  // the weight does change the spectrum
+}
+
+TEST_CASE("storage float vs int16 vs half: error and bytes", "[spectrum][storage]") {
+  // High dynamic range: a dense ball (density 1000) with a fine texture of
+  // amplitude 1e-2, i.e. spectrum from |F(0)| ~ 4e6 down to ~1e-1 at high
+  // frequencies (over 7 decades).
+  Volume v;
+  v.dims = {40, 36, 32};
+  v.name = "hdr";
+  v.data.resize(v.voxel_count());
+  std::mt19937 rng(6);
+  std::uniform_real_distribution<float> uni(-1.f, 1.f);
+  for (int k = 0; k < 32; ++k)
+    for (int j = 0; j < 36; ++j)
+      for (int i = 0; i < 40; ++i) {
+        const double r = std::sqrt(std::pow(i - 20, 2) + std::pow(j - 18, 2) + std::pow(k - 16, 2));
+        v.at(i, j, k) = (r < 12 ? 1000.f : 0.f) + 1e-2f * uni(rng);
+      }
+  const Spectrum sf = Spectrum::build(v, options_for("cubic", 0.2, SpectrumStorage::kFloat32));
+  const Spectrum si = Spectrum::build(v, options_for("cubic", 0.2, SpectrumStorage::kInt16));
+  const Spectrum sh = Spectrum::build(v, options_for("cubic", 0.2, SpectrumStorage::kHalf));
+  const auto P = sf.padded_dims();
+  const auto& mi = si.impl();
+  const auto& mh = sh.impl();
+  double max_abs = 0, sum2 = 0, e2_i = 0, e2_h = 0, worst_i = 0, worst_h_rel = 0, small2 = 0, small_e2_i = 0,
+         small_e2_h = 0;
+  bool int16_bounded = true, half_bounded = true;
+  for (int kz = 0; kz < P[2]; ++kz)
+    for (int ky = 0; ky < P[1]; ++ky)
+      for (int kx = 0; kx <= P[0] / 2; ++kx) {
+        const cfloat x = sf.at(kx, ky, kz), xi = si.at(kx, ky, kz), xh = sh.at(kx, ky, kz);
+        max_abs = std::max(max_abs, double(std::abs(x)));
+        sum2 += std::norm(x);
+        e2_i += std::norm(xi - x);
+        e2_h += std::norm(xh - x);
+        // int16: per component |error| <= scale / 2 (rounding to the grid),
+        // plus float rounding of q scale + offset (offset ~ |F(0)|, 2 ulps).
+        const double bi = 0.5 * mi.scale + 2 * std::abs(mi.offset) * std::numeric_limits<float>::epsilon();
+        int16_bounded &= std::abs(xi.real() - x.real()) <= bi && std::abs(xi.imag() - x.imag()) <= bi;
+        worst_i = std::max(worst_i, double(std::abs(xi - x)));
+        // half: relative 2^-11 per component (round to nearest, 11 significant
+        // bits), absolute 2^-25 scale below half's normal range.
+        for (int c = 0; c < 2; ++c) {
+          const double a = c ? x.imag() : x.real(), h = c ? xh.imag() : xh.real();
+          const double bound = std::ldexp(std::abs(a), -11) * (1 + 1e-6) + std::ldexp(double(mh.scale), -25) +
+                               4 * std::abs(a) * std::numeric_limits<float>::epsilon();
+          half_bounded &= std::abs(h - a) <= bound;
+          if (std::abs(a) > 1e3 * mh.scale) worst_h_rel = std::max(worst_h_rel, std::abs(h - a) / std::abs(a));
+        }
+        if (std::abs(x) < 1e-4 * max_abs && kx + ky + kz > 0) {
+          small2 += std::norm(x);
+          small_e2_i += std::norm(xi - x);
+          small_e2_h += std::norm(xh - x);
+        }
+      }
+  CHECK(int16_bounded);
+  CHECK(half_bounded);
+  const double nrmse_i = std::sqrt(e2_i / sum2), nrmse_h = std::sqrt(e2_h / sum2);
+  const double small_i = std::sqrt(small_e2_i / small2), small_h = std::sqrt(small_e2_h / small2);
+  std::printf("storage errors (40x36x32 HDR ball, pad 0.2): int16 NRMSE %.3g, max |err|/max|F| %.3g, "
+              "NRMSE over |F| < 1e-4 max %.3g; half NRMSE %.3g, max rel %.3g, NRMSE over small %.3g\n",
+              nrmse_i, worst_i / max_abs, small_i, nrmse_h, worst_h_rel, small_h);
+  // int16: per component the error is at most scale / 2, so the NRMSE is
+  // at most sqrt(2 n) (scale / 2) / sqrt(sum |F|^2) over the n stored values;
+  // it would be 1/sqrt(3) of that for errors uniform over the step, but most
+  // components here are much smaller than one step and all round to the grid
+  // point nearest 0, a fixed offset (measured 6.6e-4 = 0.76 of the bound). Lower
+  // bound 0.5 of the uniform prediction (a quantiser that does nothing fails).
+  // On the small coefficients (most of
+  // the spectrum's area, which carries the edges) the error is of the order
+  // of the values themselves (measured 0.15): the paper's accuracy cost is
+  // real for a high-dynamic-range spectrum. half keeps 2^-12 relative on
+  // average everywhere (measured 2.3e-4, 2.0e-4): bound 5e-4.
+  const double n_values = double(P[0] / 2 + 1) * P[1] * P[2];
+  const double bound_i = std::sqrt(2 * n_values) * 0.5 * mi.scale / std::sqrt(sum2);
+  CHECK(nrmse_i > 0.5 * bound_i / std::sqrt(3.0));
+  CHECK(nrmse_i <= bound_i);
+  CHECK(small_i > 0.05);
+  CHECK(nrmse_h < 5e-4);
+  CHECK(small_h < 5e-4);
+  CHECK(worst_h_rel <= std::ldexp(1.0, -11) * 1.01);
+
+  // Bytes: rows P_y P_z of P_x/2 + 1 + 2G elements, 8 bytes (float) or 4
+  // (two int16, two half), plus the two int wrap tables.
+  const size_t G = Spectrum::Impl::kGhost;
+  const size_t elems = (P[0] / 2 + 1 + 2 * G) * size_t(P[1]) * P[2];
+  const size_t tables = (P[1] + 2 * G + 1 + P[2] + 2 * G + 1) * sizeof(int);
+  CHECK(sf.bytes_held() == elems * 8 + tables);
+  CHECK(si.bytes_held() == elems * 4 + tables);
+  CHECK(sh.bytes_held() == elems * 4 + tables);
+  std::printf("bytes held: float %zu, int16 %zu, half %zu (padded %d x %d x %d)\n", sf.bytes_held(),
+              si.bytes_held(), sh.bytes_held(), P[0], P[1], P[2]);
+}
+
+TEST_CASE("storage names", "[spectrum]") {
+  for (const auto& n : storage_names()) CHECK(storage_name(parse_storage(n)) == n);
+  CHECK(parse_storage("float32") == SpectrumStorage::kFloat32);
+  CHECK_THROWS_WITH(parse_storage("int8"), Catch::Contains("int8") && Catch::Contains("half"));
+}
+
+TEST_CASE("spectrum rejects bad input", "[spectrum][invalid]") {
+  const Volume v = random_volume(8, 8, 8, 7);
+  SpectrumOptions o = options_for("cubic");
+  o.pad = -0.1;
+  CHECK_THROWS_WITH(Spectrum::build(v, o), Catch::Contains("pad"));
+  o.pad = std::numeric_limits<double>::quiet_NaN();
+  CHECK_THROWS_WITH(Spectrum::build(v, o), Catch::Contains("pad"));
+  o.pad = std::numeric_limits<double>::infinity();
+  CHECK_THROWS_WITH(Spectrum::build(v, o), Catch::Contains("pad"));
+  o.pad = 1e9;  // P would be 8e9 per axis: rejected before allocating
+  CHECK_THROWS_WITH(Spectrum::build(v, o), Catch::Contains("padded length"));
+  o.pad = 0.2;
+  // Size limits are checked from the dimensions alone, before the data (here
+  // one value) is looked at or anything is allocated.
+  Volume big;
+  big.dims = {4000, 4000, 4000};  // 2406 x 4800 x 4800 stored elements: over 32-bit offsets
+  big.data.resize(1);
+  CHECK_THROWS_WITH(Spectrum::build(big, o), Catch::Contains("padded size"));
+  big.dims = {1000, 1000, 1300};  // ~18 GB at peak for float: over 3/4 of this host's memory?
+  o.pad = 1.0;                     // 2000 x 2000 x 2600: 4e10 bytes at peak, over any test host
+  CHECK_THROWS_WITH(Spectrum::build(big, o), Catch::Contains("padded size"));
+  o.pad = 0.2;
+  Volume empty;
+  CHECK_THROWS_WITH(Spectrum::build(empty, o), Catch::Contains("empty"));
+  Volume wrong = v;
+  wrong.data.pop_back();
+  CHECK_THROWS_WITH(Spectrum::build(wrong, o), Catch::Contains("values"));
+  Volume bad_spacing = v;
+  bad_spacing.spacing[1] = 0;
+  CHECK_THROWS_WITH(Spectrum::build(bad_spacing, o), Catch::Contains("spacing"));
+  o.kernel = KernelSpec{KernelType::kKaiserBessel, 12, true};
+  CHECK_THROWS_AS(Spectrum::build(v, o), Error);
+}
