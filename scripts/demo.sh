@@ -1,24 +1,63 @@
 #!/usr/bin/env bash
-# The main job (README): install what is missing, build, then render the
-# built-in head phantom (and the real CT head when ../shared/data is present)
-# to EXR and PNG with fwvr-render, printing each step's time and memory.
+# The main job (README): install what is missing, build, start fwvr-server on
+# the built-in head phantom behind a simulated 128 kbit/s link, and stream a
+# view to the viewer (when there is a display) or the headless client, printing
+# per-stage bytes and times. Then render the phantom (and the real CT head when
+# ../shared/data is present) offline with fwvr-render into out/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/install_deps.sh
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release ${FWVR_CMAKE_ARGS:-} > /dev/null
 cmake --build build -j "$(nproc)"
 mkdir -p out
+
+KBPS=${FWVR_LINK_KBPS:-128}
+LAT=${FWVR_LINK_LATENCY_MS:-20}
+echo "== fwvr-server: phantom 128^3, link ${KBPS} kbit/s, ${LAT} ms one way =="
+build/server/fwvr-server --port 0 --phantom-size 128 --link-kbps "$KBPS" --link-latency-ms "$LAT" \
+  > out/server.out 2> out/server.log &
+SERVER=$!
+trap 'kill $SERVER 2>/dev/null || true' EXIT
+PORT=""
+for _ in $(seq 1 600); do
+  PORT=$(sed -n 's/^listening on .*:\([0-9]*\)$/\1/p' out/server.out)
+  [ -n "$PORT" ] && break
+  kill -0 $SERVER 2>/dev/null || { cat out/server.log; exit 1; }
+  sleep 0.1
+done
+[ -n "$PORT" ] || { echo "server did not start"; cat out/server.log; exit 1; }
+
+if [ -n "${DISPLAY:-}" ] && [ -z "${FWVR_HEADLESS:-}" ]; then
+  echo "== fwvr-viewer on port $PORT (drag to rotate, Q to quit) =="
+  build/client/viewer/fwvr-viewer --port "$PORT" --levels 3 --invert
+else
+  echo "== fwvr-client --headless on port $PORT: 256^2 view, Haar J = 3 =="
+  build/client/fwvr-client --headless --port "$PORT" --direction 1,0.4,0.25 --size 256 --levels 3 \
+    --out-prefix out/stream --format png --log out/stages.jsonl
+  echo "stage  level  bytes      ms since request   reconstruction ms"
+  python3 - out/stages.jsonl <<'PY'
+import json, sys
+for line in open(sys.argv[1]):
+    s = json.loads(line)
+    print(f"{s.get('stage', '?'):>5}  {s.get('level', '?'):>5}  {s.get('bytes', '?'):>8}  "
+          f"{s.get('ms_since_request', 0):>16.1f}   {s.get('reconstruct_ms', 0):>10.2f}")
+PY
+fi
+kill $SERVER 2>/dev/null || true
+wait $SERVER 2>/dev/null || true
+trap - EXIT
+
 R=build/server/fwvr-render
-echo "== phantom 128^3, cubic, 20 % padding, Haar J = 3, every stage =="
-$R --phantom 128 --direction 1,0,0 --levels 3 --stages -o out/phantom.exr
-$R --phantom 128 --direction 1,0,0 -o out/phantom.png
-$R --phantom 128 --direction 1,0,0 --analytic -o out/phantom_analytic.png
+echo "== fwvr-render: phantom 128^3, cubic, 20 % padding, Haar J = 3, every stage =="
+$R --phantom 128 --direction 1,0.4,0.25 --levels 3 --stages -o out/phantom.exr
+$R --phantom 128 --direction 1,0.4,0.25 -o out/phantom.png
+$R --phantom 128 --direction 1,0.4,0.25 --analytic -o out/phantom_analytic.png
 DATA=${FWVR_DATA_DIR:-../shared/data}
 if [ -f "$DATA/cthead_stanford/CThead.nhdr" ]; then
-  echo "== CT head 256x256x113 (1:1:2), oblique view =="
+  echo "== fwvr-render: CT head 256x256x113 (1:1:2), oblique view =="
   $R --volume "$DATA/cthead_stanford/CThead.nhdr" --direction 1,1,0.3 -o out/cthead.exr
   $R --volume "$DATA/cthead_stanford/CThead.nhdr" --direction 1,1,0.3 -o out/cthead.png
 else
   echo "(no $DATA: skipping the CT head)"
 fi
-ls -l out
+ls out

@@ -321,7 +321,19 @@ HalfSpectrum extract_slice(const Spectrum& spectrum, const SliceRequest& request
 
   // Assemble A_0 = (sx sy sz / s^2) (-1)^(m1 + m2) S(m) with the Nyquist
   // averages; S(m) at raw[(m2 + M/2) * cols + m1].
-  auto S = [&](int m1, int m2) { return raw[static_cast<size_t>(m2 + M / 2) * cols + m1]; };
+  // With the band limit, S is zero outside |kappa_i| <= P_i / 2 (the 1e-9
+  // relative slack keeps the Nyquist planes of grid-aligned slices inside).
+  double half_cell[3];
+  for (int i = 0; i < 3; ++i) half_cell[i] = 0.5 * P[i] * (1 + 1e-9);
+  auto inside = [&](int m1, int m2) {
+    for (int i = 0; i < 3; ++i)
+      if (std::abs(m1 * a[i] + m2 * b[i]) > half_cell[i]) return false;
+    return true;
+  };
+  auto S = [&](int m1, int m2) {
+    if (request.band_limit && !inside(m1, m2)) return cfloat(0.f, 0.f);
+    return raw[static_cast<size_t>(m2 + M / 2) * cols + m1];
+  };
   const float scale = static_cast<float>(spectrum.voxel_volume() / (request.pixel * request.pixel));
   const int h = M / 2;
   HalfSpectrum out(M);

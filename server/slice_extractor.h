@@ -35,6 +35,14 @@ struct SliceRequest {
   int size = 0;        // M, even
   double pixel = 0;    // s, world units, > 0
   KernelSpec kernel;   // must be supported by the spectrum
+  // Band limit: samples whose index lies outside the spectrum's fundamental
+  // cell (|kappa_i| > P_i / 2 in any axis) are zero, i.e. the volume is taken
+  // as its band-limited (sinc) interpolant. Without it the periodic DFT
+  // repeats there and aliases into the image: pixels finer than the voxels
+  // (s < s_i, e.g. along z of a 1:1:2 CT at s = 1) show a ghost copy, and the
+  // corners of oblique slices pick up wrapped spectrum. false keeps the
+  // periodic DFT everywhere (what the direct-DFT oracle tests compare with).
+  bool band_limit = true;
 };
 
 // Throws fwvr::Error for an unsupported kernel, odd or non-positive size,

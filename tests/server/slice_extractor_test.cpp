@@ -53,6 +53,7 @@ SliceRequest request(Vec3 d, int M, double s, const std::string& kernel) {
   r.size = M;
   r.pixel = s;
   r.kernel = parse_kernel(kernel);
+  r.band_limit = false;  // the periodic DFT, as the oracles compute it; see "band limit"
   return r;
 }
 
@@ -576,4 +577,42 @@ TEST_CASE("slice extraction rejects bad input", "[slice][invalid]") {
   CHECK_THROWS_WITH(extract_slice(sp, rq), Catch::Contains("orthonormal"));
   CHECK_THROWS_AS(parse_kernel("bicubic"), Error);
   CHECK_THROWS_AS(sample_spectrum(sp, parse_kernel("cubic"), std::nan(""), 0, 0), Error);
+}
+
+TEST_CASE("band limit: zero outside the fundamental cell, periodic DFT inside", "[slice]") {
+  // With band_limit (the default) every sample whose index has |kappa_i| >
+  // P_i / 2 in some axis is zero and every other one equals the periodic
+  // slice. Pixels at half the voxel spacing put half of each axis of the slice
+  // outside the cell, so both sets are large; exact equality inside (same code
+  // path, same float operations).
+  const Volume vol = random_volume({20, 16, 12}, {1.0, 1.0, 2.0}, 21);
+  const Spectrum sp = build(vol, "cubic", 0.2);
+  SliceRequest periodic = request({1, 0.7, 0.4}, 40, 0.5, "cubic");
+  SliceRequest limited = periodic;
+  limited.band_limit = true;
+  const HalfSpectrum a = extract_slice(sp, periodic), b = extract_slice(sp, limited);
+  const auto& P = sp.padded_dims();
+  const auto& s = sp.spacing();
+  const int M = 40;
+  int zeros = 0, kept = 0;
+  for (int k2 = 0; k2 < M; ++k2)
+    for (int k1 = 1; k1 < M / 2; ++k1) {  // off the self-conjugate and Nyquist columns
+      if (k2 == M / 2) continue;
+      const int m2 = k2 < M / 2 ? k2 : k2 - M;
+      bool in = true;
+      for (int i = 0; i < 3; ++i) {
+        const double kappa = P[i] * s[i] * (k1 * limited.basis.u[i] + m2 * limited.basis.v[i]) / (M * 0.5);
+        in = in && std::abs(kappa) <= 0.5 * P[i];
+      }
+      if (in) {
+        ++kept;
+        CHECK(b(k1, k2) == a(k1, k2));
+      } else {
+        ++zeros;
+        CHECK(b(k1, k2) == cfloat(0.f, 0.f));
+        CHECK(std::abs(a(k1, k2)) > 0.f);
+      }
+    }
+  CHECK(zeros > 100);
+  CHECK(kept > 100);
 }
