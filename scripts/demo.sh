@@ -35,12 +35,12 @@ else
   build/client/fwvr-client --headless --port "$PORT" --direction 1,0.4,0.25 --size 256 --levels 3 \
     --out-prefix out/stream --format png --log out/stages.jsonl
   echo "stage  level  bytes      ms since request   reconstruction ms"
-  python3 - out/stages.jsonl <<'PY'
+  /usr/bin/python3 - out/stages.jsonl <<'PY'
 import json, sys
 for line in open(sys.argv[1]):
     s = json.loads(line)
     print(f"{s.get('stage', '?'):>5}  {s.get('level', '?'):>5}  {s.get('bytes', '?'):>8}  "
-          f"{s.get('ms_since_request', 0):>16.1f}   {s.get('reconstruct_ms', 0):>10.2f}")
+          f"{s.get('ms_since_request', 0):>16.1f}   {s.get('reconstruction_ms', 0):>10.2f}")
 PY
 fi
 kill $SERVER 2>/dev/null || true
