@@ -34,14 +34,10 @@ else
   echo "== fwvr-client --headless on port $PORT: 256^2 view, Haar J = 3 =="
   build/client/fwvr-client --headless --port "$PORT" --direction 1,0.4,0.25 --size 256 --levels 3 \
     --out-prefix out/stream --format png --log out/stages.jsonl
-  echo "stage  level  bytes      ms since request   reconstruction ms"
-  /usr/bin/python3 - out/stages.jsonl <<'PY'
-import json, sys
-for line in open(sys.argv[1]):
-    s = json.loads(line)
-    print(f"{s.get('stage', '?'):>5}  {s.get('level', '?'):>5}  {s.get('bytes', '?'):>8}  "
-          f"{s.get('ms_since_request', 0):>16.1f}   {s.get('reconstruction_ms', 0):>10.2f}")
-PY
+  echo "stage  level     bytes  ms since request  reconstruction ms"
+  awk -F'[,:}]' '{ for (i = 1; i < NF; i += 2) v[$i] = $(i + 1);
+      printf "%5s  %5s  %8s  %16s  %17s\n", v["\"stage\""], v["\"level\""], v["\"bytes\""],
+             v["\"ms_since_request\""], v["\"reconstruction_ms\""] }' out/stages.jsonl
 fi
 kill $SERVER 2>/dev/null || true
 wait $SERVER 2>/dev/null || true
