@@ -89,5 +89,5 @@ TEST_CASE("FVR converges to the smoothed phantom's projection with padding and k
   const double k02 = nrmse(fvr(build(vol, "kb6", 0.2), basis, N, "kb6"), smooth);
   std::printf("phantom 64^3 vs smoothed: cubic@0.2 %.4f cubic@1.0 %.4f kb6@0.2 %.4f\n", c02, c10, k02);
   CHECK(c10 < 0.5 * c02);
-  CHECK(k02 < c10);  // kb6 at 20 % beats cubic at 100 % padding (5.8x the memory)
+  CHECK(k02 < c10);  // kb6 at 20 % beats cubic at 100 % padding (which holds 4.1x the memory: 128^3 against 80^3)
 }
