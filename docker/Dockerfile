@@ -1,0 +1,32 @@
+# fwvr-server, headless. Multi-stage: build on Debian 12 with the same
+# packages as scripts/install_deps.sh (without GL, Xvfb and Catch2), run as a
+# non-root user with only the runtime libraries.
+#
+#   docker build -f docker/Dockerfile -t fwvr-server .
+#   docker run --rm -p 7341:7341 fwvr-server                      # built-in phantom
+#   docker run --rm -p 7341:7341 -v /data:/data:ro fwvr-server \
+#       --volume ct=/data/CThead.nhdr --storage half
+FROM debian:bookworm AS build
+RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
+      cmake ninja-build pkg-config g++ \
+      libfftw3-dev zlib1g-dev libopenexr-dev libimath-dev libinsighttoolkit5-dev \
+      libboost-dev protobuf-compiler libprotobuf-dev \
+    && rm -rf /var/lib/apt/lists/*
+WORKDIR /src
+COPY . .
+RUN cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release \
+      -DFWVR_BUILD_VIEWER=OFF -DFWVR_BUILD_TESTS=OFF -DFWVR_BUILD_BENCH=OFF \
+    && cmake --build /build --target fwvr-server fwvr-client fwvr-render
+
+FROM debian:bookworm-slim
+RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
+      libfftw3-single3 libprotobuf32 libopenexr-3-1-30 libimath-3-1-29 libinsighttoolkit5.2 zlib1g \
+    && rm -rf /var/lib/apt/lists/* \
+    && useradd --system --uid 10001 --home-dir /nonexistent --shell /usr/sbin/nologin fwvr
+COPY --from=build /build/server/fwvr-server /build/server/fwvr-render /build/client/fwvr-client /usr/local/bin/
+USER fwvr
+EXPOSE 7341
+# Healthy when the daemon answers a hello and lists its datasets.
+HEALTHCHECK --interval=30s --timeout=5s --start-period=120s --retries=3 \
+  CMD ["fwvr-client", "--headless", "--list", "--port", "7341", "--timeout-ms", "3000"]
+ENTRYPOINT ["fwvr-server", "--bind", "0.0.0.0", "--port", "7341"]
