@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <cerrno>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
+#include <exception>
 #include <limits>
 
 #include "common/error.h"
@@ -81,6 +83,24 @@ double ArgParser::number(const std::string& name, double fallback, double min, d
 void ArgParser::reject_unknown() const {
   for (const auto& [name, used] : used_)
     require(used, "unknown option --" + name + " (see --help)");
+}
+
+int run_program(const char* program, int (*body)(int, char**), int argc, char** argv) {
+  try {
+    return body(argc, argv);
+  } catch (const Error& e) {
+    std::fprintf(stderr, "%s: %s\n", program, e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "%s: internal error: %s\n", program, e.what());
+    return 1;
+  }
+}
+
+std::string join_names(const std::vector<std::string>& names) {
+  std::string out;
+  for (const auto& n : names) out += (out.empty() ? "" : ", ") + n;
+  return out;
 }
 
 int parse_int(const std::string& text, const std::string& what) {

@@ -35,6 +35,14 @@ class ArgParser {
   mutable std::map<std::string, bool> used_;
 };
 
+// The error edge of every fwvr program: runs body(argc, argv) and returns its
+// exit code; fwvr::Error (bad input) prints "<program>: message" and gives 2,
+// any other exception "<program>: internal error: ..." and 1.
+int run_program(const char* program, int (*body)(int, char**), int argc, char** argv);
+
+// "a, b, c" (for --help texts listing kernel, wavelet and storage names).
+std::string join_names(const std::vector<std::string>& names);
+
 // Strict conversions (whole string, finite), throwing fwvr::Error naming `what`.
 int parse_int(const std::string& text, const std::string& what);
 double parse_double(const std::string& text, const std::string& what);

@@ -149,14 +149,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const fwvr::Error& e) {
-    std::fprintf(stderr, "fwvr-client: %s\n", e.what());
-    return 2;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fwvr-client: internal error: %s\n", e.what());
-    return 1;
-  }
-}
+int main(int argc, char** argv) { return fwvr::run_program("fwvr-client", run, argc, argv); }

@@ -109,14 +109,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const fwvr::Error& e) {
-    std::fprintf(stderr, "fwvr-viewer: %s\n", e.what());
-    return 2;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fwvr-viewer: internal error: %s\n", e.what());
-    return 1;
-  }
-}
+int main(int argc, char** argv) { return fwvr::run_program("fwvr-viewer", run, argc, argv); }

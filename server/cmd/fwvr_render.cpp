@@ -18,12 +18,6 @@ namespace {
 
 using namespace fwvr;
 
-std::string join(const std::vector<std::string>& names) {
-  std::string out;
-  for (const auto& n : names) out += (out.empty() ? "" : ", ") + n;
-  return out;
-}
-
 void print_help() {
   std::cout <<
 R"(fwvr-render: X-ray image of a volume by Fourier(-wavelet) volume rendering.
@@ -46,10 +40,10 @@ View:
   --pixel S              pixel size in world units (default: smallest spacing)
 Method:
   --pad F                zero padding fraction per axis, >= 0 (default 0.2)
-  --interp K             interpolation kernel (default cubic): )" << join(kernel_names()) << R"(
+  --interp K             interpolation kernel (default cubic): )" << join_names(kernel_names()) << R"(
                          append +pre / -pre to switch spatial premultiplication
-  --storage S            spectrum storage (default float): )" << join(storage_names()) << R"(
-  --wavelet W            wavelet (default haar): )" << join(wavelet_names()) << R"(
+  --storage S            spectrum storage (default float): )" << join_names(storage_names()) << R"(
+  --wavelet W            wavelet (default haar): )" << join_names(wavelet_names()) << R"(
   --levels J             Fourier-wavelet levels, 0 = plain FVR (default 0)
   --stages               also write the level-J approximation and every refined
                          stage (quantised path), as <stem>_stage<k><ext>
@@ -172,14 +166,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const fwvr::Error& e) {
-    std::fprintf(stderr, "fwvr-render: %s\n", e.what());
-    return 2;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fwvr-render: internal error: %s\n", e.what());
-    return 1;
-  }
-}
+int main(int argc, char** argv) { return fwvr::run_program("fwvr-render", run, argc, argv); }

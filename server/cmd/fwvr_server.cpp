@@ -26,12 +26,6 @@ namespace {
 
 using namespace fwvr;
 
-std::string join(const std::vector<std::string>& names) {
-  std::string out;
-  for (const auto& n : names) out += (out.empty() ? "" : ", ") + n;
-  return out;
-}
-
 void print_help() {
   std::cout <<
 R"(fwvr-server: streams Fourier-wavelet X-ray renderings progressively (docs/protocol.md).
@@ -47,8 +41,8 @@ Datasets (default: the built-in phantom, name "phantom"):
 Spectrum (preprocessing, once per dataset):
   --pad F                zero padding fraction (default 0.2)
   --kernel K             interpolation kernel the spectrum is built for (default cubic): )"
-            << join(kernel_names()) << R"(
-  --storage S            spectrum storage (default float): )" << join(storage_names()) << R"(
+            << join_names(kernel_names()) << R"(
+  --storage S            spectrum storage (default float): )" << join_names(storage_names()) << R"(
   --measure              FFTW_MEASURE planning
 Network:
   --bind ADDR            address to listen on (default 127.0.0.1)
@@ -189,14 +183,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const fwvr::Error& e) {
-    std::fprintf(stderr, "fwvr-server: %s\n", e.what());
-    return 2;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fwvr-server: internal error: %s\n", e.what());
-    return 1;
-  }
-}
+int main(int argc, char** argv) { return fwvr::run_program("fwvr-server", run, argc, argv); }
