@@ -63,8 +63,13 @@ double sinc(double t) {
   return std::sin(kPi * t) / (kPi * t);
 }
 
-double kb_beta(int width) { return 2.34 * width; }
-double es_beta(int width) { return 2.30 * width; }
+double sigma_of(const KernelSpec& k) { return k.oversampling > 0 ? k.oversampling : 2.0; }
+
+double kb_beta(const KernelSpec& k) {
+  const double s = sigma_of(k), a = k.width / s * (s - 0.5);
+  return kPi * std::sqrt(std::max(a * a - 0.8, 0.25));  // > 0 for every W >= 4, sigma >= 1
+}
+double es_beta(const KernelSpec& k) { return 0.97 * kPi * (1 - 0.5 / sigma_of(k)) * k.width; }
 
 // sinh(x)/x for x = sqrt(y), continued to y < 0 as sin(sqrt(-y))/sqrt(-y).
 double sinhc_sqrt(double y) {
@@ -80,8 +85,8 @@ double sinhc_sqrt(double y) {
 // Unnormalised ES transfer, pedestal e^-beta removed:
 // (W/2) int (exp(beta (cos th - 1)) - e^-beta) cos(pi W t sin th) cos th dth
 // over [-pi/2, pi/2], after q = (W/2) sin(th): the integrand is analytic.
-double es_transfer_raw(int width, double t) {
-  const double beta = es_beta(width), edge = std::exp(-beta);
+double es_transfer_raw(int width, double beta, double t) {
+  const double edge = std::exp(-beta);
   const double omega = kPi * width * t;
   const int pieces = 2 * width + 4 * static_cast<int>(std::ceil(std::abs(omega) / kPi));
   auto f = [&](double th) {
@@ -90,14 +95,7 @@ double es_transfer_raw(int width, double t) {
   return width * integrate(f, 0.0, kPi / 2, pieces);  // (W/2) * 2 (even integrand)
 }
 
-double es_norm(int width) {
-  static std::array<double, kMaxWindowWidth + 1> norms{};
-  static std::once_flag once;
-  std::call_once(once, [] {
-    for (int w = kMinWindowWidth; w <= kMaxWindowWidth; ++w) norms[w] = es_transfer_raw(w, 0.0);
-  });
-  return norms[width];
-}
+double es_norm(int width, double beta) { return es_transfer_raw(width, beta, 0.0); }
 
 double keys(double q) {
   constexpr double a = -0.5;
@@ -199,14 +197,14 @@ double kernel_value(const KernelSpec& k, double q) {
     case KernelType::kTricubic: return keys(q);
     case KernelType::kBspline: return bspline3(q);
     case KernelType::kKaiserBessel: {
-      const double beta = kb_beta(k.width), z = q / half;
+      const double beta = kb_beta(k), z = q / half;
       // (I0(beta sqrt(1 - z^2)) - 1) / integral, integral = W (sinh(beta) / beta - 1).
       return (std::cyl_bessel_i(0.0, beta * std::sqrt(1 - z * z)) - 1) /
              (k.width * (std::sinh(beta) / beta - 1));
     }
     case KernelType::kExpSemicircle: {
-      const double beta = es_beta(k.width), z = q / half;
-      return (std::exp(beta * (std::sqrt(1 - z * z) - 1)) - std::exp(-beta)) / es_norm(k.width);
+      const double beta = es_beta(k), z = q / half;
+      return (std::exp(beta * (std::sqrt(1 - z * z) - 1)) - std::exp(-beta)) / es_norm(k.width, beta);
     }
   }
   return 0;
@@ -225,10 +223,13 @@ double kernel_transfer(const KernelSpec& k, double t) {
     }
     case KernelType::kKaiserBessel: {
       // W sinh(sqrt(beta^2 - a^2)) / sqrt(...) - W sinc(W t) (the pedestal), a = pi W t.
-      const double beta = kb_beta(k.width), a = kPi * k.width * t;
+      const double beta = kb_beta(k), a = kPi * k.width * t;
       return (sinhc_sqrt(beta * beta - a * a) - sinc(k.width * t)) / (sinhc_sqrt(beta * beta) - 1);
     }
-    case KernelType::kExpSemicircle: return es_transfer_raw(k.width, t) / es_norm(k.width);
+    case KernelType::kExpSemicircle: {
+      const double beta = es_beta(k);
+      return es_transfer_raw(k.width, beta, t) / es_norm(k.width, beta);
+    }
   }
   return 0;
 }
@@ -245,12 +246,19 @@ double spatial_weight(const KernelSpec& k, double t) {
   return w;
 }
 
+double kernel_beta(const KernelSpec& k) {
+  if (k.type == KernelType::kKaiserBessel) return kb_beta(k);
+  if (k.type == KernelType::kExpSemicircle) return es_beta(k);
+  return 0;
+}
+
 bool same_spatial_weight(const KernelSpec& a, const KernelSpec& b) {
   const bool a_plain = !a.premultiply && a.type != KernelType::kBspline;
   const bool b_plain = !b.premultiply && b.type != KernelType::kBspline;
   if (a_plain || b_plain) return a_plain == b_plain;
   if (!a.premultiply && !b.premultiply) return true;  // both the B-spline prefilter alone
-  return a.type == b.type && a.width == b.width && a.premultiply == b.premultiply;
+  return a.type == b.type && a.width == b.width && a.premultiply == b.premultiply &&
+         std::abs(sigma_of(a) - sigma_of(b)) < 1e-9;
 }
 
 TapPolynomials make_tap_polynomials(const KernelSpec& k) {

@@ -19,10 +19,17 @@
 //   bspline            W = 4, cubic B-spline with its interpolation prefilter
 //                      (applied in preprocessing as an exact spatial weight)
 //   kb4 .. kb8         Kaiser-Bessel I0(beta sqrt(1 - (2q/W)^2)) of width W,
-//                      beta = 2.34 W (Beatty et al. for oversampling 2),
+//                      beta from the oversampling sigma = P / N (Beatty et al.
+//                      2005): beta = pi sqrt((W / sigma)^2 (sigma - 1/2)^2 - 0.8),
+//                      2.31 W at sigma = 2, 1.77 W at the paper's 20 % padding;
 //                      premultiplied by default
 //   es4 .. es8         exponential of semicircle exp(beta (sqrt(1 - (2q/W)^2) - 1)),
-//                      beta = 2.30 W (FINUFFT), premultiplied by default
+//                      beta = 0.97 pi (1 - 1 / (2 sigma)) W (FINUFFT's rule for
+//                      sigma != 2), premultiplied by default
+//                      Tuning beta to the padding matters: at 20 % padding the
+//                      sigma = 2 shapes put the first replica inside khat's main
+//                      lobe; the direct-DFT oracle error of kb6 drops 17x
+//                      (1.1e-2 -> 6.4e-4) and of kb8 80x with the tuned beta.
 //                      KB and ES minus their value at |q| = W/2 (the pedestal,
 //                      1/I0(beta) resp. e^-beta of the peak): so they are
 //                      continuous and zero at the support edge, and a sample on
@@ -51,6 +58,10 @@ struct KernelSpec {
   KernelType type = KernelType::kTricubic;
   int width = 4;             // taps per axis W
   bool premultiply = false;  // divide the volume by khat in preprocessing
+  // Oversampling sigma = P / N the Kaiser-Bessel and ES shapes are tuned for
+  // (their beta, see kernel_beta); 0 = the spectrum's own (Spectrum::build and
+  // extract_slice fill it in), 2 when used alone. Ignored by the other kernels.
+  double oversampling = 0;
 };
 
 // Parses a kernel name (see above). Throws fwvr::Error listing the valid names.
@@ -62,6 +73,10 @@ std::vector<std::string> kernel_names();
 // Throws fwvr::Error when `kernel` is not one parse_kernel can produce (a
 // width that does not belong to its type).
 void check_kernel(const KernelSpec& kernel);
+
+// beta of a Kaiser-Bessel or ES kernel (0 for the others), from its width and
+// oversampling (0 taken as 2).
+double kernel_beta(const KernelSpec& kernel);
 
 // 1-D kernel value at offset q (index units), zero for |q| >= W/2.
 double kernel_value(const KernelSpec& kernel, double q);

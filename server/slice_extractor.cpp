@@ -278,7 +278,7 @@ cfloat sample_spectrum(const Spectrum& spectrum, const KernelSpec& kernel, doubl
   check_supported(spectrum, kernel);
   require(std::isfinite(kx) && std::isfinite(ky) && std::isfinite(kz),
           "sample_spectrum: index must be finite");
-  const TapPolynomials poly = make_tap_polynomials(kernel);
+  const TapPolynomials poly = make_tap_polynomials(spectrum.resolve(kernel));
   const Context c = make_context(spectrum, poly);
   TileFn tf = nullptr;
   SampleFn sf = nullptr;
@@ -299,7 +299,7 @@ HalfSpectrum extract_slice(const Spectrum& spectrum, const SliceRequest& request
               std::abs(norm(v) - 1) < 1e-6 && std::abs(dot(u, v)) < 1e-6,
           "slice extraction: view basis u, v must be orthonormal (use make_view_basis)");
 
-  const TapPolynomials poly = make_tap_polynomials(request.kernel);
+  const TapPolynomials poly = make_tap_polynomials(spectrum.resolve(request.kernel));
   const Context c = make_context(spectrum, poly);
   TileFn tf = nullptr;
   SampleFn sf = nullptr;

@@ -89,7 +89,18 @@ bool Spectrum::supports(const KernelSpec& kernel) const {
   } catch (const Error&) {
     return false;
   }
-  return kernel.width <= Impl::kMaxKernelWidth && same_spatial_weight(kernel, impl_->options.kernel);
+  return kernel.width <= Impl::kMaxKernelWidth && same_spatial_weight(resolve(kernel), impl_->options.kernel);
+}
+
+double Spectrum::oversampling() const {
+  double s = 1e300;
+  for (int a = 0; a < 3; ++a) s = std::min(s, double(impl_->padded[a]) / impl_->dims[a]);
+  return s;
+}
+
+KernelSpec Spectrum::resolve(KernelSpec kernel) const {
+  if (kernel.oversampling <= 0) kernel.oversampling = oversampling();
+  return kernel;
 }
 
 size_t Spectrum::bytes_held() const {
@@ -132,6 +143,11 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
     require(want <= kMaxLength, "spectrum: padded length " + std::to_string(want) + " along axis " +
                                     std::to_string(a) + " exceeds " + std::to_string(int(kMaxLength)));
     m->padded[a] = next_fast_size(static_cast<int>(want));
+  }
+  if (m->options.kernel.oversampling <= 0) {
+    double sigma = 1e300;
+    for (int a = 0; a < 3; ++a) sigma = std::min(sigma, double(m->padded[a]) / N[a]);
+    m->options.kernel.oversampling = sigma;
   }
   const int px = m->padded[0], py = m->padded[1], pz = m->padded[2];
   constexpr int G = Impl::kGhost;
@@ -187,14 +203,14 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   // 3. Spatial weight w(x) w(y) w(z), t = (centred index) / P, over the volume's support.
   t0 = Clock::now();
   const KernelSpec plain{KernelType::kTricubic, 4, false};
-  if (!same_spatial_weight(options.kernel, plain)) {
+  if (!same_spatial_weight(m->options.kernel, plain)) {
     std::array<std::vector<float>, 3> w;
     for (int a = 0; a < 3; ++a) {
       w[a].resize(m->padded[a]);
       for (int x = 0; x < m->padded[a]; ++x) {
         const int c = x <= m->padded[a] / 2 ? x : x - m->padded[a];  // signed centred index
         const bool inside = c >= -(N[a] / 2) && c < N[a] - N[a] / 2;
-        w[a][x] = inside ? static_cast<float>(spatial_weight(options.kernel, double(c) / m->padded[a])) : 0.f;
+        w[a][x] = inside ? static_cast<float>(spatial_weight(m->options.kernel, double(c) / m->padded[a])) : 0.f;
       }
     }
     parallel_for(0, pz, [&](int lo, int hi) {

@@ -76,6 +76,10 @@ class Spectrum {
   // True when `kernel` can be evaluated on this spectrum: its spatial weight
   // (premultiplication / prefilter) and width match what was built.
   bool supports(const KernelSpec& kernel) const;
+  // sigma = min_i P_i / N_i, what KB/ES kernels with oversampling 0 are tuned for.
+  double oversampling() const;
+  // `kernel` with oversampling 0 replaced by oversampling().
+  KernelSpec resolve(KernelSpec kernel) const;
   size_t bytes_held() const;                          // the stored spectrum, all ghosts included
 
   // F at an integer index (any integer: wraps periodically, uses Hermitian

@@ -140,7 +140,10 @@ TEST_CASE("axis-aligned views on the spectrum grid are exact", "[slice]") {
   // plain voxel sum x spacing; every kernel must give the sum weighted by its
   // on-grid response (KB/ES and +pre are not interpolating: that weighted
   // sum is their exact on-grid result). Tolerance: float rounding of the
-  // 3-D and 2-D FFTs, 2e-5 of the largest pixel (measured <= 3e-6).
+  // 3-D and 2-D FFTs, 2e-5 of the largest pixel (measured <= 3e-6), times the
+  // largest spatial weight over the volume: the FFT rounds f w, and for
+  // premultiplied kernels w = 1 / khat grows towards the volume's edge (kb8
+  // with beta tuned to 20 % padding: measured 3.4e-5 of the largest pixel).
   const Volume vol = random_volume({20, 24, 18}, {1.25, 1.0, 1.25}, 11);
   for (const auto& name : kAllKernels) {
     const Spectrum sp = build(vol, name, 0.2);
@@ -150,14 +153,21 @@ TEST_CASE("axis-aligned views on the spectrum grid are exact", "[slice]") {
       const int M = along_y ? 24 : 120;
       const SliceRequest rq = request(d, M, along_y ? 1.25 : 0.25, name);
       const Image img = render(sp, rq);
-      const Image weighted = axis_oracle(vol, sp.padded_dims(), rq.basis, M, rq.kernel, false);
+      const Image weighted = axis_oracle(vol, sp.padded_dims(), rq.basis, M, sp.resolve(rq.kernel), false);
       double worst = 0;
       for (size_t i = 0; i < img.pixels.size(); ++i)
         worst = std::max(worst, double(std::abs(img.pixels[i] - weighted.pixels[i])));
-      INFO(name << " d = " << d.x << "," << d.y << "," << d.z);
-      CHECK(worst <= 2e-5 * max_abs(weighted.pixels));
+      double wmax = 1;
+      for (int a = 0; a < 3; ++a) {
+        double m = 0;
+        for (int n = -vol.dims[a] / 2; n < vol.dims[a] - vol.dims[a] / 2; ++n)
+          m = std::max(m, spatial_weight(sp.options().kernel, double(n) / sp.padded_dims()[a]));
+        wmax *= m;
+      }
+      INFO(name << " d = " << d.x << "," << d.y << "," << d.z << " max weight " << wmax);
+      CHECK(worst <= 2e-5 * std::max(1.0, wmax) * max_abs(weighted.pixels));
       if (interpolating(name)) {
-        const Image plain = axis_oracle(vol, sp.padded_dims(), rq.basis, M, rq.kernel, true);
+        const Image plain = axis_oracle(vol, sp.padded_dims(), rq.basis, M, sp.resolve(rq.kernel), true);
         double worst_plain = 0;
         for (size_t i = 0; i < img.pixels.size(); ++i)
           worst_plain = std::max(worst_plain, double(std::abs(img.pixels[i] - plain.pixels[i])));
@@ -183,7 +193,7 @@ TEST_CASE("axis-aligned views of the CT head are exact", "[slice][data]") {
     for (Vec3 d : {Vec3{0, 0, 1}, Vec3{0, 0, -1}}) {
       const SliceRequest rq = request(d, 320, 1.0, name);
       const Image img = render(sp, rq);
-      const Image want = axis_oracle(vol, sp.padded_dims(), rq.basis, 320, rq.kernel, interpolating(name));
+      const Image want = axis_oracle(vol, sp.padded_dims(), rq.basis, 320, sp.resolve(rq.kernel), interpolating(name));
       double worst = 0;
       for (size_t i = 0; i < img.pixels.size(); ++i)
         worst = std::max(worst, double(std::abs(img.pixels[i] - want.pixels[i])));
@@ -204,18 +214,19 @@ TEST_CASE("slice samples against the direct DFT of the padded volume", "[slice][
   // largest error relative to |F(0)|. Bounds: measured values (printed)
   // times ~1.5, rounded up; they follow the reasoning of method.md: the
   // error is the dishing 1 - khat(t) at the object's edge t = N / 2P (pad 0.2:
-  // t = 0.4, pad 1: t = 0.25) plus aliasing khat(1 - t) / khat(t); KB/ES with
-  // beta set for oversampling 2 are excellent at pad 1 and only moderate at
-  // pad 0.2, where the replica at 1 - t = 0.6 is still inside their main lobe.
+  // t = 0.4, pad 1: t = 0.25) plus aliasing khat(1 - t) / khat(t); KB/ES
+  // have beta tuned to the padding (interpolation_kernel.h), so their main
+  // lobe ends before the first replica at either padding.
   struct Bound {
     const char* kernel;
     double nrmse_02, nrmse_10;  // pad 0.2, pad 1.0
   };
   // Measured NRMSE (pad 0.2 / pad 1.0): nearest 0.29 / 0.14, linear 0.13 /
   // 0.037, cubic 0.11 / 0.014, bspline 0.046 / 2.2e-3, linear+pre 0.80 / 0.24,
-  // cubic+pre 0.28 / 0.046, kb4 0.049 / 5.3e-4, kb6 0.011 / 5.0e-6, kb8
-  // 2.7e-3 / 1.3e-7, es4 0.058 / 5.8e-4, es6 0.012 / 3.3e-6, es8 2.8e-3 /
-  // 1.7e-7. The NRMSE of this non-negative volume is dominated by the
+  // cubic+pre 0.28 / 0.046, kb4 4.0e-3 / 2.5e-4, kb6 3.5e-4 / 3.9e-6, kb8
+  // 2.0e-5 / 1.7e-7, es4 1.0e-2 / 4.5e-4, es6 2.7e-4 / 4.3e-6, es8 6.5e-6 /
+  // 1.7e-7 (with beta fixed for oversampling 2 instead, kb6 at pad 0.2 was
+  // 1.1e-2 and kb8 2.7e-3). The NRMSE of this non-negative volume is dominated by the
   // low frequencies (|F(0)| = N^3 / 2 against ~sqrt(N^3 / 12) elsewhere), so
   // it mostly measures how well the kernel keeps the object's mean: +pre on
   // the short interpolating kernels is *worse* than none, because at the
@@ -226,8 +237,8 @@ TEST_CASE("slice samples against the direct DFT of the padded volume", "[slice][
   const Bound bounds[] = {
       {"nearest", 0.45, 0.21},   {"linear", 0.2, 0.055},    {"cubic", 0.16, 0.021},
       {"bspline", 0.07, 3.3e-3}, {"linear+pre", 1.2, 0.36}, {"cubic+pre", 0.42, 0.07},
-      {"kb4", 0.075, 8e-4},      {"kb6", 0.016, 7.5e-6},    {"kb8", 4.1e-3, 5e-7},
-      {"es4", 0.087, 8.8e-4},    {"es6", 0.018, 5e-6},      {"es8", 4.2e-3, 5e-7},
+      {"kb4", 6e-3, 3.9e-4},     {"kb6", 5.3e-4, 5.8e-6},   {"kb8", 3e-5, 5e-7},
+      {"es4", 1.6e-2, 6.9e-4},   {"es6", 4e-4, 6.5e-6},     {"es8", 1e-5, 5e-7},
   };
   const Volume vol = random_volume({24, 24, 24}, {1, 1, 1}, 12);
   const int M = 24;
@@ -303,7 +314,7 @@ TEST_CASE("sum rule: pixel sum x s^2 = voxel sum x voxel volume", "[slice]") {
   for (const char* name : {"nearest", "linear", "cubic", "bspline", "kb4", "kb8", "es6"}) {
     const Spectrum sp = build(vol, name, 0.2);
     const auto& P = sp.padded_dims();
-    const KernelSpec k = parse_kernel(name);
+    const KernelSpec k = sp.resolve(parse_kernel(name));  // beta tuned to the padding
     std::array<std::vector<double>, 3> g;
     for (int a = 0; a < 3; ++a)
       for (int n = 0; n < vol.dims[a]; ++n) g[a].push_back(grid_response(k, double(n - vol.dims[a] / 2) / P[a]));

@@ -81,12 +81,13 @@ TEST_CASE("Spectrum::at equals the direct DFT of the weighted, centred volume", 
     const auto P = s.padded_dims();
     double scale = 0;
     for (float x : v.data) scale += std::abs(x);
-    scale *= spatial_weight(parse_kernel(name), 0.5) * 8;  // bound on sum |f w|
+    const KernelSpec kernel = s.options().kernel;  // KB/ES beta tuned to this padding
+    scale *= spatial_weight(kernel, 0.5) * 8;       // bound on sum |f w|
     double worst = 0;
     for (int kz = -P[2]; kz < 2 * P[2]; kz += 3)
       for (int ky = -P[1]; ky < 2 * P[1]; ky += 2)
         for (int kx = -P[0] - 1; kx < 2 * P[0]; ++kx) {
-          const cdouble exact = direct_dft(v, P, parse_kernel(name), kx, ky, kz);
+          const cdouble exact = direct_dft(v, P, kernel, kx, ky, kz);
           worst = std::max(worst, std::abs(cdouble(s.at(kx, ky, kz)) - exact));
         }
     CHECK(worst < 1e-6 * scale);
