@@ -189,6 +189,7 @@ uint64_t StreamClient::request_view(const ViewParams& p) {
   have_image_ = false;
   progressive_ = nullptr;
   bands_received_ = 0;
+  assembler_.clear();  // a partial band of the superseded view is abandoned
   return id;
 }
 
@@ -206,6 +207,7 @@ void StreamClient::handle_header(const v1::ViewHeader& h) {
   header_ = h;
   have_header_ = true;
   band_seen_.assign(h.bands_size(), false);
+  assembler_.reset(h);
   stage_ = -1;
   stage_work_ms_ = 0;
   const int J = static_cast<int>(h.levels());
@@ -220,16 +222,23 @@ void StreamClient::handle_header(const v1::ViewHeader& h) {
   }
 }
 
-void StreamClient::handle_band(const v1::Band& message, size_t frame_bytes,
+void StreamClient::handle_chunk(const v1::Band& chunk, const std::function<void(const StageEvent&)>& on_stage) {
+  std::optional<QuantisedBand> band;
+  try {
+    if (!have_header_) throw ProtocolError(v1::ERROR_BAD_FRAME, "band before its view header", true, chunk.request_id());
+    band = assembler_.add(chunk);
+  } catch (const ProtocolError&) {
+    close();  // the stream no longer matches the header: nothing after this can be trusted
+    throw;
+  }
+  if (band) handle_band(*band, chunk.index(), on_stage);
+}
+
+void StreamClient::handle_band(const QuantisedBand& band, uint32_t index,
                                const std::function<void(const StageEvent&)>& on_stage) {
-  require(have_header_, "band before its view header");
-  const QuantisedBand band = band_from_message(message, static_cast<int>(header_.size()));
-  require(message.index() < band_seen_.size() && !band_seen_[message.index()],
-          "band index " + std::to_string(message.index()) + " unknown or repeated");
-  const auto& slot = header_.bands(static_cast<int>(message.index()));
-  require(slot.level() == message.level() && slot.kind() == message.kind() && slot.size() == message.size(),
-          "band does not match the view header");
-  band_seen_[message.index()] = true;
+  // The assembler checked the slot (index, level, kind, size) against the header.
+  require(index < band_seen_.size() && !band_seen_[index], "band index " + std::to_string(index) + " unknown or repeated");
+  band_seen_[index] = true;
   ++bands_received_;
   const double received_ms = ms_since(sent_at_);
 
@@ -256,7 +265,6 @@ void StreamClient::handle_band(const v1::Band& message, size_t frame_bytes,
   e.last = bands_received_ == static_cast<size_t>(header_.bands_size());
   e.image = &image_;
   stage_work_ms_ = 0;
-  (void)frame_bytes;
   if (on_stage) on_stage(e);
 }
 
@@ -275,11 +283,23 @@ std::optional<v1::ServerMessage> StreamClient::poll(std::chrono::milliseconds ti
     case v1::ServerMessage::kBand:
       if (m->band().request_id() == current_id_) {
         view_bytes_ += frame_bytes;
-        handle_band(m->band(), frame_bytes, on_stage);
+        handle_chunk(m->band(), on_stage);
       }
       break;
     case v1::ServerMessage::kViewDone:
-      if (m->view_done().request_id() == current_id_) view_bytes_ += frame_bytes;
+      if (m->view_done().request_id() == current_id_) {
+        view_bytes_ += frame_bytes;
+        // A cancel purges the rest of a band in progress; otherwise every
+        // band that began must have ended.
+        if (assembler_.partial() && !m->view_done().cancelled()) {
+          const std::string what = "view done while band " + std::to_string(assembler_.partial_index()) +
+                                   " has only " + std::to_string(assembler_.partial_bytes()) +
+                                   " bytes: chunks missing";
+          close();
+          throw ProtocolError(v1::ERROR_BAD_FRAME, what, true, current_id_);
+        }
+        assembler_.clear();
+      }
       break;
     case v1::ServerMessage::kError:
       if (m->error().fatal()) close();

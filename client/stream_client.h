@@ -15,7 +15,12 @@
 // one message; bands of the current view go into a ProgressiveImage (the
 // engine's nonpyramidal FWR + one c2r per stage), and each completed stage
 // (the approximation, then every level whose three details have arrived) is
-// reported as a StageEvent with its image and timings.
+// reported as a StageEvent with its image and timings. With protocol
+// version 2 a band arrives in chunks; a BandAssembler (common/wire.h) checks
+// and joins them, and the band goes to the ProgressiveImage only when its
+// last chunk has arrived (so stages complete exactly as with whole bands). A
+// partial band of a superseded view is dropped; a malformed chunk sequence
+// closes the connection with a ProtocolError(BAD_FRAME).
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
@@ -141,7 +146,8 @@ class StreamClient {
  private:
   void run_for(std::chrono::milliseconds timeout, const bool& done);
   void handle_header(const v1::ViewHeader& header);
-  void handle_band(const v1::Band& band, size_t frame_bytes, const std::function<void(const StageEvent&)>& on_stage);
+  void handle_chunk(const v1::Band& chunk, const std::function<void(const StageEvent&)>& on_stage);
+  void handle_band(const QuantisedBand& band, uint32_t index, const std::function<void(const StageEvent&)>& on_stage);
   v1::ServerMessage expect(v1::ServerMessage::BodyCase body, const char* what);
 
   StreamClientOptions options_;
@@ -160,6 +166,7 @@ class StreamClient {
   bool have_header_ = false;
   v1::ViewHeader header_;
   std::vector<bool> band_seen_;
+  BandAssembler assembler_;         // chunks of the current view's band in progress
   int stage_ = 0;
   double stage_work_ms_ = 0;
   size_t bands_received_ = 0;

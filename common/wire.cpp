@@ -190,4 +190,110 @@ QuantisedBand band_from_message(const v1::Band& message, int max_size) {
   return band;
 }
 
+size_t chunk_count(size_t payload_bytes, size_t chunk_bytes) {
+  if (chunk_bytes == 0 || payload_bytes == 0) return 1;
+  return (payload_bytes + chunk_bytes - 1) / chunk_bytes;
+}
+
+std::vector<v1::Band> band_to_chunks(const QuantisedBand& band, uint64_t request_id, uint32_t index,
+                                     size_t chunk_bytes) {
+  const std::string payload = pack_int16_le(band.values);
+  const size_t n = chunk_count(payload.size(), chunk_bytes);
+  const size_t step = chunk_bytes == 0 ? payload.size() : chunk_bytes;
+  std::vector<v1::Band> out(n);
+  for (size_t i = 0; i < n; ++i) {
+    v1::Band& m = out[i];
+    m.set_request_id(request_id);
+    m.set_level(static_cast<uint32_t>(band.level));
+    m.set_kind(to_wire(band.kind));
+    m.set_size(static_cast<uint32_t>(band.size));
+    m.set_scale(band.scale);
+    m.set_index(index);
+    const size_t offset = i * step;
+    m.set_chunk_offset(offset);
+    m.set_band_bytes(payload.size());
+    m.set_payload(payload.substr(offset, std::min(step, payload.size() - offset)));
+  }
+  return out;
+}
+
+void BandAssembler::reset(const v1::ViewHeader& header) {
+  clear();
+  slots_.assign(header.bands().begin(), header.bands().end());
+  done_.assign(slots_.size(), false);
+  max_size_ = static_cast<int>(std::min<uint32_t>(header.size(), 1u << 16));
+}
+
+void BandAssembler::clear() {
+  slots_.clear();
+  done_.clear();
+  have_partial_ = false;
+  total_ = 0;
+  payload_ = std::string();
+}
+
+std::optional<QuantisedBand> BandAssembler::add(const v1::Band& m) {
+  const auto bad = [&](const std::string& what) {
+    return ProtocolError(v1::ERROR_BAD_FRAME, "bad band chunk (band " + std::to_string(m.index()) + "): " + what,
+                         true, m.request_id());
+  };
+  const uint32_t index = m.index();
+  if (index >= slots_.size()) throw bad("index outside the view header's " + std::to_string(slots_.size()) + " bands");
+  const v1::BandRef& slot = slots_[index];
+  if (slot.level() != m.level() || slot.kind() != m.kind() || slot.size() != m.size()) {
+    throw bad("level, kind or size does not match the view header");
+  }
+  if (m.size() < 2 || m.size() % 2 != 0 || m.size() > static_cast<uint32_t>(max_size_)) {
+    throw bad("size " + std::to_string(m.size()));
+  }
+  if (done_[index]) throw bad("repeated (the band is already complete)");
+  const uint64_t expected = band_payload_bytes(static_cast<int>(m.size()));
+  const uint64_t total = m.band_bytes() == 0 ? m.payload().size() : m.band_bytes();
+  if (total != expected) {
+    throw bad("band of " + std::to_string(total) + " payload bytes, expected " + std::to_string(expected));
+  }
+  if (have_partial_ && index != index_) {
+    throw bad("begins while band " + std::to_string(index_) + " is incomplete (" + std::to_string(payload_.size()) +
+              " of " + std::to_string(total_) + " bytes): chunks missing");
+  }
+  const uint64_t have = have_partial_ ? payload_.size() : 0;
+  if (m.chunk_offset() != have) {
+    throw bad("chunk at offset " + std::to_string(m.chunk_offset()) + ", expected " + std::to_string(have) +
+              (m.chunk_offset() < have ? " (overlapping or repeated chunk)" : " (chunk missing or out of order)"));
+  }
+  if (m.payload().empty()) throw bad("empty chunk at offset " + std::to_string(have));
+  if (m.payload().size() > total - have) {
+    throw bad("chunk of " + std::to_string(m.payload().size()) + " bytes at offset " + std::to_string(have) +
+              " runs past the band's " + std::to_string(total) + " bytes");
+  }
+  if (have_partial_ && m.scale() != scale_) throw bad("scale differs from the band's first chunk");
+
+  if (m.payload().size() == total) {  // the whole band in one message
+    have_partial_ = false;
+    done_[index] = true;
+    return band_from_message(m, max_size_);
+  }
+  if (!have_partial_) {
+    have_partial_ = true;
+    index_ = index;
+    total_ = total;
+    scale_ = m.scale();
+    payload_.clear();
+  }
+  payload_.append(m.payload());
+  if (payload_.size() < total_) return std::nullopt;
+  v1::Band whole;
+  whole.set_request_id(m.request_id());
+  whole.set_level(m.level());
+  whole.set_kind(m.kind());
+  whole.set_size(m.size());
+  whole.set_scale(scale_);
+  whole.set_index(index);
+  whole.set_payload(std::move(payload_));
+  payload_ = std::string();
+  have_partial_ = false;
+  done_[index] = true;
+  return band_from_message(whole, max_size_);
+}
+
 }  // namespace fwvr

@@ -15,6 +15,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <deque>
+#include <optional>
 #include <utility>
 #include <string>
 #include <string_view>
@@ -31,8 +32,11 @@ class MessageLite;
 namespace fwvr {
 
 // Protocol versions this build speaks (Hello.min_version..max_version).
-inline constexpr uint32_t kProtocolVersion = 1;
+// 1: one Band message per band. 2: bands may be split into chunks
+// (Band.chunk_offset / band_bytes, see BandAssembler).
+inline constexpr uint32_t kProtocolVersion = 2;
 inline constexpr uint32_t kMinProtocolVersion = 1;
+inline constexpr uint32_t kFirstChunkedVersion = 2;
 
 // Client -> server frames are small (the largest, a ViewRequest, is ~100 bytes).
 inline constexpr size_t kMaxClientFrameBytes = 64 * 1024;
@@ -127,6 +131,51 @@ void band_to_message(const QuantisedBand& band, uint64_t request_id, uint32_t in
 QuantisedBand band_from_message(const v1::Band& message, int max_size);
 // Bytes of the int16 payload of an L x L band: 2 components x L x (L/2 + 1) x 2 bytes.
 size_t band_payload_bytes(int size);
+
+// Protocol version 2: the Band messages of `band`, each with at most
+// `chunk_bytes` payload bytes (0 = one message), in order: chunk i carries
+// payload bytes [i * chunk_bytes, min((i + 1) * chunk_bytes, total)), with
+// chunk_offset and band_bytes set.
+std::vector<v1::Band> band_to_chunks(const QuantisedBand& band, uint64_t request_id, uint32_t index,
+                                     size_t chunk_bytes);
+// Number of chunks of a payload of `payload_bytes` (>= 1; 0 chunk_bytes = 1).
+size_t chunk_count(size_t payload_bytes, size_t chunk_bytes);
+
+// Client side: assembles the Band messages of one view into whole bands.
+// The server sends the chunks of a band consecutively and in order, bands in
+// ViewHeader order (other messages may come between them). Everything is
+// checked against the header before it is stored: the band slot (index,
+// level, kind, size), band_bytes == 4 L (L/2 + 1), chunk_offset == bytes
+// assembled so far (so out-of-order, overlapping and missing chunks are
+// refused), offset + size <= band_bytes, the same scale in every chunk, no
+// empty chunk, no band started while another is incomplete. Memory grows
+// only with payload bytes received. Violations throw ProtocolError(BAD_FRAME,
+// fatal) naming the band and the offsets. A message with band_bytes = 0 is a
+// whole band (version 1).
+class BandAssembler {
+ public:
+  // Starts a view: its bands must match `header`; drops any partial band.
+  void reset(const v1::ViewHeader& header);
+  // Forgets the view (e.g. superseded): partial band and header dropped.
+  void clear();
+  // Adds one message; returns the band when this message completed it.
+  std::optional<QuantisedBand> add(const v1::Band& message);
+  // True while a band has begun but not all its chunks have arrived.
+  bool partial() const { return have_partial_; }
+  // Index of the partial band and the bytes it has (for error messages).
+  uint32_t partial_index() const { return index_; }
+  size_t partial_bytes() const { return payload_.size(); }
+
+ private:
+  std::vector<v1::BandRef> slots_;
+  std::vector<bool> done_;
+  int max_size_ = 0;
+  bool have_partial_ = false;
+  uint32_t index_ = 0;
+  uint64_t total_ = 0;
+  float scale_ = 0;
+  std::string payload_;
+};
 
 v1::BandKind to_wire(BandKind kind);
 BandKind from_wire(v1::BandKind kind);

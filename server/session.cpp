@@ -60,6 +60,15 @@ void set_vec(v1::Vec3* out, const Vec3& v) {
   out->set_z(v.z);
 }
 
+// Queue bytes of one band in `chunk_bytes` chunks (0: one frame): the
+// payload plus, per frame, band_frame_bytes_bound's 64 bytes for the other
+// fields, tags and prefix (chunk_offset and band_bytes add at most 17 bytes,
+// still inside the 64).
+size_t band_queue_bytes_bound(int size, size_t chunk_bytes) {
+  const size_t payload = band_payload_bytes(size);
+  return payload + (band_frame_bytes_bound(size) - payload) * chunk_count(payload, chunk_bytes);
+}
+
 bool is_disconnect(const boost::system::error_code& ec) {
   return ec == asio::error::eof || ec == asio::error::connection_reset ||
          ec == asio::error::operation_aborted || ec == asio::error::broken_pipe ||
@@ -212,6 +221,7 @@ void Session::on_hello(const v1::Hello& hello) {
   }
   hello_done_ = true;
   version_ = chosen;
+  chunk_bytes_ = chosen >= kFirstChunkedVersion ? ctx_.options.chunk_bytes : 0;
   viewport_ = static_cast<int>(std::min<uint32_t>(std::max(hello.viewport_width(), hello.viewport_height()), 1u << 20));
   frame_deadline_ = Clock::time_point::max();
   watchdog_timer_.cancel();
@@ -292,6 +302,17 @@ void Session::on_view(const v1::ViewRequest& request) {
   limits.max_levels = o.max_levels;
   limits.max_band_frame_bytes = band_budget_;
   ViewPlan plan = plan_view(request, *dataset_, viewport, limits);
+  for (const BandSlot& b : plan.bands) {
+    // Chunk headers add to the band's frame: it must still fit an empty queue.
+    if (band_queue_bytes_bound(b.size, chunk_bytes_) > band_budget_) {
+      throw ProtocolError(v1::ERROR_BAD_REQUEST,
+                          "a " + std::to_string(b.size) + "^2 band in chunks of " + std::to_string(chunk_bytes_) +
+                              " bytes needs " + std::to_string(band_queue_bytes_bound(b.size, chunk_bytes_)) +
+                              " bytes of the send queue, more than its " + std::to_string(band_budget_) +
+                              "; use more levels or a smaller size",
+                          false, id);
+    }
+  }
 
   last_request_id_ = id;
   if (job_ && !job_->finished) {
@@ -370,27 +391,37 @@ void Session::pump() {
     const size_t index = job->next_band;
     const BandSlot slot = job->plan.bands[index];
     // Resumed by the writer once enough queued bytes have been written.
-    if (queued_bytes_ + band_frame_bytes_bound(slot.size) > band_budget_) return;
+    // All chunks of a band are queued together, so the bound covers them all.
+    if (queued_bytes_ + band_queue_bytes_bound(slot.size, chunk_bytes_) > band_budget_) return;
     producing_ = true;
     const size_t max_frame = ctx_.options.queue_cap_bytes;
-    asio::post(*ctx_.pool, [self, job, index, slot, max_frame] {
-      std::string frame;
+    const size_t chunk_bytes = chunk_bytes_;
+    const bool chunked = version_ >= kFirstChunkedVersion;
+    asio::post(*ctx_.pool, [self, job, index, slot, max_frame, chunk_bytes, chunked] {
+      std::vector<std::string> frames;
       double ms = 0;
       if (!job->cancelled) {
         try {
           const auto t0 = Clock::now();
           const QuantisedBand q = quantise_band(band_of(job->result->bands, slot), slot.level, slot.kind);
           v1::ServerMessage m;
-          band_to_message(q, job->plan.request_id, static_cast<uint32_t>(index), *m.mutable_band());
-          frame = encode_frame(m, max_frame);
+          if (chunked) {
+            for (v1::Band& chunk : band_to_chunks(q, job->plan.request_id, static_cast<uint32_t>(index), chunk_bytes)) {
+              *m.mutable_band() = std::move(chunk);
+              frames.push_back(encode_frame(m, max_frame));
+            }
+          } else {
+            band_to_message(q, job->plan.request_id, static_cast<uint32_t>(index), *m.mutable_band());
+            frames.push_back(encode_frame(m, max_frame));
+          }
           ms = ms_between(t0, Clock::now());
         } catch (const std::exception& e) {
           job->error = e.what();
         }
       }
-      asio::post(self->strand_, [self, job, frame = std::move(frame), ms]() mutable {
+      asio::post(self->strand_, [self, job, frames = std::move(frames), ms]() mutable {
         self->producing_ = false;
-        self->on_band_encoded(job, std::move(frame), ms);
+        self->on_band_encoded(job, std::move(frames), ms);
         self->pump();
       });
     });
@@ -414,7 +445,7 @@ void Session::on_computed(const std::shared_ptr<ViewJob>& job) {
   job->computed = true;
 }
 
-void Session::on_band_encoded(const std::shared_ptr<ViewJob>& job, std::string frame, double ms) {
+void Session::on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<std::string> frames, double ms) {
   if (job != job_ || job->cancelled || closed_ || closing_) return;
   if (!job->error.empty()) {
     job->finished = true;
@@ -423,9 +454,13 @@ void Session::on_band_encoded(const std::shared_ptr<ViewJob>& job, std::string f
                              job->plan.request_id));
     return;
   }
-  const size_t bytes = frame.size();
+  size_t bytes = 0;
+  const auto now = Clock::now();
+  for (std::string& frame : frames) {
+    bytes += frame.size();
+    queue_.push_back(Frame{std::move(frame), job->plan.request_id, now});
+  }
   queued_bytes_ += bytes;
-  queue_.push_back(Frame{std::move(frame), job->plan.request_id, Clock::now()});
   stat_queued_ = queued_bytes_;
   stat_peak_ = std::max(stat_peak_.load(), queued_bytes_);
   wake_.cancel();

@@ -9,9 +9,13 @@
 // (slice + FWD) on the worker pool, then one pool task per band (quantise +
 // encode), each started only when the band fits under the queue cap, so a
 // client that does not read stops production instead of growing the queue.
+// With protocol version 2 a band is queued as frames of at most
+// options.chunk_bytes payload bytes each, so a superseding request waits for
+// at most one chunk on the wire, not a whole band.
 // A new request supersedes the current one: its job is flagged, its queued
-// bands are purged (the frame being written completes; frames are never cut),
-// and no further band of it is produced. Errors: request-level errors
+// frames (chunks) are purged (the frame being written completes; frames are
+// never cut; a band left incomplete is discarded by the client), and no
+// further band of it is produced. Errors: request-level errors
 // (ProtocolError, not fatal) get an ErrorReply and the session goes on; every
 // other failure ends in the reader's one catch, which sends a fatal
 // ErrorReply when the socket still works and closes.
@@ -30,6 +34,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "common/wire.h"
 #include "proto/fwvr.pb.h"
@@ -93,7 +98,7 @@ class Session : public std::enable_shared_from_this<Session> {
   // Producer: starts the next pool task of the current job when allowed.
   void pump();
   void on_computed(const std::shared_ptr<ViewJob>& job);
-  void on_band_encoded(const std::shared_ptr<ViewJob>& job, std::string frame, double ms);
+  void on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<std::string> frames, double ms);
   void finish_view(ViewJob& job, bool cancelled);
 
   // Queue: control frames must fit under the cap (else SLOW_CONSUMER);
@@ -119,6 +124,7 @@ class Session : public std::enable_shared_from_this<Session> {
   std::string body_;
   bool hello_done_ = false;
   uint32_t version_ = 0;
+  size_t chunk_bytes_ = 0;        // band payload bytes per frame; 0 = whole bands (version 1)
   int viewport_ = 0;              // max(width, height) from Hello, 0 = unknown
   const Dataset* dataset_ = nullptr;
   uint64_t last_request_id_ = 0;

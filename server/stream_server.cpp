@@ -52,6 +52,8 @@ StreamServer::StreamServer(std::shared_ptr<const DatasetRegistry> datasets, Stre
   require(options.max_levels >= 0 && options.max_levels <= 16, "--max-levels must be in [0, 16]");
   require(options.queue_cap_bytes >= 2 * options.control_reserve_bytes && options.queue_cap_bytes <= (size_t{1} << 31),
           "--queue-cap must be at least twice the control reserve and at most 2 GiB");
+  require(options.chunk_bytes == 0 || (options.chunk_bytes >= 256 && options.chunk_bytes <= options.queue_cap_bytes),
+          "--chunk-bytes must be 0 (whole bands) or in [256, queue cap]");
   require(options.max_requests_per_second > 0 && options.request_burst >= 1, "request rate limits must be positive");
   require(options.hello_timeout_s > 0 && options.idle_timeout_s > 0 && options.read_timeout_s > 0,
           "timeouts must be positive");

@@ -43,6 +43,11 @@ struct StreamServerOptions {
   int max_levels = 8;              // J
   size_t queue_cap_bytes = size_t{8} << 20;  // per-session send queue, all frames
   size_t control_reserve_bytes = 16 * 1024;  // part of the cap kept for non-band frames
+  // Largest band payload per Band message (protocol version 2; version-1
+  // clients get whole bands). A superseding request waits for at most the
+  // one chunk being written: 4096 bytes = 0.26 s at 128 kbit/s, 33 ms at
+  // 1 Mbit/s, for ~30 bytes (0.7 %) of overhead per chunk. 0: whole bands.
+  size_t chunk_bytes = 4096;
   double max_requests_per_second = 100;      // view requests, token bucket ...
   double request_burst = 50;                 // ... of this depth
   double hello_timeout_s = 10;     // connect -> hello

@@ -57,6 +57,9 @@ Limits:
   --max-image-size M     largest image size (default 2048)
   --max-levels J         largest J (default 8)
   --queue-cap BYTES      per-session send queue (default 8388608)
+  --chunk-bytes N        band payload bytes per frame, protocol v2 (default 4096:
+                         a superseding request waits <= 0.26 s at 128 kbit/s);
+                         0 = whole bands
   --max-rate R           view requests per second per session (default 100)
   --burst B              request burst (default 50)
   --hello-timeout S      seconds from connect to hello (default 10)
@@ -124,6 +127,7 @@ int run(int argc, char** argv) {
   o.max_image_size = args.integer("max-image-size", 2048, 2, 8192);
   o.max_levels = args.integer("max-levels", 8, 0, 16);
   o.queue_cap_bytes = static_cast<size_t>(args.number("queue-cap", 8 << 20, 64 * 1024, 2147483648.0));
+  o.chunk_bytes = static_cast<size_t>(args.integer("chunk-bytes", 4096, 0, 1 << 30));
   o.max_requests_per_second = args.number("max-rate", 100, 0.01, 1e6);
   o.request_burst = args.number("burst", 50, 1, 1e6);
   o.hello_timeout_s = args.number("hello-timeout", 10, 0.01, 86400);

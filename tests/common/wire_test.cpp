@@ -193,3 +193,168 @@ TEST_CASE("band payloads are int16 little-endian and checked on the way in", "[w
   CHECK(code_of([&] { band_from_message(odd_size, 1024); }) == v1::ERROR_BAD_FRAME);
   CHECK(code_of([&] { band_from_message(message, 2); }) == v1::ERROR_BAD_FRAME);
 }
+
+namespace {
+
+QuantisedBand sample_band(int size, BandKind kind, int level) {
+  QuantisedBand band;
+  band.level = level;
+  band.kind = kind;
+  band.size = size;
+  band.scale = 0.5f;
+  band.values.resize(band_payload_bytes(size) / 2);
+  for (size_t i = 0; i < band.values.size(); ++i) band.values[i] = static_cast<int16_t>(i * 7919 % 65535 - 32767);
+  return band;
+}
+
+// A view header of M = 32, J = 1: A_1, D1_1, D2_1, D3_1, all 16^2 (576-byte payloads).
+v1::ViewHeader sample_header() {
+  v1::ViewHeader h;
+  h.set_request_id(5);
+  h.set_size(32);
+  h.set_levels(1);
+  for (int k = 0; k < 4; ++k) {
+    auto* b = h.add_bands();
+    b->set_level(1);
+    b->set_kind(static_cast<v1::BandKind>(k));
+    b->set_size(16);
+  }
+  return h;
+}
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const ProtocolError& e) {
+    CHECK(e.code() == v1::ERROR_BAD_FRAME);
+    CHECK(e.fatal());
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST_CASE("bands split into chunks whose payloads concatenate to the band", "[wire][chunks]") {
+  const QuantisedBand band = sample_band(16, BandKind::kDetail2, 1);
+  const std::string whole = pack_int16_le(band.values);
+  REQUIRE(whole.size() == 576);
+  CHECK(chunk_count(576, 0) == 1);
+  CHECK(chunk_count(576, 576) == 1);
+  CHECK(chunk_count(576, 575) == 2);
+  CHECK(chunk_count(576, 100) == 6);
+  for (size_t chunk : {size_t{0}, size_t{100}, size_t{288}, size_t{576}, size_t{4096}}) {
+    const auto chunks = band_to_chunks(band, 5, 2, chunk);
+    REQUIRE(chunks.size() == chunk_count(576, chunk));
+    std::string joined;
+    for (const auto& c : chunks) {
+      CHECK(c.chunk_offset() == joined.size());
+      CHECK(c.band_bytes() == 576);
+      CHECK(c.index() == 2);
+      CHECK(c.scale() == 0.5f);
+      CHECK(c.payload().size() <= (chunk ? chunk : 576));
+      joined += c.payload();
+    }
+    CHECK(joined == whole);
+    // The assembler gives the band back only with its last chunk.
+    BandAssembler a;
+    a.reset(sample_header());
+    for (size_t i = 0; i < chunks.size(); ++i) {
+      auto got = a.add(chunks[i]);
+      REQUIRE(got.has_value() == (i + 1 == chunks.size()));
+      CHECK(a.partial() == (i + 1 < chunks.size()));
+      if (got) {
+        CHECK(got->values == band.values);
+        CHECK(got->kind == BandKind::kDetail2);
+        CHECK(got->scale == 0.5f);
+      }
+    }
+  }
+  // A version-1 message (no chunk fields) is a whole band.
+  v1::Band v1_band;
+  band_to_message(band, 5, 2, v1_band);
+  CHECK(v1_band.band_bytes() == 0);
+  BandAssembler a;
+  a.reset(sample_header());
+  auto got = a.add(v1_band);
+  REQUIRE(got);
+  CHECK(got->values == band.values);
+}
+
+TEST_CASE("malformed chunk sequences are refused with a clear error", "[wire][chunks][invalid]") {
+  const auto chunks = band_to_chunks(sample_band(16, BandKind::kApproximation, 1), 5, 0, 200);  // 200, 200, 176
+  REQUIRE(chunks.size() == 3);
+  const auto fresh = [] {
+    BandAssembler a;
+    a.reset(sample_header());
+    return a;
+  };
+  {  // out of order: the second chunk is missing
+    BandAssembler a = fresh();
+    a.add(chunks[0]);
+    CHECK_THAT(error_of([&] { a.add(chunks[2]); }), Catch::Contains("offset 400, expected 200"));
+  }
+  {  // overlapping: a chunk repeated
+    BandAssembler a = fresh();
+    a.add(chunks[0]);
+    CHECK_THAT(error_of([&] { a.add(chunks[0]); }), Catch::Contains("overlapping"));
+  }
+  {  // a first chunk that does not start at 0
+    BandAssembler a = fresh();
+    CHECK_THAT(error_of([&] { a.add(chunks[1]); }), Catch::Contains("expected 0"));
+  }
+  {  // oversized: band_bytes not the band's size, a huge band_bytes, a chunk past the end
+    BandAssembler a = fresh();
+    v1::Band c = chunks[0];
+    c.set_band_bytes(577);
+    CHECK_THAT(error_of([&] { a.add(c); }), Catch::Contains("expected 576"));
+    c.set_band_bytes(uint64_t{1} << 62);
+    CHECK_THAT(error_of([&] { a.add(c); }), Catch::Contains("expected 576"));
+    a.add(chunks[0]);
+    a.add(chunks[1]);
+    v1::Band past = chunks[2];
+    past.mutable_payload()->append(10, 'x');
+    CHECK_THAT(error_of([&] { a.add(past); }), Catch::Contains("runs past"));
+    // A single message that claims to be the whole band but is too long.
+    v1::Band whole;
+    band_to_message(sample_band(16, BandKind::kApproximation, 1), 5, 0, whole);
+    whole.mutable_payload()->push_back('x');
+    BandAssembler b = fresh();
+    CHECK_THAT(error_of([&] { b.add(whole); }), Catch::Contains("expected 576"));
+  }
+  {  // missing: the next band begins while this one is incomplete
+    BandAssembler a = fresh();
+    a.add(chunks[0]);
+    const auto next = band_to_chunks(sample_band(16, BandKind::kDetail1, 1), 5, 1, 200);
+    CHECK_THAT(error_of([&] { a.add(next[0]); }), Catch::Contains("band 0 is incomplete (200 of 576 bytes)"));
+  }
+  {  // empty chunk, changed scale, slot mismatch, unknown index, band repeated
+    BandAssembler a = fresh();
+    v1::Band empty = chunks[0];
+    empty.clear_payload();
+    CHECK_THAT(error_of([&] { a.add(empty); }), Catch::Contains("empty chunk"));
+    a.add(chunks[0]);
+    v1::Band rescaled = chunks[1];
+    rescaled.set_scale(0.25f);
+    CHECK_THAT(error_of([&] { a.add(rescaled); }), Catch::Contains("scale"));
+    BandAssembler b = fresh();
+    v1::Band wrong = chunks[0];
+    wrong.set_size(8);
+    CHECK_THAT(error_of([&] { b.add(wrong); }), Catch::Contains("does not match the view header"));
+    wrong = chunks[0];
+    wrong.set_index(4);
+    CHECK_THAT(error_of([&] { b.add(wrong); }), Catch::Contains("index outside"));
+    for (const auto& c : chunks) b.add(c);
+    CHECK_THAT(error_of([&] { b.add(chunks[0]); }), Catch::Contains("repeated"));
+  }
+  {  // clear() drops a partial band (a superseded view); a new header starts afresh
+    BandAssembler a = fresh();
+    a.add(chunks[0]);
+    a.clear();
+    CHECK_FALSE(a.partial());
+    a.reset(sample_header());
+    a.add(chunks[0]);
+    a.add(chunks[1]);
+    CHECK(a.add(chunks[2]).has_value());
+  }
+}

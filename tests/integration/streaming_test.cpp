@@ -5,6 +5,9 @@
 
 #include <catch2/catch.hpp>
 
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/write.hpp>
+
 #include <atomic>
 #include <cmath>
 #include <mutex>
@@ -558,3 +561,288 @@ TEST_CASE("stop() says goodbye to connected clients", "[stream]") {
   REQUIRE(e);
   CHECK(e->code() == v1::ERROR_SHUTTING_DOWN);
 }
+
+namespace {
+
+// Reads view messages until the current view `id` is done; returns the band
+// messages of `id` as they came (chunks) and the final image.
+struct ChunkedView {
+  std::vector<v1::Band> bands;
+  ViewSummary summary;
+};
+
+ChunkedView receive_counting(StreamClient& c, const ViewParams& p) {
+  ChunkedView out;
+  const uint64_t id = c.request_view(p);
+  const auto until = std::chrono::steady_clock::now() + 10s;
+  while (std::chrono::steady_clock::now() < until) {
+    auto m = c.poll(200ms, [&](const StageEvent& e) {
+      StageEvent copy = e;
+      copy.image = nullptr;
+      out.summary.stages.push_back(copy);
+    });
+    if (!m) continue;
+    if (m->has_view_header() && m->view_header().request_id() == id) out.summary.header = m->view_header();
+    if (m->has_band() && m->band().request_id() == id) out.bands.push_back(m->band());
+    if (m->has_view_done() && m->view_done().request_id() == id) {
+      out.summary.done = m->view_done();
+      break;
+    }
+  }
+  REQUIRE(c.current_image());
+  out.summary.final_image = *c.current_image();
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("bands arrive in chunks with unchanged images and version 1 gets whole bands", "[stream][chunks]") {
+  StreamServerOptions o;
+  o.chunk_bytes = 1000;
+  TestServer s(o);
+  StreamClient c(s.client());
+  c.connect();
+  CHECK(c.server_hello().version() == 2);
+  c.open_dataset("phantom");
+  const int M = 64, J = 2;
+  const ChunkedView v = receive_counting(c, view({1, 0.4, 0.2}, M, J));
+  const auto& h = v.summary.header;
+  REQUIRE(h.bands_size() == 1 + 3 * J);
+  // Band i comes as ceil(payload / 1000) chunks, consecutive, offsets contiguous.
+  size_t expected_chunks = 0;
+  for (const auto& b : h.bands()) expected_chunks += chunk_count(band_payload_bytes(static_cast<int>(b.size())), 1000);
+  CHECK(v.bands.size() == expected_chunks);
+  CHECK(v.bands.size() > static_cast<size_t>(h.bands_size()));
+  uint32_t index = 0;
+  uint64_t offset = 0;
+  for (const auto& b : v.bands) {
+    if (b.index() != index) {
+      CHECK(offset == band_payload_bytes(static_cast<int>(h.bands(static_cast<int>(index)).size())));
+      CHECK(b.index() == index + 1);
+      index = b.index();
+      offset = 0;
+    }
+    CHECK(b.chunk_offset() == offset);
+    CHECK(b.payload().size() <= 1000);
+    CHECK(b.band_bytes() == band_payload_bytes(static_cast<int>(b.size())));
+    offset += b.payload().size();
+  }
+  CHECK(v.summary.done.bands_sent() == static_cast<uint32_t>(1 + 3 * J));  // bands, not chunks
+  // One stage per level, reported when its last band's last chunk arrived.
+  REQUIRE(v.summary.stages.size() == static_cast<size_t>(J + 1));
+  CHECK(v.summary.stages.back().last);
+  const Image direct = direct_image(h);
+  CHECK(max_diff(v.summary.final_image, direct) <= kQuantTolerance * max_abs(direct));
+
+  // A version-1 client negotiates 1 and gets one message per band; the
+  // image is bit-identical (same bands, same reconstruction).
+  StreamClientOptions old = s.client();
+  old.max_version = old.min_version = 1;
+  StreamClient c1(old);
+  c1.connect();
+  CHECK(c1.server_hello().version() == 1);
+  c1.open_dataset("phantom");
+  const ChunkedView w = receive_counting(c1, view({1, 0.4, 0.2}, M, J));
+  CHECK(w.bands.size() == static_cast<size_t>(1 + 3 * J));
+  for (const auto& b : w.bands) {
+    CHECK(b.band_bytes() == 0);
+    CHECK(b.payload().size() == band_payload_bytes(static_cast<int>(b.size())));
+  }
+  CHECK(max_diff(w.summary.final_image, v.summary.final_image) == 0);
+  // chunk_bytes = 0 on a version-2 session: whole bands too.
+  StreamServerOptions whole;
+  whole.chunk_bytes = 0;
+  TestServer s0(whole);
+  StreamClient c0(s0.client());
+  c0.connect();
+  c0.open_dataset("phantom");
+  const ChunkedView z = receive_counting(c0, view({1, 0.4, 0.2}, M, J));
+  CHECK(z.bands.size() == static_cast<size_t>(1 + 3 * J));
+  CHECK(max_diff(z.summary.final_image, v.summary.final_image) == 0);
+}
+
+namespace {
+
+// Time from a superseding request to its first stage, sent while the old
+// view's one 33 kB band (A_1 of M = 256) is on a 128 kbit/s link.
+double supersede_latency_ms(size_t chunk_bytes, ViewSummary* second_view = nullptr) {
+  StreamServerOptions o;
+  o.link.kbps = 128;
+  o.chunk_bytes = chunk_bytes;
+  TestServer s(o);
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  ViewParams big = view({1, 0.3, 0.1}, 256, 1);
+  big.interacting = true;  // A_1 only: one 128^2 band, 33280 payload bytes, ~2.1 s on the link
+  const uint64_t first = c.request_view(big);
+  bool header = false;
+  for (int i = 0; i < 100 && !header; ++i) {
+    auto m = c.poll(100ms);
+    header = m && m->has_view_header() && m->view_header().request_id() == first;
+  }
+  REQUIRE(header);
+  // Keep reading for 300 ms: the band is being written (~4.8 kB of it by then).
+  const auto until = std::chrono::steady_clock::now() + 300ms;
+  while (std::chrono::steady_clock::now() < until) (void)c.poll(20ms);
+  ViewParams small = view({0, 1, 0.2}, 64, 1);
+  small.interacting = true;  // A_1 of M = 64: 2176 bytes, ~0.14 s
+  const ViewSummary v = c.render(small);
+  REQUIRE(v.stages.size() == 1);
+  if (second_view) *second_view = v;
+  return v.stages[0].ms_since_request;
+}
+
+}  // namespace
+
+TEST_CASE("a superseding request waits for one chunk, not a whole band, on a 128 kbit/s link", "[stream][chunks][shaping]") {
+  ViewSummary second;
+  const double chunked = supersede_latency_ms(4096, &second);
+  const double whole = supersede_latency_ms(0);
+  // Bound: the chunk being written (4096 B / 16000 B/s = 256 ms) plus the new
+  // band (~2.2 kB, 136 ms) plus compute and scheduling; 4x the chunk time +
+  // 200 ms = 1224 ms leaves room for a loaded machine and is still far below
+  // the ~1.8 s that the rest of a whole 33 kB band takes.
+  const double bound = 4 * 4096.0 / 16000 * 1000 + 200;
+  INFO("first stage of the superseding view after " << chunked << " ms with 4096-byte chunks, " << whole
+                                                     << " ms with whole bands; bound " << bound << " ms");
+  CHECK(chunked <= bound);
+  CHECK(whole > chunked);
+  // The old view's partial band was dropped; the new image is right.
+  const Image direct = direct_image(second.header, static_cast<int>(second.header.finest_level()));  // A_1 alone
+  CHECK(max_diff(second.final_image, direct) <= kQuantTolerance * max_abs(direct));
+  WARN("supersede latency at 128 kbit/s: " << chunked << " ms (4096-byte chunks), " << whole << " ms (whole bands)");
+}
+
+namespace {
+
+namespace asio = boost::asio;
+
+// A fake server on 127.0.0.1: answers the hello, and after the first view
+// request sends `script`, then reads until the client closes.
+class FakeServer {
+ public:
+  explicit FakeServer(std::vector<v1::ServerMessage> script)
+      : acceptor_(io_, asio::ip::tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0)) {
+    thread_ = std::thread([this, script = std::move(script)] {
+      try {
+        asio::ip::tcp::socket socket(io_);
+        acceptor_.accept(socket);
+        FrameDecoder decoder(kMaxClientFrameBytes);
+        v1::ClientMessage m;
+        char buffer[4096];
+        const auto next = [&] {
+          while (!decoder.next(m)) decoder.feed(buffer, socket.read_some(asio::buffer(buffer)));
+        };
+        next();
+        v1::ServerMessage hello;
+        hello.mutable_hello()->set_version(2);
+        asio::write(socket, asio::buffer(encode_frame(hello, 1 << 20)));
+        do next();
+        while (!m.has_view_request());
+        std::string out;
+        for (const auto& f : script) out += encode_frame(f, 1 << 20);
+        asio::write(socket, asio::buffer(out));
+        for (;;) socket.read_some(asio::buffer(buffer));  // until the client closes (throws)
+      } catch (const std::exception&) {
+      }
+    });
+  }
+  ~FakeServer() { thread_.join(); }
+  uint16_t port() const { return acceptor_.local_endpoint().port(); }
+
+ private:
+  asio::io_context io_;
+  asio::ip::tcp::acceptor acceptor_;
+  std::thread thread_;
+};
+
+// M = 4, J = 1 (four 2 x 2 bands of 16 payload bytes), request id 1.
+v1::ServerMessage fake_header() {
+  v1::ServerMessage m;
+  auto* h = m.mutable_view_header();
+  h->set_request_id(1);
+  h->set_dataset("fake");
+  h->mutable_d()->set_x(1);
+  h->mutable_u()->set_y(1);
+  h->mutable_v()->set_z(1);
+  h->set_size(4);
+  h->set_pixel_size(1);
+  h->set_levels(1);
+  h->set_wavelet("haar");
+  h->set_kernel("cubic");
+  for (int k = 0; k < 4; ++k) {
+    auto* b = h->add_bands();
+    b->set_level(1);
+    b->set_kind(static_cast<v1::BandKind>(k));
+    b->set_size(2);
+  }
+  h->set_quantisation(v1::QUANTISATION_INT16_LE);
+  h->set_finest_level(1);
+  return m;
+}
+
+v1::ServerMessage fake_chunk(uint32_t index, uint64_t offset, size_t bytes, uint64_t band_bytes = 16) {
+  v1::ServerMessage m;
+  auto* b = m.mutable_band();
+  b->set_request_id(1);
+  b->set_level(1);
+  b->set_kind(static_cast<v1::BandKind>(index));
+  b->set_size(2);
+  b->set_scale(1);
+  b->set_index(index);
+  b->set_chunk_offset(offset);
+  b->set_band_bytes(band_bytes);
+  b->set_payload(std::string(bytes, '\x01'));
+  return m;
+}
+
+v1::ServerMessage fake_done() {
+  v1::ServerMessage m;
+  m.mutable_view_done()->set_request_id(1);
+  m.mutable_view_done()->set_bands_sent(4);
+  return m;
+}
+
+}  // namespace
+
+TEST_CASE("malformed chunks from a server end the session with a clear error", "[stream][chunks][invalid]") {
+  const auto run = [](std::vector<v1::ServerMessage> script) -> std::string {
+    FakeServer fake(std::move(script));
+    StreamClientOptions o;
+    o.port = fake.port();
+    o.timeout = 5s;
+    StreamClient c(o);
+    c.connect();
+    std::string what;
+    try {
+      c.render(view({1, 0, 0}, 4, 1));
+    } catch (const ProtocolError& e) {
+      CHECK(e.code() == v1::ERROR_BAD_FRAME);
+      what = e.what();
+    }
+    CHECK_FALSE(c.connected());  // the client closed: nothing after a bad chunk is trusted
+    return what;
+  };
+  // The well-formed script first, so the failures below are about the chunks.
+  {
+    FakeServer fake({fake_header(), fake_chunk(0, 0, 8), fake_chunk(0, 8, 8), fake_chunk(1, 0, 16),
+                     fake_chunk(2, 0, 16), fake_chunk(3, 0, 8), fake_chunk(3, 8, 8), fake_done()});
+    StreamClientOptions o;
+    o.port = fake.port();
+    o.timeout = 5s;
+    StreamClient c(o);
+    c.connect();
+    const ViewSummary v = c.render(view({1, 0, 0}, 4, 1));
+    CHECK(v.stages.size() == 2);
+    c.close();
+  }
+  CHECK_THAT(run({fake_header(), fake_chunk(0, 0, 8), fake_chunk(0, 12, 4)}), Catch::Contains("out of order"));
+  CHECK_THAT(run({fake_header(), fake_chunk(0, 0, 8), fake_chunk(0, 4, 8)}), Catch::Contains("overlapping"));
+  CHECK_THAT(run({fake_header(), fake_chunk(0, 0, 8, uint64_t{1} << 40)}), Catch::Contains("expected 16"));
+  CHECK_THAT(run({fake_header(), fake_chunk(0, 0, 8), fake_chunk(0, 8, 12)}), Catch::Contains("runs past"));
+  CHECK_THAT(run({fake_header(), fake_chunk(0, 0, 8), fake_chunk(1, 0, 16)}), Catch::Contains("chunks missing"));
+  CHECK_THAT(run({fake_header(), fake_chunk(0, 0, 16), fake_chunk(1, 0, 8), fake_done()}),
+             Catch::Contains("view done while band 1"));
+}
+
