@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <map>
 #include <mutex>
+#include <utility>
 #include <numbers>
 
 #include "common/error.h"
@@ -95,7 +97,16 @@ double es_transfer_raw(int width, double beta, double t) {
   return width * integrate(f, 0.0, kPi / 2, pieces);  // (W/2) * 2 (even integrand)
 }
 
-double es_norm(int width, double beta) { return es_transfer_raw(width, beta, 0.0); }
+// ES integral (khat(0) before normalisation); memoised per (W, beta) since
+// every kernel_value / kernel_transfer call divides by it.
+double es_norm(int width, double beta) {
+  static std::mutex mutex;
+  static std::map<std::pair<int, double>, double> cache;
+  std::lock_guard<std::mutex> lock(mutex);
+  auto [it, fresh] = cache.try_emplace({width, beta}, 0.0);
+  if (fresh) it->second = es_transfer_raw(width, beta, 0.0);
+  return it->second;
+}
 
 double keys(double q) {
   constexpr double a = -0.5;
