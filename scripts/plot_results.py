@@ -1,0 +1,539 @@
+#!/usr/bin/python3
+"""Charts of the measured study (docs/results.md).
+
+Reads the CSV files that scripts/bench.sh writes into a results folder
+(default docs/results) and draws every chart as PNG and SVG next to them,
+plus summary.txt: the numbers docs/results.md quotes (frontier, errors per
+kernel, time ratios, the J curve, quantisation), computed from the same CSV.
+
+One function per chart, each reading its own CSV and skipping quietly (with
+a notice) when that CSV is missing; CHARTS lists them in order. A study that
+adds charts adds functions to CHARTS (or, like scripts/plot_links.py, a
+module with plot_all(folder), which is called at the end when present).
+Needs matplotlib (Debian python3-matplotlib), Agg backend.
+
+Usage: scripts/plot_results.py [RESULTS_DIR]
+"""
+
+import csv
+import math
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.image as mpimg  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+
+OUT = "docs/results"
+SUMMARY = []  # lines of summary.txt
+
+# The paper's two recommended settings (section II-D).
+PAPER_SETTINGS = [("cubic", 0.2), ("linear", 1.0)]
+
+
+# ------------------------------------------------------------------ helpers
+def path(name):
+    return os.path.join(OUT, name)
+
+
+def read_csv(name):
+    p = path(name)
+    if not os.path.exists(p):
+        print(f"plot_results: {name} missing, its chart is skipped")
+        return None
+    with open(p, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for k, v in list(r.items()):
+            try:
+                r[k] = float(v)
+            except (TypeError, ValueError):
+                pass
+    return rows
+
+
+def save(fig, name):
+    fig.tight_layout()
+    fig.savefig(path(name + ".png"), dpi=90)
+    fig.savefig(path(name + ".svg"))
+    plt.close(fig)
+    print(f"plot_results: wrote {name}.png/.svg")
+
+
+def note(line=""):
+    SUMMARY.append(line)
+
+
+def family(kernel):
+    base = kernel.replace("+pre", "").replace("-pre", "")
+    if base.startswith("kb"):
+        return "kb"
+    if base.startswith("es"):
+        return "es"
+    return base
+
+
+COLOURS = {"nearest": "tab:gray", "linear": "tab:blue", "cubic": "tab:red", "bspline": "tab:purple",
+           "kb": "tab:green", "es": "tab:orange"}
+PAD_MARKERS = {0.0: "v", 0.2: "o", 0.5: "s", 1.0: "D"}
+
+
+def pareto(points):
+    """Points (x, y, ...) on the lower-left frontier (min x, min y)."""
+    front = []
+    for p in sorted(points, key=lambda p: (p[0], p[1])):
+        if not front or p[1] < front[-1][1]:
+            front.append(p)
+    return front
+
+
+# ------------------------------------------------------------------ accuracy
+def render_rows(rows, n, storage="float", direction="oblique"):
+    return [r for r in rows if r["section"] == "render" and r["N"] == n and r["storage"] == storage
+            and r["direction"] == direction]
+
+
+def chart_error_vs_time():
+    rows = read_csv("accuracy.csv")
+    if not rows:
+        return
+    sizes = sorted({r["N"] for r in rows if r["section"] == "render"})
+    for n in sizes:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
+        for ax, col, title in [(axes[0], "nrmse_obj_dtft", "interpolation error (vs DTFT of the voxels)"),
+                               (axes[1], "nrmse_obj_smooth", "vs smoothed phantom's exact projection")]:
+            sel = render_rows(rows, n)
+            pts = [(r["ratio_c2r"], max(r[col], 1e-8), r) for r in sel]
+            for x, y, r in pts:
+                ax.scatter(x, y, c=COLOURS[family(r["kernel"])], marker=PAD_MARKERS.get(r["pad"], "x"),
+                           s=28, alpha=0.8, edgecolors="none" if not r["premultiplied"] else "k", linewidths=0.6)
+            front = pareto(pts)
+            ax.plot([p[0] for p in front], [p[1] for p in front], "k--", lw=1, label="Pareto frontier")
+            for k, pad in PAPER_SETTINGS:
+                for x, y, r in pts:
+                    if r["kernel"] == k and abs(r["pad"] - pad) < 1e-9:
+                        ax.scatter(x, y, s=180, facecolors="none", edgecolors="k", linewidths=1.5)
+                        ax.annotate(f"{k}@{int(pad * 100)}%", (x, y), textcoords="offset points", xytext=(6, 6),
+                                    fontsize=8)
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("time per view / bare c2r of the same M (same run)")
+            ax.set_ylabel("NRMSE over the object")
+            ax.set_title(f"{title}\n{int(n)}^3 -> {int(n)}^2, oblique view, float spectrum", fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+        handles = [plt.Line2D([], [], ls="", marker="o", color=c, label=f) for f, c in COLOURS.items()]
+        handles += [plt.Line2D([], [], ls="", marker=m, color="k", mfc="none", label=f"pad {p}")
+                    for p, m in PAD_MARKERS.items()]
+        handles.append(plt.Line2D([], [], ls="", marker="o", mfc="w", mec="k", label="black edge: premultiplied"))
+        axes[1].legend(handles=handles, fontsize=7, loc="lower left", ncol=2)
+        save(fig, f"accuracy_error_vs_time_{int(n)}")
+        summarise_frontier(render_rows(rows, n), n)
+
+
+def summarise_frontier(sel, n):
+    n = int(n)
+    note(f"== frontier, {n}^3 -> {n}^2, oblique view, float (accuracy.csv)")
+    for col in ["nrmse_obj_dtft", "nrmse_obj_smooth", "nrmse_obj"]:
+        cubic = [r for r in sel if r["kernel"] == "cubic" and abs(r["pad"] - 0.2) < 1e-9]
+        if not cubic:
+            continue
+        t_cubic = cubic[0]["ratio_c2r"]
+        within = [r for r in sel if r["ratio_c2r"] <= t_cubic]
+        best = min(within, key=lambda r: r[col])
+        note(f"{col}: cubic@0.2 time ratio {t_cubic:.1f}, error {cubic[0][col]:.3e}; best error at <= that time: "
+             f"{best['kernel']}@{best['pad']} {best[col]:.3e} (ratio {best['ratio_c2r']:.1f})")
+        good = [r for r in sel if r[col] <= 1e-3]
+        if good:
+            fast = min(good, key=lambda r: r["ratio_c2r"])
+            note(f"{col}: best time at error <= 1e-3: {fast['kernel']}@{fast['pad']} ratio "
+                 f"{fast['ratio_c2r']:.1f} ({fast['ms_view']:.2f} ms), error {fast[col]:.3e}")
+        else:
+            note(f"{col}: no configuration reaches 1e-3")
+        front = pareto([(r["ratio_c2r"], r[col], r) for r in sel])
+        note(f"{col}: frontier " + ", ".join(f"{p[2]['kernel']}@{p[2]['pad']}({p[0]:.1f}x, {p[1]:.2e})"
+                                             for p in front))
+        # Robustness check on a shared machine: the same frontier from the
+        # fastest repeat instead of the median.
+        front = pareto([(r["ms_view_min"] / r["ms_c2r"], r[col], r) for r in sel])
+        note(f"{col}: frontier by fastest repeat " + ", ".join(
+            f"{p[2]['kernel']}@{p[2]['pad']}({p[0]:.1f}x, {p[1]:.2e})" for p in front))
+    note()
+
+
+def chart_error_vs_memory():
+    rows = read_csv("accuracy.csv")
+    if not rows:
+        return
+    n = max(r["N"] for r in rows if r["section"] == "render")
+    fig, ax = plt.subplots(figsize=(7, 4.6))
+    for storage, marker in [("float", "o"), ("int16", "s"), ("half", "^")]:
+        for r in render_rows(rows, n, storage):
+            ax.scatter(r["bytes_held"] / 2 ** 20, max(r["nrmse_obj_dtft"], 1e-8), c=COLOURS[family(r["kernel"])],
+                       marker=marker, s=24, alpha=0.75)
+    handles = [plt.Line2D([], [], ls="", marker="o", color=c, label=f) for f, c in COLOURS.items()]
+    handles += [plt.Line2D([], [], ls="", marker=m, color="k", mfc="none", label=s)
+                for s, m in [("float", "o"), ("int16", "s"), ("half", "^")]]
+    ax.legend(handles=handles, fontsize=7, ncol=2)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("spectrum held (MiB)")
+    ax.set_ylabel("NRMSE over the object vs DTFT of the voxels")
+    ax.set_title(f"error against memory, {int(n)}^3, oblique view (pads 0 / 0.2 / 0.5 / 1.0 left to right)", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    save(fig, "accuracy_error_vs_memory")
+
+
+def chart_oracle():
+    rows = read_csv("accuracy.csv")
+    if not rows:
+        return
+    sel = [r for r in rows if r["section"] == "oracle" and r["direction"] == "oblique"]
+    kernels = list(dict.fromkeys(r["kernel"] for r in sel))
+    pads = sorted({r["pad"] for r in sel})
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    width = 0.8 / len(pads)
+    for i, pad in enumerate(pads):
+        vals = [next((r["nrmse_all"] for r in sel if r["kernel"] == k and r["pad"] == pad), float("nan"))
+                for k in kernels]
+        ax.bar([j + i * width for j in range(len(kernels))], vals, width, label=f"pad {pad}")
+    ax.set_xticks([j + 0.4 - width / 2 for j in range(len(kernels))])
+    ax.set_xticklabels(kernels, rotation=60, fontsize=7)
+    ax.set_yscale("log")
+    ax.set_ylabel("slice NRMSE vs direct DFT")
+    ax.set_title("interpolation error alone: 32^3 phantom, oblique slice against the direct DFT", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(True, axis="y", which="both", alpha=0.3)
+    save(fig, "accuracy_oracle")
+
+
+def summarise_accuracy():
+    rows = read_csv("accuracy.csv")
+    if not rows:
+        return
+    sizes = sorted({r["N"] for r in rows if r["section"] == "render"})
+    for n in map(int, sizes):
+        note(f"== NRMSE over the object per kernel, {n}^3, float, oblique (axis in brackets) (accuracy.csv)")
+        note("kernel      pad | vs analytic        | vs smoothed        | vs DTFT            | view/c2r")
+        sel = [r for r in rows if r["section"] == "render" and r["N"] == n and r["storage"] == "float"]
+        for k in dict.fromkeys(r["kernel"] for r in sel):
+            for pad in (0.2, 1.0):
+                ob = [r for r in sel if r["kernel"] == k and r["pad"] == pad and r["direction"] == "oblique"]
+                ax = [r for r in sel if r["kernel"] == k and r["pad"] == pad and r["direction"] == "axis"]
+                if not ob or not ax:
+                    continue
+                o, a = ob[0], ax[0]
+                note(f"{k:11s} {pad:3.1f} | {o['nrmse_obj']:.2e} ({a['nrmse_obj']:.2e}) | "
+                     f"{o['nrmse_obj_smooth']:.2e} ({a['nrmse_obj_smooth']:.2e}) | "
+                     f"{o['nrmse_obj_dtft']:.2e} ({a['nrmse_obj_dtft']:.2e}) | {o['ratio_c2r']:.1f} ({a['ratio_c2r']:.1f})"
+                     f"  c2r {o['ms_c2r']:.3f} ms")
+        note()
+        note(f"== storage, {n}^3, oblique (accuracy.csv): NRMSE vs DTFT, bytes")
+        for k in ["linear", "cubic", "bspline", "kb6", "es6"]:
+            for pad in (0.2, 1.0):
+                line = []
+                for st in ["float", "int16", "half"]:
+                    r = [x for x in rows if x["section"] == "render" and x["N"] == n and x["storage"] == st
+                         and x["kernel"] == k and x["pad"] == pad and x["direction"] == "oblique"]
+                    if r:
+                        line.append(f"{st} {r[0]['nrmse_obj_dtft']:.2e} {r[0]['bytes_held'] / 2 ** 20:.0f} MiB "
+                                    f"pre {r[0]['pre_ms']:.0f} ms")
+                if line:
+                    note(f"{k}@{pad}: " + "; ".join(line))
+        note()
+
+
+# ------------------------------------------------------------------ figures 3/4/8/9
+def chart_fig3_grid():
+    names = [("fig3_analytic", "analytic"), ("fig3_linear_pad20", "(a) linear, 20 %"),
+             ("fig3_linear_pad100", "(b) linear, 100 %"), ("fig3_cubic_pad20", "(c) cubic, 20 %"),
+             ("fig3_cubic_pad100", "(d) cubic, 100 %")]
+    if not all(os.path.exists(path(n + ".png")) for n, _ in names):
+        print("plot_results: fig3 images missing, grid skipped")
+        return
+    fig, axes = plt.subplots(2, 5, figsize=(13, 5.6))
+    for row, suffix, label in [(0, "", "window [0, max]"), (1, "_ghosts", "window [0, 4 % of max]")]:
+        for ax, (n, title) in zip(axes[row], names):
+            ax.imshow(mpimg.imread(path(n + suffix + ".png")), cmap="gray", vmin=0, vmax=1)
+            ax.set_title(f"{title}\n{label}", fontsize=8)
+            ax.axis("off")
+    save(fig, "fig3_grid")
+
+
+def chart_fig4_profiles():
+    rows = read_csv("figures_profile.csv")
+    if not rows:
+        return
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
+    panels = [("linear", "(a) linear"), ("linear+pre", "(b) linear, premultiplied"), ("cubic", "(c) cubic"),
+              ("cubic+pre", "(d) cubic, premultiplied")]
+    x = [r["row"] for r in rows]
+    for ax, (k, title) in zip(axes.flat, panels):
+        ax.plot(x, [r["analytic"] for r in rows], "k-", lw=1.2, label="analytic")
+        ax.plot(x, [r["smoothed"] for r in rows], "-", color="0.6", lw=0.8, label="smoothed phantom")
+        for pad, style in [("0.2", "r-"), ("1.0", "b--")]:
+            col = f"{k}@{pad}"
+            if col in rows[0]:
+                ax.plot(x, [r[col] for r in rows], style, lw=0.9, label=f"FVR pad {pad}")
+        ax.set_title(title + f" (column {int(rows[0]['column'])})", fontsize=9)
+        ax.set_ylabel("line integral")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in axes[1]:
+        ax.set_xlabel("image row")
+    save(fig, "fig4_profiles")
+    # Dishing and ghosts along the profile, as numbers for the summary.
+    note("== Fig. 4 profile (figures_profile.csv): mean FVR / analytic over rows where analytic > 50 % of its max")
+    amax = max(r["analytic"] for r in rows)
+    inside = [r for r in rows if r["analytic"] > 0.5 * amax]
+    for col in [c for c in rows[0] if "@" in c]:
+        ratio = sum(r[col] / r["analytic"] for r in inside) / len(inside)
+        outside = [abs(r[col]) for r in rows if r["smoothed"] == 0]
+        note(f"{col}: mean ratio {ratio:.4f}; largest |value| where the smoothed projection is 0: "
+             f"{max(outside) / amax if outside else 0:.2e} of max")
+    note()
+
+
+def chart_fig89_stages():
+    for fig_name, wavelet in [("fig8", "haar"), ("fig9", "spline2")]:
+        stages = sorted(f for f in os.listdir(OUT) if f.startswith(f"{fig_name}_{wavelet}_stage") and f.endswith(".png"))
+        if not stages:
+            print(f"plot_results: {fig_name} stages missing, strip skipped")
+            continue
+        fig, axes = plt.subplots(1, len(stages), figsize=(3 * len(stages), 3.3))
+        for i, (ax, f) in enumerate(zip(axes, stages)):
+            ax.imshow(mpimg.imread(path(f)), cmap="gray", vmin=0, vmax=1)
+            ax.set_title(f"{wavelet}: stage {i}" + (" (A_J only)" if i == 0 else ""), fontsize=9)
+            ax.axis("off")
+        save(fig, f"{fig_name}_strip")
+    rows = read_csv("figures_stages.csv")
+    if rows:
+        note("== Figs. 8/9 stages (figures_stages.csv)")
+        for r in rows:
+            note(f"{r['wavelet']} J={int(r['J'])} stage {int(r['stage'])}: bytes {int(r['bytes'])}, "
+                 f"NRMSE vs final {r['nrmse_vs_final']:.3e}, vs analytic {r['nrmse_vs_analytic']:.3e}")
+        note()
+
+
+# ------------------------------------------------------------------ stability
+def chart_aliasing():
+    rows = read_csv("stability_aliasing.csv")
+    if not rows:
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.3), sharey=True)
+    for ax, d in zip(axes, ["axis", "oblique"]):
+        sel = [r for r in rows if r["direction"] == d]
+        for k in dict.fromkeys(r["kernel"] for r in sel):
+            pts = sorted((r["pad"], max(r["ghost_fraction"], 1e-9)) for r in sel if r["kernel"] == k)
+            ax.plot(*zip(*pts), marker="o", ms=3, color=COLOURS[family(k)], ls="--" if "pre" in k else "-", label=k)
+        ax.set_yscale("log")
+        ax.set_xlabel("zero padding")
+        ax.set_title(f"ghost energy outside the object, {d} view (128^3 head)", fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("fraction of image energy where the exact projection is 0")
+    axes[1].legend(fontsize=7, ncol=2)
+    save(fig, "stability_aliasing")
+    note("== ghost energy (stability_aliasing.csv), oblique view")
+    for k in dict.fromkeys(r["kernel"] for r in rows):
+        vals = [f"pad {r['pad']}: {r['ghost_fraction']:.2e}" for r in rows if r["kernel"] == k and r["direction"] == "oblique"]
+        note(f"{k}: " + ", ".join(vals))
+    note()
+
+
+def chart_dishing():
+    rows = read_csv("stability_dishing.csv")
+    if not rows:
+        return
+    pads = [p for p in [0.0, 0.2, 1.0] if any(r["pad"] == p for r in rows)]
+    fig, axes = plt.subplots(1, len(pads), figsize=(4.2 * len(pads), 4), sharey=True)
+    for ax, pad in zip(axes, pads):
+        sel = [r for r in rows if r["pad"] == pad]
+        for k in dict.fromkeys(r["kernel"] for r in sel):
+            pts = [(r["t"], r["ratio"], r["model"]) for r in sel if r["kernel"] == k]
+            c = COLOURS[family(k)]
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], color=c, lw=1, ls="--" if "pre" in k else "-", label=k)
+            if "pre" not in k:
+                ax.plot([p[0] for p in pts], [p[2] for p in pts], color=c, lw=0.6, ls=":")
+        ax.set_title(f"uniform cube, pad {pad}: FVR / exact (dotted: khat w)", fontsize=9)
+        ax.set_xlabel("t = position / padded length P")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("ratio")
+    axes[-1].legend(fontsize=7)
+    save(fig, "stability_dishing")
+    note("== dishing (stability_dishing.csv): ratio at the cube edge (mean of the 3 outermost columns each side)")
+    for pad in pads:
+        for k in dict.fromkeys(r["kernel"] for r in rows):
+            sel = sorted((r for r in rows if r["pad"] == pad and r["kernel"] == k), key=lambda r: r["column"])
+            if len(sel) < 6:
+                continue
+            edge = sel[:3] + sel[-3:]
+            note(f"pad {pad} {k}: edge ratio {sum(r['ratio'] for r in edge) / 6:.3f} "
+                 f"(model {sum(r['model'] for r in edge) / 6:.3f}), centre {sel[len(sel) // 2]['ratio']:.4f}")
+    note()
+
+
+def chart_levels():
+    rows = read_csv("stability_levels.csv")
+    if not rows:
+        return
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.3))
+    colours = {"haar": "tab:blue", "spline2": "tab:red", "spline2_41": "tab:pink", "cdf97": "tab:green"}
+    for ax, col, title in [(axes[0], "wrap_nrmse", "wrap error of the level-J approximation (head)"),
+                           (axes[1], "wrap_nrmse_small", "same, head at half size (margin M/4)"),
+                           (axes[2], "final_q_nrmse", "final image, int16 bands, vs slice image")]:
+        for w, c in colours.items():
+            sel = [r for r in rows if r["wavelet"] == w]
+            if not sel:
+                continue
+            ax.plot([r["J"] for r in sel], [max(r[col], 1e-9) for r in sel], marker="o", ms=4, color=c, label=w)
+            allowed = sel[0]["max_levels"]
+            ax.axvline(allowed + 0.5, color=c, ls=":", lw=1)
+        ax.set_yscale("log")
+        ax.set_xlabel("levels J")
+        ax.set_title(title + "\n(dotted: engine refuses J to the right)", fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("NRMSE")
+    axes[2].legend(fontsize=8)
+    save(fig, "stability_levels")
+    note("== J curve (stability_levels.csv), M = %d" % int(rows[0]["M"]))
+    for r in rows:
+        note(f"{r['wavelet']} J={int(r['J'])} refused={int(r['refused'])} wrap {r['wrap_nrmse']:.2e} "
+             f"wrap_small {r['wrap_nrmse_small']:.2e} approx {r['approx_nrmse']:.2e} final {r['final_nrmse']:.1e} "
+             f"final_q {r['final_q_nrmse']:.2e} engine_diff {r['engine_diff']:.1e}")
+    note()
+
+
+def chart_quantisation():
+    bands = read_csv("stability_quant_bands.csv")
+    storage = read_csv("stability_storage.csv")
+    if not bands and not storage:
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.3))
+    if bands:
+        ax = axes[0]
+        wavelets = list(dict.fromkeys(r["wavelet"] for r in bands))
+        for i, w in enumerate(wavelets):
+            sel = [r for r in bands if r["wavelet"] == w]
+            labels = [f"{r['band']}{int(r['level'])}" for r in sel]
+            ax.plot(range(len(sel)), [r["rel_rms"] for r in sel], marker="o", label=f"{w} rms / rms")
+            ax.set_xticks(range(len(sel)))
+            ax.set_xticklabels(labels, fontsize=7)
+        ax.plot(range(len(sel)), [r["rel_max"] for r in sel], "k:", label="max err / max (all)")
+        ax.set_yscale("log")
+        ax.set_title("int16 error per band (J = 3 bands of the 256^2 head slice)", fontsize=9)
+        ax.legend(fontsize=7)
+        ax.grid(True, which="both", alpha=0.3)
+    if storage:
+        ax = axes[1]
+        groups = list(dict.fromkeys((r["volume"], r["kernel"], r["pad"], r["direction"]) for r in storage))
+        for j, st in enumerate(["int16", "half"]):
+            vals = [next((r["nrmse_all"] for r in storage if (r["volume"], r["kernel"], r["pad"], r["direction"]) == g
+                          and r["storage"] == st), float("nan")) for g in groups]
+            ax.bar([i + 0.4 * j for i in range(len(groups))], vals, 0.4, label=st)
+        ax.set_xticks([i + 0.2 for i in range(len(groups))])
+        ax.set_xticklabels([f"{g[0]}\n{g[1]}@{g[2]}\n{g[3]}" for g in groups], fontsize=6)
+        ax.set_yscale("log")
+        ax.set_ylabel("NRMSE of the image vs float storage")
+        ax.set_title("spectrum storage: int16 (one scale) vs half", fontsize=9)
+        ax.legend(fontsize=7)
+        ax.grid(True, axis="y", which="both", alpha=0.3)
+    save(fig, "stability_quantisation")
+    if bands:
+        note("== int16 bands (stability_quant_bands.csv): rel rms range per wavelet")
+        for w in dict.fromkeys(r["wavelet"] for r in bands):
+            sel = [r["rel_rms"] for r in bands if r["wavelet"] == w]
+            mx = [r["rel_max"] for r in bands if r["wavelet"] == w]
+            note(f"{w}: rms/rms {min(sel):.2e} .. {max(sel):.2e}; max/max {min(mx):.2e} .. {max(mx):.2e}")
+        note()
+    if storage:
+        note("== storage (stability_storage.csv)")
+        for r in storage:
+            note(f"{r['volume']} {r['direction']} {r['kernel']}@{r['pad']} {r['storage']}: NRMSE all "
+                 f"{r['nrmse_all']:.2e} obj {r['nrmse_obj']:.2e} max {r['max_abs_rel']:.2e}; dynamic range "
+                 f"{r['dynamic_range']:.0f}")
+        note()
+
+
+def chart_placement():
+    rows = read_csv("stability_placement.csv")
+    if not rows:
+        return
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+    dirs = list(dict.fromkeys(r["direction"] for r in rows))
+    methods = list(dict.fromkeys((r["kernel"], r["pad"]) for r in rows))
+    fig, axes = plt.subplots(1, len(methods), figsize=(5 * len(methods), 4.3), sharey=True)
+    width = 0.8 / len(dirs)
+    for ax, (k, pad) in zip(axes, methods):
+        for j, d in enumerate(dirs):
+            vals = [next((r["nrmse_obj"] for r in rows if r["case"] == c and r["direction"] == d and r["kernel"] == k
+                          and r["pad"] == pad), float("nan")) for c in cases]
+            ax.bar([i + j * width for i in range(len(cases))], vals, width, label=d)
+        ax.set_xticks([i + 0.4 - width / 2 for i in range(len(cases))])
+        ax.set_xticklabels(cases, rotation=30, fontsize=8)
+        ax.set_yscale("log")
+        ax.set_title(f"{k} @ pad {pad}: NRMSE over the object vs analytic", fontsize=9)
+        ax.grid(True, axis="y", which="both", alpha=0.3)
+    axes[0].legend(fontsize=7)
+    save(fig, "stability_placement")
+    note("== placement (stability_placement.csv): NRMSE obj vs analytic [vs smoothed]")
+    for r in rows:
+        if r["direction"] in ("axis_x", "oblique", "near_z"):
+            note(f"{r['case']} {r['dims']} {r['spacing']} {r['direction']} {r['kernel']}@{r['pad']}: "
+                 f"{r['nrmse_obj']:.3e} [{r['nrmse_obj_smooth']:.3e}] ghosts {r['ghost_fraction']:.2e} "
+                 f"sum {r['sum_rule_error']:.1e}")
+    note()
+
+
+# ------------------------------------------------------------------ other studies
+def chart_scaling():
+    rows = read_csv("scaling.csv")
+    if not rows:
+        return
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for m in dict.fromkeys(r["method"] for r in rows):
+        sel = sorted((r["N"], r["ms_per_view"]) for r in rows if r["method"] == m and r["M"] == r["N"]
+                     and isinstance(r["ms_per_view"], float))
+        if sel:
+            ax.plot(*zip(*sel), marker="o", label=m)
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("N (volume N^3, image N^2)")
+    ax.set_ylabel("ms per view")
+    ax.set_title("per-view cost against volume size (scaling.csv)", fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    save(fig, "scaling")
+
+
+CHARTS = [chart_error_vs_time, chart_error_vs_memory, chart_oracle, summarise_accuracy, chart_fig3_grid,
+          chart_fig4_profiles, chart_fig89_stages, chart_aliasing, chart_dishing, chart_levels,
+          chart_quantisation, chart_placement, chart_scaling]
+
+
+def main():
+    global OUT
+    if len(sys.argv) > 1:
+        OUT = sys.argv[1]
+    for chart in CHARTS:
+        try:
+            chart()
+        except Exception as e:  # one broken CSV must not cost the other charts
+            print(f"plot_results: {chart.__name__} failed: {e!r}")
+    with open(path("summary.txt"), "w") as f:
+        f.write("\n".join(SUMMARY) + "\n")
+    print(f"plot_results: wrote summary.txt")
+    # Charts of the slow-link study, when its module is present.
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    try:
+        import plot_links
+    except ImportError:
+        return
+    try:
+        plot_links.plot_all(OUT)
+    except Exception as e:
+        print(f"plot_results: plot_links.plot_all failed: {e!r}")
+
+
+if __name__ == "__main__":
+    main()
