@@ -506,9 +506,235 @@ def chart_scaling():
     save(fig, "scaling")
 
 
+# ------------------------------------------------------------------ baselines (ray casting, wavelet splatting)
+def fitted_exponent(pts):
+    """Least-squares slope of log y on log x (as fitted_exponent in bench/scaling_bench.cpp)."""
+    lx = [math.log(x) for x, _ in pts]
+    ly = [math.log(y) for _, y in pts]
+    n = len(pts)
+    sx, sy = sum(lx), sum(ly)
+    sxx = sum(x * x for x in lx)
+    sxy = sum(x * y for x, y in zip(lx, ly))
+    return (n * sxy - sx * sy) / (n * sxx - sx * sx)
+
+
+def scaling_series(rows, method):
+    """(N, row) of scaling.csv for one method, image N^2 (M = N), one thread (2-thread rows are
+    unreliable on the loaded 2-core VM)."""
+    return sorted(((r["N"], r) for r in rows if r["method"] == method and r["M"] == r["N"] and r["threads"] == 1),
+                  key=lambda p: p[0])
+
+
+def splat_total(rows, method, wavelet, levels, dataset="phantom"):
+    """(N, row) of the 'total' rows of splatting.csv."""
+    return sorted(((r["N"], r) for r in rows if r["dataset"] == dataset and r["method"] == method
+                   and r["wavelet"] == wavelet and r["levels"] == levels and r["stage"] == "total"),
+                  key=lambda p: p[0])
+
+
+def chart_scaling_baselines():
+    scaling = read_csv("scaling.csv")
+    splat = read_csv("splatting.csv")
+    if not scaling and not splat:
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.6))
+    ax = axes[0]
+    fits = {}
+    series = []  # (label, [(N, ms)], style kwargs)
+    if scaling:
+        for m, c in [("fvr_cubic", "tab:red"), ("raycast_trilinear", "tab:blue"), ("ifft", "0.55")]:
+            pts = [(n, r["ms_per_view"]) for n, r in scaling_series(scaling, m)]
+            if pts:
+                series.append((m, "scaling run", pts, dict(color=c, marker="o", ls="-"), True))
+    if splat:
+        for w, c in [("haar", "tab:green"), ("spline2", "tab:purple")]:
+            pts = [(n, r["ms"]) for n, r in splat_total(splat, "ws", w, 2)]
+            if pts:
+                series.append((f"WS {w} J=2", "splatting run", pts, dict(color=c, marker="s", ls="--"), False))
+        pts = [(n, r["ms"]) for n, r in splat_total(splat, "fwvr", "haar", 2)]
+        if pts:
+            series.append(("FWVR haar J=2", "splatting run", pts, dict(color="tab:orange", marker="^", ls="--"),
+                           False))
+    for label, run, pts, kw, split in series:
+        e = fitted_exponent(pts)
+        fits[label] = e
+        extra = ""
+        big = [p for p in pts if p[0] >= 128]
+        if split and len(big) >= 3 and len(big) < len(pts):  # no 2-point fits
+            fits[label + " (N>=128)"] = fitted_exponent(big)
+            extra = f", N^{fits[label + ' (N>=128)']:.2f} for N>=128"
+        ax.plot(*zip(*pts), label=f"{label} [{run}]: N^{e:.2f}{extra}", lw=1.2, ms=4, **kw)
+    # Reference slopes through the first point of FVR and of ray casting.
+    ns = [64, 512]
+    anchors = {s[0]: s[2][0] for s in series}
+    if "fvr_cubic" in anchors:
+        n0, y0 = anchors["fvr_cubic"]
+        ax.plot(ns, [y0 * (n / n0) ** 2 * math.log(n) / math.log(n0) for n in ns], "k:", lw=1,
+                label="reference N^2 log N (through fvr_cubic at 64)")
+    if "raycast_trilinear" in anchors:
+        n0, y0 = anchors["raycast_trilinear"]
+        ax.plot(ns, [y0 * (n / n0) ** 3 for n in ns], "k-.", lw=1, label="reference N^3 (through ray casting at 64)")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("N (phantom N^3, image N^2)")
+    ax.set_ylabel("ms per view, 1 thread (two runs: see legend)")
+    ax.set_title("per-view cost against N: FVR, ray casting, wavelet splatting\n"
+                 "solid: scaling.csv run, dashed: splatting.csv run (loaded 2-core VM)", fontsize=9)
+    ax.legend(fontsize=6.5, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)
+    ax.grid(True, which="both", alpha=0.3)
+    ax = axes[1]
+    if scaling:
+        for m, c in [("fvr_cubic", "tab:red"), ("raycast_trilinear", "tab:blue")]:
+            pts = [(n, r["ratio_to_ifft"]) for n, r in scaling_series(scaling, m)]
+            ax.plot(*zip(*pts), color=c, marker="o", ms=4, label=f"{m} / bare c2r")
+        fvr = dict(scaling_series(scaling, "fvr_cubic"))
+        rc = dict(scaling_series(scaling, "raycast_trilinear"))
+        pts = [(n, rc[n]["ms_per_view"] / fvr[n]["ms_per_view"]) for n in sorted(fvr) if n in rc]
+        ax.plot(*zip(*pts), color="k", marker="D", ms=4, ls="--", label="ray casting / fvr_cubic")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("N (phantom N^3, image N^2)")
+    ax.set_ylabel("time ratio, same run")
+    ax.set_title("ratios within the scaling run (1 thread); unit: FFTW's bare c2r of N^2\n"
+                 "(splatting.csv has no c2r row: its WS/FWVR ratios are in splatting.png)", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(True, which="both", alpha=0.3)
+    save(fig, "baselines_scaling")
+
+    note("== per-view cost against N, 1 thread, image N^2 (scaling.csv; WS/FWVR from splatting.csv, phantom)")
+    for k, e in fits.items():
+        note(f"fitted exponent {k}: ms ~ N^{e:.2f}")
+    note(f"N^2 log N local exponent 2 + 1/ln N: {2 + 1 / math.log(64):.2f} at 64, {2 + 1 / math.log(256):.2f} at 256, "
+         f"{2 + 1 / math.log(512):.2f} at 512")
+    if scaling:
+        fvr = scaling_series(scaling, "fvr_cubic")
+        for (n0, a), (n1, b) in zip(fvr, fvr[1:]):
+            note(f"fvr_cubic {int(n0)}->{int(n1)}: local exponent {math.log(b['ms_per_view'] / a['ms_per_view']) / math.log(n1 / n0):.2f}, "
+                 f"ms {a['ms_per_view']:.4g} -> {b['ms_per_view']:.4g}, spectrum {a['bytes_held'] / 1e6:.1f} -> "
+                 f"{b['bytes_held'] / 1e6:.1f} MB, ratio_to_ifft {a['ratio_to_ifft']:.1f} -> {b['ratio_to_ifft']:.1f}")
+        small = [(n, r["ms_per_view"]) for n, r in fvr if n <= 192]
+        big = [(n, r["ms_per_view"]) for n, r in fvr if n >= 256]
+        if len(small) >= 2:
+            note(f"fvr_cubic fitted exponent N <= 192: {fitted_exponent(small):.2f}")
+        if len(big) >= 2:
+            note(f"fvr_cubic fitted exponent N >= 256: {fitted_exponent(big):.2f}")
+        ifft = [(n, r["ms_per_view"]) for n, r in scaling_series(scaling, "ifft")]
+        note(f"ifft fitted exponent: {fitted_exponent(ifft):.2f}")
+        rc = dict(scaling_series(scaling, "raycast_trilinear"))
+        for n, f in fvr:
+            if n in rc:
+                r = rc[n]
+                smooth_f = f"{f['nrmse_smoothed']:.4f}" if isinstance(f["nrmse_smoothed"], float) else "-"
+                smooth_r = f"{r['nrmse_smoothed']:.4f}" if isinstance(r["nrmse_smoothed"], float) else "-"
+                note(f"N={int(n)}: ray casting / fvr_cubic {r['ms_per_view'] / f['ms_per_view']:.0f}x "
+                     f"({r['ms_per_view']:.1f} / {f['ms_per_view']:.3f} ms; ratio_to_ifft {r['ratio_to_ifft']:.0f} / "
+                     f"{f['ratio_to_ifft']:.1f}); NRMSE vs analytic fvr {f['nrmse_analytic']:.4f} ray {r['nrmse_analytic']:.4f}; "
+                     f"vs smoothed fvr {smooth_f} ray {smooth_r}; bytes fvr {f['bytes_held'] / 1e6:.0f} MB ray "
+                     f"{r['bytes_held'] / 1e6:.0f} MB")
+        up = [r for r in scaling if r["M"] != r["N"] and r["threads"] == 1]
+        for r in up:
+            note(f"N={int(r['N'])} M={int(r['M'])} pixel {r['pixel']}: {r['method']} {r['ms_per_view']:.4g} ms, "
+                 f"ratio_to_ifft {r['ratio_to_ifft']:.1f}, NRMSE analytic {r['nrmse_analytic'] if r['nrmse_analytic'] != '' else '-'}")
+    note()
+
+
+SPLAT_CASES = [("haar", 2), ("haar", 3), ("spline2", 2), ("spline2", 3)]
+SPLAT_COLOURS = {("haar", 2): "tab:green", ("haar", 3): "yellowgreen", ("spline2", 2): "tab:purple",
+                 ("spline2", 3): "plum"}
+
+
+def chart_splatting():
+    rows = read_csv("splatting.csv")
+    if not rows:
+        return
+    groups = list(dict.fromkeys((r["dataset"], r["N"]) for r in rows))
+    labels = [f"{d}\n{int(n)}" + ("^3" if d == "phantom" else " (max dim)") for d, n in groups]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    width = 0.8 / len(SPLAT_CASES)
+
+    def total(d, n, w, J, method):
+        return next((r for r in rows if r["dataset"] == d and r["N"] == n and r["wavelet"] == w and r["levels"] == J
+                     and r["method"] == method and r["stage"] == "total"), None)
+
+    for i, (w, J) in enumerate(SPLAT_CASES):
+        ratios, counts = [], []
+        for d, n in groups:
+            ws = total(d, n, w, J, "ws")
+            ratios.append(ws["ratio_ws_over_fwvr"] if ws and isinstance(ws["ratio_ws_over_fwvr"], float)
+                          else float("nan"))
+            counts.append(ws["nonzero_coefficients"] if ws else float("nan"))
+        xs = [j + i * width for j in range(len(groups))]
+        axes[0].bar(xs, ratios, width, color=SPLAT_COLOURS[(w, J)], label=f"{w} J={J}")
+        for x, v in zip(xs, ratios):
+            if math.isnan(v):
+                axes[0].text(x, 1.1, "FWVR refuses J", ha="center", va="bottom", fontsize=6, rotation=90)
+            else:
+                axes[0].text(x, v * 1.05, f"{v:.0f}", ha="center", va="bottom", fontsize=6)
+        axes[1].bar(xs, counts, width, color=SPLAT_COLOURS[(w, J)], label=f"{w} J={J}")
+    for j, (d, n) in enumerate(groups):
+        if d == "phantom":
+            axes[1].hlines(n ** 3, j - width / 2, j + 0.8 - width / 2, colors="k", linestyles=":", lw=1.2,
+                           label="N^3 voxels (phantom)" if j == 0 else None)
+    for ax in axes:
+        ax.set_xticks([j + 0.4 - width / 2 for j in range(len(groups))])
+        ax.set_xticklabels(labels, fontsize=8)
+        ax.set_yscale("log")
+        ax.grid(True, axis="y", which="both", alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left", ncol=3)
+    axes[0].set_ylim(0.7, 1.2e4)
+    axes[1].set_ylim(top=2e8)
+    axes[0].axhline(1, color="k", lw=0.8)
+    axes[0].set_ylabel("WS time / FWVR time per view (totals, same run)")
+    axes[0].set_title("the paper's Tables III/IV as ratios: wavelet splatting over FWVR\n"
+                      "1 thread, median of 3 views, image M^2 (M = N rounded to 2^J)", fontsize=9)
+    axes[1].set_ylabel("non-zero coefficients WS splats (all levels)")
+    axes[1].set_title("data dependence of WS: stored (non-zero) coefficients", fontsize=9)
+    save(fig, "splatting")
+
+    note("== wavelet splatting vs FWVR (splatting.csv), totals per view, 1 thread")
+    for d, n in groups:
+        for w, J in SPLAT_CASES:
+            ws, fw = total(d, n, w, J, "ws"), total(d, n, w, J, "fwvr")
+            if not ws:
+                continue
+            ratio = f"{ws['ratio_ws_over_fwvr']:.1f}x" if isinstance(ws["ratio_ws_over_fwvr"], float) else "FWVR refuses"
+            fws = f"{fw['ms']:.3f} ms" if fw else "-"
+            dens = f" ({ws['nonzero_coefficients'] / n ** 3 * 100:.1f} % of N^3)" if d == "phantom" else ""
+            err = f"NRMSE ws {ws['nrmse_vs_reference']:.5f}" + (
+                f" fwvr {fw['nrmse_vs_reference']:.5f}" if fw and isinstance(fw["nrmse_vs_reference"], float) else "")
+            note(f"{d} {int(n)} {w} J={J}: WS {ws['ms']:.1f} ms, FWVR {fws}, WS/FWVR {ratio}; non-zero "
+                 f"{int(ws['nonzero_coefficients'])}{dens}; {err}")
+    for w, J in SPLAT_CASES:
+        pts = [(n, r["nonzero_coefficients"]) for n, r in splat_total(rows, "ws", w, J)]
+        if len(pts) >= 2:
+            steps = ", ".join(f"{int(a[0])}->{int(b[0])} x{b[1] / a[1]:.2f}" for a, b in zip(pts, pts[1:]))
+            note(f"phantom non-zero coefficients {w} J={J}: exponent {fitted_exponent(pts):.2f} ({steps})")
+        pts = [(n, r["ms"]) for n, r in splat_total(rows, "ws", w, J)]
+        if len(pts) >= 2:
+            note(f"phantom WS ms {w} J={J}: exponent {fitted_exponent(pts):.2f}")
+    for w, J in SPLAT_CASES:
+        ph = total("phantom", 256, w, J, "ws")
+        for d in ("ct_head", "mr_t1"):
+            o = next((r for r in rows if r["dataset"] == d and r["wavelet"] == w and r["levels"] == J
+                      and r["method"] == "ws" and r["stage"] == "total"), None)
+            if ph and o:
+                note(f"{w} J={J}: non-zero {d} / phantom 256: {o['nonzero_coefficients'] / ph['nonzero_coefficients']:.2f}, "
+                     f"WS ms {d} / phantom 256: {o['ms'] / ph['ms']:.2f}")
+    # Per-stage split of the WS time (where the time goes).
+    for d, n in groups:
+        for w, J in SPLAT_CASES:
+            st = [r for r in rows if r["dataset"] == d and r["N"] == n and r["wavelet"] == w and r["levels"] == J
+                  and r["method"] == "ws" and r["stage"] != "total"]
+            tot = total(d, n, w, J, "ws")
+            if st and tot and n == 256:
+                note(f"{d} {int(n)} {w} J={J} WS stages: " + ", ".join(
+                    f"{r['stage']} {r['ms']:.1f} ms ({100 * r['ms'] / tot['ms']:.0f} %)" for r in st))
+    note()
+
+
 CHARTS = [chart_error_vs_time, chart_error_vs_memory, chart_oracle, summarise_accuracy, chart_fig3_grid,
           chart_fig4_profiles, chart_fig89_stages, chart_aliasing, chart_dishing, chart_levels,
-          chart_quantisation, chart_placement, chart_scaling]
+          chart_quantisation, chart_placement, chart_scaling, chart_scaling_baselines, chart_splatting]
 
 
 def main():
