@@ -386,11 +386,4 @@ int run(int argc, char** argv) {
 }  // namespace
 }  // namespace fwvr
 
-int main(int argc, char** argv) {
-  try {
-    return fwvr::run(argc, argv);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fwvr-accuracy-bench: %s\n", e.what());
-    return 2;
-  }
-}
+int main(int argc, char** argv) { return fwvr::run_program("fwvr-accuracy-bench", fwvr::run, argc, argv); }

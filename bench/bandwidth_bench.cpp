@@ -796,11 +796,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fwvr-bandwidth-bench: %s\n", e.what());
-    return 1;
-  }
-}
+int main(int argc, char** argv) { return fwvr::run_program("fwvr-bandwidth-bench", run, argc, argv); }

@@ -175,11 +175,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fwvr-link-bench: %s\n", e.what());
-    return 1;
-  }
-}
+int main(int argc, char** argv) { return fwvr::run_program("fwvr-link-bench", run, argc, argv); }
