@@ -28,8 +28,10 @@
 //                      sigma != 2), premultiplied by default
 //                      Tuning beta to the padding matters: at 20 % padding the
 //                      sigma = 2 shapes put the first replica inside khat's main
-//                      lobe; the direct-DFT oracle error of kb6 drops 17x
-//                      (1.1e-2 -> 6.4e-4) and of kb8 80x with the tuned beta.
+//                      lobe; with the tuned beta the direct-DFT oracle error
+//                      (tests/server/slice_extractor_test.cpp, 24^3, pad 0.2)
+//                      of kb6 drops from 1.1e-2 to 3.5e-4, of kb8 from 2.7e-3
+//                      to 2.0e-5.
 //                      KB and ES minus their value at |q| = W/2 (the pedestal,
 //                      1/I0(beta) resp. e^-beta of the peak): so they are
 //                      continuous and zero at the support edge, and a sample on
