@@ -9,10 +9,13 @@
 // inverse FFT per view, spectrum build once), plus view.txt with the frame
 // (d, u, v, M, s) the peers must reproduce.
 // Options: --phantom N (256), --size M (512), --direction X,Y,Z (1,0.35,0.2),
-// --out DIR (required), --repeats K (5, timing of the per-view part).
+// --out DIR (required), --repeats K (5, timing of the per-view part),
+// --interp K1,K2,... (cubic,kb6: one fwvr image and timing per kernel, as
+// fwvr_<K>.pfm / fwvr_<K>.csv; pad 0.2 for all).
 
 #include <cstdio>
 #include <fstream>
+#include <sstream>
 #include <string>
 
 #include "common/cli.h"
@@ -44,6 +47,13 @@ int run(int argc, char** argv) {
   const Vec3 dir = parse_vec3(args.text("direction", "1,0.35,0.2"), "--direction");
   const std::string out = args.text("out", "");
   const int repeats = args.integer("repeats", 5, 1, 100);
+  std::vector<std::string> kernels;
+  {
+    std::string list = args.text("interp", "cubic,kb6"), item;
+    std::istringstream in(list);
+    while (std::getline(in, item, ',')) kernels.push_back(kernel_name(parse_kernel(item)));
+    require(!kernels.empty(), "--interp needs at least one kernel");
+  }
   args.reject_unknown();
   require(!out.empty(), "--out DIR is required");
 
@@ -55,23 +65,27 @@ int run(int argc, char** argv) {
   write_image(out + "/analytic.pfm", project_phantom(ell, volume.dims, b, m, pixel));
   write_image(out + "/smoothed.pfm", project_smoothed_phantom(ell, volume.dims, b, m, pixel));
 
-  RenderOptions o;
-  o.phantom_size = n;
-  o.direction = dir;
-  o.size = m;
-  o.pixel = pixel;
-  o.levels = 0;
-  o.spectrum.threads = 1;
-  FILE* csv = std::fopen((out + "/fwvr.csv").c_str(), "w");
-  require(csv != nullptr, out + "/fwvr.csv: cannot write");
-  std::fprintf(csv, "run,slice_ms,ifft_ms,view_ms,spectrum_ms\n");
-  for (int r = 0; r < repeats; ++r) {
-    const RenderResult res = render_offline(o);
-    if (r == 0) write_image(out + "/fwvr.pfm", res.image);
-    std::fprintf(csv, "%d,%.2f,%.2f,%.2f,%.1f\n", r, res.timings.slice_ms, res.timings.ifft_ms,
-                 res.timings.slice_ms + res.timings.ifft_ms, res.timings.spectrum_ms);
+  for (const std::string& kernel : kernels) {
+    RenderOptions o;
+    o.phantom_size = n;
+    o.direction = dir;
+    o.size = m;
+    o.pixel = pixel;
+    o.levels = 0;
+    o.spectrum.threads = 1;
+    o.spectrum.kernel = parse_kernel(kernel);
+    const std::string stem = out + "/fwvr_" + kernel;
+    FILE* csv = std::fopen((stem + ".csv").c_str(), "w");
+    require(csv != nullptr, stem + ".csv: cannot write");
+    std::fprintf(csv, "run,slice_ms,ifft_ms,view_ms,spectrum_ms\n");
+    for (int r = 0; r < repeats; ++r) {
+      const RenderResult res = render_offline(o);
+      if (r == 0) write_image(stem + ".pfm", res.image);
+      std::fprintf(csv, "%d,%.2f,%.2f,%.2f,%.1f\n", r, res.timings.slice_ms, res.timings.ifft_ms,
+                   res.timings.slice_ms + res.timings.ifft_ms, res.timings.spectrum_ms);
+    }
+    std::fclose(csv);
   }
-  std::fclose(csv);
   std::ofstream view(out + "/view.txt");
   view << "d " << b.d.x << " " << b.d.y << " " << b.d.z << "\nu " << b.u.x << " " << b.u.y << " " << b.u.z
        << "\nv " << b.v.x << " " << b.v.y << " " << b.v.z << "\nsize " << m << "\npixel " << pixel << "\nphantom " << n

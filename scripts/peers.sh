@@ -87,8 +87,11 @@ PY
 vtk_ms=$(xvfb-run -a /usr/bin/python3 scripts/vtk_drr.py "$work/phantom.mha" "$work/vtk.pfm" --size $m --pixel $s \
   --d $dx,$dy,$dz --u $ux,$uy,$uz --v $vx,$vy,$vz --peak "$peak" --repeats $reps | tail -1)
 echo "vtk_additive $vtk_ms 0 $work/vtk.pfm" >>"$work/runs.txt"
-fwvr_ms=$(awk -F, 'NR>1{print $4}' "$work/fwvr.csv" | sort -n | awk '{a[NR]=$1} END{print a[int((NR+1)/2)]}')
-echo "fwvr_fvr_cubic $fwvr_ms 0 $work/fwvr.pfm" >>"$work/runs.txt"
+for csv in "$work"/fwvr_*.csv; do  # one per kernel (fwvr-peers-bench --interp, default cubic,kb6)
+  k=$(basename "$csv" .csv); k=${k#fwvr_}
+  fwvr_ms=$(awk -F, 'NR>1{print $4}' "$csv" | sort -n | awk '{a[NR]=$1} END{print a[int((NR+1)/2)]}')
+  echo "fwvr_fvr_$k $fwvr_ms 0 ${csv%.csv}.pfm" >>"$work/runs.txt"
+done
 
 mkdir -p "$out"
 /usr/bin/python3 - "$work" "$out" $n $m <<'PY'
@@ -114,7 +117,7 @@ for line in open(work + '/runs.txt'):
     rows.append(dict(peer=peer, ms=float(ms) - float(ms_load), ms_whole=float(ms), ms_setup=float(ms_load),
                      nrmse=nrmse(g * a, ana), nrmse_raw=nrmse(a, ana), nrmse_smoothed=nrmse(gain(a, smo) * a, smo),
                      gain=g, orientation=best))
-fw = [r for r in rows if r['peer'].startswith('fwvr')][0]
+fw = next((r for r in rows if r['peer'] == 'fwvr_fvr_cubic'), None) or next(r for r in rows if r['peer'].startswith('fwvr'))
 with open(out + '/peers.csv', 'w') as f:
     f.write('peer,ms,ms_whole_command,ms_setup,time_over_fwvr,nrmse,nrmse_unfitted,nrmse_smoothed,fitted_gain,'
             'orientation,phantom,size,threads\n')
