@@ -520,7 +520,7 @@ def fitted_exponent(pts):
 
 def scaling_series(rows, method):
     """(N, row) of scaling.csv for one method, image N^2 (M = N), one thread (2-thread rows are
-    unreliable on the loaded 2-core VM)."""
+    unreliable when the VM is loaded)."""
     return sorted(((r["N"], r) for r in rows if r["method"] == method and r["M"] == r["N"] and r["threads"] == 1),
                   key=lambda p: p[0])
 
@@ -579,7 +579,7 @@ def chart_scaling_baselines():
     ax.set_xlabel("N (phantom N^3, image N^2)")
     ax.set_ylabel("ms per view, 1 thread (two runs: see legend)")
     ax.set_title("per-view cost against N: FVR, ray casting, wavelet splatting\n"
-                 "solid: scaling.csv run, dashed: splatting.csv run (loaded 2-core VM)", fontsize=9)
+                 "solid: scaling.csv run, dashed: splatting.csv run", fontsize=9)
     ax.legend(fontsize=6.5, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)
     ax.grid(True, which="both", alpha=0.3)
     ax = axes[1]
