@@ -1,5 +1,7 @@
 #include <catch2/catch.hpp>
 
+#include "tests/support/test_support.h"
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -19,19 +21,10 @@
 
 using namespace fwvr;
 
+using fwvr::testing::random_volume;
+
 namespace {
 
-Volume random_volume(std::array<int, 3> dims, std::array<double, 3> spacing, unsigned seed) {
-  Volume v;
-  v.dims = dims;
-  v.spacing = spacing;
-  v.name = "random";
-  v.data.resize(v.voxel_count());
-  std::mt19937 rng(seed);
-  std::uniform_real_distribution<float> uni(0.f, 1.f);
-  for (float& x : v.data) x = uni(rng);
-  return v;
-}
 
 // World point of pixel (c, r) under the geometry convention.
 Vec3 pixel_point(const ViewBasis& b, int size, double pixel, int c, int r) {

@@ -7,6 +7,8 @@
 
 #include <catch2/catch.hpp>
 
+#include "tests/support/test_support.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -20,18 +22,10 @@
 
 using namespace fwvr;
 
+using fwvr::testing::random_volume;
+
 namespace {
 
-Volume random_volume(std::array<int, 3> dims, unsigned seed, std::array<double, 3> spacing = {1, 1, 1}) {
-  Volume v;
-  v.dims = dims;
-  v.spacing = spacing;
-  v.data.resize(v.voxel_count());
-  std::mt19937 rng(seed);
-  std::uniform_real_distribution<float> uni(0.f, 1.f);
-  for (float& x : v.data) x = uni(rng);
-  return v;
-}
 
 // A smooth blob (Gaussian) in a volume, zero beyond radius 0.45 N: smooth
 // data that is not piecewise constant, with exact zeros near the faces.
@@ -150,7 +144,7 @@ double image_sum(const Image& img) {
 }  // namespace
 
 TEST_CASE("3-D DWT reconstructs: Haar exactly, spline2 up to the 41-tap truncation", "[ws]") {
-  const Volume v = random_volume({20, 17, 23}, 7);  // odd and non-dyadic sizes
+  const Volume v = random_volume({20, 17, 23}, {1, 1, 1}, 7);  // odd and non-dyadic sizes
   const double peak = max_abs(v.data);
   for (int J : {1, 2, 3}) {
     const auto haar = wavelet_reconstruct_3d(wavelet_decompose_3d(v, Wavelet::kHaar, J));
@@ -180,7 +174,7 @@ TEST_CASE("3-D DWT reconstructs: Haar exactly, spline2 up to the 41-tap truncati
 TEST_CASE("analytic footprints match line integrals of the basis functions", "[ws]") {
   const ViewBasis vb = make_view_basis({1.0, 0.7, 0.4});
   for (Wavelet w : {Wavelet::kHaar, Wavelet::kSpline2}) {
-    Volume v = random_volume({16, 16, 16}, 3, {1.0, 1.2, 0.8});  // anisotropic spacing
+    Volume v = random_volume({16, 16, 16}, {1.0, 1.2, 0.8}, 3);  // anisotropic spacing
     WaveletSplattingOptions o;
     o.wavelet = w;
     o.levels = 2;
@@ -364,7 +358,7 @@ TEST_CASE("WS refinement: full-detail images agree for every depth", "[ws]") {
 }
 
 TEST_CASE("WS refuses bad input", "[ws]") {
-  const Volume v = random_volume({8, 8, 8}, 1);
+  const Volume v = random_volume({8, 8, 8}, {1, 1, 1}, 1);
   WaveletSplattingOptions o;
   o.wavelet = Wavelet::kCdf97;
   CHECK_THROWS_AS(WaveletSplatter(v, o), Error);

@@ -1,5 +1,7 @@
 #include <catch2/catch.hpp>
 
+#include "tests/support/test_support.h"
+
 #include <unistd.h>
 #include <zlib.h>
 
@@ -25,21 +27,10 @@ using namespace fwvr;
 using Catch::Matchers::Contains;
 namespace fs = std::filesystem;
 
+using fwvr::testing::TempDir;
+
 namespace {
 
-struct TempDir {
-  fs::path dir;
-  explicit TempDir(const std::string& tag) {
-    dir = fs::temp_directory_path() / ("fwvr_image_io_" + tag + "_" + std::to_string(::getpid()));
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-  std::string operator/(const std::string& name) const { return (dir / name).string(); }
-};
 
 using Bytes = std::vector<unsigned char>;
 
@@ -150,7 +141,7 @@ DecodedPng decode_png(const Bytes& file) {
 }  // namespace
 
 TEST_CASE("EXR round trip is bit-exact, one FLOAT channel Y, ZIP", "[image_io]") {
-  TempDir tmp("exr");
+  TempDir tmp("fwvr_image_io", "exr");
   const Image img = awkward_image(33, 17);
   const std::string path = tmp / "img.exr";
   write_image(path, img);
@@ -178,7 +169,7 @@ TEST_CASE("EXR round trip is bit-exact, one FLOAT channel Y, ZIP", "[image_io]")
 }
 
 TEST_CASE("PFM is greyscale Pf, little-endian, bottom row first", "[image_io]") {
-  TempDir tmp("pfm");
+  TempDir tmp("fwvr_image_io", "pfm");
   Image img(3, 2);
   img.pixels = {1.f, 2.f, 3.f,    // row 0 (top)
                 4.f, 5.f, -6.5f};  // row 1 (bottom)
@@ -220,7 +211,7 @@ TEST_CASE("PFM is greyscale Pf, little-endian, bottom row first", "[image_io]") 
 }
 
 TEST_CASE("bad PFM files", "[image_io][errors]") {
-  TempDir tmp("pfm_bad");
+  TempDir tmp("fwvr_image_io", "pfm_bad");
   const Bytes good_header = text("Pf\n3 2\n-1\n");
   Bytes good = good_header;
   good.resize(good_header.size() + 24, 0);
@@ -251,7 +242,7 @@ TEST_CASE("bad PFM files", "[image_io][errors]") {
 }
 
 TEST_CASE("PNG: 16-bit grey, CRCs, window, clamping and inversion", "[image_io]") {
-  TempDir tmp("png");
+  TempDir tmp("fwvr_image_io", "png");
   Image img(5, 3);
   // Window [10, 20]: below -> 0, lo -> 0, middle -> 32768 (32767.5 rounds up),
   // hi -> 65535, above -> 65535, NaN -> 0.
@@ -309,7 +300,7 @@ TEST_CASE("PNG: 16-bit grey, CRCs, window, clamping and inversion", "[image_io]"
 }
 
 TEST_CASE("image write and read errors name the file", "[image_io][errors]") {
-  TempDir tmp("errors");
+  TempDir tmp("fwvr_image_io", "errors");
   const Image img(4, 3);
   auto check = [](const std::string& msg, const std::string& name, const std::string& what) {
     INFO(msg);

@@ -1,5 +1,7 @@
 #include <catch2/catch.hpp>
 
+#include "tests/support/test_support.h"
+
 #include <unistd.h>
 #include <zlib.h>
 
@@ -19,22 +21,10 @@ using namespace fwvr;
 using Catch::Matchers::Contains;
 namespace fs = std::filesystem;
 
+using fwvr::testing::TempDir;
+
 namespace {
 
-// A fresh folder per test case, removed at the end.
-struct TempDir {
-  fs::path dir;
-  explicit TempDir(const std::string& tag) {
-    dir = fs::temp_directory_path() / ("fwvr_volume_io_" + tag + "_" + std::to_string(::getpid()));
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-  std::string operator/(const std::string& name) const { return (dir / name).string(); }
-};
 
 using Bytes = std::vector<unsigned char>;
 
@@ -166,7 +156,7 @@ std::string read_error(const std::string& path) {
 }  // namespace
 
 TEST_CASE("NRRD attached raw and detached gzip big-endian read back exactly", "[volume_io]") {
-  TempDir tmp("nrrd");
+  TempDir tmp("fwvr_volume_io", "nrrd");
   const std::string attached = tmp / "vol.nrrd";
   write_file(attached, cat(nrrd_header("short", "little", "raw"), int16_data(false)));
   Volume v = read_volume(attached);
@@ -206,7 +196,7 @@ TEST_CASE("NRRD attached raw and detached gzip big-endian read back exactly", "[
 }
 
 TEST_CASE("NIfTI .nii and .nii.gz read back exactly, with scl_slope/scl_inter", "[volume_io]") {
-  TempDir tmp("nifti");
+  TempDir tmp("fwvr_volume_io", "nifti");
   const Bytes file = cat("", nifti_header(4, 16, {kNx, kNy, kNz}, {0.5f, 0.75f, 2.5f}));
   Bytes whole = file;
   const Bytes data = int16_data(false);
@@ -258,7 +248,7 @@ TEST_CASE("NIfTI .nii and .nii.gz read back exactly, with scl_slope/scl_inter", 
 }
 
 TEST_CASE("MetaImage .mha and .mhd + raw read back exactly", "[volume_io]") {
-  TempDir tmp("meta");
+  TempDir tmp("fwvr_volume_io", "meta");
   write_file(tmp / "vol.mha", cat(mha_header("MET_SHORT", false, "LOCAL"), int16_data(false)));
   check_test_volume(read_volume(tmp / "vol.mha"));
   write_file(tmp / "vol.mhd", cat(mha_header("MET_SHORT", true, "vol.raw")));
@@ -267,7 +257,7 @@ TEST_CASE("MetaImage .mha and .mhd + raw read back exactly", "[volume_io]") {
 }
 
 TEST_CASE("2-D files read as one slice", "[volume_io]") {
-  TempDir tmp("2d");
+  TempDir tmp("fwvr_volume_io", "2d");
   const std::string path = tmp / "slice.nrrd";
   const Bytes data = int16_data(false);
   write_file(path, cat(nrrd_header("short", "little", "raw", "20 3", "0.5 0.75"), data));
@@ -278,7 +268,7 @@ TEST_CASE("2-D files read as one slice", "[volume_io]") {
 }
 
 TEST_CASE("raw volumes with explicit dims, type, byte order and header", "[volume_io]") {
-  TempDir tmp("raw");
+  TempDir tmp("fwvr_volume_io", "raw");
   const std::string path = tmp / "vol.raw";
   write_file(path, cat("HDR!xyz", int16_data(true)));  // 7 bytes to skip
   RawVolumeSpec spec = parse_raw_spec("5x4x3", "int16", "big", "0.5,0.75,2.5", 7);
@@ -303,7 +293,7 @@ TEST_CASE("raw volumes with explicit dims, type, byte order and header", "[volum
 }
 
 TEST_CASE("raw volume errors name the file", "[volume_io][errors]") {
-  TempDir tmp("raw_errors");
+  TempDir tmp("fwvr_volume_io", "raw_errors");
   const std::string path = tmp / "vol.raw";
   write_file(path, int16_data(false));
   RawVolumeSpec spec = parse_raw_spec("5x4x3", "int16");
@@ -334,7 +324,7 @@ TEST_CASE("raw volume errors name the file", "[volume_io][errors]") {
 }
 
 TEST_CASE("missing files, missing data files, unknown extensions", "[volume_io][errors]") {
-  TempDir tmp("missing");
+  TempDir tmp("fwvr_volume_io", "missing");
   for (const char* name : {"none.nrrd", "none.nhdr", "none.nii", "none.nii.gz", "none.mha", "none.mhd"})
     CHECK_THAT(read_error(tmp / name), Contains("no such file"));
   CHECK_THAT(read_error(tmp.dir.string()), Contains("not a regular file"));
@@ -354,7 +344,7 @@ TEST_CASE("missing files, missing data files, unknown extensions", "[volume_io][
 }
 
 TEST_CASE("corrupt headers", "[volume_io][errors]") {
-  TempDir tmp("corrupt");
+  TempDir tmp("fwvr_volume_io", "corrupt");
   write_file(tmp / "junk.nrrd", cat("this is not a nrrd file\n"));
   read_error(tmp / "junk.nrrd");
   write_file(tmp / "junk.nii", cat(std::string(400, 'x')));
@@ -373,7 +363,7 @@ TEST_CASE("corrupt headers", "[volume_io][errors]") {
 }
 
 TEST_CASE("truncated voxel data is detected in every format", "[volume_io][errors]") {
-  TempDir tmp("truncated");
+  TempDir tmp("fwvr_volume_io", "truncated");
   const Bytes le = int16_data(false);
   const Bytes be = int16_data(true);
   const Bytes short_le = head(le, le.size() - 10);
@@ -427,7 +417,7 @@ TEST_CASE("truncated voxel data is detected in every format", "[volume_io][error
 }
 
 TEST_CASE("unsupported voxel types, components and dimensions", "[volume_io][errors]") {
-  TempDir tmp("types");
+  TempDir tmp("fwvr_volume_io", "types");
   const Bytes zeros(kCount * 8, 0);
   write_file(tmp / "double.nrrd", cat(nrrd_header("double", "little", "raw"), zeros));
   CHECK_THAT(read_error(tmp / "double.nrrd"), Contains("unsupported voxel type double"));
@@ -456,7 +446,7 @@ TEST_CASE("unsupported voxel types, components and dimensions", "[volume_io][err
 }
 
 TEST_CASE("absurd dims and bad spacing are refused before reading data", "[volume_io][errors]") {
-  TempDir tmp("absurd");
+  TempDir tmp("fwvr_volume_io", "absurd");
   const Bytes le = int16_data(false);
   // The header claims far more data than the file has; refused on the header.
   write_file(tmp / "huge.nrrd", cat(nrrd_header("short", "little", "raw", "100000 100000 100000"), le));

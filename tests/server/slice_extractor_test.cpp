@@ -1,5 +1,7 @@
 #include <catch2/catch.hpp>
 
+#include "tests/support/test_support.h"
+
 #include <cmath>
 #include <complex>
 #include <cstdio>
@@ -20,22 +22,13 @@
 
 using namespace fwvr;
 
+using fwvr::testing::random_volume;
+
 namespace {
 
 using cdouble = std::complex<double>;
 constexpr double kTwoPi = 2 * std::numbers::pi;
 
-Volume random_volume(std::array<int, 3> dims, std::array<double, 3> spacing, unsigned seed) {
-  Volume v;
-  v.dims = dims;
-  v.spacing = spacing;
-  v.name = "random";
-  v.data.resize(v.voxel_count());
-  std::mt19937 rng(seed);
-  std::uniform_real_distribution<float> uni(0.f, 1.f);
-  for (auto& x : v.data) x = uni(rng);
-  return v;
-}
 
 Spectrum build(const Volume& v, const std::string& kernel, double pad,
                SpectrumStorage storage = SpectrumStorage::kFloat32) {

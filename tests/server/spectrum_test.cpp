@@ -1,5 +1,7 @@
 #include <catch2/catch.hpp>
 
+#include "tests/support/test_support.h"
+
 #include <cmath>
 #include <complex>
 #include <cstdio>
@@ -13,21 +15,12 @@
 
 using namespace fwvr;
 
+using fwvr::testing::random_volume;
+
 namespace {
 
 using cdouble = std::complex<double>;
 
-Volume random_volume(int nx, int ny, int nz, unsigned seed, std::array<double, 3> spacing = {1, 1, 1}) {
-  Volume v;
-  v.dims = {nx, ny, nz};
-  v.spacing = spacing;
-  v.name = "random";
-  v.data.resize(v.voxel_count());
-  std::mt19937 rng(seed);
-  std::uniform_real_distribution<float> uni(0.f, 1.f);
-  for (auto& x : v.data) x = uni(rng);
-  return v;
-}
 
 // Direct DFT F[k] = sum_n f[n] w(n) exp(-2 pi i k.n / P), n the centred
 // index (i - N/2, ...), w the kernel's spatial weight, in double.
@@ -60,11 +53,11 @@ SpectrumOptions options_for(const std::string& kernel, double pad = 0.2,
 }  // namespace
 
 TEST_CASE("padded sizes follow next_fast_size(ceil((1 + pad) N))", "[spectrum]") {
-  const Volume v = random_volume(20, 24, 18, 1);
+  const Volume v = random_volume({20, 24, 18}, {1, 1, 1}, 1);
   CHECK(Spectrum::build(v, options_for("cubic", 0.2)).padded_dims() == std::array<int, 3>{24, 30, 24});
   CHECK(Spectrum::build(v, options_for("cubic", 0.0)).padded_dims() == std::array<int, 3>{20, 24, 18});
   CHECK(Spectrum::build(v, options_for("cubic", 1.0)).padded_dims() == std::array<int, 3>{40, 48, 36});
-  const Volume odd = random_volume(7, 6, 5, 2);
+  const Volume odd = random_volume({7, 6, 5}, {1, 1, 1}, 2);
   CHECK(Spectrum::build(odd, options_for("cubic", 0.3)).padded_dims() == std::array<int, 3>{10, 8, 8});
 }
 
@@ -74,7 +67,7 @@ TEST_CASE("Spectrum::at equals the direct DFT of the weighted, centred volume", 
   // Hermitian symmetry. Tolerance: float FFT rounding, ~1e-6 relative to
   // sum |f w| (a few float ulps times log2(P)); an index or sign mistake is
   // O(1) of that.
-  const Volume v = random_volume(7, 6, 5, 3, {0.5, 1.0, 2.0});
+  const Volume v = random_volume({7, 6, 5}, {0.5, 1.0, 2.0}, 3);
   for (const char* name : {"cubic", "bspline", "kb6", "es4", "linear+pre", "bspline+pre"}) {
     INFO(name);
     const Spectrum s = Spectrum::build(v, options_for(name, 0.3));
@@ -95,7 +88,7 @@ TEST_CASE("Spectrum::at equals the direct DFT of the weighted, centred volume", 
 }
 
 TEST_CASE("threads do not change the spectrum", "[spectrum]") {
-  const Volume v = random_volume(21, 16, 11, 4);
+  const Volume v = random_volume({21, 16, 11}, {1, 1, 1}, 4);
   const Spectrum a = Spectrum::build(v, options_for("kb6", 0.2, SpectrumStorage::kFloat32, 1));
   const Spectrum b = Spectrum::build(v, options_for("kb6", 0.2, SpectrumStorage::kFloat32, 2));
   const auto P = a.padded_dims();
@@ -116,7 +109,7 @@ TEST_CASE("the B-spline prefilter is the spatial weight 3 / (2 + cos(2 pi x / P)
   // along all three axes and compare with the unweighted spectrum. Tolerance:
   // float FFT rounding relative to |F(0)|; a wrong weight (e.g. 3 / (2 - cos)
   // or a missing axis) gives O(10%) errors.
-  const Volume v = random_volume(12, 10, 9, 5);
+  const Volume v = random_volume({12, 10, 9}, {1, 1, 1}, 5);
   const Spectrum c = Spectrum::build(v, options_for("bspline", 0.2));
   const Spectrum f = Spectrum::build(v, options_for("cubic", 0.2));
   REQUIRE(c.padded_dims() == f.padded_dims());
@@ -238,7 +231,7 @@ TEST_CASE("storage names", "[spectrum]") {
 }
 
 TEST_CASE("spectrum rejects bad input", "[spectrum][invalid]") {
-  const Volume v = random_volume(8, 8, 8, 7);
+  const Volume v = random_volume({8, 8, 8}, {1, 1, 1}, 7);
   SpectrumOptions o = options_for("cubic");
   o.pad = -0.1;
   CHECK_THROWS_WITH(Spectrum::build(v, o), Catch::Contains("pad"));
