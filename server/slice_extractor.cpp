@@ -31,6 +31,10 @@ struct Context {
   const float* coef = nullptr;
   int degree = 0;
   float scale = 1, offset = 0;
+  // Band limit (SliceRequest::band_limit): samples with |kappa_i| > half_cell[i]
+  // in any axis are zero and never gathered.
+  bool band_limit = false;
+  double half_cell[3] = {0, 0, 0};
 };
 
 Context make_context(const Spectrum& spectrum, const TapPolynomials& poly) {
@@ -103,6 +107,7 @@ struct Taps {
   int yo[W], zo[W];                            // row offsets of the y and z taps
   float wx[2 * kPairs], wy[W], wz[W];
   bool mirrored;                               // result is conj(F(-kappa))
+  bool outside;                                // beyond the band limit: the sample is zero
 };
 
 // Wraps kappa (x into [-P_x/2, P_x/2), mirrored to kx >= 0 by F(k) = conj(F(-k)),
@@ -213,7 +218,8 @@ void sample_tiles(const Context& c, int M, const double* a, const double* b, int
   cfloat* pending_out = nullptr;
   int pending_n = 0, slot = 0;
   auto flush = [&](int s) {
-    for (int i = 0; i < pending_n; ++i) pending_out[i] = gather<W, S>(c, taps[s][i]);
+    for (int i = 0; i < pending_n; ++i)
+      pending_out[i] = taps[s][i].outside ? cfloat(0.f, 0.f) : gather<W, S>(c, taps[s][i]);
   };
   for (int ty = lo; ty < hi; ++ty) {
     const int r0 = ty * kTile, r1 = std::min(rows, r0 + kTile);
@@ -224,7 +230,11 @@ void sample_tiles(const Context& c, int M, const double* a, const double* b, int
         const double kx0 = m2 * b[0], ky0 = m2 * b[1], kz0 = m2 * b[2];
         for (int m1 = c0; m1 < c1; ++m1) {
           Taps<W>& t = taps[slot][m1 - c0];
-          prepare<W, D>(c, kx0 + m1 * a[0], ky0 + m1 * a[1], kz0 + m1 * a[2], t);
+          const double kx = kx0 + m1 * a[0], ky = ky0 + m1 * a[1], kz = kz0 + m1 * a[2];
+          t.outside = c.band_limit && (std::abs(kx) > c.half_cell[0] || std::abs(ky) > c.half_cell[1] ||
+                                       std::abs(kz) > c.half_cell[2]);
+          if (t.outside) continue;
+          prepare<W, D>(c, kx, ky, kz, t);
           prefetch<W, S>(c, t);
         }
         flush(slot ^ 1);
@@ -300,10 +310,13 @@ HalfSpectrum extract_slice(const Spectrum& spectrum, const SliceRequest& request
           "slice extraction: view basis u, v must be orthonormal (use make_view_basis)");
 
   const TapPolynomials poly = make_tap_polynomials(spectrum.resolve(request.kernel));
-  const Context c = make_context(spectrum, poly);
+  Context c = make_context(spectrum, poly);
   TileFn tf = nullptr;
   SampleFn sf = nullptr;
   pick(spectrum.options().storage, poly, tf, sf);
+  // The 1e-9 relative slack keeps the Nyquist planes of grid-aligned slices inside.
+  c.band_limit = request.band_limit;
+  for (int i = 0; i < 3; ++i) c.half_cell[i] = 0.5 * spectrum.padded_dims()[i] * (1 + 1e-9);
 
   // kappa_i = P_i s_i (m1 u_i + m2 v_i) / (M s) = m1 a_i + m2 b_i.
   const auto& P = spectrum.padded_dims();
@@ -321,19 +334,8 @@ HalfSpectrum extract_slice(const Spectrum& spectrum, const SliceRequest& request
 
   // Assemble A_0 = (sx sy sz / s^2) (-1)^(m1 + m2) S(m) with the Nyquist
   // averages; S(m) at raw[(m2 + M/2) * cols + m1].
-  // With the band limit, S is zero outside |kappa_i| <= P_i / 2 (the 1e-9
-  // relative slack keeps the Nyquist planes of grid-aligned slices inside).
-  double half_cell[3];
-  for (int i = 0; i < 3; ++i) half_cell[i] = 0.5 * P[i] * (1 + 1e-9);
-  auto inside = [&](int m1, int m2) {
-    for (int i = 0; i < 3; ++i)
-      if (std::abs(m1 * a[i] + m2 * b[i]) > half_cell[i]) return false;
-    return true;
-  };
-  auto S = [&](int m1, int m2) {
-    if (request.band_limit && !inside(m1, m2)) return cfloat(0.f, 0.f);
-    return raw[static_cast<size_t>(m2 + M / 2) * cols + m1];
-  };
+  // Samples beyond the band limit are already zero in raw.
+  auto S = [&](int m1, int m2) { return raw[static_cast<size_t>(m2 + M / 2) * cols + m1]; };
   const float scale = static_cast<float>(spectrum.voxel_volume() / (request.pixel * request.pixel));
   const int h = M / 2;
   HalfSpectrum out(M);
