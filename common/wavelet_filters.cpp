@@ -1,7 +1,10 @@
 #include "common/wavelet_filters.h"
 
 #include <cmath>
+#include <map>
+#include <mutex>
 #include <numbers>
+#include <utility>
 
 #include "common/error.h"
 
@@ -257,6 +260,19 @@ FilterBank make_filter_bank(Wavelet wavelet, int size) {
   bank.h_dual = to_float(t.h_dual);
   bank.g_dual = to_float(t.g_dual);
   return bank;
+}
+
+std::shared_ptr<const FilterBank> shared_filter_bank(Wavelet wavelet, int size) {
+  static std::mutex mutex;
+  static std::map<std::pair<int, int>, std::shared_ptr<const FilterBank>> cache;
+  const auto key = std::make_pair(static_cast<int>(wavelet), size);
+  {
+    std::lock_guard<std::mutex> lock(mutex);
+    if (auto it = cache.find(key); it != cache.end()) return it->second;
+  }
+  auto bank = std::make_shared<const FilterBank>(make_filter_bank(wavelet, size));  // throws on bad input
+  std::lock_guard<std::mutex> lock(mutex);
+  return cache.try_emplace(key, std::move(bank)).first->second;
 }
 
 }  // namespace fwvr

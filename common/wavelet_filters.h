@@ -49,6 +49,7 @@
 //            g (9 taps, n = -3..5) and g~ (7 taps, n = -2..4) by the flip. Support 9.
 
 #include <complex>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -86,6 +87,10 @@ struct FilterBank {
 
 // M must be even and >= 2 (the dual needs k + M/2).
 FilterBank make_filter_bank(Wavelet wavelet, int size);
+// The same bank, built once per (wavelet, size) for the whole process and
+// shared (thread-safe): the per-view paths use this, so a view never pays
+// for the tables.
+std::shared_ptr<const FilterBank> shared_filter_bank(Wavelet wavelet, int size);
 
 // The same tables in double precision (make_filter_bank rounds these), for
 // tests of the PR conditions to double precision.

@@ -147,8 +147,7 @@ ViewComputation compute_view(const ViewPlan& plan, int threads) {
   const auto t0 = Clock::now();
   HalfSpectrum a0 = extract_slice(plan.dataset->spectrum, slice, threads);
   const auto t1 = Clock::now();
-  const FilterBank bank = make_filter_bank(plan.wavelet, plan.size);
-  out.bands = fourier_wavelet_decompose(a0, bank, plan.levels);
+  out.bands = fourier_wavelet_decompose(a0, *shared_filter_bank(plan.wavelet, plan.size), plan.levels);
   const auto t2 = Clock::now();
   out.slice_ms = ms(t0, t1);
   out.fwd_ms = ms(t1, t2);

@@ -267,3 +267,15 @@ TEST_CASE("Wavelet names round-trip", "[wavelet]") {
   for (const std::string& n : wavelet_names()) CHECK(wavelet_name(parse_wavelet(n)) == n);
   CHECK_THROWS_WITH(parse_wavelet("db4"), Catch::Matchers::Contains("haar"));
 }
+
+TEST_CASE("shared_filter_bank builds each bank once and equals make_filter_bank", "[filters]") {
+  // The per-view paths take their tables from this cache: the same object
+  // comes back for the same key, and its tables are make_filter_bank's.
+  const auto a = shared_filter_bank(Wavelet::kSpline2, 64), b = shared_filter_bank(Wavelet::kSpline2, 64);
+  CHECK(a.get() == b.get());
+  CHECK(shared_filter_bank(Wavelet::kSpline2, 128).get() != a.get());
+  const FilterBank direct = make_filter_bank(Wavelet::kSpline2, 64);
+  CHECK(a->h_dual == direct.h_dual);
+  CHECK(a->g == direct.g);
+  CHECK_THROWS_AS(shared_filter_bank(Wavelet::kHaar, 15), Error);
+}
