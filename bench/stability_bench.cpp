@@ -31,8 +31,11 @@
 //                    the engine's transform) against the approximation of the
 //                    same image zero-padded to 8M (offset 2M, a multiple of
 //                    2^J), cropped: what the circular wrap of the filters
-//                    costs; the reference itself wraps once 2^J x support
-//                    exceeds 6M (ref_wraps = 1);
+//                    costs; the reference itself wraps once the image
+//                    smeared by the reach, M + 2 R_J, exceeds 8M
+//                    (ref_wraps = 1; never for J <= 7);
+//       reach        R_J of approximation_reach (0 for Haar), the quantity
+//                    the engine's rule 4 R_J <= M tests;
 //       approx_nrmse level-J approximation image against the full image;
 //       final_nrmse  reconstruction from all bands against the slice's image
 //                    (perfect reconstruction), and final_q_nrmse with every
@@ -380,7 +383,7 @@ LevelInput level_input(const std::vector<Ellipsoid>& ellipsoids, int n) {
 
 void levels_study(const std::string& dir, bool quick) {
   Csv csv(dir + "/stability_levels.csv",
-          "wavelet,M,J,support,max_levels,refused,ref_wraps,wrap_nrmse,wrap_nrmse_small,approx_nrmse,final_nrmse,"
+          "wavelet,M,J,support,reach,max_levels,refused,ref_wraps,wrap_nrmse,wrap_nrmse_small,approx_nrmse,final_nrmse,"
           "final_q_nrmse,engine_diff");
   const int n = quick ? 128 : 256, m = n;
   const int q = 8 * m, off = 2 * m;
@@ -434,8 +437,9 @@ void levels_study(const std::string& dir, bool quick) {
         }
         engine_diff = diff / mx;
       }
-      const bool ref_wraps = (double(1 << J) * support > q - m);
-      csv.row("%s,%d,%d,%d,%d,%d,%d,%.4e,%.4e,%.4e,%.4e,%.4e,%.3e", cs.name.c_str(), m, J, support, allowed,
+      const int reach = approximation_reach(cs.wavelet, J);
+      const bool ref_wraps = m + 2 * reach > q;
+      csv.row("%s,%d,%d,%d,%d,%d,%d,%d,%.4e,%.4e,%.4e,%.4e,%.4e,%.3e", cs.name.c_str(), m, J, support, reach, allowed,
               J > allowed ? 1 : 0, ref_wraps ? 1 : 0, nrmse(approx, approx_ref),
               nrmse(approx_small, approx_small_ref), nrmse(approx, image), nrmse(final_image, image),
               nrmse(final_q, image), engine_diff);

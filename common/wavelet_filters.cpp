@@ -1,6 +1,7 @@
 #include "common/wavelet_filters.h"
 
 #include <cmath>
+#include <cstdint>
 #include <map>
 #include <mutex>
 #include <numbers>
@@ -167,15 +168,30 @@ int filter_support(Wavelet wavelet) {
   throw Error("invalid Wavelet value " + std::to_string(static_cast<int>(wavelet)));
 }
 
+int approximation_reach(Wavelet wavelet, int levels) {
+  require(levels >= 1 && levels <= 24, "approximation_reach: levels must be in [1, 24], got " + std::to_string(levels));
+  // R_1 .. R_7 as defined in the header (energy tolerance 1e-6, worst
+  // position in the block), from the exact filters.
+  static constexpr int kSpline2[] = {11, 22, 42, 83, 166, 332, 665};
+  static constexpr int kCdf97[] = {7, 16, 32, 65, 130, 261, 522};
+  const int* table = nullptr;
+  switch (wavelet) {
+    case Wavelet::kHaar: return 0;
+    case Wavelet::kSpline2: table = kSpline2; break;
+    case Wavelet::kCdf97: table = kCdf97; break;
+    default: throw Error("invalid Wavelet value " + std::to_string(static_cast<int>(wavelet)));
+  }
+  if (levels <= 7) return table[levels - 1];
+  return (table[6] + 1) << (levels - 7);
+}
+
 int max_levels(Wavelet wavelet, int size) {
   require_even_size(size, "wavelet levels");
-  const int support = filter_support(wavelet);
   int levels = 0;
-  // Try J = levels + 1: L_J = size >> J must be an even integer, L_{J-1} >= support.
   for (;;) {
     const int j = levels + 1;
-    if (j >= 30 || size % (1 << (j + 1)) != 0) break;  // L_J not an even integer
-    if ((size >> (j - 1)) < support) break;
+    if (j > 24 || size % (1 << (j + 1)) != 0) break;  // L_J = size >> j not an even integer
+    if (4 * static_cast<int64_t>(approximation_reach(wavelet, j)) > size) break;
     levels = j;
   }
   return levels;
@@ -184,11 +200,15 @@ int max_levels(Wavelet wavelet, int size) {
 void check_levels(Wavelet wavelet, int size, int levels) {
   const int max = max_levels(wavelet, size);
   if (levels >= 0 && levels <= max) return;
-  throw Error("wavelet " + wavelet_name(wavelet) + " on a " + std::to_string(size) + " x " +
-              std::to_string(size) + " slice: J = " + std::to_string(levels) +
-              " levels refused, allowed 0.." + std::to_string(max) +
-              " (every filtered level needs L_{J-1} = M/2^(J-1) >= the filter support " +
-              std::to_string(filter_support(wavelet)) + ", and L_J = M/2^J even)");
+  std::string why = "L_J = M/2^J must be even";
+  if (levels > 0 && levels <= 24 && wavelet != Wavelet::kHaar) {
+    why += ", and the level-J approximation's reach R_J = " + std::to_string(approximation_reach(wavelet, levels)) +
+           " pixels must satisfy 4 R_J <= M (its point response within half the picture; deeper, the coarse "
+           "stages wrap round the picture)";
+  }
+  throw Error("wavelet " + wavelet_name(wavelet) + " on a " + std::to_string(size) + " x " + std::to_string(size) +
+              " slice: J = " + std::to_string(levels) + " levels refused, allowed 0.." + std::to_string(max) + " (" +
+              why + ")");
 }
 
 FilterTaps filter_taps(Wavelet wavelet, int dual_taps) {

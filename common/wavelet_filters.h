@@ -67,10 +67,30 @@ std::vector<std::string> wavelet_names();
 // paper's 41-tap truncation).
 int filter_support(Wavelet wavelet);
 
-// Deepest J allowed for an M x M slice (the refusal rule: a depth whose last
-// filtered level is shorter than the filter support is refused):
-//   L_{J-1} = M / 2^(J-1) >= support (for J >= 1), and L_J = M / 2^J an even
-//   integer >= 2. J = 0 (no decomposition) needs M even and >= 2.
+// Reach R_J of the level-J approximation, in finest-level pixels: P_J, the
+// projection onto V_J (analysis down to level J, synthesis back to level 0),
+// spreads a point at p over [p - R_J, p + R_J] to all but 1e-6 of the
+// response's energy (amplitude ~1e-3 of the peak), the worst p over the 2^J
+// positions of a block. This, not the nominal tap count, sets how far a
+// coarse stage smears an object and so when it wraps round the periodic
+// M x M picture: spline2's exact duals decay like 0.518^|n|, so its reach is
+// only 1.3x cdf97's (R_J / 2^J -> 5.19 against 4.08). Measured from the
+// filters for J = 1..7 (tests/common/wavelet_filters_test.cpp recomputes
+// them by brute-force convolution); deeper levels use (R_7 + 1) 2^(J-7),
+// above the measured growth. Haar returns 0: its projector averages each
+// aligned 2^J block, and the blocks tile the period, so it never wraps.
+int approximation_reach(Wavelet wavelet, int levels);
+
+// Deepest J allowed for an M x M slice. The refusal rule: L_J = M / 2^J must
+// be an even integer >= 2 and, for the filters that overlap blocks,
+//   4 R_J <= M,
+// i.e. the level-J point response spans at most half the picture. Measured
+// on the head phantom at M = 256 (bench/stability_bench, docs/results.md
+// "Too many levels"): the coarse stage's wrap error steps from 1.4e-3 to
+// 1.1e-2 between J = 3 and 4 for both spline2 and cdf97, and the rule puts
+// both limits at J = 3 (the paper's "at most three levels"); an object of
+// half the size stays below 3e-5 one level deeper, so the rule is
+// conservative there. J = 0 (no decomposition) needs M even and >= 2.
 // Throws fwvr::Error when M itself is not even and >= 2.
 int max_levels(Wavelet wavelet, int size);
 // Throws fwvr::Error naming wavelet, M, J and the maximum when J < 0 or

@@ -50,6 +50,48 @@ cdouble dtft(const Filter1D& f, double t) {
   return s;
 }
 
+// Level-J approximation P_J of a unit impulse at p on a periodic array of
+// length n, by direct convolution with the time-domain taps (method.md
+// section 2 with real taps): analysis c_{j+1}[k] = sum_i h~[i] c_j[2k + i],
+// synthesis c_j[m] = sum_k h[m - 2k] c_{j+1}[k].
+std::vector<double> point_response(const FilterTaps& t, int levels, int p, int n) {
+  const auto wrap = [](int i, int len) { return ((i % len) + len) % len; };
+  std::vector<double> c(n, 0.0);
+  c[p] = 1;
+  for (int j = 0; j < levels; ++j) {
+    const int len = static_cast<int>(c.size());
+    std::vector<double> next(len / 2, 0.0);
+    for (int k = 0; k < len / 2; ++k)
+      for (size_t i = 0; i < t.h_dual.taps.size(); ++i)
+        next[k] += t.h_dual.taps[i] * c[wrap(2 * k + t.h_dual.first + static_cast<int>(i), len)];
+    c.swap(next);
+  }
+  for (int j = 0; j < levels; ++j) {
+    const int len = static_cast<int>(c.size());
+    std::vector<double> up(2 * len, 0.0);
+    for (int k = 0; k < len; ++k)
+      for (size_t i = 0; i < t.h.taps.size(); ++i)
+        up[wrap(2 * k + t.h.first + static_cast<int>(i), 2 * len)] += t.h.taps[i] * c[k];
+    c.swap(up);
+  }
+  return c;
+}
+
+// Smallest R with sum over |m - p| > R (periodic) of r[m]^2 <= eps * sum r^2.
+int energy_radius(const std::vector<double>& r, int p, double eps) {
+  const int n = static_cast<int>(r.size());
+  double total = 0;
+  for (double x : r) total += x * x;
+  double outside = total;
+  for (int radius = 0; radius < n / 2; ++radius) {
+    const double lo = r[((p - radius) % n + n) % n], hi = r[(p + radius) % n];
+    outside -= lo * lo;
+    if (radius > 0) outside -= hi * hi;
+    if (outside <= eps * total) return radius;
+  }
+  return n / 2;
+}
+
 }  // namespace
 
 TEST_CASE("PR conditions hold at every frequency for every wavelet", "[wavelet]") {
@@ -233,20 +275,52 @@ TEST_CASE("Spline2 duals decay; the 41-tap truncation's PR defect is small and m
   for (int k = 0; k < M; ++k) CHECK(std::abs(hd401[k] - exact.h_dual[k]) < 1e-13);
 }
 
+TEST_CASE("Approximation reach: the table equals brute-force convolution", "[wavelet]") {
+  // Brute force of the definition in wavelet_filters.h for J = 1..7: the
+  // spline2 duals truncated to 201 taps (0.518^100: far below the 1e-6
+  // energy tolerance), an array of 48 2^J samples (the response spans at
+  // most ~11 2^J), every position of one block.
+  for (Wavelet w : {Wavelet::kSpline2, Wavelet::kCdf97}) {
+    const FilterTaps taps = filter_taps(w, 201);
+    double last_ratio = 0;
+    for (int J = 1; J <= 7; ++J) {
+      const int n = 48 << J;
+      int reach = 0;
+      for (int p = n / 2; p < n / 2 + (1 << J); ++p)
+        reach = std::max(reach, energy_radius(point_response(taps, J, p, n), p, 1e-6));
+      INFO(wavelet_name(w) << " J = " << J);
+      CHECK(approximation_reach(w, J) == reach);
+      last_ratio = static_cast<double>(reach) / (1 << J);
+    }
+    // Deeper levels: the bound (R_7 + 1) 2^(J-7) stays above the growth rate.
+    CHECK(approximation_reach(w, 8) >= last_ratio * 256);
+    CHECK(approximation_reach(w, 9) == 2 * approximation_reach(w, 8));
+  }
+  // Haar: P_J averages the aligned 2^J block, nothing leaves it.
+  const FilterTaps haar = filter_taps(Wavelet::kHaar);
+  const std::vector<double> r = point_response(haar, 3, 16 + 5, 64);
+  for (int m = 0; m < 64; ++m) CHECK(std::abs(r[m] - (m >= 16 && m < 24 ? 1.0 / 8 : 0.0)) < 1e-15);
+  CHECK(approximation_reach(Wavelet::kHaar, 5) == 0);
+  // spline2's reach is only ~1.3x cdf97's despite 41 against 9 taps.
+  CHECK(approximation_reach(Wavelet::kSpline2, 5) < 1.35 * approximation_reach(Wavelet::kCdf97, 5));
+  CHECK_THROWS_AS(approximation_reach(Wavelet::kCdf97, 0), Error);
+}
+
 TEST_CASE("Level rule: max_levels and check_levels", "[wavelet]") {
-  CHECK(max_levels(Wavelet::kSpline2, 256) == 3);  // the paper's "at most three levels"
+  CHECK(max_levels(Wavelet::kSpline2, 256) == 3);  // the paper's "at most three levels": 4 R_4 = 664 > 256
   CHECK(max_levels(Wavelet::kHaar, 256) == 7);     // L_7 = 2
-  CHECK(max_levels(Wavelet::kCdf97, 256) == 5);    // L_4 = 16 >= 9 > L_5 = 8
-  CHECK(max_levels(Wavelet::kSpline2, 64) == 1);   // L_0 = 64 >= 41 > L_1 = 32
+  CHECK(max_levels(Wavelet::kCdf97, 256) == 3);    // 4 R_3 = 128 <= 256 < 4 R_4 = 260
+  CHECK(max_levels(Wavelet::kCdf97, 64) == 2);     // 4 R_2 = 64
+  CHECK(max_levels(Wavelet::kSpline2, 64) == 1);   // 4 R_1 = 44 <= 64 < 4 R_2 = 88
   CHECK(max_levels(Wavelet::kSpline2, 32) == 0);
   CHECK(max_levels(Wavelet::kHaar, 96) == 4);      // 96 = 2^5 * 3: L_4 = 6 even, L_5 = 3 odd
-  // Brute force of the rule for every even M up to 600.
+  // Brute force of the rule for every even M up to 2048.
   for (Wavelet w : kAll)
-    for (int M = 2; M <= 600; M += 2) {
+    for (int M = 2; M <= 2048; M += 2) {
       int expected = 0;
       for (int J = 1; J < 20; ++J) {
         const bool even_int = M % (1 << J) == 0 && (M >> J) % 2 == 0;
-        if (!even_int || (M >> (J - 1)) < filter_support(w)) break;
+        if (!even_int || 4 * approximation_reach(w, J) > M) break;
         expected = J;
       }
       INFO(wavelet_name(w) << " M = " << M);

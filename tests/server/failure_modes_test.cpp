@@ -179,14 +179,15 @@ TEST_CASE("premultiplying a short kernel amplifies the error instead of removing
 TEST_CASE("too many wavelet levels for the filter length are refused everywhere", "[failure][levels]") {
   // bench/stability_bench (stability_levels.csv) measures the level-J
   // approximation of a 256^2 head slice against the same transform of the
-  // slice zero-padded to 8M: the circular wrap of the filters costs
-  // 1.2e-3 (spline2, J = 2) and jumps to 1e-2 at J = 3; the rule of
-  // common/wavelet_filters.h (L_{J-1} >= support) allows J <= 3 for the
-  // 41-tap spline2 at M = 256 as the paper says, J <= 5 for cdf97 (9 taps),
-  // J <= 7 for Haar. Refused depths must be refused by every entry point,
-  // before anything is computed.
+  // slice zero-padded to 8M: the circular wrap of the filters costs 1.4e-3
+  // at J = 3 and jumps to 1.1e-2 at J = 4, for spline2 and cdf97 alike
+  // (their reaches differ by only 1.3x). The rule of
+  // common/wavelet_filters.h (4 R_J <= M) allows J <= 3 for both at
+  // M = 256, as the paper says for spline2, and J <= 7 for Haar. Refused
+  // depths must be refused by every entry point, before anything is
+  // computed.
   CHECK(max_levels(Wavelet::kSpline2, 256) == 3);
-  CHECK(max_levels(Wavelet::kCdf97, 256) == 5);
+  CHECK(max_levels(Wavelet::kCdf97, 256) == 3);
   CHECK(max_levels(Wavelet::kHaar, 256) == 7);
   CHECK(max_levels(Wavelet::kSpline2, 128) == 2);
   for (Wavelet w : {Wavelet::kHaar, Wavelet::kSpline2, Wavelet::kCdf97}) {

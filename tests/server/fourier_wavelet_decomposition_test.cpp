@@ -98,13 +98,13 @@ TEST_CASE("FWD equals spatial filter-and-downsample with the time-domain taps", 
 }
 
 TEST_CASE("FWD output sizes, level-0 identity and the D quadrant average", "[fwd]") {
-  const int M = 64;
+  const int M = 128;  // cdf97 allows J = 3 from M = 4 R_3 = 128
   const TestImage t = random_image(M, 3);
   const FilterBank bank = make_filter_bank(Wavelet::kCdf97, M);
   const WaveletBands b = fourier_wavelet_decompose(t.spectrum, bank, 3);
   CHECK(b.levels == 3);
   CHECK(b.size == M);
-  CHECK(b.approximation.size() == 8);
+  CHECK(b.approximation.size() == M / 8);
   REQUIRE(b.details.size() == 3);
   for (int j = 1; j <= 3; ++j)
     for (const HalfSpectrum& d : b.details[j - 1]) CHECK(d.size() == (M >> j));
