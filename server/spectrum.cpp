@@ -267,10 +267,23 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   switch (options.storage) {
     case SpectrumStorage::kFloat32: allocate(m->f32, stored_count); break;
     case SpectrumStorage::kInt16: {
-      // Map [lo_c, hi_c] onto [-32768, 32767]: c = q scale + offset.
+      // Map [lo_c, hi_c] onto [-32768, 32767]: c = q scale + offset, with the
+      // offset snapped to a whole number of steps (offset = k scale) so that
+      // c = 0 decodes to exactly 0. Without the snap every component far
+      // below one step (most of a padded volume's high frequencies) rounds
+      // to the same q and decodes to the same nonzero value, up to scale / 2:
+      // a constant added to the whole spectrum, i.e. a spike at the image's
+      // origin (measured: 2.4 % of the image's range at the centre pixel of a
+      // kb6 128^3 phantom view, against 0.6 % elsewhere). The snap moves the
+      // map by less than a step, so the range gets one step of room:
+      // step = range / 65534, k = floor(lo / step + 32768) puts lo at
+      // q in [-32768, -32767) and hi = lo + 65534 step at q in (32766, 32767].
+      // offset is formed in float as k * scale, so 0 decodes as
+      // (-k) scale + k scale = 0 (to one rounding if the decode fuses).
       const double range = std::max(static_cast<double>(hi_c) - lo_c, 1e-30);
-      m->scale = static_cast<float>(range / 65535.0);
-      m->offset = static_cast<float>(lo_c + 32768.0 * m->scale);
+      m->scale = static_cast<float>(range / 65534.0);
+      const double k = std::floor(lo_c / static_cast<double>(m->scale) + 32768.0);
+      m->offset = static_cast<float>(k) * m->scale;
       allocate(m->i16, 2 * stored_count);
       break;
     }

@@ -102,7 +102,8 @@ class Spectrum {
 // through tables: element of (kx, ky, kz), -G <= ky < P_y + G (same for kz),
 //   z_offset[kz + G] + y_offset[ky + G] + (kx + G).
 // Decoding: float32 is F itself; int16 stores each component c as
-// q = round((c - offset) / scale), decoded c = q scale + offset; half stores
+// q = round((c - offset) / scale), decoded c = q scale + offset (offset a whole
+// number of steps, so 0 decodes to 0); half stores
 // c / scale (scale = max |component| / 2^15), decoded c = h scale.
 struct Spectrum::Impl {
   static constexpr int kMaxKernelWidth = 8;

@@ -195,19 +195,21 @@ TEST_CASE("storage float vs int16 vs half: error and bytes", "[spectrum][storage
   // int16: per component the error is at most scale / 2, so the NRMSE is
   // at most sqrt(2 n) (scale / 2) / sqrt(sum |F|^2) over the n stored values;
   // it would be 1/sqrt(3) of that for errors uniform over the step, but most
-  // components here are much smaller than one step and all round to the grid
-  // point nearest 0, a fixed offset (measured 6.6e-4 = 0.76 of the bound). Lower
-  // bound 0.5 of the uniform prediction (a quantiser that does nothing fails).
-  // On the small coefficients (most of
-  // the spectrum's area, which carries the edges) the error is of the order
-  // of the values themselves (measured 0.15): the paper's accuracy cost is
-  // real for a high-dynamic-range spectrum. half keeps 2^-12 relative on
-  // average everywhere (measured 2.3e-4, 2.0e-4): bound 5e-4.
+  // components here are much smaller than one step and round to the code of
+  // 0, which decodes to exactly 0 (the offset is a whole number of steps),
+  // so their error is their own value (measured 3.5e-4 = 0.40 of the bound;
+  // 6.6e-4 before the offset was snapped, when they all decoded to one
+  // nonzero constant). Lower bound 0.2 of the uniform prediction (a quantiser
+  // that does nothing fails). On the small coefficients (most of the
+  // spectrum's area, which carries the edges) the error is of the order of
+  // the values themselves (measured 0.08): the paper's accuracy cost is real
+  // for a high-dynamic-range spectrum. half keeps 2^-12 relative on average
+  // everywhere (measured 2.3e-4, 2.0e-4): bound 5e-4.
   const double n_values = double(P[0] / 2 + 1) * P[1] * P[2];
   const double bound_i = std::sqrt(2 * n_values) * 0.5 * mi.scale / std::sqrt(sum2);
-  CHECK(nrmse_i > 0.5 * bound_i / std::sqrt(3.0));
+  CHECK(nrmse_i > 0.2 * bound_i / std::sqrt(3.0));
   CHECK(nrmse_i <= bound_i);
-  CHECK(small_i > 0.05);
+  CHECK(small_i > 0.03);
   CHECK(nrmse_h < 5e-4);
   CHECK(small_h < 5e-4);
   CHECK(worst_h_rel <= std::ldexp(1.0, -11) * 1.01);
@@ -222,6 +224,49 @@ TEST_CASE("storage float vs int16 vs half: error and bytes", "[spectrum][storage
   CHECK(sh.bytes_held() == elems * 4 + tables);
   std::printf("bytes held: float %zu, int16 %zu, half %zu (padded %d x %d x %d)\n", sf.bytes_held(),
               si.bytes_held(), sh.bytes_held(), P[0], P[1], P[2]);
+}
+
+TEST_CASE("int16 storage is unbiased: 0 decodes to 0, tiny components carry no common offset", "[spectrum][storage]") {
+  // A padded ball: |F(0)| is ~1e3 steps, the far spectrum is far below one
+  // step. Were the offset not a whole number of steps, every far component
+  // would decode to the same constant b (|b| up to scale / 2) and the image
+  // would get a spike M^2 b at its origin. Mean error over the components
+  // below a tenth of a step, as a fraction of the step: with the snap it is
+  // their own mean value (-x of a symmetric spread), measured ~1e-4.
+  Volume v;
+  v.dims = {32, 32, 32};
+  v.name = "ball";
+  v.data.resize(v.voxel_count());
+  for (int k = 0; k < 32; ++k)
+    for (int j = 0; j < 32; ++j)
+      for (int i = 0; i < 32; ++i)
+        v.at(i, j, k) = std::hypot(i - 15.5, j - 15.5, k - 15.5) < 10 ? 1.f : 0.f;
+  const Spectrum sf = Spectrum::build(v, options_for("cubic", 0.5, SpectrumStorage::kFloat32));
+  const Spectrum si = Spectrum::build(v, options_for("cubic", 0.5, SpectrumStorage::kInt16));
+  const auto& mi = si.impl();
+  // offset / scale is a whole number to float rounding (offset is formed
+  // as k scale in float: relative 6e-8 of k ~ 3e4).
+  const double k = -static_cast<double>(mi.offset) / mi.scale;
+  CHECK(std::abs(k - std::nearbyint(k)) < 1e-2);
+  const int16_t code = static_cast<int16_t>(std::nearbyint(k));
+  CHECK(code * mi.scale + mi.offset == 0.f);
+  const auto P = sf.padded_dims();
+  std::complex<double> bias = 0;
+  size_t n = 0;
+  for (int kz = 0; kz < P[2]; ++kz)
+    for (int ky = 0; ky < P[1]; ++ky)
+      for (int kx = 0; kx <= P[0] / 2; ++kx) {
+        const cfloat x = sf.at(kx, ky, kz);
+        if (std::abs(x.real()) < 0.1 * mi.scale && std::abs(x.imag()) < 0.1 * mi.scale) {
+          bias += std::complex<double>(si.at(kx, ky, kz) - x);
+          ++n;
+        }
+      }
+  REQUIRE(n > 1000);
+  bias /= static_cast<double>(n);
+  std::printf("int16 bias over %zu components below 0.1 step: (%.3g, %.3g) steps\n", n, bias.real() / mi.scale,
+              bias.imag() / mi.scale);
+  CHECK(std::abs(bias) < 0.01 * mi.scale);
 }
 
 TEST_CASE("storage names", "[spectrum]") {
