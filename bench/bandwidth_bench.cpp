@@ -22,10 +22,14 @@
 //                 prefix; and lossless resolution levels, RLCP, decoded with
 //                 -r, upsampled); skipped with a notice when opj_compress is
 //                 missing;
-//   interaction   a scripted drag (requests at 10 Hz, interacting = true)
-//                 then a settle, over 128 kbit/s and 1 Mbit/s: frames shown per
-//                 second, request -> first image, bytes received of superseded
-//                 views, the server's queue at each supersede;
+//   interaction   a scripted drag (the direction moves at 10 Hz, interacting
+//                 = true) then a settle, over 128 kbit/s and 1 Mbit/s: frames
+//                 shown per second, request -> first image, bytes received of
+//                 superseded views, the server's queue at each supersede. Two
+//                 request policies: every_tick (one request per move, each
+//                 superseding the last) and one_in_flight (the viewer's: a
+//                 move is requested only once the previous interacting view
+//                 has completed, then at once, with the newest direction);
 //   interaction_events  one row per request of the drags;
 //   interaction_resume  a settled view, then after a delay one interacting request:
 //                 its request -> first image time (the frame being written when
@@ -33,7 +37,7 @@
 // Options: --phantom N (256; with M = N the pixel is one voxel), --size M (256), --levels J (3), --wavelet W
 // (haar), --drag-s S (3), --quick (phantom 128, M 128, 1 s drag, fewer runs),
 // --csv PREFIX, --tmp DIR (JPEG 2000 scratch, default /tmp), --dump DIR (reference
-// and stage images as .pfm), --only resume (that section alone).
+// and stage images as .pfm), --only resume|interaction (that section alone).
 
 #include <unistd.h>
 
@@ -581,6 +585,10 @@ class Driver {
   }
 
   std::vector<RequestLog>& logs() { return logs_; }
+  bool completed(uint64_t id) {
+    const RequestLog* r = find(id);
+    return r && r->completed;
+  }
   int frames_shown_between(double a_ms, double b_ms) const {
     int n = 0;
     for (double t : shown_at_)
@@ -628,17 +636,19 @@ double maximum(const std::vector<double>& x) {
 void interaction_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& s, double drag_s,
                          const std::string& prefix) {
   Csv summary(prefix, "interaction",
-              "kbps,latency_ms,hz,drag_s,requests,views_shown,frames_shown,fps,first_image_median_ms,"
+              "kbps,latency_ms,policy,hz,drag_s,requests,views_shown,frames_shown,fps,first_image_median_ms,"
               "first_image_max_ms,approx_wire_bytes,approx_model_ms,superseded_views,superseded_bytes_received,"
               "server_queued_at_supersede_bytes,server_dropped_inferred_bytes,settle_first_image_ms,settle_done_ms,"
               "settle_bytes");
   Csv events(prefix, "interaction_events",
-             "kbps,latency_ms,request,interacting,sent_ms,first_image_ms,done_ms,stages,bytes,completed,"
+             "kbps,latency_ms,policy,request,interacting,sent_ms,first_image_ms,done_ms,stages,bytes,completed,"
              "queued_before_bytes,prev_bytes_after");
   const double hz = 10;
   const int ticks = std::max(1, static_cast<int>(std::lround(drag_s * hz)));
   for (double kbps : {128.0, 1000.0}) {
-    for (double latency : {0.0, 50.0}) {
+    for (double latency : {0.0, 50.0})
+    for (const bool one_in_flight : {false, true}) {
+      const char* policy = one_in_flight ? "one_in_flight" : "every_tick";
       StreamServer server(registry, quiet_options(kbps, latency));
       server.start();
       StreamClientOptions co;
@@ -657,11 +667,30 @@ void interaction_section(const std::shared_ptr<DatasetRegistry>& registry, const
         const double a = 0.35 + k * 3.0 * M_PI / 180;
         return Vec3{std::cos(a), std::sin(a), 0.2};
       };
-      for (int k = 0; k < ticks; ++k) {
-        p.direction = dir(k);
-        p.interacting = true;
-        d.send(p, t0);
-        d.poll_until(t0 + std::chrono::microseconds(static_cast<long>((k + 1) * 1e6 / hz)));
+      const auto tick_time = [&](int k) { return t0 + std::chrono::microseconds(static_cast<long>(k * 1e6 / hz)); };
+      if (!one_in_flight) {
+        for (int k = 0; k < ticks; ++k) {
+          p.direction = dir(k);
+          p.interacting = true;
+          d.send(p, t0);
+          d.poll_until(tick_time(k + 1));
+        }
+      } else {
+        // The direction of the moment is dir(k), k = the tick now; a request
+        // goes out when the previous one is complete and the direction moved.
+        int sent_tick = -1;
+        uint64_t outstanding = 0;
+        for (auto now = Clock::now(); now < tick_time(ticks); now = Clock::now()) {
+          const int k = std::min(ticks - 1, static_cast<int>(ms_since(t0) * hz / 1000));
+          const bool free = outstanding == 0 || d.completed(outstanding);
+          if (free && k != sent_tick) {
+            p.direction = dir(k);
+            p.interacting = true;
+            outstanding = d.send(p, t0);
+            sent_tick = k;
+          }
+          d.poll_until(std::min(tick_time(ticks), now + std::chrono::milliseconds(2)));
+        }
       }
       p.direction = dir(ticks - 1);
       p.interacting = false;
@@ -671,10 +700,11 @@ void interaction_section(const std::shared_ptr<DatasetRegistry>& registry, const
       auto& logs = d.logs();
       std::vector<double> first;
       uint64_t superseded_bytes = 0, queued = 0, dropped = 0, approx_bytes = 0;
-      int views_shown = 0, superseded = 0;
+      int views_shown = 0, superseded = 0, requests = 0;
       for (size_t i = 0; i < logs.size(); ++i) {
         const auto& r = logs[i];
         if (r.interacting) {
+          requests++;
           first.push_back(r.first_image_ms);
           if (r.stages > 0) views_shown++;
           if (r.completed && !approx_bytes) approx_bytes = r.bytes;
@@ -687,7 +717,7 @@ void interaction_section(const std::shared_ptr<DatasetRegistry>& registry, const
           queued += r.queued_before;
           dropped += r.queued_before > r.prev_bytes_after ? r.queued_before - r.prev_bytes_after : 0;
         }
-        events.row("%.0f,%.0f,%llu,%d,%.1f,%.1f,%.1f,%d,%llu,%d,%zu,%llu", kbps, latency,
+        events.row("%.0f,%.0f,%s,%llu,%d,%.1f,%.1f,%.1f,%d,%llu,%d,%zu,%llu", kbps, latency, policy,
                    static_cast<unsigned long long>(r.id), r.interacting ? 1 : 0, r.sent_ms, r.first_image_ms,
                    r.done_ms, r.stages, static_cast<unsigned long long>(r.bytes), r.completed ? 1 : 0,
                    r.queued_before, static_cast<unsigned long long>(r.prev_bytes_after));
@@ -695,8 +725,8 @@ void interaction_section(const std::shared_ptr<DatasetRegistry>& registry, const
       const int frames = d.frames_shown_between(0, drag_end_ms);
       const auto& st = logs.back();
       const double approx_model = static_cast<double>(approx_bytes) * 8 / kbps + latency;
-      summary.row("%.0f,%.0f,%.0f,%.1f,%d,%d,%d,%.2f,%.1f,%.1f,%llu,%.1f,%d,%llu,%llu,%llu,%.1f,%.1f,%llu", kbps,
-                  latency, hz, drag_end_ms / 1000, ticks, views_shown, frames, frames / (drag_end_ms / 1000),
+      summary.row("%.0f,%.0f,%s,%.0f,%.1f,%d,%d,%d,%.2f,%.1f,%.1f,%llu,%.1f,%d,%llu,%llu,%llu,%.1f,%.1f,%llu", kbps,
+                  latency, policy, hz, drag_end_ms / 1000, requests, views_shown, frames, frames / (drag_end_ms / 1000),
                   median(first), maximum(first), static_cast<unsigned long long>(approx_bytes), approx_model,
                   superseded, static_cast<unsigned long long>(superseded_bytes),
                   static_cast<unsigned long long>(queued), static_cast<unsigned long long>(dropped),
@@ -765,7 +795,8 @@ int run(int argc, char** argv) {
   const std::string prefix = args.text("csv", "");
   const std::string tmp = args.text("tmp", "/tmp");
   const std::string dump = args.text("dump", "");
-  const std::string only = args.text("only", "");  // "resume": that section alone  // directory: write the references and the stream's stages (.pfm)
+  const std::string only = args.text("only", "");  // "resume" or "interaction": that section alone
+  require(only.empty() || only == "resume" || only == "interaction", "--only must be resume or interaction");
   args.reject_unknown();
 
   init_fft();
@@ -777,6 +808,10 @@ int run(int argc, char** argv) {
 
   if (only == "resume") {  // rerun of one section
     resume_section(registry, s, quick, prefix);
+    return 0;
+  }
+  if (only == "interaction") {
+    interaction_section(registry, s, drag_s, prefix);
     return 0;
   }
   std::map<std::pair<int, int>, std::vector<StageRecord>> runs;

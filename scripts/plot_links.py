@@ -148,12 +148,14 @@ def plot_interaction(out_dir):
         return
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
     if rows:
-        labels = [f"{num(r['kbps']):g}k/{num(r['latency_ms']):g}ms" for r in rows]
+        short = {"every_tick": "each move", "one_in_flight": "1 in flight"}
+        labels = [f"{num(r['kbps']):g}k/{num(r['latency_ms']):g}ms\n{short.get(r.get('policy', ''), '')}"
+                  for r in rows]
         xs = range(len(rows))
         axes[0].bar(xs, [num(r["fps"]) for r in rows], color="C0")
         axes[0].axhline(num(rows[0]["hz"]), color="k", ls="--", lw=1, label="request rate")
         axes[0].set_xticks(list(xs))
-        axes[0].set_xticklabels(labels, fontsize=8)
+        axes[0].set_xticklabels(labels, fontsize=7)
         axes[0].set_ylabel("images shown per second while dragging")
         axes[0].legend(fontsize=8)
         axes[1].bar([x - 0.2 for x in xs], [num(r["first_image_median_ms"]) for r in rows], 0.4, label="median")
@@ -161,7 +163,7 @@ def plot_interaction(out_dir):
         axes[1].plot(list(xs), [num(r["approx_model_ms"]) for r in rows], "k_", markersize=20,
                      label="approximation bytes·8/rate + latency")
         axes[1].set_xticks(list(xs))
-        axes[1].set_xticklabels(labels, fontsize=8)
+        axes[1].set_xticklabels(labels, fontsize=7)
         axes[1].set_ylabel("request → first image (ms)")
         axes[1].legend(fontsize=8)
     if resume:
