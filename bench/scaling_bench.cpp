@@ -12,6 +12,9 @@
 //   fvr_cubic          extract_slice (Keys cubic, pad 0.2, float32 spectrum)
 //                      + ImageSynthesiser (c2r, 1 thread, FFTW_MEASURE): one
 //                      complete FVR view; threads = the extraction's;
+//   fvr_cubic_drag     the same, 1 thread, but each run turns the view 3
+//                      degrees about z (a drag), so caches hold no lines of
+//                      the previous run's slice; no error columns;
 //   raycast_trilinear  bench/baselines/ray_caster.h, trilinear, step 1/2 voxel.
 // Columns:
 //   method,N,threads,ms_per_view,ratio_to_ifft,nrmse_analytic,nrmse_smoothed,bytes_held,M,pixel,repeats
@@ -37,6 +40,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <numbers>
 #include <cstdio>
 #include <cstdlib>
 #include <functional>
@@ -241,6 +245,28 @@ void run(const BenchOptions& o) {
         view();
         Row row{"fvr_cubic", n, threads, 0, 0, -1, -1, spectrum.bytes_held(), m, pixel, 0};
         errors(row, img);
+        const Timing t = time_runs(o, view);
+        row.ms = t.ms;
+        row.ratio = t.ms / ifft_ms;
+        row.repeats = t.runs;
+        emit(row);
+      }
+
+      // FVR as in a drag: every run turns the view 3 degrees about z from
+      // the last, so no run finds the previous run's spectrum lines in the
+      // caches (fvr_cubic repeats one view, whose footprint in the spectrum,
+      // ~6 cache lines per sample, stays in L3 at small N).
+      {
+        Image img;
+        int turn = 0;
+        auto view = [&] {
+          const double a = (++turn) * 3.0 * std::numbers::pi / 180;
+          const SliceRequest turned{make_view_basis({std::cos(a) - 0.7 * std::sin(a), std::sin(a) + 0.7 * std::cos(a), 0.4}),
+                                    m, pixel, so.kernel};
+          synth.synthesise(extract_slice(spectrum, turned, 1), img);
+        };
+        view();
+        Row row{"fvr_cubic_drag", n, 1, 0, 0, -1, -1, spectrum.bytes_held(), m, pixel, 0};
         const Timing t = time_runs(o, view);
         row.ms = t.ms;
         row.ratio = t.ms / ifft_ms;
