@@ -30,6 +30,7 @@
 //                 superseding the last) and one_in_flight (the viewer's: a
 //                 move is requested only once the previous interacting view
 //                 has completed, then at once, with the newest direction);
+//                 --quick: latency 0 only;
 //   interaction_events  one row per request of the drags;
 //   interaction_resume  a settled view, then after a delay one interacting request:
 //                 its request -> first image time (the frame being written when
@@ -634,7 +635,7 @@ double maximum(const std::vector<double>& x) {
 }
 
 void interaction_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& s, double drag_s,
-                         const std::string& prefix) {
+                         bool quick, const std::string& prefix) {
   Csv summary(prefix, "interaction",
               "kbps,latency_ms,policy,hz,drag_s,requests,views_shown,frames_shown,fps,first_image_median_ms,"
               "first_image_max_ms,approx_wire_bytes,approx_model_ms,superseded_views,superseded_bytes_received,"
@@ -646,7 +647,7 @@ void interaction_section(const std::shared_ptr<DatasetRegistry>& registry, const
   const double hz = 10;
   const int ticks = std::max(1, static_cast<int>(std::lround(drag_s * hz)));
   for (double kbps : {128.0, 1000.0}) {
-    for (double latency : {0.0, 50.0})
+    for (double latency : quick ? std::vector<double>{0.0} : std::vector<double>{0.0, 50.0})
     for (const bool one_in_flight : {false, true}) {
       const char* policy = one_in_flight ? "one_in_flight" : "every_tick";
       StreamServer server(registry, quiet_options(kbps, latency));
@@ -811,7 +812,7 @@ int run(int argc, char** argv) {
     return 0;
   }
   if (only == "interaction") {
-    interaction_section(registry, s, drag_s, prefix);
+    interaction_section(registry, s, drag_s, quick, prefix);
     return 0;
   }
   std::map<std::pair<int, int>, std::vector<StageRecord>> runs;
@@ -824,7 +825,7 @@ int run(int argc, char** argv) {
   }
   table1_section(registry, s, runs, prefix);
   rd_section(s, ref, runs.at({10000, 0}), tmp, prefix);
-  interaction_section(registry, s, drag_s, prefix);
+  interaction_section(registry, s, drag_s, quick, prefix);
   resume_section(registry, s, quick, prefix);
   return 0;
 }
