@@ -149,13 +149,13 @@ def plot_interaction(out_dir):
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
     if rows:
         short = {"every_tick": "each move", "one_in_flight": "1 in flight"}
-        labels = [f"{num(r['kbps']):g}k/{num(r['latency_ms']):g}ms\n{short.get(r.get('policy', ''), '')}"
+        labels = [f"{num(r['kbps']):g}k/{num(r['latency_ms']):g}ms {short.get(r.get('policy', ''), '')}"
                   for r in rows]
         xs = range(len(rows))
         axes[0].bar(xs, [num(r["fps"]) for r in rows], color="C0")
         axes[0].axhline(num(rows[0]["hz"]), color="k", ls="--", lw=1, label="request rate")
         axes[0].set_xticks(list(xs))
-        axes[0].set_xticklabels(labels, fontsize=7)
+        axes[0].set_xticklabels(labels, fontsize=7, rotation=45, ha="right")
         axes[0].set_ylabel("images shown per second while dragging")
         axes[0].legend(fontsize=8)
         axes[1].bar([x - 0.2 for x in xs], [num(r["first_image_median_ms"]) for r in rows], 0.4, label="median")
@@ -163,9 +163,9 @@ def plot_interaction(out_dir):
         axes[1].plot(list(xs), [num(r["approx_model_ms"]) for r in rows], "k_", markersize=20,
                      label="approximation bytes·8/rate + latency")
         axes[1].set_xticks(list(xs))
-        axes[1].set_xticklabels(labels, fontsize=7)
+        axes[1].set_xticklabels(labels, fontsize=7, rotation=45, ha="right")
         axes[1].set_ylabel("request → first image (ms)")
-        axes[1].legend(fontsize=8)
+        axes[1].legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2)
     if resume:
         for kbps, colour in ((128.0, "C3"), (1000.0, "C0")):
             sel = [r for r in resume if num(r["kbps"]) == kbps]
@@ -201,8 +201,9 @@ def plot_peers(out_dir):
 
 def plot_all(out_dir="docs/results"):
     global PREFIX
-    if not os.path.exists(os.path.join(out_dir, "links_stages.csv")) and os.path.exists(
-            os.path.join(out_dir, "bandwidth_links_stages.csv")):
+    # scripts/bench.sh runs fwvr-bandwidth-bench with --csv <dir>/bandwidth_;
+    # unprefixed files are from a run by hand with --csv <dir>/.
+    if os.path.exists(os.path.join(out_dir, "bandwidth_links_stages.csv")):
         PREFIX = "bandwidth_"
     for f in (plot_link_stages, plot_table1, plot_rd, plot_interaction, plot_peers):
         f(out_dir)
