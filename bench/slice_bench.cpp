@@ -7,7 +7,7 @@
 // extract_slice of an M x M view (oblique direction), ns_per_sample over the
 // (M + 1)(M/2 + 1) samples computed. ratio_c2r / ratio_r2c divide median_ms
 // by the bare transforms measured in the same run. Medians of repeats.
-// Usage: fwvr-slice-bench [repeats=7]
+// Usage: fwvr-slice-bench [repeats=7] [max_n=256: 128 skips the 256^3 rows]
 
 #include <algorithm>
 #include <chrono>
@@ -84,11 +84,12 @@ void row(const char* section, int n, int p, int m, const std::string& kernel, co
   std::fflush(stdout);
 }
 
-void run(int repeats) {
+void run(int repeats, int max_n) {
   init_fft();
   const int all = default_thread_count();
   std::printf("section,N,P,M,kernel,storage,threads,median_ms,ns_per_sample,ratio_c2r,ratio_r2c\n");
   for (int n : {128, 256}) {
+    if (n > max_n) break;
     const int M = 2 * n;
     const Volume vol = make_volume(n, 1);
     SpectrumOptions base;
@@ -190,8 +191,10 @@ void run(int repeats) {
 int main(int argc, char** argv) {
   try {
     const int repeats = argc > 1 ? std::atoi(argv[1]) : 7;
+    const int max_n = argc > 2 ? std::atoi(argv[2]) : 256;
     fwvr::require(repeats >= 1 && repeats <= 1000, "repeats must be 1..1000");
-    run(repeats);
+    fwvr::require(max_n == 128 || max_n == 256, "max_n must be 128 or 256");
+    run(repeats, max_n);
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "fwvr-slice-bench: %s\n", e.what());

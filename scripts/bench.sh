@@ -118,7 +118,7 @@ other() {
   fi
 }
 if [ "$quick" = 1 ]; then
-  other fwvr-slice-bench slice.csv 3
+  other fwvr-slice-bench slice.csv 3 128
   other fwvr-wavelet-bench wavelet.csv 5
   other fwvr-link-bench link.csv --views 5
   other fwvr-scaling-bench - --max-n 128 --repeats 2 --csv "$out/scaling.csv"
