@@ -4,6 +4,11 @@
 
 namespace fwvr {
 
+bool interacting_request_may_go(bool last_sent_interacting, bool busy, double now_ms, double last_sent_ms,
+                                double stall_ms) {
+  return !last_sent_interacting || !busy || now_ms - last_sent_ms > stall_ms;
+}
+
 bool RequestThrottle::take_due(double now_ms) {
   if (!pending_ || now_ms - last_sent_ < interval_) return false;
   sent(now_ms);

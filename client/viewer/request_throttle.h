@@ -8,6 +8,19 @@
 
 namespace fwvr {
 
+// The drag rule on top of the throttle: one interacting request in flight.
+// On a link slower than the throttle (an approximation of 2.4 kB is 149 ms
+// at 128 kbit/s, the throttle's slot 50 ms) a request sent before the
+// previous approximation arrived supersedes it, and nothing is shown until
+// the mouse stops (bench/bandwidth_bench "interaction": 1 image in 3 s of
+// drag with a request per move, 20 with this rule). A new interacting
+// request may go out when the last request sent was a settled one (which it
+// simply supersedes), when that view is complete (`busy` false), or when it
+// has gone unanswered for `stall_ms`, so a lost reply does not block the
+// drag for good.
+bool interacting_request_may_go(bool last_sent_interacting, bool busy, double now_ms, double last_sent_ms,
+                                double stall_ms);
+
 class RequestThrottle {
  public:
   explicit RequestThrottle(double min_interval_ms) : interval_(min_interval_ms) {}

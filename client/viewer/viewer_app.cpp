@@ -198,12 +198,9 @@ class Viewer {
   }
 
   void send_requests(double now) {
-    // While dragging, one interacting request at a time: on a link slower
-    // than the throttle, a request sent before the previous approximation
-    // arrived would supersede it, and nothing would be shown until the mouse
-    // stops. A reply lost for kStallMs does not block the drag for good.
-    // A settled view in flight is simply superseded.
-    const bool previous_answered = !last_sent_interacting_ || !source_.busy() || now - last_sent_ms_ > kStallMs;
+    // While dragging, one interacting request at a time (request_throttle.h).
+    const bool previous_answered =
+        interacting_request_may_go(last_sent_interacting_, source_.busy(), now, last_sent_ms_, kStallMs);
     if (drag_ && previous_answered && throttle_.take_due(now)) send(true, now);
     if (settled_pending_ && !drag_) {
       settled_pending_ = false;
