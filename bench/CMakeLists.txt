@@ -18,3 +18,6 @@ foreach(src ${FWVR_BENCH_SOURCES})
     target_link_libraries(fwvr-${exe} PRIVATE fwvr_baselines)
   endif()
 endforeach()
+if(TARGET fwvr-bandwidth-bench)
+  target_link_libraries(fwvr-bandwidth-bench PRIVATE ZLIB::ZLIB)  # deflate estimate of the bands
+endif()

@@ -21,7 +21,10 @@
 //                 (OpenJPEG tools: quality layers, LRCP, decoded per layer
 //                 prefix; and lossless resolution levels, RLCP, decoded with
 //                 -r, upsampled); skipped with a notice when opj_compress is
-//                 missing;
+//                 missing; "fwvr_deflate": the fwvr stages with every band's
+//                 int16 payload deflated (zlib level 9; an estimate of an
+//                 entropy-coding pass the protocol does not have; encode_ms
+//                 on the last stage = all bands);
 //   interaction   a scripted drag (the direction moves at 10 Hz, interacting
 //                 = true) then a settle, over 128 kbit/s and 1 Mbit/s: frames
 //                 shown per second, request -> first image, bytes received of
@@ -38,7 +41,7 @@
 // Options: --phantom N (256; with M = N the pixel is one voxel), --size M (256), --levels J (3), --wavelet W
 // (haar), --drag-s S (3), --quick (phantom 128, M 128, 1 s drag, fewer runs),
 // --csv PREFIX, --tmp DIR (JPEG 2000 scratch, default /tmp), --dump DIR (reference
-// and stage images as .pfm), --only resume|interaction (that section alone).
+// and stage images as .pfm), --only resume|interaction|rd (that section alone).
 
 #include <unistd.h>
 
@@ -57,6 +60,8 @@
 #include <thread>
 #include <vector>
 
+#include <zlib.h>
+
 #include "client/stream_client.h"
 #include "common/cli.h"
 #include "common/error.h"
@@ -64,7 +69,10 @@
 #include "common/image_metrics.h"
 #include "common/phantom.h"
 #include "common/wire.h"
+#include "server/fourier_wavelet_decomposition.h"
 #include "server/offline_render.h"
+#include "server/quantiser.h"
+#include "server/slice_extractor.h"
 #include "server/stream_server.h"
 
 namespace {
@@ -425,12 +433,67 @@ struct RdRow {
   double encode_ms = NAN, decode_ms = NAN;
 };
 
-void rd_section(const Setup& s, const References& ref, const std::vector<StageRecord>& stream,
-                const std::string& tmp_dir, const std::string& prefix) {
+// Bytes of `data` after zlib's deflate at level 9 (what an entropy-coding
+// pass over a band's int16 payload would send; not part of the protocol).
+size_t deflated_bytes(const std::vector<int16_t>& data) {
+  const uLong in = static_cast<uLong>(data.size() * sizeof(int16_t));
+  std::vector<Bytef> out(compressBound(in));
+  uLongf out_len = static_cast<uLongf>(out.size());
+  require(compress2(out.data(), &out_len, reinterpret_cast<const Bytef*>(data.data()), in, 9) == Z_OK,
+          "zlib compress2 failed");
+  return out_len;
+}
+
+// The streamed view's bands recomputed on the server's own spectrum (same
+// kernel, pad, direction and fit pixel as the stream), quantised as sent,
+// each deflated: cumulative deflated payload per stage (stage k = A_J plus
+// the details of levels J .. J - k + 1), and the encode time of all stages.
+std::vector<double> deflated_stage_payloads(const DatasetRegistry& registry, const Setup& s, double* encode_ms) {
+  const Dataset* ds = registry.find("phantom");
+  require(ds != nullptr, "phantom dataset missing");
+  SliceRequest rq;
+  rq.basis = make_view_basis(s.direction, s.up);
+  rq.size = s.size;
+  rq.pixel = ds->max_extent() / s.size;
+  rq.kernel = parse_kernel(ds->kernels.front());
+  const WaveletBands bands =
+      fourier_wavelet_decompose(extract_slice(ds->spectrum, rq, 1), *shared_filter_bank(parse_wavelet(s.wavelet), s.size),
+                                s.levels);
+  const auto t0 = Clock::now();
+  std::vector<double> stages;
+  double total = static_cast<double>(deflated_bytes(quantise_band(bands.approximation, s.levels,
+                                                                  BandKind::kApproximation).values));
+  stages.push_back(total);
+  for (int j = s.levels; j >= 1; --j) {
+    for (int b = 0; b < 3; ++b)
+      total += static_cast<double>(
+          deflated_bytes(quantise_band(bands.details[j - 1][b], j, static_cast<BandKind>(b + 1)).values));
+    stages.push_back(total);
+  }
+  *encode_ms = ms_since(t0);
+  return stages;
+}
+
+void rd_section(const DatasetRegistry& registry, const Setup& s, const References& ref,
+                const std::vector<StageRecord>& stream, const std::string& tmp_dir, const std::string& prefix) {
   std::vector<RdRow> rows;
   for (const auto& r : stream) {
     rows.push_back({"fwvr", "stage" + std::to_string(r.event.stage), static_cast<double>(r.event.bytes_received),
                     r.image});
+  }
+  // The same stages with every band deflated (an estimate: the images are
+  // the stream's, as deflate is lossless; the frame overhead is the
+  // stream's wire bytes less its payload).
+  {
+    double encode_ms = 0;
+    const std::vector<double> deflated = deflated_stage_payloads(registry, s, &encode_ms);
+    for (const auto& r : stream) {
+      const size_t k = static_cast<size_t>(r.event.stage);
+      if (k >= deflated.size()) continue;
+      const double overhead = static_cast<double>(r.event.bytes_received) - static_cast<double>(r.payload);
+      rows.push_back({"fwvr_deflate", "stage" + std::to_string(r.event.stage), deflated[k] + overhead, r.image,
+                      k + 1 == deflated.size() ? encode_ms : NAN});
+    }
   }
   const Image& img = ref.render;
   const PngWindow win = auto_window(img);
@@ -796,8 +859,9 @@ int run(int argc, char** argv) {
   const std::string prefix = args.text("csv", "");
   const std::string tmp = args.text("tmp", "/tmp");
   const std::string dump = args.text("dump", "");
-  const std::string only = args.text("only", "");  // "resume" or "interaction": that section alone
-  require(only.empty() || only == "resume" || only == "interaction", "--only must be resume or interaction");
+  const std::string only = args.text("only", "");  // "resume", "interaction" or "rd": that section alone
+  require(only.empty() || only == "resume" || only == "interaction" || only == "rd",
+          "--only must be resume, interaction or rd");
   args.reject_unknown();
 
   init_fft();
@@ -815,6 +879,10 @@ int run(int argc, char** argv) {
     interaction_section(registry, s, drag_s, quick, prefix);
     return 0;
   }
+  if (only == "rd") {  // the unshaped-enough 10 Mbit/s stream, then the rate-distortion rows
+    rd_section(*registry, s, ref, shaped_view(registry, s, 10000, 0, nullptr), tmp, prefix);
+    return 0;
+  }
   std::map<std::pair<int, int>, std::vector<StageRecord>> runs;
   links_section(registry, s, ref, quick, prefix, runs);
   if (!dump.empty()) {
@@ -824,7 +892,7 @@ int run(int argc, char** argv) {
     for (const auto& r : runs.at({10000, 0})) write_image(dump + "/stage" + std::to_string(r.event.stage) + ".pfm", r.image);
   }
   table1_section(registry, s, runs, prefix);
-  rd_section(s, ref, runs.at({10000, 0}), tmp, prefix);
+  rd_section(*registry, s, ref, runs.at({10000, 0}), tmp, prefix);
   interaction_section(registry, s, drag_s, quick, prefix);
   resume_section(registry, s, quick, prefix);
   return 0;

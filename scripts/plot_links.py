@@ -119,7 +119,7 @@ def plot_rd(out_dir):
     rows = read_csv(os.path.join(out_dir, "rd.csv"))
     if not rows:
         return
-    style = {"fwvr": ("o-", "C3"), "raw": ("s", "C7"), "png16": ("D", "C2"), "exr": ("^", "C4"),
+    style = {"fwvr": ("o-", "C3"), "fwvr_deflate": ("o:", "C5"), "raw": ("s", "C7"), "png16": ("D", "C2"), "exr": ("^", "C4"),
              "jpeg2000_layers": ("x-", "C0"), "jpeg2000_resolutions": ("+-", "C1")}
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
     for ax, col, title in ((axes[0], "psnr_render_db", "against the server's float render (coding loss)"),
