@@ -80,9 +80,12 @@ double ArgParser::number(const std::string& name, double fallback, double min, d
   return v;
 }
 
-void ArgParser::reject_unknown() const {
+void ArgParser::reject_unknown(size_t positionals) const {
   for (const auto& [name, used] : used_)
     require(used, "unknown option --" + name + " (see --help)");
+  require(positional_.size() <= positionals,
+          "unexpected argument '" + (positional_.size() > positionals ? positional_[positionals] : "") +
+              "' (see --help)");
 }
 
 int run_program(const char* program, int (*body)(int, char**), int argc, char** argv) {

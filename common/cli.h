@@ -4,6 +4,7 @@
 // edge: a malformed number, a value out of range or an unknown option raises
 // fwvr::Error naming the option, and main() turns it into exit code 2.
 
+#include <cstddef>
 #include <map>
 #include <optional>
 #include <string>
@@ -24,8 +25,10 @@ class ArgParser {
   int integer(const std::string& name, int fallback, int min, int max) const;
   double number(const std::string& name, double fallback, double min, double max) const;
 
-  // Throws fwvr::Error for any option that no accessor asked for (a typo).
-  void reject_unknown() const;
+  // Throws fwvr::Error for any option that no accessor asked for (a typo),
+  // and for a positional argument beyond the first `positionals` (the ones
+  // the program takes; none for most).
+  void reject_unknown(size_t positionals = 0) const;
   const std::vector<std::string>& positional() const { return positional_; }
 
  private:

@@ -61,9 +61,6 @@ int run(int argc, char** argv) {
     print_help();
     return 0;
   }
-  require(args.positional().empty(), "unexpected argument '" +
-                                         (args.positional().empty() ? "" : args.positional()[0]) +
-                                         "' (see --help)");
   StreamSourceOptions link;
   link.host = args.text("host", "127.0.0.1");
   link.port = args.integer("port", 0, 1, 65535);

@@ -39,7 +39,7 @@ int run(int argc, char** argv) {
   const bool invert = args.has("invert");
   const int max_levels = args.integer("max-levels", 1, 0, 255);
   const double max_fraction = args.number("max-fraction", 0.01, 0, 1);
-  args.reject_unknown();
+  args.reject_unknown(2);
   require(args.positional().size() == 2, "expected SCREENSHOT and REFERENCE (see --help)");
   require(has_window == has_level, "--window and --level go together");
 

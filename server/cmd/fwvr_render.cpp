@@ -99,9 +99,6 @@ int run(int argc, char** argv) {
     print_help();
     return 0;
   }
-  require(args.positional().empty(), "unexpected argument '" +
-                                         (args.positional().empty() ? "" : args.positional()[0]) +
-                                         "' (see --help)");
 
   RenderOptions o;
   o.volume_path = args.text("volume", "");
