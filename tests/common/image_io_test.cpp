@@ -27,33 +27,16 @@ using namespace fwvr;
 using Catch::Matchers::Contains;
 namespace fs = std::filesystem;
 
+using fwvr::testing::Bytes;
+using fwvr::testing::error_of;
+using fwvr::testing::read_file;
 using fwvr::testing::TempDir;
+using fwvr::testing::write_file;
 
 namespace {
 
 
-using Bytes = std::vector<unsigned char>;
-
-Bytes read_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  return Bytes(std::istreambuf_iterator<char>(in), {});
-}
-
-void write_file(const std::string& path, const Bytes& bytes) {
-  std::ofstream out(path, std::ios::binary);
-  out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
-}
-
 Bytes text(const std::string& s) { return Bytes(s.begin(), s.end()); }
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
 
 // Pixel values chosen to show any loss: random values over many binades,
 // negative zero, a denormal, infinities and the largest float.

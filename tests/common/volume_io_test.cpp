@@ -21,18 +21,13 @@ using namespace fwvr;
 using Catch::Matchers::Contains;
 namespace fs = std::filesystem;
 
+using fwvr::testing::Bytes;
+using fwvr::testing::error_of;
 using fwvr::testing::TempDir;
+using fwvr::testing::write_file;
 
 namespace {
 
-
-using Bytes = std::vector<unsigned char>;
-
-void write_file(const std::string& path, const Bytes& bytes) {
-  std::ofstream out(path, std::ios::binary);
-  out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
-  REQUIRE(out.good());
-}
 
 Bytes cat(const std::string& text, const Bytes& data = {}) {
   Bytes b(text.begin(), text.end());
@@ -134,15 +129,6 @@ std::string mha_header(const std::string& element_type, bool msb, const std::str
 
 // The message of the fwvr::Error thrown by f, or "" when none is thrown.
 // Any other exception type escapes and fails the test.
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
-
 // Requires that reading `path` raises fwvr::Error naming the file; returns
 // the message for further checks.
 std::string read_error(const std::string& path) {

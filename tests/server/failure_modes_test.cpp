@@ -8,6 +8,8 @@
 
 #include <catch2/catch.hpp>
 
+#include "tests/support/test_support.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -27,18 +29,9 @@
 #include "server/spectrum.h"
 
 using namespace fwvr;
+using fwvr::testing::build_spectrum;
 
 namespace {
-
-Spectrum build(const Volume& v, const std::string& kernel, double pad,
-               SpectrumStorage storage = SpectrumStorage::kFloat32) {
-  SpectrumOptions o;
-  o.pad = pad;
-  o.kernel = parse_kernel(kernel);
-  o.storage = storage;
-  o.threads = 2;
-  return Spectrum::build(v, o);
-}
 
 Image render(const Spectrum& sp, Vec3 d, int m, double s, const std::string& kernel) {
   SliceRequest r;
@@ -105,7 +98,7 @@ TEST_CASE("dishing: linear interpolation at 20 % padding darkens the edges as kh
   const int n = 64, m = 128;
   const Volume cube = uniform_cube(n);
   auto edge = [&](const std::string& kernel, double pad, double* model) {
-    const Spectrum sp = build(cube, kernel, pad);
+    const Spectrum sp = build_spectrum(cube, kernel, pad);
     const int P = sp.padded_dims()[1];
     const double t_hi = (n * 2 / 5 - 0.5) / P, t_lo = t_hi - 3.0 / P;
     const KernelSpec k = parse_kernel(kernel);
@@ -140,7 +133,7 @@ TEST_CASE("aliasing: replicas outside the object shrink with padding and kernel 
   const Vec3 d{1, 0.7, 0.4};
   const Image support = project_smoothed_phantom(head, vol.dims, make_view_basis(d), n, 1.0);
   auto ghosts = [&](const std::string& kernel, double pad) {
-    return ghost_fraction(render(build(vol, kernel, pad), d, n, 1.0, kernel), support);
+    return ghost_fraction(render(build_spectrum(vol, kernel, pad), d, n, 1.0, kernel), support);
   };
   const double lin0 = ghosts("linear", 0.0), lin02 = ghosts("linear", 0.2), cub02 = ghosts("cubic", 0.2);
   const double lin1 = ghosts("linear", 1.0), kb6_1 = ghosts("kb6", 1.0);
@@ -169,7 +162,7 @@ TEST_CASE("premultiplying a short kernel amplifies the error instead of removing
   std::vector<std::uint8_t> mask(ref.pixels.size());
   const float mx = *std::max_element(ref.pixels.begin(), ref.pixels.end());
   for (size_t i = 0; i < mask.size(); ++i) mask[i] = ref.pixels[i] > 0.01f * mx;
-  auto err = [&](const std::string& kernel) { return nrmse(render(build(vol, kernel, 0.2), d, n, 1.0, kernel), ref, mask); };
+  auto err = [&](const std::string& kernel) { return nrmse(render(build_spectrum(vol, kernel, 0.2), d, n, 1.0, kernel), ref, mask); };
   const double lin = err("linear"), lin_pre = err("linear+pre"), kb = err("kb6"), kb_plain = err("kb6-pre");
   std::printf("premultiplication: linear %.3e linear+pre %.3e kb6 %.3e kb6-pre %.3e\n", lin, lin_pre, kb, kb_plain);
   CHECK(lin_pre > 1.3 * lin);
@@ -216,9 +209,9 @@ TEST_CASE("int16 spectrum storage costs several times the error of half", "[fail
   const int n = 64;
   const Volume vol = voxelise_phantom({n, n, n});
   const Vec3 d{1, 0.7, 0.4};
-  const Image ref = render(build(vol, "cubic", 0.2), d, n, 1.0, "cubic");
-  const double e16 = nrmse(render(build(vol, "cubic", 0.2, SpectrumStorage::kInt16), d, n, 1.0, "cubic"), ref);
-  const double eh = nrmse(render(build(vol, "cubic", 0.2, SpectrumStorage::kHalf), d, n, 1.0, "cubic"), ref);
+  const Image ref = render(build_spectrum(vol, "cubic", 0.2), d, n, 1.0, "cubic");
+  const double e16 = nrmse(render(build_spectrum(vol, "cubic", 0.2, SpectrumStorage::kInt16), d, n, 1.0, "cubic"), ref);
+  const double eh = nrmse(render(build_spectrum(vol, "cubic", 0.2, SpectrumStorage::kHalf), d, n, 1.0, "cubic"), ref);
   std::printf("storage vs float: int16 %.3e half %.3e\n", e16, eh);
   CHECK(e16 < 2e-3);
   CHECK(eh < 3e-4);
@@ -233,8 +226,8 @@ TEST_CASE("int16 storage of the CT head: error bound", "[failure][storage][data]
   // (oblique) of the float image, half 6e-5. Bound: int16 below 1.5e-3.
   const Volume vol = read_volume(std::string(FWVR_DATA_DIR) + "/cthead_stanford/CThead.nhdr");
   const Vec3 d{1, 0.7, 0.4};
-  const Image ref = render(build(vol, "cubic", 0.2), d, 256, 1.0, "cubic");
-  const double e16 = nrmse(render(build(vol, "cubic", 0.2, SpectrumStorage::kInt16), d, 256, 1.0, "cubic"), ref);
+  const Image ref = render(build_spectrum(vol, "cubic", 0.2), d, 256, 1.0, "cubic");
+  const double e16 = nrmse(render(build_spectrum(vol, "cubic", 0.2, SpectrumStorage::kInt16), d, 256, 1.0, "cubic"), ref);
   std::printf("CT head int16 vs float: %.3e\n", e16);
   CHECK(e16 < 1.5e-3);
 }
@@ -255,7 +248,7 @@ TEST_CASE("anisotropic spacing: pixels finer than the coarse axis must not alias
   Volume vol = voxelise_phantom(head, {64, 64, 32});
   vol.spacing = {1, 1, 2};
   const Vec3 d{1, 0, 0};
-  const Image img = render(build(vol, "cubic", 0.2), d, 64, 1.0, "cubic");
+  const Image img = render(build_spectrum(vol, "cubic", 0.2), d, 64, 1.0, "cubic");
   const Image ref = project_phantom(head, {64, 64, 64}, make_view_basis(d), 64, 1.0);
   const double e = nrmse(img, ref);
   std::printf("anisotropic (1,1,2) along +x: NRMSE %.3e\n", e);

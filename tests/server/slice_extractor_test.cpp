@@ -21,6 +21,7 @@
 #include "server/spectrum.h"
 
 using namespace fwvr;
+using fwvr::testing::build_spectrum;
 
 using fwvr::testing::random_volume;
 
@@ -29,16 +30,6 @@ namespace {
 using cdouble = std::complex<double>;
 constexpr double kTwoPi = 2 * std::numbers::pi;
 
-
-Spectrum build(const Volume& v, const std::string& kernel, double pad,
-               SpectrumStorage storage = SpectrumStorage::kFloat32) {
-  SpectrumOptions o;
-  o.pad = pad;
-  o.kernel = parse_kernel(kernel);
-  o.storage = storage;
-  o.threads = 2;
-  return Spectrum::build(v, o);
-}
 
 SliceRequest request(Vec3 d, int M, double s, const std::string& kernel) {
   SliceRequest r;
@@ -139,7 +130,7 @@ TEST_CASE("axis-aligned views on the spectrum grid are exact", "[slice]") {
   // with beta tuned to 20 % padding: measured 3.4e-5 of the largest pixel).
   const Volume vol = random_volume({20, 24, 18}, {1.25, 1.0, 1.25}, 11);
   for (const auto& name : kAllKernels) {
-    const Spectrum sp = build(vol, name, 0.2);
+    const Spectrum sp = build_spectrum(vol, name, 0.2);
     REQUIRE(sp.padded_dims() == std::array<int, 3>{24, 30, 24});
     for (Vec3 d : {Vec3{1, 0, 0}, Vec3{-1, 0, 0}, Vec3{0, 1, 0}, Vec3{0, -1, 0}, Vec3{0, 0, 1}, Vec3{0, 0, -1}}) {
       const bool along_y = d.y != 0;
@@ -181,7 +172,7 @@ TEST_CASE("axis-aligned views of the CT head are exact", "[slice][data]") {
   const Volume vol = read_volume(FWVR_DATA_DIR "/cthead_stanford/CThead.nhdr");
   REQUIRE(vol.dims == std::array<int, 3>{256, 256, 113});
   for (const char* name : {"cubic", "bspline", "kb6"}) {
-    const Spectrum sp = build(vol, name, 0.2);
+    const Spectrum sp = build_spectrum(vol, name, 0.2);
     REQUIRE(sp.padded_dims() == std::array<int, 3>{320, 320, 140});
     for (Vec3 d : {Vec3{0, 0, 1}, Vec3{0, 0, -1}}) {
       const SliceRequest rq = request(d, 320, 1.0, name);
@@ -238,7 +229,7 @@ TEST_CASE("slice samples against the direct DFT of the padded volume", "[slice][
   const std::vector<Vec3> dirs = {{1, 2, 3}, {-0.3, 0.7, 0.2}, {0.9, -0.1, 0.4}};
   for (double pad : {0.2, 1.0}) {
     std::vector<std::vector<cdouble>> exact;  // per direction, per sample (m2 + M/2) * (M/2) + m1
-    const Spectrum probe = build(vol, "cubic", pad);
+    const Spectrum probe = build_spectrum(vol, "cubic", pad);
     const auto P = probe.padded_dims();
     for (const Vec3& d : dirs) {
       const ViewBasis b = make_view_basis(d);
@@ -268,7 +259,7 @@ TEST_CASE("slice samples against the direct DFT of the padded volume", "[slice][
       exact.push_back(std::move(e));
     }
     for (const Bound& bd : bounds) {
-      const Spectrum sp = build(vol, bd.kernel, pad);
+      const Spectrum sp = build_spectrum(vol, bd.kernel, pad);
       double e2 = 0, f2 = 0, worst = 0, dc = 0;
       for (size_t di = 0; di < dirs.size(); ++di) {
         const HalfSpectrum a = extract_slice(sp, request(dirs[di], M, 1.0, bd.kernel));
@@ -305,7 +296,7 @@ TEST_CASE("sum rule: pixel sum x s^2 = voxel sum x voxel volume", "[slice]") {
   for (float x : vol.data) voxel_sum += x;
   const double plain = voxel_sum * vol.voxel_volume();
   for (const char* name : {"nearest", "linear", "cubic", "bspline", "kb4", "kb8", "es6"}) {
-    const Spectrum sp = build(vol, name, 0.2);
+    const Spectrum sp = build_spectrum(vol, name, 0.2);
     const auto& P = sp.padded_dims();
     const KernelSpec k = sp.resolve(parse_kernel(name));  // beta tuned to the padding
     std::array<std::vector<double>, 3> g;
@@ -345,7 +336,7 @@ TEST_CASE("the Hermitian half equals the full complex computation", "[slice]") {
   const Volume vol = random_volume({17, 20, 14}, {1.0, 0.8, 1.3}, 14);
   const int M = 32;
   for (const char* name : {"cubic", "kb6", "linear"}) {
-    const Spectrum sp = build(vol, name, 0.2);
+    const Spectrum sp = build_spectrum(vol, name, 0.2);
     for (Vec3 d : {Vec3{1, 2, 3}, Vec3{0.2, -1, 0.3}}) {
       const SliceRequest rq = request(d, M, 0.85, name);
       const Image img = render(sp, rq);
@@ -402,7 +393,7 @@ TEST_CASE("a centred blob projects to the centre pixel", "[slice]") {
           vol.at(i, j, k) = static_cast<float>(std::exp(-r2 / (2 * 2.5 * 2.5)));
         }
     for (const char* name : {"cubic", "kb6", "nearest"}) {
-      const Spectrum sp = build(vol, name, 0.2);
+      const Spectrum sp = build_spectrum(vol, name, 0.2);
       for (Vec3 d : {Vec3{1, 0, 0}, Vec3{1, 2, 3}, Vec3{-0.4, 0.3, -1}}) {
         const int M = 40;
         const Image img = render(sp, request(d, M, 1.0, name));
@@ -481,7 +472,7 @@ TEST_CASE("premultiplication flattens dishing", "[slice]") {
   ImageSynthesiser synth(M);
   const double ideal = profile_flatness(synth.synthesise(exact));
   auto flatness = [&](const char* name, double* centre = nullptr) {
-    const Spectrum sp = build(vol, name, 0.2);
+    const Spectrum sp = build_spectrum(vol, name, 0.2);
     REQUIRE(sp.padded_dims()[0] == 40);
     const Image img = render(sp, request(d, M, s, name));
     if (centre) *centre = img.at(M / 2, M / 2);
@@ -519,11 +510,11 @@ TEST_CASE("storage precision seen in the image", "[slice][storage]") {
         vol.at(i, j, k) = (r < 16 ? 1000.f : 0.f) + (ri < 3 ? 2000.f : 0.f) + uni(rng);
       }
   const SliceRequest rq = request({1, 2, 3}, 64, 1.0, "cubic");
-  const Image ref = render(build(vol, "cubic", 0.2), rq);
+  const Image ref = render(build_spectrum(vol, "cubic", 0.2), rq);
   double ref2 = 0;
   for (float x : ref.pixels) ref2 += double(x) * x;
   for (SpectrumStorage st : {SpectrumStorage::kInt16, SpectrumStorage::kHalf}) {
-    const Spectrum sp = build(vol, "cubic", 0.2, st);
+    const Spectrum sp = build_spectrum(vol, "cubic", 0.2, st);
     const Image img = render(sp, rq);
     double e2 = 0, worst = 0;
     for (size_t i = 0; i < img.pixels.size(); ++i) {
@@ -540,7 +531,7 @@ TEST_CASE("storage precision seen in the image", "[slice][storage]") {
 
 TEST_CASE("threads do not change the slice", "[slice]") {
   const Volume vol = random_volume({30, 26, 20}, {1, 1, 1}, 16);
-  const Spectrum sp = build(vol, "kb6", 0.2);
+  const Spectrum sp = build_spectrum(vol, "kb6", 0.2);
   const SliceRequest rq = request({0.3, 0.5, 1}, 50, 1.1, "kb6");
   const HalfSpectrum a = extract_slice(sp, rq, 1), b = extract_slice(sp, rq, 2), c = extract_slice(sp, rq, 7);
   for (size_t i = 0; i < a.count(); ++i) {
@@ -551,7 +542,7 @@ TEST_CASE("threads do not change the slice", "[slice]") {
 
 TEST_CASE("slice extraction rejects bad input", "[slice][invalid]") {
   const Volume vol = random_volume({12, 12, 12}, {1, 1, 1}, 17);
-  const Spectrum sp = build(vol, "cubic", 0.2);
+  const Spectrum sp = build_spectrum(vol, "cubic", 0.2);
   SliceRequest rq = request({1, 1, 1}, 16, 1.0, "cubic");
   CHECK_NOTHROW(extract_slice(sp, rq));
   for (int M : {15, 0, -4, 1}) {
@@ -573,7 +564,7 @@ TEST_CASE("slice extraction rejects bad input", "[slice][invalid]") {
     rq.kernel = parse_kernel(k);
     CHECK_NOTHROW(extract_slice(sp, rq));
   }
-  const Spectrum kb = build(vol, "kb6", 0.2);
+  const Spectrum kb = build_spectrum(vol, "kb6", 0.2);
   rq.kernel = parse_kernel("kb8");
   CHECK_THROWS_WITH(extract_slice(kb, rq), Catch::Contains("kb8"));
   rq.kernel = parse_kernel("cubic");
@@ -590,7 +581,7 @@ TEST_CASE("band limit: zero outside the fundamental cell, periodic DFT inside", 
   // outside the cell, so both sets are large; exact equality inside (same code
   // path, same float operations).
   const Volume vol = random_volume({20, 16, 12}, {1.0, 1.0, 2.0}, 21);
-  const Spectrum sp = build(vol, "cubic", 0.2);
+  const Spectrum sp = build_spectrum(vol, "cubic", 0.2);
   SliceRequest periodic = request({1, 0.7, 0.4}, 40, 0.5, "cubic");
   SliceRequest limited = periodic;
   limited.band_limit = true;
