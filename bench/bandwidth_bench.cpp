@@ -62,6 +62,7 @@
 
 #include <zlib.h>
 
+#include "bench/loopback_link.h"
 #include "client/stream_client.h"
 #include "common/cli.h"
 #include "common/error.h"
@@ -69,11 +70,10 @@
 #include "common/image_metrics.h"
 #include "common/phantom.h"
 #include "common/wire.h"
-#include "server/fourier_wavelet_decomposition.h"
 #include "server/offline_render.h"
 #include "server/quantiser.h"
-#include "server/slice_extractor.h"
 #include "server/stream_server.h"
+#include "server/view_plan.h"
 
 namespace {
 
@@ -113,15 +113,6 @@ class Csv {
   FILE* out_ = nullptr;
   std::string path_;
 };
-
-StreamServerOptions quiet_options(double kbps, double latency) {
-  StreamServerOptions o;
-  o.log_requests = false;
-  o.log = [](const std::string&) {};
-  o.link.kbps = kbps;
-  o.link.latency_ms = latency;
-  return o;
-}
 
 // PSNR capped for CSV (a lossless match gives +inf).
 double db(double x) { return std::isfinite(x) ? x : 999.0; }
@@ -188,17 +179,10 @@ struct StageRecord {
 // One complete view over a shaped link.
 std::vector<StageRecord> shaped_view(const std::shared_ptr<DatasetRegistry>& registry, const Setup& s, double kbps,
                                      double latency, size_t* burst) {
-  StreamServerOptions o = quiet_options(kbps, latency);
-  StreamServer server(registry, o);
-  server.start();
-  StreamClientOptions co;
-  co.port = server.port();
-  co.timeout = std::chrono::milliseconds(120000);
-  StreamClient client(co);
-  client.connect();
-  client.open_dataset("phantom");
+  const StreamServerOptions o = bench::quiet_server_options(kbps, latency);
+  bench::LoopbackLink link(registry, o, std::chrono::milliseconds(120000));
   std::vector<StageRecord> out;
-  const ViewSummary v = client.render(s.params(), [&](const StageEvent& e) {
+  const ViewSummary v = link.client().render(s.params(), [&](const StageEvent& e) {
     StageRecord r;
     r.event = e;
     r.event.image = nullptr;
@@ -214,8 +198,6 @@ std::vector<StageRecord> shaped_view(const std::shared_ptr<DatasetRegistry>& reg
     r.payload = payload;
   }
   if (burst) *burst = LinkShaper(o.link).chunk_bytes();
-  client.close();
-  server.stop();
   return out;
 }
 
@@ -255,14 +237,8 @@ void table1_section(const std::shared_ptr<DatasetRegistry>& registry, const Setu
           "size,levels,item,level,bands,paper_bytes,payload_bytes,wire_bytes,s_128k_paper,s_1m_paper,s_128k_wire,"
           "s_1m_wire,measured_128k_s,measured_1m_s");
   // Wire bytes per stage from an unshaped view of each size.
-  StreamServer server(registry, quiet_options(0, 0));
-  server.start();
-  StreamClientOptions co;
-  co.port = server.port();
-  co.timeout = std::chrono::milliseconds(60000);
-  StreamClient client(co);
-  client.connect();
-  client.open_dataset("phantom");
+  bench::LoopbackLink link(registry, bench::quiet_server_options(), std::chrono::milliseconds(60000));
+  StreamClient& client = link.client();
   for (int m : {128, 256, 512}) {
     Setup t = s;
     t.size = m;
@@ -299,8 +275,6 @@ void table1_section(const std::shared_ptr<DatasetRegistry>& registry, const Setu
             static_cast<double>(band_payload_bytes(m)), total, rate(full16, 128), rate(full16, 1000),
             rate(total, 128), rate(total, 1000), measured(128, J, true), measured(1000, J, true));
   }
-  client.close();
-  server.stop();
 }
 
 // ------------------------------------------------------------------ rate-distortion
@@ -444,31 +418,22 @@ size_t deflated_bytes(const std::vector<int16_t>& data) {
   return out_len;
 }
 
-// The streamed view's bands recomputed on the server's own spectrum (same
-// kernel, pad, direction and fit pixel as the stream), quantised as sent,
-// each deflated: cumulative deflated payload per stage (stage k = A_J plus
-// the details of levels J .. J - k + 1), and the encode time of all stages.
+// The streamed view's bands recomputed by the server's own path (plan_view
+// + compute_view on its spectrum), quantised as sent, each deflated:
+// cumulative deflated payload per stage (stage k = A_J plus the details of
+// levels J .. J - k + 1), and the encode time of all stages.
 std::vector<double> deflated_stage_payloads(const DatasetRegistry& registry, const Setup& s, double* encode_ms) {
   const Dataset* ds = registry.find("phantom");
   require(ds != nullptr, "phantom dataset missing");
-  SliceRequest rq;
-  rq.basis = make_view_basis(s.direction, s.up);
-  rq.size = s.size;
-  rq.pixel = ds->max_extent() / s.size;
-  rq.kernel = parse_kernel(ds->kernels.front());
-  const WaveletBands bands =
-      fourier_wavelet_decompose(extract_slice(ds->spectrum, rq, 1), *shared_filter_bank(parse_wavelet(s.wavelet), s.size),
-                                s.levels);
+  const ViewPlan plan = plan_view(make_view_request(s.params(), 1), *ds, 0, ViewLimits{});
+  const ViewComputation view = compute_view(plan, 1);
   const auto t0 = Clock::now();
   std::vector<double> stages;
-  double total = static_cast<double>(deflated_bytes(quantise_band(bands.approximation, s.levels,
-                                                                  BandKind::kApproximation).values));
-  stages.push_back(total);
-  for (int j = s.levels; j >= 1; --j) {
-    for (int b = 0; b < 3; ++b)
-      total += static_cast<double>(
-          deflated_bytes(quantise_band(bands.details[j - 1][b], j, static_cast<BandKind>(b + 1)).values));
-    stages.push_back(total);
+  double total = 0;
+  for (const BandSlot& slot : plan.bands) {
+    total += static_cast<double>(
+        deflated_bytes(quantise_band(band_of(view.bands, slot), slot.level, slot.kind).values));
+    if (slot.kind == BandKind::kApproximation || slot.kind == BandKind::kDetail3) stages.push_back(total);
   }
   *encode_ms = ms_since(t0);
   return stages;
@@ -713,15 +678,8 @@ void interaction_section(const std::shared_ptr<DatasetRegistry>& registry, const
     for (double latency : quick ? std::vector<double>{0.0} : std::vector<double>{0.0, 50.0})
     for (const bool one_in_flight : {false, true}) {
       const char* policy = one_in_flight ? "one_in_flight" : "every_tick";
-      StreamServer server(registry, quiet_options(kbps, latency));
-      server.start();
-      StreamClientOptions co;
-      co.port = server.port();
-      co.timeout = std::chrono::milliseconds(60000);
-      StreamClient client(co);
-      client.connect();
-      client.open_dataset("phantom");
-      Driver d(client, server);
+      bench::LoopbackLink link(registry, bench::quiet_server_options(kbps, latency), std::chrono::milliseconds(60000));
+      Driver d(link.client(), link.server());
       // Interacting approximation alone: its wire bytes (unshaped by design of the count).
       const auto t0 = Clock::now();
       d.set_origin(t0);
@@ -795,8 +753,6 @@ void interaction_section(const std::shared_ptr<DatasetRegistry>& registry, const
                   superseded, static_cast<unsigned long long>(superseded_bytes),
                   static_cast<unsigned long long>(queued), static_cast<unsigned long long>(dropped),
                   st.first_image_ms, st.done_ms, static_cast<unsigned long long>(st.bytes));
-      client.close();
-      server.stop();
     }
   }
 }
@@ -815,15 +771,8 @@ void resume_section(const std::shared_ptr<DatasetRegistry>& registry, const Setu
       for (int x = 100; x <= (kbps < 500 ? 4000 : 1200); x += (kbps < 500 ? 150 : 50)) delays.push_back(x);
     for (int delay : delays) {
       const double latency = 0;
-      StreamServer server(registry, quiet_options(kbps, latency));
-      server.start();
-      StreamClientOptions co;
-      co.port = server.port();
-      co.timeout = std::chrono::milliseconds(60000);
-      StreamClient client(co);
-      client.connect();
-      client.open_dataset("phantom");
-      Driver d(client, server);
+      bench::LoopbackLink link(registry, bench::quiet_server_options(kbps, latency), std::chrono::milliseconds(60000));
+      Driver d(link.client(), link.server());
       const auto t0 = Clock::now();
       d.set_origin(t0);
       ViewParams p = s.params();
@@ -841,8 +790,6 @@ void resume_section(const std::shared_ptr<DatasetRegistry>& registry, const Setu
               b.first_image_ms - model, static_cast<unsigned long long>(settled_before),
               static_cast<unsigned long long>(a.bytes - settled_before), b.queued_before, a.stages);
       (void)id;
-      client.close();
-      server.stop();
     }
   }
 }

@@ -19,6 +19,7 @@
 #include <thread>
 #include <vector>
 
+#include "bench/loopback_link.h"
 #include "client/stream_client.h"
 #include "common/cli.h"
 #include "common/error.h"
@@ -33,13 +34,6 @@ using namespace fwvr;
 using Clock = std::chrono::steady_clock;
 
 double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
-
-StreamServerOptions quiet_options() {
-  StreamServerOptions o;
-  o.log_requests = false;
-  o.log = [](const std::string&) {};
-  return o;
-}
 
 double bare_c2r_ms(int size) {
   ImageSynthesiser synth(size);
@@ -80,18 +74,8 @@ int run(int argc, char** argv) {
   std::printf("kbps,latency_ms,stage,level,bytes,ms,model_ms,ms_over_model,reconstruction_ms,reconstruction_over_c2r\n");
   for (double kbps : {128.0, 1000.0}) {
     for (double latency : {0.0, 50.0}) {
-      StreamServerOptions o = quiet_options();
-      o.link.kbps = kbps;
-      o.link.latency_ms = latency;
-      StreamServer server(registry, o);
-      server.start();
-      StreamClientOptions co;
-      co.port = server.port();
-      co.timeout = std::chrono::milliseconds(120000);
-      StreamClient client(co);
-      client.connect();
-      client.open_dataset("phantom");
-      const ViewSummary v = client.render(p);
+      bench::LoopbackLink link(registry, bench::quiet_server_options(kbps, latency), std::chrono::milliseconds(120000));
+      const ViewSummary v = link.client().render(p);
       for (const StageEvent& e : v.stages) {
         const double model = static_cast<double>(e.bytes_received) * 8 / kbps + latency;
         std::printf("%.0f,%.0f,%d,%d,%llu,%.1f,%.1f,%.3f,%.3f,%.2f\n", kbps, latency, e.stage, e.level,
@@ -99,19 +83,12 @@ int run(int argc, char** argv) {
                     e.ms_since_request / model, e.reconstruction_ms, e.reconstruction_ms / c2r);
       }
       std::fflush(stdout);
-      client.close();
-      server.stop();
     }
   }
 
   {
-    StreamServer server(registry, quiet_options());
-    server.start();
-    StreamClientOptions co;
-    co.port = server.port();
-    StreamClient client(co);
-    client.connect();
-    client.open_dataset("phantom");
+    bench::LoopbackLink link(registry, bench::quiet_server_options());
+    StreamClient& client = link.client();
     std::vector<double> slice, fwd, quant, total, recon;
     for (int i = 0; i < views; ++i) {
       ViewParams q = p;
@@ -134,11 +111,10 @@ int run(int argc, char** argv) {
     std::printf("slice_ms,fwd_ms,quantise_ms,server_total_ms,client_reconstruction_all_stages_ms,over_c2r\n");
     std::printf("%.2f,%.2f,%.2f,%.2f,%.2f,%.2f\n", median(slice), median(fwd), median(quant), median(total),
                 median(recon), median(recon) / c2r);
-    server.stop();
   }
 
   {
-    StreamServer server(registry, quiet_options());
+    StreamServer server(registry, bench::quiet_server_options());
     server.start();
     const size_t base = current_rss_bytes();
     std::vector<std::unique_ptr<StreamClient>> clients;

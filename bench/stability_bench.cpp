@@ -361,16 +361,21 @@ struct LevelInput {
   Image image;
 };
 
-LevelInput level_input(const std::vector<Ellipsoid>& ellipsoids, int n) {
-  const Volume vol = voxelise_phantom(ellipsoids, {n, n, n});
-  const Spectrum sp = build(vol, "cubic", 0.2);
+// A_0 of the n^3 voxelisation of `ellipsoids`, cubic @ 20 %, seen along +x
+// into n x n at s = 1: the slice the level and quantisation studies use.
+HalfSpectrum axis_slice(const std::vector<Ellipsoid>& ellipsoids, int n) {
+  const Spectrum sp = build(voxelise_phantom(ellipsoids, {n, n, n}), "cubic", 0.2);
   SliceRequest rq;
   rq.basis = make_view_basis({1, 0, 0});
   rq.size = n;
   rq.pixel = 1.0;
   rq.kernel = parse_kernel("cubic");
+  return extract_slice(sp, rq);
+}
+
+LevelInput level_input(const std::vector<Ellipsoid>& ellipsoids, int n) {
   LevelInput in;
-  in.a0h = extract_slice(sp, rq);
+  in.a0h = axis_slice(ellipsoids, n);
   in.a0 = full_from_half(in.a0h);
   in.image = image_of(in.a0, n);
   const int q = 8 * n, off = 2 * n;
@@ -451,14 +456,7 @@ void levels_study(const std::string& dir, bool quick) {
 void quant_bands_study(const std::string& dir, bool quick) {
   Csv csv(dir + "/stability_quant_bands.csv", "wavelet,M,J,level,band,rel_rms,rel_max,scale");
   const int n = quick ? 128 : 256;
-  const Volume vol = voxelise_phantom({n, n, n});
-  const Spectrum sp = build(vol, "cubic", 0.2);
-  SliceRequest rq;
-  rq.basis = make_view_basis({1, 0, 0});
-  rq.size = n;
-  rq.pixel = 1.0;
-  rq.kernel = parse_kernel("cubic");
-  const HalfSpectrum a0 = extract_slice(sp, rq);
+  const HalfSpectrum a0 = axis_slice(head_phantom(), n);
   const char* names[] = {"A", "D1", "D2", "D3"};
   for (Wavelet w : {Wavelet::kHaar, Wavelet::kSpline2, Wavelet::kCdf97}) {
     const int J = std::min(3, max_levels(w, n));

@@ -164,23 +164,28 @@ v1::DatasetInfo StreamClient::open_dataset(const std::string& name) {
   return expect(v1::ServerMessage::kDatasetInfo, "dataset info").dataset_info();
 }
 
+v1::ViewRequest make_view_request(const ViewParams& p, uint64_t request_id) {
+  v1::ViewRequest r;
+  r.set_request_id(request_id);
+  set_vec(r.mutable_direction(), p.direction);
+  set_vec(r.mutable_up(), p.up);
+  r.set_size(static_cast<uint32_t>(std::max(0, p.size)));
+  r.set_pixel_size(p.pixel);
+  r.set_fit(p.fit);
+  r.set_levels(static_cast<uint32_t>(std::max(0, p.levels)));
+  r.set_wavelet(p.wavelet);
+  r.set_kernel(p.kernel);
+  r.set_finest_level(static_cast<uint32_t>(std::max(0, p.finest_level)));
+  r.set_interacting(p.interacting);
+  r.set_viewport_width(static_cast<uint32_t>(std::max(0, p.viewport_width)));
+  r.set_viewport_height(static_cast<uint32_t>(std::max(0, p.viewport_height)));
+  return r;
+}
+
 uint64_t StreamClient::request_view(const ViewParams& p) {
   v1::ClientMessage m;
-  auto* r = m.mutable_view_request();
   const uint64_t id = next_id_++;
-  r->set_request_id(id);
-  set_vec(r->mutable_direction(), p.direction);
-  set_vec(r->mutable_up(), p.up);
-  r->set_size(static_cast<uint32_t>(std::max(0, p.size)));
-  r->set_pixel_size(p.pixel);
-  r->set_fit(p.fit);
-  r->set_levels(static_cast<uint32_t>(std::max(0, p.levels)));
-  r->set_wavelet(p.wavelet);
-  r->set_kernel(p.kernel);
-  r->set_finest_level(static_cast<uint32_t>(std::max(0, p.finest_level)));
-  r->set_interacting(p.interacting);
-  r->set_viewport_width(static_cast<uint32_t>(std::max(0, p.viewport_width)));
-  r->set_viewport_height(static_cast<uint32_t>(std::max(0, p.viewport_height)));
+  *m.mutable_view_request() = make_view_request(p, id);
   send(m);
   current_id_ = id;
   sent_at_ = Clock::now();

@@ -74,6 +74,9 @@ struct ViewParams {
   int viewport_height = 0;
 };
 
+// The ViewRequest that carries `params` (negative sizes and levels sent as 0).
+v1::ViewRequest make_view_request(const ViewParams& params, uint64_t request_id);
+
 // One refinement stage of the current view.
 struct StageEvent {
   uint64_t request_id = 0;
