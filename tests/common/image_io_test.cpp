@@ -35,7 +35,6 @@ using fwvr::testing::write_file;
 
 namespace {
 
-
 Bytes text(const std::string& s) { return Bytes(s.begin(), s.end()); }
 
 // Pixel values chosen to show any loss: random values over many binades,

@@ -28,7 +28,6 @@ using fwvr::testing::write_file;
 
 namespace {
 
-
 Bytes cat(const std::string& text, const Bytes& data = {}) {
   Bytes b(text.begin(), text.end());
   b.insert(b.end(), data.begin(), data.end());
