@@ -84,7 +84,8 @@ Session::Session(tcp::socket socket, Strand strand, SessionContext& context, uin
       id_(id),
       wake_(strand_),
       shape_timer_(strand_),
-      watchdog_timer_(strand_) {
+      watchdog_timer_(strand_),
+      uplink_timer_(strand_) {
   boost::system::error_code ec;
   const auto ep = socket_.remote_endpoint(ec);
   peer_ = ec ? std::string("?") : ep.address().to_string() + ":" + std::to_string(ep.port());
@@ -92,7 +93,10 @@ Session::Session(tcp::socket socket, Strand strand, SessionContext& context, uin
   if (ctx_.options.socket_send_buffer > 0) {
     socket_.set_option(asio::socket_base::send_buffer_size(ctx_.options.socket_send_buffer), ec);
   }
-  if (ctx_.options.link.active()) shaper_.emplace(ctx_.options.link);
+  if (ctx_.options.link.active()) {
+    shaper_.emplace(ctx_.options.link);
+    uplink_shaper_.emplace(ctx_.options.link);
+  }
   const auto& o = ctx_.options;
   band_budget_ = o.queue_cap_bytes - std::min(o.queue_cap_bytes, o.control_reserve_bytes);
   request_tokens_ = o.request_burst;
@@ -109,6 +113,7 @@ void Session::start(std::optional<v1::ErrorCode> reject, const std::string& why)
     asio::co_spawn(self->strand_, self->reader(self), asio::detached);
     asio::co_spawn(self->strand_, self->writer(self), asio::detached);
     asio::co_spawn(self->strand_, self->watchdog(self), asio::detached);
+    if (self->uplink_shaper_) asio::co_spawn(self->strand_, self->uplink(self), asio::detached);
   });
 }
 
@@ -130,7 +135,7 @@ SessionStats Session::stats() const {
 
 // ------------------------------------------------------------------ reading
 
-asio::awaitable<void> Session::read_message(v1::ClientMessage& message) {
+asio::awaitable<size_t> Session::read_message(v1::ClientMessage& message) {
   FramePrefixDecoder prefix(kMaxClientFrameBytes);
   uint8_t byte = 0;
   bool first = true;
@@ -146,6 +151,7 @@ asio::awaitable<void> Session::read_message(v1::ClientMessage& message) {
   if (!body_.empty()) co_await asio::async_read(socket_, asio::buffer(body_), asio::use_awaitable);
   if (hello_done_) frame_deadline_ = Clock::time_point::max();
   parse_frame_body(body_.data(), body_.size(), message);
+  co_return frame_size(body_.size());
 }
 
 asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
@@ -154,10 +160,23 @@ asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
   try {
     v1::ClientMessage message;
     while (!closing_ && !closed_) {
-      co_await read_message(message);
+      const size_t frame_bytes = co_await read_message(message);
       if (closing_ || closed_) break;
       last_activity_ = Clock::now();
-      handle(message);
+      if (!uplink_shaper_) {
+        handle(message);
+        continue;
+      }
+      // The frame's last byte arrives once the whole frame has crossed the
+      // emulated uplink: schedule it in chunks the shaper accepts.
+      Clock::time_point due = last_activity_;
+      for (size_t left = frame_bytes; left > 0;) {
+        const size_t n = std::min(left, uplink_shaper_->chunk_bytes());
+        due = uplink_shaper_->schedule(n, last_activity_);
+        left -= n;
+      }
+      inbox_.emplace_back(message, due);
+      uplink_timer_.cancel();
     }
   } catch (const ProtocolError& e) {
     fail(e.code(), e.what(), e.request_id());
@@ -182,6 +201,31 @@ asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
     }
   }
   close();
+}
+
+asio::awaitable<void> Session::uplink(std::shared_ptr<Session> self) {
+  (void)self;
+  while (!closed_) {
+    boost::system::error_code ec;
+    if (inbox_.empty() || inbox_.front().second > Clock::now()) {
+      uplink_timer_.expires_at(inbox_.empty() ? Clock::time_point::max() : inbox_.front().second);
+      co_await uplink_timer_.async_wait(asio::redirect_error(asio::use_awaitable, ec));
+      continue;
+    }
+    const v1::ClientMessage message = std::move(inbox_.front().first);
+    inbox_.pop_front();
+    if (!closing_) handle_delayed(message);
+  }
+}
+
+void Session::handle_delayed(const v1::ClientMessage& message) {
+  try {
+    handle(message);
+  } catch (const ProtocolError& e) {
+    fail(e.code(), e.what(), e.request_id());
+  } catch (const std::exception& e) {
+    fail(v1::ERROR_INTERNAL, e.what());
+  }
 }
 
 void Session::handle(const v1::ClientMessage& message) {
@@ -582,7 +626,9 @@ void Session::close() {
   socket_.close(ec);
   wake_.cancel();
   shape_timer_.cancel();
+  uplink_timer_.cancel();
   watchdog_timer_.cancel();
+  inbox_.clear();
   queue_.clear();
   queued_bytes_ = 0;
   stat_queued_ = 0;

@@ -5,7 +5,10 @@
 // Three coroutines share the state: reader (frames in, one message at a time:
 // length prefix checked before the body buffer exists, then dispatch), writer
 // (send queue out, through the LinkShaper when shaping is on) and watchdog
-// (hello / idle / read / goodbye deadlines). A view is a ViewJob: compute
+// (hello / idle / read / goodbye deadlines). With shaping on, a fourth,
+// the uplink, delays every client message as the link would (its own
+// LinkShaper of the same rate and latency, fed with the time the frame was
+// read) before it is handled, so a request's round trip is a real one. A view is a ViewJob: compute
 // (slice + FWD) on the worker pool, then one pool task per band (quantise +
 // encode), each started only when the band fits under the queue cap, so a
 // client that does not read stops production instead of growing the queue.
@@ -85,7 +88,11 @@ class Session : public std::enable_shared_from_this<Session> {
   asio::awaitable<void> reader(std::shared_ptr<Session> self);
   asio::awaitable<void> writer(std::shared_ptr<Session> self);
   asio::awaitable<void> watchdog(std::shared_ptr<Session> self);
-  asio::awaitable<void> read_message(v1::ClientMessage& message);
+  asio::awaitable<void> uplink(std::shared_ptr<Session> self);
+  // Reads one frame; returns its size on the wire (prefix included).
+  asio::awaitable<size_t> read_message(v1::ClientMessage& message);
+  // handle() with the reader's error path (a fatal error ends the session).
+  void handle_delayed(const v1::ClientMessage& message);
   asio::awaitable<void> write_shaped(const std::string& bytes, Clock::time_point queued);
 
   void handle(const v1::ClientMessage& message);
@@ -119,6 +126,11 @@ class Session : public std::enable_shared_from_this<Session> {
   asio::steady_timer shape_timer_;
   asio::steady_timer watchdog_timer_;
   std::optional<LinkShaper> shaper_;
+  // Uplink emulation (shaping on): messages read, each with the time the
+  // shaper lets it arrive, handled in order by uplink().
+  std::optional<LinkShaper> uplink_shaper_;
+  std::deque<std::pair<v1::ClientMessage, Clock::time_point>> inbox_;
+  asio::steady_timer uplink_timer_;
 
   // Reader state.
   std::string body_;

@@ -552,6 +552,44 @@ TEST_CASE("link shaping at 128 kbit/s delays the first stage by bytes / rate", "
   CHECK(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count() >= 0.5 * 150);
 }
 
+TEST_CASE("the shaper delays requests too: a view's first frame comes one round trip after the request", "[stream][shaping]") {
+  // Latency only (no rate): the request waits `latency` on the uplink before
+  // the server handles it, and the header `latency` on the downlink. Steady
+  // clocks and timers never fire early, so 2 x latency is a hard lower bound
+  // (1 ms allowed for the clock's granularity); without the uplink delay the
+  // header would come after one latency.
+  StreamServerOptions o;
+  o.link.latency_ms = 120;
+  TestServer s(o);
+  StreamClient c(s.client());
+  auto t0 = std::chrono::steady_clock::now();
+  c.connect();  // hello up, server hello down
+  const auto ms = [](auto since) {
+    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - since).count();
+  };
+  CHECK(ms(t0) >= 2 * 120 - 1);
+  c.open_dataset("phantom");
+  ViewParams p = view({1, 0, 0}, 32, 1);
+  t0 = std::chrono::steady_clock::now();
+  const uint64_t id = c.request_view(p);
+  bool header = false;
+  for (int i = 0; i < 200 && !header; ++i) {
+    auto m = c.poll(50ms);
+    header = m && m->has_view_header() && m->view_header().request_id() == id;
+  }
+  REQUIRE(header);
+  const double round_trip = ms(t0);
+  INFO("request -> view header " << round_trip << " ms with 120 ms each way");
+  CHECK(round_trip >= 2 * 120 - 1);
+  // Messages keep their order through the uplink: two requests sent back to
+  // back are both handled (the second supersedes the first).
+  const uint64_t a = c.request_view(view({0, 1, 0}, 32, 1));
+  (void)a;
+  const ViewSummary v = c.receive_view(c.request_view(view({0, 0, 1}, 32, 1)));
+  CHECK(v.header.request_id() == a + 1);
+  CHECK(v.stages.size() == 2);
+}
+
 TEST_CASE("stop() says goodbye to connected clients", "[stream]") {
   auto s = std::make_unique<TestServer>();
   StreamClient c(s->client());
