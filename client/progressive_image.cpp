@@ -31,18 +31,21 @@ bool ProgressiveImage::has_band(int level, BandKind kind) const {
 }
 
 void ProgressiveImage::add(int level, BandKind kind, const HalfSpectrum& band) {
+  require(!has_band(level, kind), "progressive image: band D" + std::to_string(static_cast<int>(kind)) +
+                                      " of level " + std::to_string(level) + " has already arrived");
+  add_change(level, kind, band);
+}
+
+void ProgressiveImage::add_change(int level, BandKind kind, const HalfSpectrum& band) {
   const int J = levels(), M = size();
   const int k = static_cast<int>(kind);
   require(k >= 0 && k <= 3, "progressive image: invalid band kind " + std::to_string(k));
   if (kind == BandKind::kApproximation) {
     require(level == J, "progressive image: approximation of level " + std::to_string(level) +
                             ", this view has J = " + std::to_string(J));
-    require(!have_approx_, "progressive image: the approximation has already arrived");
   } else {
     require(level >= 1 && level <= J, "progressive image: detail band of level " + std::to_string(level) +
                                           " outside 1.." + std::to_string(J));
-    require(!has_band(level, kind), "progressive image: detail D" + std::to_string(k) + " of level " +
-                                        std::to_string(level) + " has already arrived");
   }
   require(band.size() == (M >> level), "progressive image: band of level " + std::to_string(level) +
                                            " has size " + std::to_string(band.size()) + ", expected " +

@@ -31,6 +31,11 @@ class ProgressiveImage {
   // order; throws fwvr::Error for a level/kind/size that does not belong here.
   void add(const QuantisedBand& band);
   void add(int level, BandKind kind, const HalfSpectrum& band);
+  // Adds a change to a band (the coded stream refines each band many times,
+  // client/band_decoder.h): the FWR is linear, so the sum of a band's changes
+  // has the contribution of the band itself. Marks the band as arrived; the
+  // same checks as add() except the arrived-once rule.
+  void add_change(int level, BandKind kind, const HalfSpectrum& change);
 
   // The current picture: c2r(accumulator) / M^2.
   Image image();

@@ -1,6 +1,7 @@
 # fwvr_common: what both sides need (FFT wrappers, filters, geometry, volumes,
-# phantom, images, errors).
-file(GLOB FWVR_COMMON_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+# phantom, images, errors; coding/: the shared entropy coder of coded views).
+file(GLOB FWVR_COMMON_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp
+     ${CMAKE_CURRENT_SOURCE_DIR}/coding/*.cpp)
 add_library(fwvr_common STATIC ${FWVR_COMMON_SOURCES})
 target_link_libraries(fwvr_common
   PUBLIC fwvr_proto PkgConfig::FFTW3F Threads::Threads Imath::Imath

@@ -1,0 +1,163 @@
+#pragma once
+// Adaptive binary range coder (the LZMA construction: 32-bit range, 64-bit
+// low with a one-byte carry cache), shared by the server's band encoder and
+// the client's band decoder. docs/coding.md says why this one and not the
+// MQ coder, with numbers.
+//
+// Arithmetic. A probability p = P(bit = 0) is held in 16 bits, 1 <= p <= 65535
+// (units of 2^-16). One coding step splits the range at
+//   bound = (range >> 16) * p,
+// bit 0 keeps [low, low + bound), bit 1 keeps [low + bound, low + range). While
+// range < 2^24 both sides shift one byte ("normalisation"): the encoder emits
+// a byte (through the carry cache), the decoder pulls one. So after n
+// normalisations the decoder has read exactly 4 + n stream bytes, and the
+// encoder knows n: that is how each packet can say "decode up to step K" and
+// the decoder can stop there with no flush (docs/coding.md, "Packets").
+//
+// Model. AdaptiveBit mixes two estimators of P(0), one fast (shift 4, about 16
+// symbols of memory) and one slow (shift 7, about 128), and codes with their
+// mean; both stay inside [15, 65521] and [127, 65409] by construction of the
+// update, so the coded p is in [71, 65465] and never 0 or 2^16.
+//
+// Stream format. The LZMA encoder's first output byte is always 0 (the empty
+// cache); it is not stored. The stream ends with the 4 bytes of the final
+// flush, so a stream of n normalisations is 4 + n bytes long, and the decoder
+// reads exactly all of it.
+
+#include <cassert>
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+namespace fwvr::coding {
+
+struct AdaptiveBit {
+  uint16_t fast = 32768;
+  uint16_t slow = 32768;
+  uint32_t p0() const { return (static_cast<uint32_t>(fast) + slow) >> 1; }
+  void update(int bit) {
+    if (bit) {
+      fast = static_cast<uint16_t>(fast - (fast >> 4));
+      slow = static_cast<uint16_t>(slow - (slow >> 7));
+    } else {
+      fast = static_cast<uint16_t>(fast + ((65536u - fast) >> 4));
+      slow = static_cast<uint16_t>(slow + ((65536u - slow) >> 7));
+    }
+  }
+};
+
+class RangeEncoder {
+ public:
+  void encode(AdaptiveBit& model, int bit) {
+    const uint32_t bound = (range_ >> 16) * model.p0();
+    if (bit) {
+      low_ += bound;
+      range_ -= bound;
+    } else {
+      range_ = bound;
+    }
+    model.update(bit);
+    while (range_ < (1u << 24)) {
+      range_ <<= 8;
+      shift_low();
+      ++normalisations_;
+    }
+  }
+
+  // Bytes the decoder has read after everything encoded so far: 4 + n.
+  uint64_t decoder_position() const { return 4 + normalisations_; }
+  // Bytes of out() that can no longer change (a later carry reaches only the
+  // cached byte and the run of 0xFF bytes behind it, which are not in out() yet).
+  size_t final_bytes() const { return out_.size(); }
+  const std::vector<uint8_t>& out() const { return out_; }
+
+  // Emits the last 4 bytes; nothing may be encoded afterwards.
+  void flush() {
+    for (int i = 0; i < 5; ++i) shift_low();
+  }
+
+ private:
+  void shift_low() {
+    if (static_cast<uint32_t>(low_) < 0xFF000000u || (low_ >> 32) != 0) {
+      const uint8_t carry = static_cast<uint8_t>(low_ >> 32);
+      uint8_t temp = cache_;
+      do {
+        if (started_) out_.push_back(static_cast<uint8_t>(temp + carry));
+        else assert(temp + carry == 0);  // the LZMA leading zero, never stored
+        started_ = true;
+        temp = 0xFF;
+      } while (--cache_size_ != 0);
+      cache_ = static_cast<uint8_t>(low_ >> 24);
+    }
+    ++cache_size_;
+    low_ = (low_ & 0x00FFFFFFu) << 8;
+  }
+
+  uint64_t low_ = 0;
+  uint32_t range_ = 0xFFFFFFFFu;
+  uint8_t cache_ = 0;
+  uint64_t cache_size_ = 1;
+  bool started_ = false;
+  uint64_t normalisations_ = 0;
+  std::vector<uint8_t> out_;
+};
+
+// Decoder over a byte buffer that may grow between calls (append()). Reading
+// past the bytes held does not read memory: it yields 0 and sets overrun(),
+// which the caller checks after a step it was told is decodable (a hostile
+// packet that claims more steps than its bytes hold).
+class RangeDecoder {
+ public:
+  // Needs the first 4 bytes of the stream (the initial code value).
+  bool started() const { return started_; }
+  void append(std::span<const uint8_t> bytes) { buf_.insert(buf_.end(), bytes.begin(), bytes.end()); }
+  size_t bytes_held() const { return buf_.size(); }
+  uint64_t position() const { return pos_; }
+  bool overrun() const { return overrun_; }
+
+  // Reads the initial 4 bytes (returns false, reading nothing, while fewer are held).
+  bool start() {
+    if (started_) return true;
+    if (buf_.size() < 4) return false;
+    for (int i = 0; i < 4; ++i) code_ = (code_ << 8) | next_byte();
+    started_ = true;
+    return true;
+  }
+
+  int decode(AdaptiveBit& model) {
+    const uint32_t bound = (range_ >> 16) * model.p0();
+    int bit;
+    if (code_ < bound) {
+      range_ = bound;
+      bit = 0;
+    } else {
+      code_ -= bound;
+      range_ -= bound;
+      bit = 1;
+    }
+    model.update(bit);
+    while (range_ < (1u << 24)) {
+      range_ <<= 8;
+      code_ = (code_ << 8) | next_byte();
+    }
+    return bit;
+  }
+
+ private:
+  uint32_t next_byte() {
+    if (pos_ < buf_.size()) return buf_[pos_++];
+    overrun_ = true;
+    ++pos_;
+    return 0;
+  }
+
+  std::vector<uint8_t> buf_;
+  uint64_t pos_ = 0;
+  uint32_t range_ = 0xFFFFFFFFu;
+  uint32_t code_ = 0;
+  bool started_ = false;
+  bool overrun_ = false;
+};
+
+}  // namespace fwvr::coding

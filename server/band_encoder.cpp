@@ -1,0 +1,216 @@
+#include "server/band_encoder.h"
+
+#include <algorithm>
+#include <bit>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <string>
+
+#include "common/coding/bitplane_coder.h"
+#include "common/error.h"
+#include "common/fft.h"
+
+namespace fwvr {
+namespace {
+
+using coding::BandCodingState;
+using coding::BitplaneCoder;
+using coding::CodedLayout;
+using coding::EncoderSide;
+
+// One c2r plan per band size for the thread (plans are made once, under
+// FFTW's planner lock inside FftPlan).
+const FftPlan& c2r_plan(int size) {
+  thread_local std::map<int, FftPlan> plans;
+  auto it = plans.find(size);
+  if (it == plans.end()) it = plans.emplace(size, FftPlan::c2r_2d(size, size, FftEffort::kEstimate)).first;
+  return it->second;
+}
+
+// c = c2r(X) / L^2, row-major L x L.
+std::vector<float> spatial_coefficients(const HalfSpectrum& band) {
+  const int L = band.size();
+  AlignedVector<cfloat> scratch(band.data(), band.data() + band.count());
+  AlignedVector<float> out(static_cast<size_t>(L) * L);
+  c2r_plan(L).execute_c2r(scratch.data(), out.data());
+  const float inv = 1.f / (static_cast<float>(L) * static_cast<float>(L));
+  std::vector<float> c(out.size());
+  for (size_t i = 0; i < c.size(); ++i) c[i] = out[i] * inv;
+  return c;
+}
+
+const HalfSpectrum& band_of(const WaveletBands& bands, int level, BandKind kind) {
+  if (kind == BandKind::kApproximation) return bands.approximation;
+  return bands.details[level - 1][static_cast<int>(kind) - 1];
+}
+
+double psnr_of(double range, double mse) {
+  if (mse <= 0) return 999.0;
+  if (range <= 0) return -999.0;
+  return std::min(999.0, 10.0 * std::log10(range * range / mse));
+}
+
+}  // namespace
+
+EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const CodingOptions& o) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const int M = bands.size, J = bands.levels;
+  require(J >= 1, "band encoder: needs J >= 1");
+  require(bank.size == M && bank.wavelet == bands.wavelet, "band encoder: filter bank does not match the bands");
+  require(static_cast<int>(bands.details.size()) == J, "band encoder: bands hold the wrong number of levels");
+  require(o.finest_level >= 1 && o.finest_level <= J + 1,
+          "band encoder: finest level " + std::to_string(o.finest_level) + " outside 1.." + std::to_string(J + 1));
+  require(std::isfinite(o.final_psnr_db) && o.final_psnr_db > 0 && o.final_psnr_db <= 200,
+          "band encoder: final PSNR must be in (0, 200] dB");
+  require(o.max_payload >= 16, "band encoder: max_payload must be >= 16 bytes");
+  require(std::isfinite(o.target_psnr_db) && o.target_psnr_db >= 0, "band encoder: target PSNR must be >= 0");
+
+  EncodedView view;
+  CodedLayout& layout = view.layout;
+  layout.wavelet = bands.wavelet;
+  layout.size = M;
+  layout.levels = J;
+  layout.finest_level = o.finest_level;
+  layout.bands = coding::coded_band_order(M, J, o.finest_level);
+  // Every band, coded or not (the uncoded fine ones count in the error).
+  const std::vector<coding::CodedBandInfo> all = coding::coded_band_order(M, J, 1);
+  const std::vector<double> gains = coding::band_gains(bank, J, all);
+
+  std::vector<std::vector<float>> coeffs(all.size());
+  for (size_t b = 0; b < all.size(); ++b) {
+    const HalfSpectrum& x = band_of(bands, all[b].level, all[b].kind);
+    require(x.size() == all[b].size, "band encoder: band of level " + std::to_string(all[b].level) +
+                                         " has size " + std::to_string(x.size()));
+    coeffs[b] = spatial_coefficients(x);
+    for (float v : coeffs[b]) require(std::isfinite(v), "band encoder: a band has a non-finite coefficient");
+  }
+
+  // Image range from the approximation (see the header), the step from it.
+  const auto [lo, hi] = std::minmax_element(coeffs[0].begin(), coeffs[0].end());
+  double range = (static_cast<double>(*hi) - *lo) / std::ldexp(1.0, J);
+  if (!(range > 0)) {
+    double m = 0;
+    for (const auto& c : coeffs)
+      for (float v : c) m = std::max(m, static_cast<double>(std::fabs(v)));
+    range = m > 0 ? m : 1.0;
+  }
+  const double delta = range * std::pow(10.0, -o.final_psnr_db / 20.0) * std::sqrt(12.0);
+  layout.delta = static_cast<float>(delta);
+  layout.image_range = static_cast<float>(range);
+
+  std::vector<double> steps(all.size());
+  for (size_t b = 0; b < all.size(); ++b) steps[b] = delta / std::sqrt(gains[b]);
+  for (size_t b = 0; b < layout.bands.size(); ++b) layout.bands[b].step = static_cast<float>(steps[b]);
+
+  // Quantise; the error of the uncoded bands stays in the sum for ever.
+  double uncoded = 0;
+  uint32_t max_mag = 0;
+  std::vector<std::vector<float>> absu(layout.bands.size());
+  std::vector<std::vector<uint32_t>> mags(layout.bands.size());
+  std::vector<std::vector<uint8_t>> negative(layout.bands.size());
+  for (size_t b = 0; b < all.size(); ++b) {
+    const double inv = 1.0 / static_cast<double>(b < layout.bands.size() ? layout.bands[b].step : steps[b]);
+    if (b >= layout.bands.size()) {
+      for (float v : coeffs[b]) uncoded += (v * inv) * (v * inv);
+      continue;
+    }
+    const size_t n = coeffs[b].size();
+    absu[b].resize(n);
+    mags[b].resize(n);
+    negative[b].resize(n);
+    for (size_t i = 0; i < n; ++i) {
+      const double u = coeffs[b][i] * inv;
+      const double a = std::fabs(u);
+      require(a < std::ldexp(1.0, coding::kMaxPlanes), "band encoder: final PSNR too high for 30 bit-planes");
+      absu[b][i] = static_cast<float>(a);
+      mags[b][i] = static_cast<uint32_t>(a);
+      negative[b][i] = u < 0;
+      max_mag = std::max(max_mag, mags[b][i]);
+    }
+  }
+  layout.planes = max_mag ? std::bit_width(max_mag) : 0;
+  coding::validate_layout(layout);
+
+  coding::RangeEncoder encoder;
+  BitplaneCoder<EncoderSide> coder(layout);
+  coder.side.coder = &encoder;
+  double error = uncoded;
+  for (size_t b = 0; b < layout.bands.size(); ++b) {
+    BandCodingState& s = coder.bands()[b];
+    s.mag = std::move(mags[b]);
+    s.absu = std::move(absu[b]);
+    for (int r = 0; r < s.size; ++r)
+      for (int c = 0; c < s.size; ++c) {
+        const size_t i = static_cast<size_t>(r) * s.size + c;
+        if (negative[b][i]) s.flags[s.flag_index(r, c)] |= coding::kNeg;
+        error += static_cast<double>(s.absu[i]) * s.absu[i];
+      }
+    s.block_top.assign(static_cast<size_t>(s.blocks) * s.blocks, 0);
+    for (int r = 0; r < s.size; ++r)
+      for (int c = 0; c < s.size; ++c) {
+        uint8_t& top = s.block_top[static_cast<size_t>(r / coding::kBlockSide) * s.blocks + c / coding::kBlockSide];
+        top = std::max<uint8_t>(top, static_cast<uint8_t>(std::bit_width(s.mag[static_cast<size_t>(r) * s.size + c])));
+      }
+  }
+  coder.set_error_sum(error);
+
+  const double mse_per_unit = delta * delta / (static_cast<double>(M) * M);
+  const double target_error = o.target_psnr_db > 0
+                                  ? range * range * std::pow(10.0, -o.target_psnr_db / 10.0) / mse_per_unit
+                                  : -1.0;
+  auto psnr = [&](double e) { return psnr_of(range, mse_per_unit * std::max(e, 0.0)); };
+
+  // Code until the selected prefix's bytes are final (or the stream ends).
+  uint64_t stop_bytes = o.byte_budget ? o.start_byte + o.byte_budget : std::numeric_limits<uint64_t>::max();
+  view.marks.push_back({4, 0, psnr(coder.error_sum())});
+  if (target_error >= 0 && coder.error_sum() <= target_error) stop_bytes = std::min<uint64_t>(stop_bytes, 4);
+  while (!coder.finished() && encoder.final_bytes() < stop_bytes) {
+    coder.code_step();
+    const uint64_t at = encoder.decoder_position();
+    const double p = psnr(coder.error_sum());
+    if (at != view.marks.back().bytes) view.marks.push_back({at, coder.steps_done(), p});
+    else view.marks.back().steps = coder.steps_done(), view.marks.back().psnr_db = p;
+    if (target_error >= 0 && coder.error_sum() <= target_error) stop_bytes = std::min(stop_bytes, at);
+  }
+  view.complete = coder.finished();
+  if (view.complete) encoder.flush();
+  view.stream = encoder.out();
+  if (view.complete) {
+    assert(view.stream.size() == view.marks.back().bytes);
+  } else {
+    // Marks beyond the final bytes are not usable yet.
+    while (view.marks.size() > 1 && view.marks.back().bytes > view.stream.size()) view.marks.pop_back();
+  }
+
+  // Packets over [start_byte, end).
+  const uint64_t total = view.stream.size();
+  require(o.start_byte <= total || !view.complete, "band encoder: start byte beyond the end of the stream");
+  uint64_t end = view.complete ? total : view.marks.back().bytes;
+  if (o.byte_budget || target_error >= 0) {
+    uint64_t cut = std::min(end, stop_bytes);
+    // Largest mark at or below the cut.
+    auto it = std::upper_bound(view.marks.begin(), view.marks.end(), cut,
+                               [](uint64_t v, const RateMark& m) { return v < m.bytes; });
+    end = it == view.marks.begin() ? 0 : std::prev(it)->bytes;
+  }
+  uint64_t pos = o.start_byte;
+  while (pos < end) {
+    const uint64_t limit = std::min<uint64_t>(pos + o.max_payload, end);
+    auto it = std::upper_bound(view.marks.begin(), view.marks.end(), limit,
+                               [](uint64_t v, const RateMark& m) { return v < m.bytes; });
+    // it - 1: the last mark <= limit.
+    const RateMark& m = *std::prev(it);
+    const uint64_t stop = m.bytes > pos ? m.bytes : limit;  // one step longer than a packet: cut inside it
+    auto jt = std::upper_bound(view.marks.begin(), view.marks.end(), stop,
+                               [](uint64_t v, const RateMark& mk) { return v < mk.bytes; });
+    const RateMark& at = *std::prev(jt);
+    view.packets.push_back({pos, static_cast<uint32_t>(stop - pos), at.steps, static_cast<float>(at.psnr_db)});
+    pos = stop;
+  }
+  view.encode_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return view;
+}
+
+}  // namespace fwvr

@@ -1,0 +1,98 @@
+#pragma once
+// Band encoder (server side): the embedded, rate-scalable coding of one
+// view's wavelet bands (docs/coding.md).
+//
+//   bands (Fourier half arrays from the FWD)
+//     -> spatial coefficients c = c2r(X) / L^2 per band (the projection's
+//        periodic DWT, the paper's Theorem 1)
+//     -> u = c / step_b, step_b = delta / sqrt(gain_b) (common/coding/coded_layout.h),
+//        deadzone quantiser q = floor(|u|)
+//     -> bit-plane coding, one adaptive binary range coder for the whole view
+//        (common/coding/bitplane_coder.h), coarse bands first at equal planes.
+//
+// The stream of a view is deterministic: it depends only on the bands and on
+// (final_psnr_db, finest_level), never on the budget, the target or
+// start_byte, which only choose which prefix is produced and how it is cut
+// into packets. So a client that holds bytes [0, n) of a view can be sent
+// bytes [n, ...) of a later request for the same view (cache resume).
+//
+// Packets. Each packet is the byte range [offset, offset + length) of the
+// stream with `steps`: the number of schedule steps a decoder can run once it
+// holds bytes [0, offset + length). Packets end on step boundaries (no byte
+// of a partly decodable step is sent, except when one step alone needs more
+// than max_payload bytes); there is no flush except at the end of the whole
+// stream, so a prefix costs nothing beyond its steps.
+//
+// Distortion. The encoder tracks the decoder's estimate of every coefficient,
+// so it knows, after each step, the squared image error of the coefficients,
+//   mse = delta^2 / M^2 sum_b sum_n (u - u')^2   (image units^2 per pixel),
+// exact for an orthogonal wavelet (haar) and an estimate for the
+// biorthogonal ones (cdf97, spline2), measured against the unquantised
+// bands in tests/server/band_encoder_test.cpp. psnr_db = 20 log10(range /
+// sqrt(mse)) with range = layout.image_range, estimated from the level-J
+// approximation as (max a_J - min a_J) / 2^J (a constant approximation
+// coefficient a synthesises to the constant image a / 2^J).
+
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "common/coding/coded_layout.h"
+#include "common/wavelet_bands.h"
+#include "common/wavelet_filters.h"
+
+namespace fwvr {
+
+struct CodingOptions {
+  // Sets the image step of the whole stream: delta = range 10^(-final/20) sqrt(12)
+  // (uniform quantisation noise delta / sqrt(12) per pixel). Part of the
+  // stream's identity (the same value gives the same bytes).
+  double final_psnr_db = 80;
+  // Finest detail level coded, 1..J+1 (J + 1: the approximation only); the
+  // viewport rule's finest_level (server/view_plan.h). Part of the stream's identity.
+  int finest_level = 1;
+  // Rate control (0 = none): at most byte_budget bytes from start_byte on,
+  // and no packet after the first one whose estimated PSNR reaches target_psnr_db.
+  uint64_t byte_budget = 0;
+  double target_psnr_db = 0;
+  // The client already holds bytes [0, start_byte): packets start there.
+  uint64_t start_byte = 0;
+  // Largest packet payload in bytes (>= 16; frames must stay small, docs/protocol.md).
+  size_t max_payload = 600;
+};
+
+struct CodedPacket {
+  uint64_t offset = 0;   // first byte, in the view's stream
+  uint32_t length = 0;   // bytes
+  uint64_t steps = 0;    // schedule steps decodable with bytes [0, offset + length)
+  float psnr_db = 0;     // estimated PSNR after those steps, dB (see above)
+};
+
+// After `steps` schedule steps a decoder has read exactly `bytes` bytes and its
+// picture has the estimated PSNR psnr_db. One mark per distinct byte count.
+struct RateMark {
+  uint64_t bytes = 0;
+  uint64_t steps = 0;
+  double psnr_db = 0;
+};
+
+struct EncodedView {
+  coding::CodedLayout layout;
+  std::vector<uint8_t> stream;       // bytes [0, stream.size()) of the view's stream
+  bool complete = false;             // stream is all of it (the last 4 bytes are the flush)
+  std::vector<CodedPacket> packets;  // cover [start_byte, end of the selected prefix)
+  std::vector<RateMark> marks;       // ascending bytes, from 4 bytes / 0 steps
+  double encode_ms = 0;              // time of encode_view (wall clock)
+
+  std::span<const uint8_t> payload(const CodedPacket& p) const {
+    return std::span<const uint8_t>(stream).subspan(p.offset, p.length);
+  }
+};
+
+// Throws fwvr::Error for bands that do not fit the bank (sizes, J), a non-finite
+// coefficient, options out of range (finest_level, final_psnr_db not in
+// (0, 200], max_payload < 16, start_byte beyond the stream).
+EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const CodingOptions& options);
+
+}  // namespace fwvr

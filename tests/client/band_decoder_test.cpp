@@ -1,0 +1,210 @@
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <random>
+
+#include "client/band_decoder.h"
+#include "client/dequantiser.h"
+#include "client/progressive_image.h"
+#include "common/coding/coded_layout.h"
+#include "common/error.h"
+#include "common/image_metrics.h"
+#include "server/band_encoder.h"
+#include "server/quantiser.h"
+#include "tests/support/coded_view_support.h"
+
+using namespace fwvr;
+
+namespace {
+
+// Steps decodable with the first `bytes` bytes (the encoder's marks).
+uint64_t steps_within(const EncodedView& e, uint64_t bytes) {
+  uint64_t s = 0;
+  for (const RateMark& m : e.marks)
+    if (m.bytes <= bytes) s = m.steps;
+  return s;
+}
+
+Image exact_image(const testing::CodedTestView& v, const FilterBank& bank, int J) {
+  ProgressiveImage exact(bank, J);
+  exact.add(J, BandKind::kApproximation, v.bands.approximation);
+  for (int j = 1; j <= J; ++j)
+    for (int k = 0; k < 3; ++k) exact.add(j, static_cast<BandKind>(k + 1), v.bands.details[j - 1][k]);
+  return exact.image();
+}
+
+}  // namespace
+
+TEST_CASE("band decoder: every packet boundary decodes, and the error never grows from one to the next",
+          "[coding]") {
+  const int M = 128;
+  for (Wavelet w : {Wavelet::kHaar, Wavelet::kSpline2, Wavelet::kCdf97}) {
+    const int J = std::min(3, max_levels(w, M));
+    const auto view = testing::coded_test_view(M, w, J);
+    const FilterBank bank = make_filter_bank(w, M);
+    const EncodedView e = encode_view(view.bands, bank, CodingOptions{});
+    const Image ref = exact_image(view, bank, J);
+    BandDecoder d(e.layout);
+    ProgressiveImage img(bank, J);
+    double last = 1e300;
+    for (const CodedPacket& p : e.packets) {
+      d.feed(p.offset, e.payload(p), p.steps);
+      CHECK(d.steps_decoded() == p.steps);
+      d.refine(img);
+      const double err = compare_images(img.image(), ref).rms;
+      INFO(wavelet_name(w) << " packet at " << p.offset << ": rms " << err << " after " << last);
+      // Non-increasing up to float rounding of the accumulated changes (1e-6 relative).
+      CHECK(err <= last * (1 + 1e-6) + 1e-9);
+      last = err;
+    }
+    CHECK(d.finished());
+  }
+}
+
+TEST_CASE("band decoder: the whole stream reproduces the raw int16 mode's picture", "[coding]") {
+  // Raw mode: every band quantised to int16 (server/quantiser.h), about 96 dB
+  // below each band's peak. The coded stream's default final step aims at
+  // 80 dB (CodingOptions::final_psnr_db) with the range estimated from the
+  // approximation: measured here 78.6 (spline2, J = 2) to 84 dB against the
+  // exact picture, 75.9 dB (spline2) between coded and raw; required: 74 dB.
+  const int M = 128;
+  for (Wavelet w : {Wavelet::kHaar, Wavelet::kSpline2, Wavelet::kCdf97}) {
+    const int J = std::min(3, max_levels(w, M));
+    const auto view = testing::coded_test_view(M, w, J);
+    const FilterBank bank = make_filter_bank(w, M);
+    ProgressiveImage raw(bank, J);
+    raw.add(quantise_band(view.bands.approximation, J, BandKind::kApproximation));
+    for (int j = 1; j <= J; ++j)
+      for (int k = 0; k < 3; ++k) raw.add(quantise_band(view.bands.details[j - 1][k], j, static_cast<BandKind>(k + 1)));
+    const Image raw_image = raw.image();
+
+    const EncodedView e = encode_view(view.bands, bank, CodingOptions{});
+    BandDecoder d(e.layout);
+    d.feed(0, e.stream, e.layout.total_steps());
+    ProgressiveImage img(bank, J);
+    d.refine(img);
+    INFO(wavelet_name(w));
+    CHECK(psnr(img.image(), raw_image) > 74.0);
+    CHECK(img.stage() == J);
+  }
+}
+
+TEST_CASE("band decoder: random byte cuts and random chunking decode to the same state", "[coding]") {
+  const int M = 128, J = 3;
+  const auto view = testing::coded_test_view(M, Wavelet::kCdf97, J);
+  const FilterBank bank = make_filter_bank(Wavelet::kCdf97, M);
+  const EncodedView e = encode_view(view.bands, bank, CodingOptions{});
+  std::mt19937 rng(11);
+  for (int trial = 0; trial < 20; ++trial) {
+    const uint64_t cut = rng() % (e.stream.size() + 1);
+    const uint64_t steps = steps_within(e, cut);
+    // One decoder fed in random chunks (each with the steps its bytes allow), one all at once.
+    BandDecoder chunked(e.layout), once(e.layout);
+    uint64_t pos = 0;
+    while (pos < cut) {
+      const uint64_t n = std::min<uint64_t>(cut - pos, 1 + rng() % 700);
+      chunked.feed(pos, std::span<const uint8_t>(e.stream).subspan(pos, n), steps_within(e, pos + n));
+      pos += n;
+    }
+    once.feed(0, std::span<const uint8_t>(e.stream).first(cut), steps);
+    CHECK(chunked.steps_decoded() == steps);
+    CHECK(once.steps_decoded() == steps);
+    for (int b = 0; b < static_cast<int>(e.layout.bands.size()); ++b)
+      CHECK(chunked.coefficients(b) == once.coefficients(b));
+  }
+}
+
+TEST_CASE("band decoder: a budget-cut response then a resumed one give the whole stream's picture", "[coding]") {
+  const int M = 128, J = 3;
+  const auto view = testing::coded_test_view(M, Wavelet::kCdf97, J);
+  const FilterBank bank = make_filter_bank(Wavelet::kCdf97, M);
+  const EncodedView full = encode_view(view.bands, bank, CodingOptions{});
+  CodingOptions o;
+  o.byte_budget = 1500;
+  const EncodedView first = encode_view(view.bands, bank, o);
+  BandDecoder d(first.layout);
+  ProgressiveImage img(bank, J);
+  for (const CodedPacket& p : first.packets) d.feed(p.offset, first.payload(p), p.steps);
+  d.refine(img);
+  o.byte_budget = 0;
+  o.start_byte = d.bytes_held();
+  const EncodedView rest = encode_view(view.bands, bank, o);
+  for (const CodedPacket& p : rest.packets) d.feed(p.offset, rest.payload(p), p.steps);
+  d.refine(img);
+  CHECK(d.finished());
+
+  BandDecoder whole(full.layout);
+  whole.feed(0, full.stream, full.layout.total_steps());
+  ProgressiveImage ref(bank, J);
+  whole.refine(ref);
+  // Same coefficients; the pictures differ only by the float rounding of two
+  // refinements against one (relative 1e-6 of the range).
+  for (int b = 0; b < static_cast<int>(full.layout.bands.size()); ++b) CHECK(d.coefficients(b) == whole.coefficients(b));
+  CHECK(compare_images(img.image(), ref.image()).max_abs < 1e-5 * full.layout.image_range);
+}
+
+TEST_CASE("band decoder: hostile input ends with fwvr::Error, never a crash", "[coding]") {
+  const int M = 64, J = 2;
+  const auto view = testing::coded_test_view(M, Wavelet::kCdf97, J);
+  const FilterBank bank = make_filter_bank(Wavelet::kCdf97, M);
+  const EncodedView e = encode_view(view.bands, bank, CodingOptions{});
+  const auto stream = std::span<const uint8_t>(e.stream);
+
+  SECTION("a packet that claims more steps than its bytes hold") {
+    BandDecoder d(e.layout);
+    CHECK_THROWS_AS(d.feed(0, stream.first(e.packets[0].length), e.layout.total_steps()), Error);
+    CHECK_THROWS_AS(d.feed(0, stream, 1), Error);  // failed for good
+  }
+  SECTION("a gap, too many steps, steps before 4 bytes") {
+    BandDecoder d(e.layout);
+    CHECK_THROWS_AS(d.feed(10, stream.subspan(10, 20), 0), Error);
+    BandDecoder d2(e.layout);
+    CHECK_THROWS_AS(d2.feed(0, stream, e.layout.total_steps() + 1), Error);
+    BandDecoder d3(e.layout);
+    CHECK_THROWS_AS(d3.feed(0, stream.first(3), 1), Error);
+  }
+  SECTION("a layout that does not validate") {
+    coding::CodedLayout bad = e.layout;
+    bad.bands[2].step = -1.f;
+    CHECK_THROWS_AS(BandDecoder(bad), Error);
+    bad = e.layout;
+    bad.size = 4096;
+    CHECK_THROWS_AS(BandDecoder(bad), Error);
+  }
+  SECTION("corrupted bytes decode to some picture or throw, and a refinement stays finite") {
+    std::mt19937 rng(3);
+    for (int trial = 0; trial < 50; ++trial) {
+      std::vector<uint8_t> bytes = e.stream;
+      for (int k = 0; k < 1 + trial % 5; ++k) bytes[rng() % bytes.size()] ^= static_cast<uint8_t>(1 + rng() % 255);
+      BandDecoder d(e.layout);
+      try {
+        d.feed(0, bytes, e.layout.total_steps());
+      } catch (const Error&) {
+        continue;
+      }
+      ProgressiveImage img(bank, J);
+      d.refine(img);
+      for (float v : img.image().pixels) REQUIRE(std::isfinite(v));
+    }
+  }
+  SECTION("random raw buffers through decode_coded_buffer") {
+    // A valid header with random stream bytes and step counts, and random headers.
+    std::mt19937 rng(5);
+    const std::vector<uint8_t> header = coding::serialise_layout(e.layout);
+    int errors = 0;
+    for (int trial = 0; trial < 300; ++trial) {
+      std::vector<uint8_t> buf = trial % 3 == 0 ? std::vector<uint8_t>() : header;
+      if (trial % 3 == 1) buf[rng() % buf.size()] = static_cast<uint8_t>(rng());
+      const uint64_t steps = rng() % (e.layout.total_steps() + 2);
+      for (int i = 0; i < 8; ++i) buf.push_back(static_cast<uint8_t>(steps >> (8 * i)));
+      const size_t n = rng() % 3000;
+      for (size_t i = 0; i < n; ++i) buf.push_back(static_cast<uint8_t>(rng()));
+      try {
+        decode_coded_buffer(buf);
+      } catch (const Error&) {
+        ++errors;
+      }
+    }
+    CHECK(errors > 0);
+  }
+}

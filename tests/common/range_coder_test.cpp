@@ -1,0 +1,135 @@
+#include <catch2/catch.hpp>
+
+#include <cstring>
+#include <random>
+#include <vector>
+
+#include "common/coding/coded_layout.h"
+#include "common/coding/range_coder.h"
+#include "common/error.h"
+
+using namespace fwvr;
+using namespace fwvr::coding;
+
+TEST_CASE("range coder: decodes what it encoded, and the encoder knows the decoder's byte position",
+          "[coding]") {
+  std::mt19937 rng(7);
+  // Symbols from four sources of very different skew (p(1) = 0.5, 0.1, 0.01,
+  // 0.999), each with its own adaptive model.
+  const double p1[4] = {0.5, 0.1, 0.01, 0.999};
+  std::vector<int> src, bits;
+  for (int i = 0; i < 200000; ++i) {
+    const int s = static_cast<int>(rng() % 4);
+    src.push_back(s);
+    bits.push_back(std::uniform_real_distribution<double>(0, 1)(rng) < p1[s] ? 1 : 0);
+  }
+  RangeEncoder enc;
+  AdaptiveBit em[4];
+  std::vector<uint64_t> position(bits.size());
+  for (size_t i = 0; i < bits.size(); ++i) {
+    enc.encode(em[src[i]], bits[i]);
+    position[i] = enc.decoder_position();
+  }
+  enc.flush();
+  const std::vector<uint8_t>& out = enc.out();
+  // Flushed length: 4 + normalisations = the decoder position after the last symbol.
+  REQUIRE(out.size() == position.back());
+
+  RangeDecoder dec;
+  dec.append(out);
+  REQUIRE(dec.start());
+  AdaptiveBit dm[4];
+  for (size_t i = 0; i < bits.size(); ++i) {
+    REQUIRE(dec.decode(dm[src[i]]) == bits[i]);
+    REQUIRE(dec.position() == position[i]);
+  }
+  REQUIRE_FALSE(dec.overrun());
+  // Adaptive coding reaches near the entropy of the mixture: sum of the
+  // sources' binary entropies (0.25 (1 + 0.469 + 0.081 + 0.011) bits per
+  // symbol = 0.390) plus the cost of adaptation; allow 5 %.
+  const double bits_per_symbol = 8.0 * out.size() / bits.size();
+  CHECK(bits_per_symbol < 0.390 * 1.05);
+}
+
+TEST_CASE("range coder: a decoder that runs past its bytes reports an overrun and reads nothing", "[coding]") {
+  RangeEncoder enc;
+  AdaptiveBit m;
+  for (int i = 0; i < 1000; ++i) enc.encode(m, i % 3 == 0);
+  enc.flush();
+  std::vector<uint8_t> half(enc.out().begin(), enc.out().begin() + enc.out().size() / 2);
+  RangeDecoder dec;
+  dec.append(half);
+  REQUIRE(dec.start());
+  AdaptiveBit dm;
+  for (int i = 0; i < 1000; ++i) dec.decode(dm);
+  CHECK(dec.overrun());
+
+  RangeDecoder short_dec;
+  short_dec.append(std::vector<uint8_t>{1, 2, 3});
+  CHECK_FALSE(short_dec.start());
+}
+
+namespace {
+
+CodedLayout sample_layout() {
+  CodedLayout l;
+  l.wavelet = Wavelet::kCdf97;
+  l.size = 64;
+  l.levels = 2;
+  l.finest_level = 2;
+  l.planes = 12;
+  l.delta = 0.01f;
+  l.image_range = 40.f;
+  l.bands = coded_band_order(64, 2, 2);
+  for (size_t b = 0; b < l.bands.size(); ++b) l.bands[b].step = 0.01f * static_cast<float>(b + 1);
+  return l;
+}
+
+}  // namespace
+
+TEST_CASE("coded layout: byte form round trip, and every malformed header refused", "[coding]") {
+  const CodedLayout l = sample_layout();
+  // Band order: A_2, then D1..D3 of level 2; 8 x 8 blocks of 16 x 16 bands.
+  REQUIRE(l.bands.size() == 4);
+  CHECK(l.bands[0].kind == BandKind::kApproximation);
+  CHECK(l.bands[0].size == 16);
+  CHECK(l.bands[3].level == 2);
+  CHECK(l.bands[3].kind == BandKind::kDetail3);
+  CHECK(l.total_blocks() == 4 * 4);
+  CHECK(l.total_steps() == 12u * 3 * 16);
+
+  const std::vector<uint8_t> bytes = serialise_layout(l);
+  size_t used = 0;
+  const CodedLayout back = parse_layout(bytes, &used);
+  CHECK(used == bytes.size());
+  CHECK(back.size == 64);
+  CHECK(back.levels == 2);
+  CHECK(back.finest_level == 2);
+  CHECK(back.planes == 12);
+  CHECK(back.delta == l.delta);
+  for (size_t b = 0; b < l.bands.size(); ++b) CHECK(back.bands[b].step == l.bands[b].step);
+
+  // Every truncation.
+  for (size_t n = 0; n < bytes.size(); ++n)
+    CHECK_THROWS_AS(parse_layout(std::span<const uint8_t>(bytes.data(), n)), Error);
+  auto with = [&](size_t at, uint8_t v) {
+    std::vector<uint8_t> b = bytes;
+    b[at] = v;
+    return b;
+  };
+  CHECK_THROWS_AS(parse_layout(with(0, 'X')), Error);  // magic
+  CHECK_THROWS_AS(parse_layout(with(4, 9)), Error);    // wavelet
+  CHECK_THROWS_AS(parse_layout(with(5, 65)), Error);   // M = 65: odd
+  CHECK_THROWS_AS(parse_layout(with(6, 0x40)), Error); // M = 0x4040: too large
+  CHECK_THROWS_AS(parse_layout(with(7, 0)), Error);    // J = 0
+  CHECK_THROWS_AS(parse_layout(with(7, 5)), Error);    // J = 5: too deep for cdf97 at 64 (steps for 4 bands follow, too few)
+  CHECK_THROWS_AS(parse_layout(with(8, 0)), Error);    // finest level 0
+  CHECK_THROWS_AS(parse_layout(with(8, 4)), Error);    // finest level > J + 1
+  CHECK_THROWS_AS(parse_layout(with(9, 31)), Error);   // planes
+  // A step that is NaN, 0, negative, infinite.
+  for (float bad : {std::numeric_limits<float>::quiet_NaN(), 0.f, -1.f, std::numeric_limits<float>::infinity()}) {
+    std::vector<uint8_t> b = bytes;
+    std::memcpy(&b[18 + 4 * 3], &bad, 4);
+    CHECK_THROWS_AS(parse_layout(b), Error);
+  }
+}

@@ -1,0 +1,150 @@
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <numeric>
+
+#include "client/band_decoder.h"
+#include "client/fourier_wavelet_reconstruction.h"
+#include "client/progressive_image.h"
+#include "common/coding/coded_layout.h"
+#include "common/error.h"
+#include "common/image_metrics.h"
+#include "common/image_synthesis.h"
+#include "server/band_encoder.h"
+#include "tests/support/coded_view_support.h"
+
+using namespace fwvr;
+
+TEST_CASE("band gains: the energy of a unit coefficient's picture, against the reconstruction itself", "[coding]") {
+  // One coefficient = 1 at (3, 5) of each band, through the nonpyramidal FWR
+  // and the inverse FFT: sum of squares of the picture = gain (Parseval; the
+  // tolerance is float rounding of the tables and the FFT).
+  const int M = 128;
+  for (Wavelet w : {Wavelet::kHaar, Wavelet::kSpline2, Wavelet::kCdf97}) {
+    const int J = std::min(3, max_levels(w, M));
+    const FilterBank bank = make_filter_bank(w, M);
+    const auto order = coding::coded_band_order(M, J, 1);
+    const std::vector<double> gains = coding::band_gains(bank, J, order);
+    NonpyramidalReconstructor rec(bank, J);
+    ImageSynthesiser synth(M);
+    for (size_t b = 0; b < order.size(); ++b) {
+      const int L = order[b].size;
+      AlignedVector<float> c(static_cast<size_t>(L) * L, 0.f);
+      c[3 * L + 5 % L] = 1.f;
+      HalfSpectrum x(L);
+      FftPlan::r2c_3d(1, L, L, FftEffort::kEstimate).execute_r2c(c.data(), x.data());
+      HalfSpectrum acc(M);
+      rec.add(acc, order[b].level, order[b].kind, x);
+      const Image img = synth.synthesise(acc);
+      double e = 0;
+      for (float v : img.pixels) e += static_cast<double>(v) * v;
+      INFO(wavelet_name(w) << " band " << b);
+      CHECK(e == Approx(gains[b]).epsilon(1e-4));
+      if (w == Wavelet::kHaar) CHECK(gains[b] == Approx(1.0).epsilon(1e-6));  // orthonormal
+    }
+  }
+}
+
+TEST_CASE("band encoder: the stream is deterministic, and budget, target and start byte only cut it", "[coding]") {
+  const int M = 128, J = 3;
+  const auto view = testing::coded_test_view(M, Wavelet::kCdf97, J);
+  const FilterBank bank = make_filter_bank(Wavelet::kCdf97, M);
+  CodingOptions o;
+  const EncodedView full = encode_view(view.bands, bank, o);
+  const EncodedView again = encode_view(view.bands, bank, o);
+  REQUIRE(full.complete);
+  CHECK(full.stream == again.stream);
+  CHECK(coding::serialise_layout(full.layout) == coding::serialise_layout(again.layout));
+
+  // Packets: contiguous from 0, at most max_payload, steps and PSNR non-decreasing, ending the stream.
+  uint64_t pos = 0, steps = 0;
+  float last_psnr = -1e9f;
+  for (const CodedPacket& p : full.packets) {
+    CHECK(p.offset == pos);
+    CHECK(p.length <= o.max_payload);
+    CHECK(p.length > 0);
+    CHECK(p.steps >= steps);
+    CHECK(p.psnr_db >= last_psnr);
+    pos += p.length;
+    steps = p.steps;
+    last_psnr = p.psnr_db;
+  }
+  CHECK(pos == full.stream.size());
+  CHECK(steps == full.layout.total_steps());
+
+  CodingOptions budget = o;
+  budget.byte_budget = 1000;
+  const EncodedView cut = encode_view(view.bands, bank, budget);
+  CHECK_FALSE(cut.complete);
+  uint64_t sent = 0;
+  for (const CodedPacket& p : cut.packets) sent += p.length;
+  CHECK(sent <= 1000);
+  CHECK(sent > 900);  // packets end on steps, a few bytes short of the budget at most
+  REQUIRE(cut.stream.size() >= sent);
+  CHECK(std::equal(cut.stream.begin(), cut.stream.end(), full.stream.begin()));
+  // The same packets as the full stream's, up to the cut.
+  CHECK(cut.packets.back().steps <= full.packets[1].steps);
+
+  CodingOptions resume = o;
+  resume.start_byte = sent;
+  const EncodedView rest = encode_view(view.bands, bank, resume);
+  REQUIRE_FALSE(rest.packets.empty());
+  CHECK(rest.packets.front().offset == sent);
+  CHECK(rest.packets.back().offset + rest.packets.back().length == full.stream.size());
+
+  CodingOptions target = o;
+  target.target_psnr_db = 45;
+  const EncodedView t = encode_view(view.bands, bank, target);
+  REQUIRE_FALSE(t.packets.empty());
+  CHECK(t.packets.back().psnr_db >= 45);
+  if (t.packets.size() > 1) CHECK(t.packets[t.packets.size() - 2].psnr_db < 45);
+  CHECK(std::equal(t.stream.begin(), t.stream.end(), full.stream.begin()));
+}
+
+TEST_CASE("band encoder: its PSNR estimate follows the measured one", "[coding]") {
+  // The estimate sums (u - u')^2 per coefficient, exact for haar (orthonormal
+  // synthesis); for cdf97 and spline2 the bases are not orthogonal and the
+  // range is estimated from the approximation. Measured here (128^2 phantom):
+  // within 1.5 dB for every wavelet; allowed: 3 dB.
+  const int M = 128;
+  for (Wavelet w : {Wavelet::kHaar, Wavelet::kSpline2, Wavelet::kCdf97}) {
+    const int J = std::min(3, max_levels(w, M));
+    const auto view = testing::coded_test_view(M, w, J);
+    const FilterBank bank = make_filter_bank(w, M);
+    const EncodedView e = encode_view(view.bands, bank, CodingOptions{});
+    // The reference: the unquantised bands through the same reconstruction.
+    ProgressiveImage exact(bank, J);
+    exact.add(J, BandKind::kApproximation, view.bands.approximation);
+    for (int j = 1; j <= J; ++j)
+      for (int k = 0; k < 3; ++k) exact.add(j, static_cast<BandKind>(k + 1), view.bands.details[j - 1][k]);
+    const Image ref = exact.image();
+    BandDecoder d(e.layout);
+    ProgressiveImage img(bank, J);
+    for (size_t i = 0; i < e.packets.size(); i += 3) {
+      const CodedPacket& p = e.packets[i];
+      d.feed(0, std::span<const uint8_t>(e.stream).first(p.offset + p.length), p.steps);
+      d.refine(img);
+      const double measured = psnr(img.image(), ref);
+      INFO(wavelet_name(w) << " packet " << i << " estimate " << p.psnr_db << " measured " << measured);
+      CHECK(std::fabs(p.psnr_db - measured) < 3.0);
+    }
+  }
+}
+
+TEST_CASE("band encoder: refuses bands that do not fit and options out of range", "[coding]") {
+  const auto view = testing::coded_test_view(64, Wavelet::kHaar, 2);
+  const FilterBank bank = make_filter_bank(Wavelet::kHaar, 64);
+  CodingOptions o;
+  o.finest_level = 4;
+  CHECK_THROWS_AS(encode_view(view.bands, bank, o), Error);
+  o = {};
+  o.final_psnr_db = 0;
+  CHECK_THROWS_AS(encode_view(view.bands, bank, o), Error);
+  o = {};
+  o.max_payload = 8;
+  CHECK_THROWS_AS(encode_view(view.bands, bank, o), Error);
+  CHECK_THROWS_AS(encode_view(view.bands, make_filter_bank(Wavelet::kHaar, 128), CodingOptions{}), Error);
+  WaveletBands nan = view.bands;
+  nan.details[0][1](3, 4) = cfloat(std::nanf(""), 0.f);
+  CHECK_THROWS_AS(encode_view(nan, bank, CodingOptions{}), Error);
+}
