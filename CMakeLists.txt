@@ -49,7 +49,6 @@ endif()
 include_directories(${CMAKE_SOURCE_DIR})
 
 if(FWVR_BUILD_TESTS)
-  # Before the subdirectories, so add_test() in client/viewer registers too.
   enable_testing()
   include(CTest)
   find_package(Catch2 2.13 REQUIRED)
@@ -60,6 +59,7 @@ add_subdirectory(proto)
 add_subdirectory(common)
 add_subdirectory(server)
 add_subdirectory(client)
+add_subdirectory(render)
 
 if(FWVR_BUILD_BENCH)
   add_subdirectory(bench)

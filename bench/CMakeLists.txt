@@ -4,7 +4,7 @@
 file(GLOB FWVR_BASELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/baselines/*.cpp)
 if(FWVR_BASELINE_SOURCES)
   add_library(fwvr_baselines STATIC ${FWVR_BASELINE_SOURCES})
-  target_link_libraries(fwvr_baselines PUBLIC fwvr_server fwvr_client fwvr_common
+  target_link_libraries(fwvr_baselines PUBLIC fwvr_render fwvr_server fwvr_client fwvr_common
                         PRIVATE fwvr_warnings fwvr_optimise)
 endif()
 
@@ -13,7 +13,7 @@ foreach(src ${FWVR_BENCH_SOURCES})
   get_filename_component(stem ${src} NAME_WE)
   string(REPLACE "_" "-" exe ${stem})
   add_executable(fwvr-${exe} ${src})
-  target_link_libraries(fwvr-${exe} PRIVATE fwvr_server fwvr_client fwvr_common fwvr_warnings fwvr_optimise)
+  target_link_libraries(fwvr-${exe} PRIVATE fwvr_render fwvr_server fwvr_client fwvr_common fwvr_warnings fwvr_optimise)
   if(TARGET fwvr_baselines)
     target_link_libraries(fwvr-${exe} PRIVATE fwvr_baselines)
   endif()

@@ -1,5 +1,5 @@
 // fwvr-accuracy-bench: the accuracy side of the measured study (never run by
-// ctest). For the head phantom (common/phantom.h) at N^3 rendered to N x N
+// ctest). For the head phantom (server/phantom.h) at N^3 rendered to N x N
 // (pixel 1, the paper's doubling of the frequency step), over
 //   kernel x premultiplication x padding x storage x size x direction,
 // one row per configuration:
@@ -7,7 +7,7 @@
 //     minimum of repeats, ONE thread: the machine is shared, and one thread
 //     is what a server worker per session uses), the bare c2r of the same M
 //     (FFTW_MEASURE, one thread) timed right before each row and the ratio
-//     of the two medians; NRMSE (common/image_metrics.h: rms / range of the
+//     of the two medians; NRMSE (render/image_metrics.h: rms / range of the
 //     reference) against
 //       * the exact projection of the unsmoothed ellipsoids (project_phantom),
 //       * the exact projection of the smoothed field the voxeliser samples
@@ -42,10 +42,10 @@
 #include "common/error.h"
 #include "common/fft.h"
 #include "common/geometry.h"
-#include "common/image_metrics.h"
+#include "render/image_metrics.h"
 #include "common/image_synthesis.h"
 #include "common/parallel.h"
-#include "common/phantom.h"
+#include "server/phantom.h"
 #include "server/interpolation_kernel.h"
 #include "server/slice_extractor.h"
 #include "server/spectrum.h"

@@ -36,10 +36,10 @@
 #include "common/error.h"
 #include "common/fft.h"
 #include "common/image_io.h"
-#include "common/image_metrics.h"
+#include "render/image_metrics.h"
 #include "common/image_synthesis.h"
-#include "common/phantom.h"
-#include "server/offline_render.h"
+#include "server/phantom.h"
+#include "render/offline_render.h"
 #include "server/slice_extractor.h"
 #include "server/spectrum.h"
 

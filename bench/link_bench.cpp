@@ -24,8 +24,8 @@
 #include "common/cli.h"
 #include "common/error.h"
 #include "common/image_synthesis.h"
-#include "common/memory.h"
-#include "common/phantom.h"
+#include "server/memory.h"
+#include "server/phantom.h"
 #include "server/stream_server.h"
 
 namespace {

@@ -21,8 +21,8 @@
 #include "common/cli.h"
 #include "common/error.h"
 #include "common/image_io.h"
-#include "common/phantom.h"
-#include "server/offline_render.h"
+#include "server/phantom.h"
+#include "render/offline_render.h"
 
 namespace {
 

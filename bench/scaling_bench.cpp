@@ -2,7 +2,7 @@
 // casting as the volume grows (issue "measured study"); never run by ctest.
 //
 // For each N in 64, 96, 128, 192, 256, 384, 512 (up to --max-n): the head
-// phantom voxelised at N^3 (common/phantom.h), one oblique view
+// phantom voxelised at N^3 (server/phantom.h), one oblique view
 // d = (1, 0.7, 0.4) (up +z), an N x N image with pixel 1 (the defaults of
 // fwvr-render); at N = --upsampled-n (256) also a 2N x 2N image with pixel
 // 1/2 (same field of view, finer pixels). Methods (one CSV row per method, N,
@@ -52,10 +52,10 @@
 #include "common/error.h"
 #include "common/fft.h"
 #include "common/geometry.h"
-#include "common/image_metrics.h"
+#include "render/image_metrics.h"
 #include "common/image_synthesis.h"
 #include "common/parallel.h"
-#include "common/phantom.h"
+#include "server/phantom.h"
 #include "server/slice_extractor.h"
 #include "server/spectrum.h"
 

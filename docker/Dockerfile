@@ -23,7 +23,7 @@ RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-ins
       libfftw3-single3 libprotobuf32 libopenexr-3-1-30 libimath-3-1-29 libinsighttoolkit5.2 zlib1g \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --home-dir /nonexistent --shell /usr/sbin/nologin fwvr
-COPY --from=build /build/server/fwvr-server /build/server/fwvr-render /build/client/fwvr-client /usr/local/bin/
+COPY --from=build /build/server/fwvr-server /build/render/fwvr-render /build/client/fwvr-client /usr/local/bin/
 USER fwvr
 EXPOSE 7341
 # Healthy when the daemon answers a hello and lists its datasets.

@@ -43,7 +43,7 @@ kill $SERVER 2>/dev/null || true
 wait $SERVER 2>/dev/null || true
 trap - EXIT
 
-R=build/server/fwvr-render
+R=build/render/fwvr-render
 echo "== fwvr-render: phantom 128^3, cubic, 20 % padding, Haar J = 3, every stage =="
 $R --phantom 128 --direction 1,0.4,0.25 --levels 3 --stages -o out/phantom.exr
 $R --phantom 128 --direction 1,0.4,0.25 -o out/phantom.png

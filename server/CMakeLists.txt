@@ -1,14 +1,11 @@
-# fwvr_server: the server side of the method (spectrum, slice extraction,
-# Fourier-wavelet decomposition, quantiser).
+# fwvr_server: the server side of the method (volumes and their readers, the
+# phantom, spectrum, slice extraction, Fourier-wavelet decomposition,
+# quantiser, the streaming session). Depends on common/ and proto/ only.
 file(GLOB FWVR_SERVER_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 add_library(fwvr_server STATIC ${FWVR_SERVER_SOURCES})
-target_link_libraries(fwvr_server PUBLIC fwvr_common Boost::headers PRIVATE fwvr_warnings fwvr_optimise)
+target_link_libraries(fwvr_server PUBLIC fwvr_common Boost::headers
+                      PRIVATE fwvr_warnings fwvr_optimise ${ITK_LIBRARIES})
 
-add_executable(fwvr-render cmd/fwvr_render.cpp)
-target_link_libraries(fwvr-render PRIVATE fwvr_server fwvr_client fwvr_warnings fwvr_optimise)
-
-# The streaming daemon (Boost.Asio), once its sources exist.
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cmd/fwvr_server.cpp)
-  add_executable(fwvr-server cmd/fwvr_server.cpp)
-  target_link_libraries(fwvr-server PRIVATE fwvr_server fwvr_warnings fwvr_optimise)
-endif()
+# The streaming daemon (Boost.Asio).
+add_executable(fwvr-server cmd/fwvr_server.cpp)
+target_link_libraries(fwvr-server PRIVATE fwvr_server fwvr_warnings fwvr_optimise)

@@ -18,7 +18,7 @@
 #include <utility>
 #include <vector>
 
-#include "common/volume.h"
+#include "server/volume.h"
 #include "server/spectrum.h"
 
 namespace fwvr {

@@ -30,7 +30,7 @@
 #include <Imath/half.h>
 
 #include "common/fft.h"
-#include "common/volume.h"
+#include "server/volume.h"
 #include "server/interpolation_kernel.h"
 
 namespace fwvr {

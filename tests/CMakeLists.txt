@@ -22,7 +22,7 @@ function(fwvr_add_tests side)
       continue()  # baseline tests need the bench tree (FWVR_BUILD_BENCH=ON)
     endif()
     add_executable(${target} ${src})
-    target_link_libraries(${target} PRIVATE fwvr_server fwvr_client fwvr_common
+    target_link_libraries(${target} PRIVATE fwvr_render fwvr_server fwvr_client fwvr_common
                           Catch2::Catch2WithMain fwvr_warnings fwvr_optimise)
     if(stem MATCHES "^viewer_")
       target_link_libraries(${target} PRIVATE fwvr_viewer_core)
@@ -37,6 +37,20 @@ function(fwvr_add_tests side)
   endforeach()
 endfunction()
 
-foreach(side common server client cmd integration bench)
+foreach(side common server client render cmd integration bench)
   fwvr_add_tests(${side})
 endforeach()
+
+# Smoke test of fwvr-viewer: server on an ephemeral port, the viewer on the
+# caller's display (ctest runs inside xvfb-run), its screenshot compared with
+# the headless client's image by fwvr-viewer-compare. Exit code 77 = skipped
+# (no DISPLAY).
+if(TARGET fwvr-viewer)
+  add_executable(fwvr-viewer-compare cmd/viewer_smoke_compare.cpp)
+  target_link_libraries(fwvr-viewer-compare PRIVATE fwvr_viewer_core fwvr_warnings fwvr_optimise)
+  add_test(NAME viewer/smoke
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cmd/viewer_smoke_test.sh
+                   $<TARGET_FILE:fwvr-viewer> $<TARGET_FILE:fwvr-viewer-compare>
+                   $<TARGET_FILE:fwvr-server> $<TARGET_FILE:fwvr-client> ${CMAKE_CURRENT_BINARY_DIR}/viewer_smoke)
+  set_tests_properties(viewer/smoke PROPERTIES LABELS gl SKIP_RETURN_CODE 77 TIMEOUT 180)
+endif()

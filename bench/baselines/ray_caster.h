@@ -48,7 +48,7 @@
 
 #include "common/geometry.h"
 #include "common/image.h"
-#include "common/volume.h"
+#include "server/volume.h"
 
 namespace fwvr {
 

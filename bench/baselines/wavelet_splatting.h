@@ -74,7 +74,7 @@
 
 #include "common/geometry.h"
 #include "common/image.h"
-#include "common/volume.h"
+#include "server/volume.h"
 #include "common/wavelet_filters.h"
 
 namespace fwvr {

@@ -16,9 +16,9 @@
 #include "common/cli.h"
 #include "common/error.h"
 #include "common/fft.h"
-#include "common/memory.h"
-#include "common/phantom.h"
-#include "common/volume_io.h"
+#include "server/memory.h"
+#include "server/phantom.h"
+#include "server/volume_io.h"
 #include "server/dataset_registry.h"
 #include "server/stream_server.h"
 

@@ -13,9 +13,9 @@
 #include "bench/baselines/ray_caster.h"
 #include "common/error.h"
 #include "common/geometry.h"
-#include "common/image_metrics.h"
+#include "render/image_metrics.h"
 #include "common/image_synthesis.h"
-#include "common/phantom.h"
+#include "server/phantom.h"
 #include "server/slice_extractor.h"
 #include "server/spectrum.h"
 

@@ -16,9 +16,9 @@
 
 #include "bench/baselines/wavelet_splatting.h"
 #include "common/error.h"
-#include "common/image_metrics.h"
-#include "common/phantom.h"
-#include "server/offline_render.h"
+#include "render/image_metrics.h"
+#include "server/phantom.h"
+#include "render/offline_render.h"
 
 using namespace fwvr;
 

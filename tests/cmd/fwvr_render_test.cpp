@@ -11,7 +11,7 @@
 #include <string>
 
 #include "common/image_io.h"
-#include "common/image_metrics.h"
+#include "render/image_metrics.h"
 
 namespace {
 
@@ -21,7 +21,7 @@ struct Run {
 };
 
 Run run_render(const std::string& args) {
-  const std::string cmd = std::string(FWVR_BINARY_DIR) + "/server/fwvr-render " + args + " 2>&1";
+  const std::string cmd = std::string(FWVR_BINARY_DIR) + "/render/fwvr-render " + args + " 2>&1";
   Run r;
   FILE* p = popen(cmd.c_str(), "r");
   REQUIRE(p != nullptr);
@@ -91,7 +91,7 @@ TEST_CASE("fwvr-render writes FVR, analytic and staged images that agree", "[cmd
   // 64^3 phantom, cubic at 20 % padding against the exact analytic projection
   // of the unsmoothed phantom. At 64^3 the voxelisation alone (B-spline
   // smoothing, half-voxel sampling of the edges) is 3.7-4.4 % NRMSE off the
-  // unsmoothed projection (tests/common/phantom_test.cpp); FVR adds its
+  // unsmoothed projection (tests/server/phantom_test.cpp); FVR adds its
   // interpolation error; measured 7.1 % for this view. The bound 9 % still
   // catches a wrong geometry: the same image mirrored or shifted by two pixels
   // is checked to exceed it. The staged run's last stage must equal the plain FVR image within

@@ -16,7 +16,7 @@
 #include "client/fourier_wavelet_reconstruction.h"
 #include "client/stream_client.h"
 #include "common/image_synthesis.h"
-#include "common/phantom.h"
+#include "server/phantom.h"
 #include "common/wire.h"
 #include "server/fourier_wavelet_decomposition.h"
 #include "server/slice_extractor.h"

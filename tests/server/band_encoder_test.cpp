@@ -8,7 +8,7 @@
 #include "client/progressive_image.h"
 #include "common/coding/coded_layout.h"
 #include "common/error.h"
-#include "common/image_metrics.h"
+#include "render/image_metrics.h"
 #include "common/image_synthesis.h"
 #include "server/band_encoder.h"
 #include "tests/support/coded_view_support.h"

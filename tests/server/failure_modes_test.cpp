@@ -18,10 +18,10 @@
 
 #include "client/progressive_image.h"
 #include "common/error.h"
-#include "common/image_metrics.h"
+#include "render/image_metrics.h"
 #include "common/image_synthesis.h"
-#include "common/phantom.h"
-#include "common/volume_io.h"
+#include "server/phantom.h"
+#include "server/volume_io.h"
 #include "common/wavelet_filters.h"
 #include "server/fourier_wavelet_decomposition.h"
 #include "server/interpolation_kernel.h"

@@ -10,9 +10,9 @@
 
 #include <cstdio>
 
-#include "common/image_metrics.h"
+#include "render/image_metrics.h"
 #include "common/image_synthesis.h"
-#include "common/phantom.h"
+#include "server/phantom.h"
 #include "server/slice_extractor.h"
 #include "server/spectrum.h"
 
@@ -38,7 +38,7 @@ Spectrum build(const Volume& v, const std::string& kernel, double pad) {
 
 TEST_CASE("FVR of the 128^3 phantom against the analytic projection (cubic, 20 % padding)",
           "[slice][phantom]") {
-  // Bounds are the measured NRMSE (range-normalised, common/image_metrics.h)
+  // Bounds are the measured NRMSE (range-normalised, render/image_metrics.h)
   // rounded up by ~25 %, for the paper's view (1, 0, 0) and an oblique one.
   // Measured: cubic 6.8 % / 6.9 % (exact / smoothed reference) at (1, 0, 0),
   // 4.6 % / 4.3 % oblique. The error is cubic's own, not the voxelisation's:

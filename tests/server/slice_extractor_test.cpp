@@ -16,7 +16,7 @@
 #include "common/fft.h"
 #include "common/geometry.h"
 #include "common/image_synthesis.h"
-#include "common/volume_io.h"
+#include "server/volume_io.h"
 #include "server/slice_extractor.h"
 #include "server/spectrum.h"
 

@@ -12,7 +12,7 @@
 #include "common/half_spectrum.h"
 #include "common/image.h"
 #include "common/image_synthesis.h"
-#include "common/phantom.h"
+#include "server/phantom.h"
 #include "common/wavelet_filters.h"
 #include "server/fourier_wavelet_decomposition.h"
 

@@ -14,7 +14,7 @@
 #include <vector>
 
 #include "common/error.h"
-#include "common/volume.h"
+#include "server/volume.h"
 #include "server/interpolation_kernel.h"
 #include "server/spectrum.h"
 

@@ -1,5 +1,5 @@
 // fwvr-render: the offline renderer. Parses options into RenderOptions, runs
-// render_offline (server/offline_render.h) and writes the images. Exit codes:
+// render_offline (render/offline_render.h) and writes the images. Exit codes:
 // 0 success, 2 bad input (flags, files), 1 anything else.
 
 #include <cstdio>
@@ -10,9 +10,9 @@
 #include "common/cli.h"
 #include "common/error.h"
 #include "common/image_io.h"
-#include "common/memory.h"
+#include "server/memory.h"
 #include "common/parallel.h"
-#include "server/offline_render.h"
+#include "render/offline_render.h"
 
 namespace {
 

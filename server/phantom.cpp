@@ -1,4 +1,4 @@
-#include "common/phantom.h"
+#include "server/phantom.h"
 
 #include <algorithm>
 #include <cmath>

@@ -15,7 +15,7 @@
 #include <vector>
 
 #include "common/error.h"
-#include "common/volume_io.h"
+#include "server/volume_io.h"
 
 using namespace fwvr;
 using Catch::Matchers::Contains;

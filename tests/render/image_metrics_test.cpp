@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "common/error.h"
-#include "common/image_metrics.h"
+#include "render/image_metrics.h"
 
 using namespace fwvr;
 

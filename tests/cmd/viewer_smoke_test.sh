@@ -7,7 +7,7 @@
 # fwvr-viewer-compare (tolerance documented there: at most 1 level, on at
 # most 1% of the pixels).
 #
-# usage: smoke_test.sh VIEWER COMPARE SERVER CLIENT WORKDIR
+# usage: viewer_smoke_test.sh VIEWER COMPARE SERVER CLIENT WORKDIR
 # exit: 0 pass, 1 fail, 77 skipped (no DISPLAY)
 set -euo pipefail
 viewer=$1 compare=$2 server=$3 client=$4 work=$5

@@ -1,4 +1,4 @@
-#include "common/volume_io.h"
+#include "server/volume_io.h"
 
 #include <algorithm>
 #include <bit>

@@ -1,4 +1,4 @@
-#include "common/memory.h"
+#include "server/memory.h"
 
 #include <fstream>
 #include <string>

@@ -51,7 +51,7 @@
 #include <cstddef>
 #include <string>
 
-#include "common/volume.h"
+#include "server/volume.h"
 
 namespace fwvr {
 

@@ -1,4 +1,4 @@
-#include "common/image_metrics.h"
+#include "render/image_metrics.h"
 
 #include <algorithm>
 #include <cmath>

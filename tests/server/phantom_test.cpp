@@ -9,7 +9,7 @@
 
 #include "common/error.h"
 #include "common/geometry.h"
-#include "common/phantom.h"
+#include "server/phantom.h"
 
 using namespace fwvr;
 

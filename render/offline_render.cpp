@@ -1,4 +1,4 @@
-#include "server/offline_render.h"
+#include "render/offline_render.h"
 
 #include <algorithm>
 #include <chrono>

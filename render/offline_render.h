@@ -16,9 +16,9 @@
 
 #include "common/geometry.h"
 #include "common/image.h"
-#include "common/phantom.h"
-#include "common/volume.h"
-#include "common/volume_io.h"
+#include "server/phantom.h"
+#include "server/volume.h"
+#include "server/volume_io.h"
 #include "common/wavelet_filters.h"
 #include "server/interpolation_kernel.h"
 #include "server/spectrum.h"
