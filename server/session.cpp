@@ -108,18 +108,22 @@ Session::~Session() = default;
 
 void Session::start(std::optional<v1::ErrorCode> reject, const std::string& why) {
   auto self = shared_from_this();
-  asio::dispatch(strand_, [self, reject, why] {
+  asio::dispatch(strand_, guarded([self, reject, why] {
     if (reject) self->fail(*reject, why);
-    asio::co_spawn(self->strand_, self->reader(self), asio::detached);
-    asio::co_spawn(self->strand_, self->writer(self), asio::detached);
-    asio::co_spawn(self->strand_, self->watchdog(self), asio::detached);
-    if (self->uplink_shaper_) asio::co_spawn(self->strand_, self->uplink(self), asio::detached);
-  });
+    // A coroutine's escaping exception arrives here, on the strand.
+    const auto ended = [self](std::exception_ptr e) {
+      if (e) self->on_handler_exception(e, "coroutine");
+    };
+    asio::co_spawn(self->strand_, self->reader(self), ended);
+    asio::co_spawn(self->strand_, self->writer(self), ended);
+    asio::co_spawn(self->strand_, self->watchdog(self), ended);
+    if (self->uplink_shaper_) asio::co_spawn(self->strand_, self->uplink(self), ended);
+  }));
 }
 
 void Session::shutdown(v1::ErrorCode code, const std::string& message) {
   auto self = shared_from_this();
-  asio::post(strand_, [self, code, message] { self->fail(code, message); });
+  asio::post(strand_, guarded([self, code, message] { self->fail(code, message); }));
 }
 
 SessionStats Session::stats() const {
@@ -412,22 +416,28 @@ void Session::pump() {
   if (closed_ || closing_ || producing_ || !job_ || job_->finished) return;
   auto job = job_;
   auto self = shared_from_this();
+  const auto& hook = ctx_.options.pool_hook;
   if (!job->computed) {
     producing_ = true;
     const int threads = ctx_.options.job_threads;
-    asio::post(*ctx_.pool, [self, job, threads] {
-      if (!job->cancelled) {
-        try {
+    // Pool tasks catch everything: an exception escaping asio::thread_pool's
+    // run() would terminate the process.
+    asio::post(*ctx_.pool, [self, job, threads, hook] {
+      try {
+        if (!job->cancelled) {
+          if (hook) hook("compute", job->plan.request_id);
           job->result = compute_view(job->plan, threads);
-        } catch (const std::exception& e) {
-          job->error = e.what();
         }
+      } catch (const std::exception& e) {
+        job->error = e.what();
+      } catch (...) {
+        job->error = "unknown exception";
       }
-      asio::post(self->strand_, [self, job] {
+      asio::post(self->strand_, self->guarded([self, job] {
         self->producing_ = false;
         self->on_computed(job);
         self->pump();
-      });
+      }));
     });
     return;
   }
@@ -441,11 +451,12 @@ void Session::pump() {
     const size_t max_frame = ctx_.options.queue_cap_bytes;
     const size_t chunk_bytes = chunk_bytes_;
     const bool chunked = version_ >= kFirstChunkedVersion;
-    asio::post(*ctx_.pool, [self, job, index, slot, max_frame, chunk_bytes, chunked] {
+    asio::post(*ctx_.pool, [self, job, index, slot, max_frame, chunk_bytes, chunked, hook] {
       std::vector<std::string> frames;
       double ms = 0;
-      if (!job->cancelled) {
-        try {
+      try {
+        if (!job->cancelled) {
+          if (hook) hook("band", job->plan.request_id);
           const auto t0 = Clock::now();
           const QuantisedBand q = quantise_band(band_of(job->result->bands, slot), slot.level, slot.kind);
           v1::ServerMessage m;
@@ -459,15 +470,19 @@ void Session::pump() {
             frames.push_back(encode_frame(m, max_frame));
           }
           ms = ms_between(t0, Clock::now());
-        } catch (const std::exception& e) {
-          job->error = e.what();
         }
+      } catch (const std::exception& e) {
+        frames.clear();
+        job->error = e.what();
+      } catch (...) {
+        frames.clear();
+        job->error = "unknown exception";
       }
-      asio::post(self->strand_, [self, job, frames = std::move(frames), ms]() mutable {
+      asio::post(self->strand_, self->guarded([self, job, frames = std::move(frames), ms]() mutable {
         self->producing_ = false;
         self->on_band_encoded(job, std::move(frames), ms);
         self->pump();
-      });
+      }));
     });
     return;
   }
@@ -499,11 +514,15 @@ void Session::on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<s
     return;
   }
   size_t bytes = 0;
-  const auto now = Clock::now();
-  for (std::string& frame : frames) {
-    bytes += frame.size();
-    queue_.push_back(Frame{std::move(frame), job->plan.request_id, now});
+  for (const std::string& frame : frames) bytes += frame.size();
+  // pump() checked the band against the budget, but control replies may have
+  // been queued while it was encoded: the cap holds for the sum.
+  if (queued_bytes_ + bytes > ctx_.options.queue_cap_bytes) {
+    fail(v1::ERROR_SLOW_CONSUMER, slow_consumer_message());
+    return;
   }
+  const auto now = Clock::now();
+  for (std::string& frame : frames) queue_.push_back(Frame{std::move(frame), job->plan.request_id, now});
   queued_bytes_ += bytes;
   stat_queued_ = queued_bytes_;
   stat_peak_ = std::max(stat_peak_.load(), queued_bytes_);
@@ -556,13 +575,29 @@ void Session::log_view(const ViewJob& job, const char* outcome) {
 
 // ------------------------------------------------------------------ queue and writing
 
-void Session::enqueue(const v1::ServerMessage& message, uint64_t request_id) {
-  std::string frame = encode_frame(message, ctx_.options.queue_cap_bytes);
-  if (queued_bytes_ + frame.size() > ctx_.options.queue_cap_bytes) {
-    throw ProtocolError(v1::ERROR_SLOW_CONSUMER,
-                        "send queue full (" + std::to_string(queued_bytes_) + " bytes): the client does not read",
-                        true);
+std::string Session::slow_consumer_message() const {
+  return "send queue full (" + std::to_string(queued_bytes_) + " of " + std::to_string(ctx_.options.queue_cap_bytes) +
+         " bytes): the client does not read";
+}
+
+bool Session::enqueue(const v1::ServerMessage& message, uint64_t request_id) {
+  if (closing_ || closed_) return false;
+  std::string frame;
+  try {
+    frame = encode_frame(message, ctx_.options.queue_cap_bytes);
+  } catch (const ProtocolError& e) {
+    fail(v1::ERROR_INTERNAL, std::string("reply not sent: ") + e.what());
+    return false;
   }
+  if (queued_bytes_ + frame.size() > ctx_.options.queue_cap_bytes) {
+    fail(v1::ERROR_SLOW_CONSUMER, slow_consumer_message());
+    return false;
+  }
+  push_frame(std::move(frame), request_id);
+  return true;
+}
+
+void Session::push_frame(std::string frame, uint64_t request_id) {
   queued_bytes_ += frame.size();
   queue_.push_back(Frame{std::move(frame), request_id, Clock::now()});
   stat_queued_ = queued_bytes_;
@@ -584,7 +619,7 @@ void Session::purge_view_frames() {
   stat_queued_ = queued_bytes_;
 }
 
-void Session::send_error(const ProtocolError& error) {
+v1::ServerMessage Session::error_message(const ProtocolError& error) {
   v1::ServerMessage m;
   auto* e = m.mutable_error();
   e->set_code(error.code());
@@ -595,25 +630,45 @@ void Session::send_error(const ProtocolError& error) {
     ctx_.log("session " + std::to_string(id_) + " " + peer_ + ": error " + v1::ErrorCode_Name(error.code()) +
              " (request " + std::to_string(error.request_id()) + "): " + error.what());
   }
-  enqueue(m, 0);
+  return m;
 }
+
+void Session::send_error(const ProtocolError& error) { enqueue(error_message(error), 0); }
 
 void Session::fail(v1::ErrorCode code, const std::string& message, uint64_t request_id) {
   if (closing_ || closed_) return;
+  closing_ = true;
   if (job_) job_->cancelled = true;
-  // The goodbye replaces everything not yet being written, so it fits.
+  // The goodbye replaces everything not yet being written, so it may pass the
+  // cap by at most its own size (the message is the server's, ~100 bytes;
+  // encode_frame's limit is only a backstop). If even that fails, close hard.
   for (const Frame& f : queue_) queued_bytes_ -= f.bytes.size();
   queue_.clear();
   try {
-    send_error(ProtocolError(code, message, true, request_id));
+    push_frame(encode_frame(error_message(ProtocolError(code, message, true, request_id)), ctx_.options.queue_cap_bytes),
+               0);
   } catch (const std::exception&) {
-    // Cannot happen (the queue is empty but for one frame); close hard.
     close();
     return;
   }
-  closing_ = true;
   goodbye_deadline_ = Clock::now() + std::chrono::seconds(2);
   watchdog_timer_.cancel();
+}
+
+void Session::on_handler_exception(std::exception_ptr e, const char* where) {
+  std::string what = "unknown exception";
+  try {
+    std::rethrow_exception(e);
+  } catch (const std::exception& x) {
+    what = x.what();
+  } catch (...) {
+  }
+  if (ctx_.log) ctx_.log("session " + std::to_string(id_) + " " + peer_ + ": " + where + " failed: " + what);
+  try {
+    fail(v1::ERROR_INTERNAL, std::string("internal error in ") + where);
+  } catch (...) {
+    close();
+  }
 }
 
 void Session::close() {

@@ -20,8 +20,10 @@
 // never cut; a band left incomplete is discarded by the client), and no
 // further band of it is produced. Errors: request-level errors
 // (ProtocolError, not fatal) get an ErrorReply and the session goes on; every
-// other failure ends in the reader's one catch, which sends a fatal
-// ErrorReply when the socket still works and closes.
+// other failure, in the reader, a coroutine, a worker-pool task or a handler
+// posted back to the strand, ends in fail(): a fatal ErrorReply when the
+// socket still works, then close. No exception leaves a handler, so a
+// session's failure never reaches io_context::run() (the process).
 
 #include <utility>  // before awaitable.hpp: Boost 1.74 uses std::exchange without it
 
@@ -34,6 +36,7 @@
 #include <atomic>
 #include <chrono>
 #include <deque>
+#include <exception>
 #include <memory>
 #include <optional>
 #include <string>
@@ -108,12 +111,32 @@ class Session : public std::enable_shared_from_this<Session> {
   void on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<std::string> frames, double ms);
   void finish_view(ViewJob& job, bool cancelled);
 
-  // Queue: control frames must fit under the cap (else SLOW_CONSUMER);
-  // bands are only produced when they fit under cap - control reserve.
-  void enqueue(const v1::ServerMessage& message, uint64_t request_id);
+  // Queue: control frames must fit under the cap, else the session ends with
+  // SLOW_CONSUMER (enqueue returns false; it never throws, so no caller on a
+  // strand handler can let an exception out); bands are only produced when
+  // they fit under cap - control reserve.
+  bool enqueue(const v1::ServerMessage& message, uint64_t request_id);
+  void push_frame(std::string frame, uint64_t request_id);
+  std::string slow_consumer_message() const;
   void purge_view_frames();
+  v1::ServerMessage error_message(const ProtocolError& error);  // logs it too
   void send_error(const ProtocolError& error);
+  // The one way out: queues the fatal goodbye (in place of everything not yet
+  // being written), then the writer half-closes and the reader lingers.
   void fail(v1::ErrorCode code, const std::string& message, uint64_t request_id = 0);
+  // Every handler run on the strand goes through guarded(): an exception that
+  // escapes it ends this session (ERROR_INTERNAL), never io_context::run().
+  void on_handler_exception(std::exception_ptr e, const char* where);
+  template <class F>
+  auto guarded(F f) {
+    return [self = shared_from_this(), f = std::move(f)]() mutable {
+      try {
+        f();
+      } catch (...) {
+        self->on_handler_exception(std::current_exception(), "handler");
+      }
+    };
+  }
   void close();
   void log_view(const ViewJob& job, const char* outcome);
 

@@ -58,6 +58,11 @@ struct StreamServerOptions {
   int socket_send_buffer = 0;      // SO_SNDBUF of accepted sockets; 0: OS default
   bool log_requests = true;        // one stderr line per view
   std::function<void(const std::string&)> log;  // sink for log lines; default stderr
+  // Test seam (fault injection, never set by fwvr-server): called in the
+  // worker pool at the start of each task of a view, with stage "compute" or
+  // "band" and the request id. It may block; an exception it throws is that
+  // task's failure, handled like a real one.
+  std::function<void(const char* stage, uint64_t request_id)> pool_hook;
 };
 
 // Per-session counters, readable from any thread (tests, benchmarks).

@@ -1,0 +1,274 @@
+// Hardening tests (issue #11): an in-process StreamServer on 127.0.0.1 and
+// clients that misbehave on purpose. Every wait is bounded; no assertion is
+// about time.
+
+#include <catch2/catch.hpp>
+
+#include <atomic>
+#include <condition_variable>
+#include <mutex>
+#include <thread>
+
+#include "client/stream_client.h"
+#include "server/phantom.h"
+#include "common/wire.h"
+#include "server/quantiser.h"
+#include "server/stream_server.h"
+#include "server/view_plan.h"
+
+using namespace fwvr;
+using namespace std::chrono_literals;
+
+namespace {
+
+std::shared_ptr<const DatasetRegistry> registry() {
+  static const std::shared_ptr<const DatasetRegistry> r = [] {
+    init_fft();
+    auto reg = std::make_shared<DatasetRegistry>();
+    SpectrumOptions o;
+    o.threads = 1;
+    reg->add("phantom", voxelise_phantom({32, 32, 32}), o);
+    return reg;
+  }();
+  return r;
+}
+
+struct TestServer {
+  explicit TestServer(StreamServerOptions o = {}) {
+    o.port = 0;
+    o.workers = o.workers ? o.workers : 2;
+    o.log = [this](const std::string& line) {
+      std::lock_guard lock(mutex);
+      log.push_back(line);
+    };
+    server = std::make_unique<StreamServer>(registry(), o);
+    server->start();
+  }
+  ~TestServer() { server->stop(500); }
+  StreamClientOptions client() const {
+    StreamClientOptions c;
+    c.port = server->port();
+    c.timeout = 10s;
+    return c;
+  }
+  std::unique_ptr<StreamServer> server;
+  std::mutex mutex;
+  std::vector<std::string> log;
+};
+
+ViewParams view(Vec3 d, int size, int levels) {
+  ViewParams p;
+  p.direction = d;
+  p.size = size;
+  p.levels = levels;
+  p.fit = true;
+  return p;
+}
+
+void check_still_serving(const TestServer& s) {
+  StreamClient ok(s.client());
+  ok.connect();
+  ok.open_dataset("phantom");
+  CHECK(ok.render(view({0, 1, 0}, 32, 2)).stages.size() == 3);
+}
+
+// A gate the pool hook waits at until the test opens it.
+struct Gate {
+  std::mutex m;
+  std::condition_variable cv;
+  bool entered = false, open = false;
+  void wait_here() {
+    std::unique_lock lock(m);
+    entered = true;
+    cv.notify_all();
+    cv.wait_for(lock, 20s, [&] { return open; });
+  }
+  void wait_entered() {
+    std::unique_lock lock(m);
+    REQUIRE(cv.wait_for(lock, 10s, [&] { return entered; }));
+  }
+  void release() {
+    std::lock_guard lock(m);
+    open = true;
+    cv.notify_all();
+  }
+};
+
+// The one session's stats (the test has one client connected).
+SessionStats only_session(const TestServer& s) {
+  for (const auto& st : s.server->session_stats()) {
+    if (st.open) return st;
+  }
+  FAIL("no open session");
+  return {};
+}
+
+// Fills the send queue of the one session (whose client does not read) with
+// UNKNOWN_DATASET replies until `target` <= cap - queued < target + 30 (the
+// smallest reply is ~30 bytes; each name byte adds one to the reply).
+void fill_queue(TestServer& s, StreamClient& c, size_t cap, size_t target) {
+  const auto open_unknown = [&](size_t n) {
+    v1::ClientMessage m;
+    m.mutable_open_dataset()->set_name(std::string(n, 'x'));
+    c.send(m);
+  };
+  const auto settle = [&](uint64_t expected) {
+    // Wait until the replies are all queued or written and the writer is
+    // blocked (nothing moves for 200 ms).
+    SessionStats last{};
+    int still = 0;
+    for (int i = 0; i < 1000 && still < 20; ++i) {
+      std::this_thread::sleep_for(10ms);
+      const SessionStats st = only_session(s);
+      const bool all = st.queued_bytes + st.bytes_written >= expected;
+      still = all && st.queued_bytes == last.queued_bytes && st.bytes_written == last.bytes_written ? still + 1 : 0;
+      last = st;
+    }
+    return last;
+  };
+  SessionStats st = settle(0);
+  uint64_t total = st.queued_bytes + st.bytes_written;
+  open_unknown(64);
+  st = settle(total + 1);
+  const size_t d64 = st.queued_bytes + st.bytes_written - total;  // frame of a 64-byte name
+  REQUIRE(d64 > 64);
+  total += d64;
+  const size_t base = d64 - 64;
+  for (int rounds = 0; rounds < 100000; ++rounds) {
+    REQUIRE(st.queued_bytes <= cap);
+    const size_t remaining = cap - st.queued_bytes;
+    REQUIRE(remaining >= target);
+    const size_t excess = remaining - target;
+    if (excess < base + 1) return;
+    const size_t n = excess >= d64 ? 64 : excess - base;
+    const size_t count = std::max<size_t>(1, excess / d64 / 2);  // big steps while far away
+    for (size_t k = 0; k < (n == 64 ? count : 1); ++k) {
+      open_unknown(n);
+      total += base + n;
+    }
+    st = settle(total);
+  }
+  FAIL("queue never filled");
+}
+
+// What the non-reading client finally sees once it reads everything.
+enum class Outcome { kSlowConsumer, kRoomLeft, kOther };
+
+Outcome run_full_queue_case(const std::string& stage) {
+  const size_t cap = 64 * 1024;
+  const std::string long_failure(300, 'f');  // an error reply longer than any space left
+  Gate gate;
+  std::atomic<int> bands{0};
+  std::atomic<bool> armed{true};  // the sleeper's view only, not the check's
+  StreamServerOptions o;
+  o.queue_cap_bytes = cap;
+  o.socket_send_buffer = 4096;
+  // 32^2, J = 1: four bands; the hook holds the task named by `stage`.
+  o.pool_hook = [&](const char* what, uint64_t) {
+    const std::string w = what;
+    if (stage == "compute" && w == "compute" && armed.exchange(false)) {
+      gate.wait_here();
+      throw Error(long_failure);
+    }
+    if (stage == "band" && w == "band" && armed.exchange(false)) {
+      gate.wait_here();
+      throw Error(long_failure);
+    }
+    if (stage == "finish" && w == "band" && ++bands == 4) gate.wait_here();
+  };
+  TestServer s(o);
+  StreamClientOptions co = s.client();
+  co.receive_buffer = 4096;
+  StreamClient sleeper(co);
+  sleeper.connect();
+  sleeper.open_dataset("phantom");
+  const ViewParams p = view({1, 0.3, 0.1}, 32, 1);
+  sleeper.request_view(p);
+  gate.wait_entered();
+  size_t target = 0;
+  if (stage == "finish") {
+    // Leave room for the last band (its frames, computed here the same way),
+    // but not for the ViewDone that follows it (> 30 bytes).
+    const Dataset& d = *registry()->find("phantom");
+    const ViewPlan plan = plan_view(make_view_request(p, 1), d, 0, {});
+    REQUIRE(plan.bands.size() == 4);
+    const ViewComputation vc = compute_view(plan, 1);
+    const BandSlot slot = plan.bands[3];
+    const QuantisedBand q = quantise_band(band_of(vc.bands, slot), slot.level, slot.kind);
+    for (v1::Band& chunk : band_to_chunks(q, 1, 3, o.chunk_bytes)) {
+      v1::ServerMessage m;
+      *m.mutable_band() = std::move(chunk);
+      target += encode_frame(m, cap).size();
+    }
+  }
+  fill_queue(s, sleeper, cap, target);
+  gate.release();
+  Outcome outcome = Outcome::kOther;
+  const auto until = std::chrono::steady_clock::now() + 10s;
+  while (outcome == Outcome::kOther && std::chrono::steady_clock::now() < until) {
+    std::optional<v1::ServerMessage> m;
+    try {
+      m = sleeper.read_message(100ms);
+    } catch (const Error&) {
+      break;  // closed without a goodbye
+    }
+    if (!m) continue;
+    if (m->has_error() && m->error().fatal()) {
+      outcome = m->error().code() == v1::ERROR_SLOW_CONSUMER ? Outcome::kSlowConsumer : Outcome::kOther;
+      break;
+    }
+    // The kernel took more bytes after the queue looked settled: the reply fit.
+    if (m->has_error() && m->error().code() == v1::ERROR_INTERNAL) outcome = Outcome::kRoomLeft;
+    if (m->has_view_done()) outcome = Outcome::kRoomLeft;
+  }
+  check_still_serving(s);
+  return outcome;
+}
+
+}  // namespace
+
+TEST_CASE("no exception leaves a handler: a full send queue when a pool task fails or a view finishes",
+          "[stream][hardening]") {
+  for (const std::string stage : {"compute", "band", "finish"}) {
+    DYNAMIC_SECTION(stage) {
+      // The queue is filled to within 30 bytes of its cap while the writer is
+      // blocked on full socket buffers; on a loaded machine the kernel may
+      // still take a few bytes after the fill, leaving room for the reply:
+      // then the case runs again (it is about the full queue).
+      Outcome outcome = Outcome::kRoomLeft;
+      for (int attempt = 0; attempt < 6 && outcome == Outcome::kRoomLeft; ++attempt) {
+        outcome = run_full_queue_case(stage);
+      }
+      CHECK(outcome == Outcome::kSlowConsumer);
+    }
+  }
+}
+
+TEST_CASE("a failing pool task with room in the queue: an error for that view, the session goes on",
+          "[stream][hardening]") {
+  for (const std::string stage : {"compute", "band"}) {
+    DYNAMIC_SECTION(stage) {
+      std::atomic<bool> once{true};
+      StreamServerOptions o;
+      o.pool_hook = [&](const char* what, uint64_t) {
+        if (stage == what && once.exchange(false)) throw 42;  // not even a std::exception
+      };
+      TestServer s(o);
+      StreamClient c(s.client());
+      c.connect();
+      c.open_dataset("phantom");
+      const uint64_t id = c.request_view(view({1, 0, 0}, 32, 1));
+      std::optional<v1::ErrorReply> e;
+      for (int i = 0; i < 100 && !e; ++i) {
+        auto m = c.read_message(100ms);
+        if (m && m->has_error()) e = m->error();
+      }
+      REQUIRE(e);
+      CHECK(v1::ErrorCode_Name(e->code()) == "ERROR_INTERNAL");
+      CHECK(e->request_id() == id);
+      CHECK_FALSE(e->fatal());
+      CHECK(c.render(view({0, 0, 1}, 32, 1)).stages.size() == 2);
+      check_still_serving(s);
+    }
+  }
+}
