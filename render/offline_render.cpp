@@ -4,9 +4,11 @@
 #include <chrono>
 #include <cmath>
 
+#include "client/band_decoder.h"
 #include "client/progressive_image.h"
 #include "common/error.h"
 #include "common/image_synthesis.h"
+#include "server/band_encoder.h"
 #include "server/fourier_wavelet_decomposition.h"
 #include "server/quantiser.h"
 #include "server/slice_extractor.h"
@@ -29,6 +31,46 @@ Volume load_input(const RenderOptions& o) {
     return voxelise_phantom({o.phantom_size, o.phantom_size, o.phantom_size}, o.densities);
   }
   return o.raw ? read_raw_volume(o.volume_path, o.raw_spec) : read_volume(o.volume_path);
+}
+
+// Coded path: stages at the first packet's end, then doubling byte counts,
+// and the end of the selected prefix.
+void render_coded(const WaveletBands& bands, const FilterBank& bank, const RenderOptions& o, RenderResult& result) {
+  CodingOptions co;
+  co.final_psnr_db = o.final_psnr_db;
+  co.byte_budget = o.byte_budget;
+  co.target_psnr_db = o.target_psnr_db;
+  auto t0 = Clock::now();
+  const EncodedView coded = encode_view(bands, bank, co);
+  result.timings.encode_ms = ms_since(t0);
+  require(!coded.packets.empty(), "--budget is smaller than the first step of the coded stream");
+  BandDecoder decoder(coded.layout);
+  ProgressiveImage progressive(bank, o.levels);
+  const uint64_t end = coded.packets.back().offset + coded.packets.back().length;
+  uint64_t stage_end = 0;  // the first packet alone
+  size_t next = 0;
+  while (next < coded.packets.size()) {
+    t0 = Clock::now();
+    const CodedPacket* last = nullptr;
+    // At least one packet, then every packet that ends within the stage.
+    while (next < coded.packets.size() &&
+           (last == nullptr || coded.packets[next].offset + coded.packets[next].length <= stage_end)) {
+      last = &coded.packets[next];
+      decoder.feed(last->offset, coded.payload(*last), last->steps);
+      ++next;
+    }
+    result.timings.decode_ms += ms_since(t0);
+    t0 = Clock::now();
+    decoder.refine(progressive);
+    result.timings.reconstruct_ms += ms_since(t0);
+    t0 = Clock::now();
+    RenderStage stage{o.levels + 1 - progressive.stage(), static_cast<size_t>(last->offset + last->length),
+                      last->psnr_db, progressive.image()};
+    result.timings.ifft_ms += ms_since(t0);
+    result.stages.push_back(std::move(stage));
+    stage_end = std::min(end, 2 * static_cast<uint64_t>(result.stages.back().bytes));
+  }
+  result.image = result.stages.back().image;
 }
 
 }  // namespace
@@ -88,6 +130,11 @@ RenderResult render_offline(const RenderOptions& o) {
   const WaveletBands bands = fourier_wavelet_decompose(a0, bank, o.levels);
   result.timings.fwd_ms = ms_since(t0);
 
+  if (o.coded) {
+    render_coded(bands, bank, o, result);
+    return result;
+  }
+
   // Quantise in streaming order: A_J, then D*_J, ..., D*_1.
   std::vector<std::vector<QuantisedBand>> stream;  // one entry per stage
   t0 = Clock::now();
@@ -110,7 +157,7 @@ RenderResult render_offline(const RenderOptions& o) {
     }
     result.timings.reconstruct_ms += ms_since(t0);
     t0 = Clock::now();
-    RenderStage stage{o.levels + 1 - static_cast<int>(s), bytes, progressive.image()};
+    RenderStage stage{o.levels + 1 - static_cast<int>(s), bytes, 0.0, progressive.image()};
     result.timings.ifft_ms += ms_since(t0);
     result.stages.push_back(std::move(stage));
   }

@@ -4,10 +4,16 @@
 // spectrum, one view, through exactly the stages a client sees.
 //
 //   J = 0:  A_0 = extract_slice(...), image = c2r(A_0) / M^2  (plain FVR);
-//   J >= 1: A_0 -> FWD -> quantise every band -> dequantise -> nonpyramidal
-//           FWR into a progressive image; stage 0 is the level-J
-//           approximation, stage s adds the details of level J - s + 1, the
-//           last stage is the full-resolution image of the quantised stream.
+//   J >= 1, raw coding: A_0 -> FWD -> quantise every band to int16 ->
+//           dequantise -> nonpyramidal FWR into a progressive image; stage 0
+//           is the level-J approximation, stage s adds the details of level
+//           J - s + 1, the last stage is the full-resolution image of the
+//           quantised stream;
+//   J >= 1, coded (the default): A_0 -> FWD -> band encoder
+//           (server/band_encoder.h) -> packets -> band decoder -> FWR; the
+//           stages are prefixes of the coded stream: the first packet, then
+//           twice as many bytes, four times, ..., and the whole selected
+//           prefix (byte budget, target PSNR or the whole stream) last.
 
 #include <array>
 #include <ostream>
@@ -43,18 +49,23 @@ struct RenderOptions {
   SpectrumOptions spectrum;  // pad, storage, kernel (the interpolation kernel), threads, effort
   Wavelet wavelet = Wavelet::kHaar;
   int levels = 0;            // J
+  bool coded = true;         // coded stream (false: the raw int16 bands)
+  double final_psnr_db = 80; // coded: CodingOptions::final_psnr_db
+  uint64_t byte_budget = 0;  // coded: stop after this many bytes (0: none)
+  double target_psnr_db = 0; // coded: stop at this estimated PSNR (0: none)
   bool analytic = false;     // phantom only: the exact projection instead of FVR
 };
 
 struct RenderStage {
   int level = 0;          // finest level whose details are included (J + 1: approximation only)
-  size_t bytes = 0;       // quantised payload received so far (2 bytes per component)
+  size_t bytes = 0;       // payload received so far (raw: 2 bytes per component)
+  double psnr_db = 0;     // coded: the encoder's estimate (server/band_encoder.h); raw: 0
   Image image;
 };
 
 struct RenderTimings {
   double load_ms = 0, spectrum_ms = 0, slice_ms = 0, fwd_ms = 0, quantise_ms = 0,
-         reconstruct_ms = 0, ifft_ms = 0;
+         reconstruct_ms = 0, ifft_ms = 0, encode_ms = 0, decode_ms = 0;
   SpectrumBuildStats spectrum_steps;
 };
 

@@ -164,16 +164,18 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
 
   // Code until the selected prefix's bytes are final (or the stream ends).
   uint64_t stop_bytes = o.byte_budget ? o.start_byte + o.byte_budget : std::numeric_limits<uint64_t>::max();
-  view.marks.push_back({4, 0, psnr(coder.error_sum())});
+  // Marks hold the error sum while coding; it becomes a PSNR at the end.
+  view.marks.reserve(1024);
+  view.marks.push_back({4, 0, coder.error_sum()});
   if (target_error >= 0 && coder.error_sum() <= target_error) stop_bytes = std::min<uint64_t>(stop_bytes, 4);
   while (!coder.finished() && encoder.final_bytes() < stop_bytes) {
     coder.code_step();
     const uint64_t at = encoder.decoder_position();
-    const double p = psnr(coder.error_sum());
-    if (at != view.marks.back().bytes) view.marks.push_back({at, coder.steps_done(), p});
-    else view.marks.back().steps = coder.steps_done(), view.marks.back().psnr_db = p;
+    if (at != view.marks.back().bytes) view.marks.push_back({at, coder.steps_done(), coder.error_sum()});
+    else view.marks.back().steps = coder.steps_done(), view.marks.back().psnr_db = coder.error_sum();
     if (target_error >= 0 && coder.error_sum() <= target_error) stop_bytes = std::min(stop_bytes, at);
   }
+  for (RateMark& m : view.marks) m.psnr_db = psnr(m.psnr_db);
   view.complete = coder.finished();
   if (view.complete) encoder.flush();
   view.stream = encoder.out();

@@ -68,6 +68,8 @@ struct BandCodingState {
   std::vector<uint32_t> value;    // L^2: known bits of q
   std::vector<uint8_t> known;     // L^2: lowest known plane
   std::vector<uint8_t> active;    // blocks^2
+  std::vector<uint8_t> nsig;      // blocks^2: significant coefficients in the block
+  std::vector<uint8_t> full;      // blocks^2: every coefficient was significant when a plane began
   // Encoder only:
   std::vector<uint32_t> mag;      // L^2: q
   std::vector<float> absu;        // L^2: |u|
@@ -105,8 +107,11 @@ class BitplaneCoder {
       s.value.assign(n, 0);
       s.known.assign(n, 0);
       s.active.assign(static_cast<size_t>(s.blocks) * s.blocks, 0);
+      s.nsig.assign(s.active.size(), 0);
+      s.full.assign(s.active.size(), 0);
     }
     total_blocks_ = layout.total_blocks();
+    total_steps_ = layout.total_steps();
     if (layout.planes > 0) pos_.plane = layout.planes - 1;
   }
 
@@ -114,8 +119,8 @@ class BitplaneCoder {
   std::vector<BandCodingState>& bands() { return bands_; }
   const std::vector<BandCodingState>& bands() const { return bands_; }
   uint64_t steps_done() const { return steps_done_; }
-  uint64_t total_steps() const { return layout_.total_steps(); }
-  bool finished() const { return steps_done_ >= total_steps(); }
+  uint64_t total_steps() const { return total_steps_; }
+  bool finished() const { return steps_done_ >= total_steps_; }
   // Encoder: squared error in u units summed over every coefficient, of the
   // decoder's estimate after the steps done (image MSE = delta^2 * this / M^2).
   double error_sum() const { return error_sum_; }
@@ -184,6 +189,7 @@ class BitplaneCoder {
     s.value[i] = 1u << p;
     s.known[i] = static_cast<uint8_t>(p);
     s.dirty = true;
+    ++s.nsig[static_cast<size_t>(r / kBlockSide) * s.blocks + c / kBlockSide];
     if constexpr (Side::kEncode) {
       const double u = s.absu[i], r1 = 1.5 * static_cast<double>(1u << p);
       error_sum_ += (u - r1) * (u - r1) - u * u;
@@ -200,9 +206,14 @@ class BitplaneCoder {
   }
 
   void propagation(BandCodingState& s, int p, int block) {
-    if (!s.active[block]) return;
+    if (!s.active[block] || s.full[block]) return;
     int r0, r1, c0, c1;
     block_bounds(s, block, r0, r1, c0, c1);
+    if (s.nsig[block] == (r1 - r0) * (c1 - c0)) {
+      // Every coefficient significant (and none visited): passes 0 and 2 have nothing to code from now on.
+      s.full[block] = 1;
+      return;
+    }
     const int st = s.stride;
     for (int r = r0; r < r1; ++r)
       for (int c = c0; c < c1; ++c) {
@@ -273,6 +284,7 @@ class BitplaneCoder {
         }
       return;
     }
+    if (s.full[block]) return;
     for (int r = r0; r < r1; ++r)
       for (int c = c0; c < c1; ++c) {
         uint8_t& f = s.flags[s.flag_index(r, c)];
@@ -290,6 +302,7 @@ class BitplaneCoder {
   CodingContexts ctx_;
   StepPosition pos_;
   uint64_t total_blocks_ = 0;
+  uint64_t total_steps_ = 0;
   uint64_t steps_done_ = 0;
   double error_sum_ = 0;
 };

@@ -43,10 +43,16 @@ Method:
   --interp K             interpolation kernel (default cubic): )" << join_names(kernel_names()) << R"(
                          append +pre / -pre to switch spatial premultiplication
   --storage S            spectrum storage (default float): )" << join_names(storage_names()) << R"(
-  --wavelet W            wavelet (default haar): )" << join_names(wavelet_names()) << R"(
+  --wavelet W            wavelet (default cdf97 coded, haar raw): )" << join_names(wavelet_names()) << R"(
   --levels J             Fourier-wavelet levels, 0 = plain FVR (default 0)
+  --coding C             J >= 1: coded (default; embedded bit-plane stream,
+                         docs/coding.md) or raw (int16 bands, the paper's)
+  --budget BYTES         coded: stop the stream after BYTES bytes
+  --target-psnr DB       coded: stop at this estimated PSNR (dB)
+  --final-psnr DB        coded: finest quantisation, as a PSNR (default 80)
   --stages               also write the level-J approximation and every refined
-                         stage (quantised path), as <stem>_stage<k><ext>
+                         stage, as <stem>_stage<k><ext> (coded: the first packet,
+                         then doubling byte prefixes)
   --analytic             phantom only: write the exact analytic projection
   --threads T            worker threads (default: all cores)
   --measure              FFTW_MEASURE planning (slower start, faster FFT)
@@ -118,8 +124,14 @@ int run(int argc, char** argv) {
   o.spectrum.storage = parse_storage(args.text("storage", "float"));
   o.spectrum.threads = args.integer("threads", 0, 0, 256);
   o.spectrum.effort = args.has("measure") ? FftEffort::kMeasure : FftEffort::kEstimate;
-  o.wavelet = parse_wavelet(args.text("wavelet", "haar"));
+  const std::string coding = args.text("coding", "coded");
+  require(coding == "coded" || coding == "raw", "--coding must be coded or raw, got '" + coding + "'");
+  o.coded = coding == "coded";
+  o.wavelet = parse_wavelet(args.text("wavelet", o.coded ? "cdf97" : "haar"));
   o.levels = args.integer("levels", 0, 0, 12);
+  o.byte_budget = static_cast<uint64_t>(args.integer("budget", 0, 0, 1 << 30));
+  o.target_psnr_db = args.number("target-psnr", 0, 0, 200);
+  o.final_psnr_db = args.number("final-psnr", 80, 1, 200);
   o.analytic = args.has("analytic");
   const bool stages = args.has("stages");
   const auto output = args.text("output");
@@ -149,10 +161,14 @@ int run(int argc, char** argv) {
     std::printf("slice      %9.2f ms\n", t.slice_ms);
     if (o.levels > 0) {
       std::printf("fwd        %9.2f ms (%s, J = %d)\n", t.fwd_ms, wavelet_name(o.wavelet).c_str(), o.levels);
-      std::printf("quantise   %9.2f ms\n", t.quantise_ms);
+      if (o.coded)
+        std::printf("encode     %9.2f ms, decode %.2f ms (coded)\n", t.encode_ms, t.decode_ms);
+      else
+        std::printf("quantise   %9.2f ms\n", t.quantise_ms);
       std::printf("fwr        %9.2f ms (nonpyramidal, all stages)\n", t.reconstruct_ms);
       for (size_t s = 0; s < r.stages.size(); ++s)
-        std::printf("  stage %zu  level %d, %zu bytes\n", s, r.stages[s].level, r.stages[s].bytes);
+        std::printf("  stage %zu  level %d, %zu bytes%s\n", s, r.stages[s].level, r.stages[s].bytes,
+                    o.coded ? (", estimated " + std::to_string(r.stages[s].psnr_db) + " dB").c_str() : "");
     }
     std::printf("ifft       %9.2f ms%s\n", t.ifft_ms, o.levels > 0 ? " (all stages)" : "");
   }
