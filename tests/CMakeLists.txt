@@ -54,3 +54,22 @@ if(TARGET fwvr-viewer)
                    $<TARGET_FILE:fwvr-server> $<TARGET_FILE:fwvr-client> ${CMAKE_CURRENT_BINARY_DIR}/viewer_smoke)
   set_tests_properties(viewer/smoke PROPERTIES LABELS gl SKIP_RETURN_CODE 77 TIMEOUT 180)
 endif()
+
+# The band decoder's raw-buffer entry under AddressSanitizer + UBSan: random
+# and mutated coded payloads (tests/sanitize/coded_payload_loop.cpp). Its
+# sources are compiled again with the sanitizers (the libraries are not).
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  set(FWVR_SANITIZE_FLAGS -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all)
+  add_executable(sanitize_coded_payload_loop sanitize/coded_payload_loop.cpp
+    ${CMAKE_SOURCE_DIR}/client/band_decoder.cpp ${CMAKE_SOURCE_DIR}/client/progressive_image.cpp
+    ${CMAKE_SOURCE_DIR}/client/fourier_wavelet_reconstruction.cpp ${CMAKE_SOURCE_DIR}/client/dequantiser.cpp
+    ${CMAKE_SOURCE_DIR}/common/coding/coded_layout.cpp ${CMAKE_SOURCE_DIR}/common/wavelet_filters.cpp
+    ${CMAKE_SOURCE_DIR}/common/fft.cpp ${CMAKE_SOURCE_DIR}/common/image_synthesis.cpp)
+  target_include_directories(sanitize_coded_payload_loop PRIVATE ${CMAKE_SOURCE_DIR})
+  target_compile_options(sanitize_coded_payload_loop PRIVATE ${FWVR_SANITIZE_FLAGS})
+  target_link_options(sanitize_coded_payload_loop PRIVATE -fsanitize=address,undefined)
+  target_link_libraries(sanitize_coded_payload_loop PRIVATE PkgConfig::FFTW3F ${FFTW3F_THREADS_LIB} Threads::Threads)
+  add_test(NAME "sanitize/coded payloads through the band decoder under ASan and UBSan"
+           COMMAND sanitize_coded_payload_loop 3000)
+  set_tests_properties("sanitize/coded payloads through the band decoder under ASan and UBSan" PROPERTIES TIMEOUT 600)
+endif()
