@@ -1,6 +1,10 @@
 #include "server/slice_extractor.h"
 
+#include <immintrin.h>
+
 #include <algorithm>
+#include <atomic>
+#include <cassert>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -13,49 +17,55 @@ namespace fwvr {
 namespace {
 
 using v4f = float __attribute__((vector_size(16)));
-using v4i = int32_t __attribute__((vector_size(16)));
 using v4u = uint32_t __attribute__((vector_size(16)));
 using v4s = int16_t __attribute__((vector_size(8)));
 using v4h = uint16_t __attribute__((vector_size(8)));
 
-constexpr int kGhost = Spectrum::Impl::kGhost;
+constexpr int kGhost = StoredSpectrum::kGhost;
 constexpr int kTile = 16;
 
 // Everything a sample needs, hoisted out of the loops.
 struct Context {
-  const Spectrum::Impl* s = nullptr;
+  RawView raw;
   double px = 0, py = 0, pz = 0, ipx = 0, ipy = 0, ipz = 0;
   double half_width = 0;
-  const int* yo = nullptr;  // y_offset + G: yo[n] for n in [-G, P_y + G]
-  const int* zo = nullptr;
   const float* coef = nullptr;
   int degree = 0;
-  float scale = 1, offset = 0;
   // Band limit (SliceRequest::band_limit): samples with |kappa_i| > half_cell[i]
   // in any axis are zero and never gathered.
   bool band_limit = false;
   double half_cell[3] = {0, 0, 0};
 };
 
-Context make_context(const Spectrum& spectrum, const TapPolynomials& poly) {
-  const auto& m = spectrum.impl();
+Context make_context(const SliceKernel& kernel) {
+  const Spectrum& s = kernel.spectrum();
   Context c;
-  c.s = &m;
-  c.px = m.padded[0];
-  c.py = m.padded[1];
-  c.pz = m.padded[2];
+  c.raw = s.stored().raw();
+  c.px = s.padded_dims()[0];
+  c.py = s.padded_dims()[1];
+  c.pz = s.padded_dims()[2];
   c.ipx = 1.0 / c.px;
   c.ipy = 1.0 / c.py;
   c.ipz = 1.0 / c.pz;
-  c.half_width = 0.5 * poly.width;
-  c.yo = m.y_offset.data() + kGhost;
-  c.zo = m.z_offset.data() + kGhost;
-  c.coef = poly.coef.data();
-  c.degree = poly.degree;
-  c.scale = m.scale;
-  c.offset = m.offset;
+  c.half_width = 0.5 * kernel.taps().width;
+  c.coef = kernel.taps().coef.data();
+  c.degree = kernel.taps().degree;
   return c;
 }
+
+// Tap positions and weights of one sample (kappa already mirrored to kx >= 0).
+// The gathers read whole vectors of x taps from x0 on (up to 8 elements,
+// inside the row's ghosts, see server/spectrum_storage.h); the weights
+// beyond W are zero.
+template <int W>
+struct alignas(32) Taps {
+  float wx2[16];  // x weights, each twice (re, im lanes): w0 w0 w1 w1 ...; zero beyond W
+  float wy[8], wz[8];
+  int x0;         // stored column of the first x tap
+  int yo[W], zo[W];  // row offsets of the y and z taps
+  bool mirrored;  // result is conj(F(-kappa))
+  bool outside;   // beyond the band limit: the sample is zero
+};
 
 // Tap weights of the three axes at once (Horner of degree D, see
 // TapPolynomials), interleaved so the three dependency chains overlap.
@@ -74,42 +84,6 @@ inline void eval_taps3(const Context& c, float dx, float dy, float dz, float* wx
   }
 }
 
-// Loads two complex values (4 components) of the stored row as floats.
-template <SpectrumStorage S>
-inline v4f load2(const Context& c, size_t e) {
-  if constexpr (S == SpectrumStorage::kFloat32) {
-    v4f v;
-    std::memcpy(&v, c.s->f32.data() + e, sizeof v);
-    return v;
-  } else if constexpr (S == SpectrumStorage::kInt16) {
-    v4s q;
-    std::memcpy(&q, c.s->i16.data() + 2 * e, sizeof q);
-    return __builtin_convertvector(q, v4f);
-  } else {
-    // half -> float without tables: magnitude bits << 13 give the float
-    // 2^-112 * |h| (exact for normals and subnormals), sign bit to bit 31; the
-    // 2^112 is folded into the x weights by the caller.
-    v4h h;
-    std::memcpy(&h, c.s->f16.data() + 2 * e, sizeof h);
-    const v4u u = __builtin_convertvector(h, v4u);
-    const v4u bits = ((u & 0x7fffu) << 13) | ((u & 0x8000u) << 16);
-    v4f f;
-    std::memcpy(&f, &bits, sizeof f);
-    return f;
-  }
-}
-
-// Tap positions and weights of one sample (kappa already mirrored to kx >= 0).
-template <int W>
-struct Taps {
-  static constexpr int kPairs = (W + 1) / 2;  // x taps in pairs (odd W: one zero-weight tap, a ghost read)
-  int x0;                                      // stored column of the first x tap
-  int yo[W], zo[W];                            // row offsets of the y and z taps
-  float wx[2 * kPairs], wy[W], wz[W];
-  bool mirrored;                               // result is conj(F(-kappa))
-  bool outside;                                // beyond the band limit: the sample is zero
-};
-
 // Wraps kappa (x into [-P_x/2, P_x/2), mirrored to kx >= 0 by F(k) = conj(F(-k)),
 // y and z into [0, P)), then tap n0 = floor(kappa - W/2) + 1 and weights.
 template <int W, int D>
@@ -125,25 +99,66 @@ inline void prepare(const Context& c, double kx, double ky, double kz, Taps<W>& 
   kz -= c.pz * std::floor(kz * c.ipz);
   const double ax = kx - c.half_width, ay = ky - c.half_width, az = kz - c.half_width;
   const double fx = std::floor(ax), fy = std::floor(ay), fz = std::floor(az);
-  eval_taps3<W, D>(c, static_cast<float>(ax - fx), static_cast<float>(ay - fy), static_cast<float>(az - fz),
-                    t.wx, t.wy, t.wz);
-  if constexpr (W % 2 == 1) t.wx[W] = 0.f;
+  float wx[8] = {};
+  eval_taps3<W, D>(c, static_cast<float>(ax - fx), static_cast<float>(ay - fy), static_cast<float>(az - fz), wx,
+                   t.wy, t.wz);
+  for (int j = 0; j < 8; ++j) t.wx2[2 * j] = t.wx2[2 * j + 1] = wx[j];
+  for (int j = W; j < 8; ++j) t.wy[j] = t.wz[j] = 0.f;
   t.x0 = static_cast<int>(fx) + 1 + kGhost;
-  const int* yo = c.yo + static_cast<int>(fy) + 1;
-  const int* zo = c.zo + static_cast<int>(fz) + 1;
+  const int* yo = c.raw.y_offset + static_cast<int>(fy) + 1;
+  const int* zo = c.raw.z_offset + static_cast<int>(fz) + 1;
   for (int j = 0; j < W; ++j) {
     t.yo[j] = yo[j];
     t.zo[j] = zo[j];
   }
 }
 
+// Taps of the samples m1 in [c0, c1) of one plane row, kappa = k0 + m1 a.
+// Shared by both gathers and never inlined into the AVX2 one (where the
+// compiler could fuse its multiply-adds), so positions and weights are
+// bit-identical on both paths.
+template <int W, int D>
+[[gnu::noinline]] void prepare_row(const Context& c, const double* k0, const double* a, int c0, int c1,
+                                   Taps<W>* taps) {
+  for (int m1 = c0; m1 < c1; ++m1) {
+    Taps<W>& t = taps[m1 - c0];
+    const double kx = k0[0] + m1 * a[0], ky = k0[1] + m1 * a[1], kz = k0[2] + m1 * a[2];
+    t.outside = c.band_limit && (std::abs(kx) > c.half_cell[0] || std::abs(ky) > c.half_cell[1] ||
+                                 std::abs(kz) > c.half_cell[2]);
+    if (!t.outside) prepare<W, D>(c, kx, ky, kz, t);
+  }
+}
+
+// The decoding map (server/spectrum_storage.h) on a sum of raw values:
+// sum w (raw scale + offset) = scale sum w raw + offset sum w, and
+// sum w = (sum wx)(sum wy)(sum wz). Conjugated for mirrored samples.
+template <int W, SpectrumStorage S>
+inline cfloat finish(const Context& c, const Taps<W>& t, float re, float im) {
+  if constexpr (S == SpectrumStorage::kInt16) {
+    float sx = 0, sy = 0, sz = 0;
+    for (int j = 0; j < W; ++j) {
+      sx += t.wx2[2 * j];
+      sy += t.wy[j];
+      sz += t.wz[j];
+    }
+    const float o = c.raw.offset * sx * sy * sz;
+    re = re * c.raw.scale + o;
+    im = im * c.raw.scale + o;
+  } else if constexpr (S == SpectrumStorage::kHalf) {
+    re *= c.raw.scale;
+    im *= c.raw.scale;
+  }
+  return t.mirrored ? cfloat(re, -im) : cfloat(re, im);
+}
+
+template <SpectrumStorage S>
+constexpr size_t kElementBytes = S == SpectrumStorage::kFloat32 ? sizeof(cfloat) : 4;
+
 // Asks for the cache lines of a prepared sample's W^2 tap rows.
 template <int W, SpectrumStorage S>
 inline void prefetch(const Context& c, const Taps<W>& t) {
-  constexpr size_t kBytes = S == SpectrumStorage::kFloat32 ? sizeof(cfloat) : 4;
-  const char* base = S == SpectrumStorage::kFloat32 ? reinterpret_cast<const char*>(c.s->f32.data())
-                     : S == SpectrumStorage::kInt16 ? reinterpret_cast<const char*>(c.s->i16.data())
-                                                    : reinterpret_cast<const char*>(c.s->f16.data());
+  constexpr size_t kBytes = kElementBytes<S>;
+  const char* base = static_cast<const char*>(c.raw.data);
   for (int iz = 0; iz < W; ++iz)
     for (int iy = 0; iy < W; ++iy) {
       const char* p = base + (static_cast<size_t>(t.zo[iz]) + t.yo[iy] + t.x0) * kBytes;
@@ -152,168 +167,288 @@ inline void prefetch(const Context& c, const Taps<W>& t) {
     }
 }
 
-// The W^3 gather of a prepared sample on storage S.
-template <int W, SpectrumStorage S>
-inline cfloat gather(const Context& c, const Taps<W>& t) {
-  constexpr int kPairs = Taps<W>::kPairs;
-  constexpr float kHalfFix = 0x1p112f;
-  v4f wv[kPairs];
-  for (int p = 0; p < kPairs; ++p) {
-    float a = t.wx[2 * p], b = t.wx[2 * p + 1];
-    if constexpr (S == SpectrumStorage::kHalf) {
-      a *= kHalfFix;
-      b *= kHalfFix;
+// The reference gather: GCC vector extensions, two complex taps per
+// 4-float vector, row = sum_x wx F, then sum_y wy row, then sum_z wz.
+struct PortableGather {
+  // Two elements (4 components) from element e as floats. Half by bit
+  // moves: magnitude bits << 13 give the float 2^-112 |h| (exact for normals
+  // and subnormals), sign to bit 31; the caller folds 2^112 into the weights.
+  template <SpectrumStorage S>
+  static v4f load2(const void* data, size_t e) {
+    v4f v;
+    if constexpr (S == SpectrumStorage::kFloat32) {
+      std::memcpy(&v, static_cast<const cfloat*>(data) + e, sizeof v);
+    } else if constexpr (S == SpectrumStorage::kInt16) {
+      v4s q;
+      std::memcpy(&q, static_cast<const int16_t*>(data) + 2 * e, sizeof q);
+      v = __builtin_convertvector(q, v4f);
+    } else {
+      v4h h;
+      std::memcpy(&h, static_cast<const uint16_t*>(data) + 2 * e, sizeof h);
+      const v4u u = __builtin_convertvector(h, v4u);
+      const v4u bits = ((u & 0x7fffu) << 13) | ((u & 0x8000u) << 16);
+      std::memcpy(&v, &bits, sizeof v);
     }
-    wv[p] = v4f{a, a, b, b};
+    return v;
   }
-  v4f acc = {0, 0, 0, 0};
-  for (int iz = 0; iz < W; ++iz) {
-    v4f accz = {0, 0, 0, 0};
-    const size_t bz = static_cast<size_t>(t.zo[iz]) + t.x0;
-    for (int iy = 0; iy < W; ++iy) {
-      const size_t e = bz + t.yo[iy];
-      v4f row = wv[0] * load2<S>(c, e);
-      for (int p = 1; p < kPairs; ++p) row += wv[p] * load2<S>(c, e + 2 * p);
-      accz += t.wy[iy] * row;
-    }
-    acc += t.wz[iz] * accz;
-  }
-  float re = acc[0] + acc[2], im = acc[1] + acc[3];
-  if constexpr (S == SpectrumStorage::kInt16) {
-    // sum w (q scale + offset) = scale sum w q + offset sum w.
-    float sx = 0, sy = 0, sz = 0;
-    for (int j = 0; j < W; ++j) {
-      sx += t.wx[j];
-      sy += t.wy[j];
-      sz += t.wz[j];
-    }
-    const float o = c.offset * sx * sy * sz;
-    re = re * c.scale + o;
-    im = im * c.scale + o;
-  } else if constexpr (S == SpectrumStorage::kHalf) {
-    re *= c.scale;
-    im *= c.scale;
-  }
-  return t.mirrored ? cfloat(re, -im) : cfloat(re, im);
-}
 
-// F interpolated at kappa with a W-tap kernel on storage S.
-template <int W, int D, SpectrumStorage S>
-cfloat sample(const Context& c, double kx, double ky, double kz) {
-  Taps<W> t;
-  prepare<W, D>(c, kx, ky, kz, t);
-  return gather<W, S>(c, t);
-}
+  template <int W, SpectrumStorage S>
+  static cfloat gather(const Context& c, const Taps<W>& t) {
+    constexpr int kPairs = (W + 1) / 2;  // odd W: one zero-weight tap, a ghost read
+    constexpr float kHalfFix = S == SpectrumStorage::kHalf ? 0x1p112f : 1.f;
+    v4f wv[kPairs];
+    for (int p = 0; p < kPairs; ++p) {
+      const float a = t.wx2[4 * p] * kHalfFix, b = t.wx2[4 * p + 2] * kHalfFix;
+      wv[p] = v4f{a, a, b, b};
+    }
+    v4f acc = {0, 0, 0, 0};
+    for (int iz = 0; iz < W; ++iz) {
+      v4f accz = {0, 0, 0, 0};
+      const size_t bz = static_cast<size_t>(t.zo[iz]) + t.x0;
+      for (int iy = 0; iy < W; ++iy) {
+        const size_t e = bz + t.yo[iy];
+        v4f row = wv[0] * load2<S>(c.raw.data, e);
+        for (int p = 1; p < kPairs; ++p) row += wv[p] * load2<S>(c.raw.data, e + 2 * p);
+        accz += t.wy[iy] * row;
+      }
+      acc += t.wz[iz] * accz;
+    }
+    return finish<W, S>(c, t, acc[0] + acc[2], acc[1] + acc[3]);
+  }
+};
 
-// Samples tile rows [lo, hi) into raw: raw[(m2 + M/2) * (M/2 + 1) + m1] for
-// m1 in [0, M/2], m2 in [-M/2, M/2]; kappa = m1 a + m2 b. Software pipeline
-// over blocks (one tile row, <= kTile samples): the taps of block j are
-// prepared and their rows prefetched while block j - 1 is gathered, so the
-// cache misses of a block overlap the arithmetic of the previous one.
-template <int W, int D, SpectrumStorage S>
-void sample_tiles(const Context& c, int M, const double* a, const double* b, int lo, int hi,
-                  cfloat* raw) {
+#define FWVR_AVX2 gnu::target("avx2,fma,f16c")
+
+// The AVX2 gather: a row's x taps are loaded 4 complex (8 floats) at a time
+// (int16 widened by vpmovsxwd + vcvtdq2ps, half by vcvtph2ps, both exact),
+// summed over y with the broadcast y weight (one FMA per load), then over z;
+// the x weights multiply the z sum once, and a horizontal add of the complex
+// lanes gives the sample. W <= 2: one 4-float vector per row; W 5..6: a
+// 4-element and a 2-element load.
+struct Avx2Gather {
+  template <SpectrumStorage S>
+  [[FWVR_AVX2]] static inline __m256 load4(const void* data, size_t e) {
+    if constexpr (S == SpectrumStorage::kFloat32) {
+      return _mm256_loadu_ps(reinterpret_cast<const float*>(static_cast<const cfloat*>(data) + e));
+    } else if constexpr (S == SpectrumStorage::kInt16) {
+      const __m128i q = _mm_loadu_si128(reinterpret_cast<const __m128i*>(static_cast<const int16_t*>(data) + 2 * e));
+      return _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(q));
+    } else {
+      const __m128i h = _mm_loadu_si128(reinterpret_cast<const __m128i*>(static_cast<const uint16_t*>(data) + 2 * e));
+      return _mm256_cvtph_ps(h);
+    }
+  }
+  template <SpectrumStorage S>
+  [[FWVR_AVX2]] static inline __m128 load2(const void* data, size_t e) {
+    if constexpr (S == SpectrumStorage::kFloat32) {
+      return _mm_loadu_ps(reinterpret_cast<const float*>(static_cast<const cfloat*>(data) + e));
+    } else if constexpr (S == SpectrumStorage::kInt16) {
+      const __m128i q = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(static_cast<const int16_t*>(data) + 2 * e));
+      return _mm_cvtepi32_ps(_mm_cvtepi16_epi32(q));
+    } else {
+      const __m128i h = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(static_cast<const uint16_t*>(data) + 2 * e));
+      return _mm_cvtph_ps(h);
+    }
+  }
+
+  template <int W, SpectrumStorage S>
+  [[FWVR_AVX2]] static inline cfloat gather(const Context& c, const Taps<W>& t) {
+    const void* d = c.raw.data;
+    __m128 sum;
+    if constexpr (W <= 2) {
+      __m128 acc = _mm_setzero_ps();
+      for (int iz = 0; iz < W; ++iz) {
+        const size_t bz = static_cast<size_t>(t.zo[iz]) + t.x0;
+        __m128 z = _mm_setzero_ps();
+        for (int iy = 0; iy < W; ++iy) z = _mm_fmadd_ps(_mm_set1_ps(t.wy[iy]), load2<S>(d, bz + t.yo[iy]), z);
+        acc = _mm_fmadd_ps(_mm_set1_ps(t.wz[iz]), z, acc);
+      }
+      sum = _mm_mul_ps(acc, _mm_load_ps(t.wx2));
+    } else {
+      constexpr int kHi = W <= 4 ? 0 : W <= 6 ? 2 : 4;  // elements in the second load
+      __m256 wy[W];
+      for (int iy = 0; iy < W; ++iy) wy[iy] = _mm256_set1_ps(t.wy[iy]);
+      __m256 lo = _mm256_setzero_ps(), hi = _mm256_setzero_ps();
+      __m128 hi2 = _mm_setzero_ps();
+      for (int iz = 0; iz < W; ++iz) {
+        const size_t bz = static_cast<size_t>(t.zo[iz]) + t.x0;
+        __m256 zl = _mm256_setzero_ps(), zh = _mm256_setzero_ps();
+        __m128 zh2 = _mm_setzero_ps();
+        for (int iy = 0; iy < W; ++iy) {
+          const size_t e = bz + t.yo[iy];
+          zl = _mm256_fmadd_ps(wy[iy], load4<S>(d, e), zl);
+          if constexpr (kHi == 4) zh = _mm256_fmadd_ps(wy[iy], load4<S>(d, e + 4), zh);
+          if constexpr (kHi == 2) zh2 = _mm_fmadd_ps(_mm256_castps256_ps128(wy[iy]), load2<S>(d, e + 4), zh2);
+        }
+        const __m256 wz = _mm256_set1_ps(t.wz[iz]);
+        lo = _mm256_fmadd_ps(wz, zl, lo);
+        if constexpr (kHi == 4) hi = _mm256_fmadd_ps(wz, zh, hi);
+        if constexpr (kHi == 2) hi2 = _mm_fmadd_ps(_mm256_castps256_ps128(wz), zh2, hi2);
+      }
+      __m256 v = _mm256_mul_ps(lo, _mm256_load_ps(t.wx2));
+      if constexpr (kHi == 4) v = _mm256_fmadd_ps(hi, _mm256_load_ps(t.wx2 + 8), v);
+      sum = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+      if constexpr (kHi == 2) sum = _mm_fmadd_ps(hi2, _mm_load_ps(t.wx2 + 8), sum);
+    }
+    // (re_a, im_a, re_b, im_b) -> re_a + re_b, im_a + im_b.
+    sum = _mm_add_ps(sum, _mm_movehl_ps(sum, sum));
+    alignas(16) float out[4];
+    _mm_store_ps(out, sum);
+    return finish<W, S>(c, t, out[0], out[1]);
+  }
+};
+
+// Samples the tile rows [lo, hi) into raw: raw[(m2 + M/2) * (M/2 + 1) + m1]
+// for m1 in [0, M/2], m2 in [-M/2, M/2]; kappa = m1 a + m2 b. Software
+// pipeline over blocks (one tile row, <= kTile samples): the taps of block j
+// are prepared and their rows prefetched while block j - 1 is gathered, so
+// the cache misses of a block overlap the arithmetic of the previous one.
+template <int W, int D, SpectrumStorage S, class Gather>
+inline void walk_tiles(const Context& c, int M, const double* a, const double* b, int lo, int hi, cfloat* raw) {
   const int cols = M / 2 + 1, rows = M + 1;
   Taps<W> taps[2][kTile];
   cfloat* pending_out = nullptr;
   int pending_n = 0, slot = 0;
-  auto flush = [&](int s) {
-    for (int i = 0; i < pending_n; ++i)
-      pending_out[i] = taps[s][i].outside ? cfloat(0.f, 0.f) : gather<W, S>(c, taps[s][i]);
-  };
   for (int ty = lo; ty < hi; ++ty) {
     const int r0 = ty * kTile, r1 = std::min(rows, r0 + kTile);
     for (int c0 = 0; c0 < cols; c0 += kTile) {
       const int c1 = std::min(cols, c0 + kTile);
       for (int r = r0; r < r1; ++r) {
         const double m2 = r - M / 2;
-        const double kx0 = m2 * b[0], ky0 = m2 * b[1], kz0 = m2 * b[2];
-        for (int m1 = c0; m1 < c1; ++m1) {
-          Taps<W>& t = taps[slot][m1 - c0];
-          const double kx = kx0 + m1 * a[0], ky = ky0 + m1 * a[1], kz = kz0 + m1 * a[2];
-          t.outside = c.band_limit && (std::abs(kx) > c.half_cell[0] || std::abs(ky) > c.half_cell[1] ||
-                                       std::abs(kz) > c.half_cell[2]);
-          if (t.outside) continue;
-          prepare<W, D>(c, kx, ky, kz, t);
-          prefetch<W, S>(c, t);
-        }
-        flush(slot ^ 1);
+        const double k0[3] = {m2 * b[0], m2 * b[1], m2 * b[2]};
+        Taps<W>* next = taps[slot];
+        prepare_row<W, D>(c, k0, a, c0, c1, next);
+        for (int i = 0; i < c1 - c0; ++i)
+          if (!next[i].outside) prefetch<W, S>(c, next[i]);
+        const Taps<W>* prev = taps[slot ^ 1];
+        for (int i = 0; i < pending_n; ++i)
+          pending_out[i] = prev[i].outside ? cfloat(0.f, 0.f) : Gather::template gather<W, S>(c, prev[i]);
         pending_out = raw + static_cast<size_t>(r) * cols + c0;
         pending_n = c1 - c0;
         slot ^= 1;
       }
     }
   }
-  flush(slot ^ 1);
+  const Taps<W>* prev = taps[slot ^ 1];
+  for (int i = 0; i < pending_n; ++i)
+    pending_out[i] = prev[i].outside ? cfloat(0.f, 0.f) : Gather::template gather<W, S>(c, prev[i]);
 }
 
+template <int W, int D, SpectrumStorage S>
+void tiles_portable(const Context& c, int M, const double* a, const double* b, int lo, int hi, cfloat* raw) {
+  walk_tiles<W, D, S, PortableGather>(c, M, a, b, lo, hi, raw);
+}
+
+// flatten: the walk and the gather inlined here, compiled for AVX2
+// (prepare_row stays a call: noinline).
+template <int W, int D, SpectrumStorage S>
+[[FWVR_AVX2, gnu::flatten]] void tiles_avx2(const Context& c, int M, const double* a, const double* b, int lo,
+                                            int hi, cfloat* raw) {
+  walk_tiles<W, D, S, Avx2Gather>(c, M, a, b, lo, hi, raw);
+}
+
+template <int W, int D, SpectrumStorage S>
+cfloat sample_portable(const Context& c, const double* kappa) {
+  Taps<W> t;
+  const double zero[3] = {0, 0, 0};
+  prepare_row<W, D>(c, kappa, zero, 0, 1, &t);
+  return PortableGather::gather<W, S>(c, t);
+}
+
+template <int W, int D, SpectrumStorage S>
+[[FWVR_AVX2, gnu::flatten]] cfloat sample_avx2(const Context& c, const double* kappa) {
+  Taps<W> t;
+  const double zero[3] = {0, 0, 0};
+  prepare_row<W, D>(c, kappa, zero, 0, 1, &t);
+  return Avx2Gather::gather<W, S>(c, t);
+}
+
+#undef FWVR_AVX2
+
 using TileFn = void (*)(const Context&, int, const double*, const double*, int, int, cfloat*);
-using SampleFn = cfloat (*)(const Context&, double, double, double);
+using SampleFn = cfloat (*)(const Context&, const double*);
+
+bool cpu_has_avx2() {
+  static const bool has = [] {
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && __builtin_cpu_supports("f16c");
+  }();
+  return has;
+}
+
+bool use_avx2(GatherPath path) {
+  switch (path) {
+    case GatherPath::kAuto: return cpu_has_avx2();
+    case GatherPath::kPortable: return false;
+    case GatherPath::kAvx2:
+      require(cpu_has_avx2(), "slice extraction: the AVX2 gather needs a CPU with AVX2, FMA and F16C");
+      return true;
+  }
+  return false;
+}
 
 // Instantiations by (width, polynomial degree), see make_tap_polynomials.
 template <SpectrumStorage S>
-void pick(int w, int degree, TileFn& tf, SampleFn& sf) {
-#define FWVR_PICK(W, D)          \
-  if (w == W && degree == D) {   \
-    tf = sample_tiles<W, D, S>;  \
-    sf = sample<W, D, S>;        \
-    return;                      \
+void pick(int w, int degree, bool avx2, TileFn& tf, SampleFn& sf) {
+#define FWVR_PICK(W, D)                                               \
+  if (w == W && degree == D) {                                        \
+    tf = avx2 ? tiles_avx2<W, D, S> : tiles_portable<W, D, S>;        \
+    sf = avx2 ? sample_avx2<W, D, S> : sample_portable<W, D, S>;      \
+    return;                                                           \
   }
   FWVR_PICK(1, 0) FWVR_PICK(2, 1) FWVR_PICK(4, 3) FWVR_PICK(4, 8) FWVR_PICK(5, 9) FWVR_PICK(6, 10)
   FWVR_PICK(7, 11) FWVR_PICK(8, 12)
 #undef FWVR_PICK
-  throw Error("slice extraction: no gather for kernel width " + std::to_string(w) + ", degree " +
-              std::to_string(degree));
+  assert(false && "no gather instantiated for this kernel width and degree");
 }
 
-void pick(SpectrumStorage s, const TapPolynomials& poly, TileFn& tf, SampleFn& sf) {
-  switch (s) {
-    case SpectrumStorage::kFloat32: pick<SpectrumStorage::kFloat32>(poly.width, poly.degree, tf, sf); return;
-    case SpectrumStorage::kInt16: pick<SpectrumStorage::kInt16>(poly.width, poly.degree, tf, sf); return;
-    case SpectrumStorage::kHalf: pick<SpectrumStorage::kHalf>(poly.width, poly.degree, tf, sf); return;
+void pick(const SliceKernel& kernel, GatherPath path, TileFn& tf, SampleFn& sf) {
+  const bool avx2 = use_avx2(path);
+  const TapPolynomials& poly = kernel.taps();
+  switch (kernel.spectrum().stored().storage()) {
+    case SpectrumStorage::kFloat32: pick<SpectrumStorage::kFloat32>(poly.width, poly.degree, avx2, tf, sf); return;
+    case SpectrumStorage::kInt16: pick<SpectrumStorage::kInt16>(poly.width, poly.degree, avx2, tf, sf); return;
+    case SpectrumStorage::kHalf: pick<SpectrumStorage::kHalf>(poly.width, poly.degree, avx2, tf, sf); return;
   }
-}
-
-void check_supported(const Spectrum& spectrum, const KernelSpec& kernel) {
-  require(spectrum.supports(kernel), "slice extraction: kernel " + kernel_name(kernel) +
-                                         " is not supported by a spectrum built for " +
-                                         kernel_name(spectrum.options().kernel) +
-                                         " (its spatial weight or width differs)");
 }
 
 }  // namespace
 
-cfloat sample_spectrum(const Spectrum& spectrum, const KernelSpec& kernel, double kx, double ky,
-                       double kz) {
-  check_supported(spectrum, kernel);
-  require(std::isfinite(kx) && std::isfinite(ky) && std::isfinite(kz),
-          "sample_spectrum: index must be finite");
-  const TapPolynomials poly = make_tap_polynomials(spectrum.resolve(kernel));
-  const Context c = make_context(spectrum, poly);
+bool gather_available(GatherPath path) { return path != GatherPath::kAvx2 || cpu_has_avx2(); }
+
+cfloat sample_spectrum(const Spectrum& spectrum, const KernelSpec& kernel, double kx, double ky, double kz,
+                       GatherPath gather) {
+  const SliceKernel k = spectrum.slice_kernel(kernel);
+  require(std::isfinite(kx) && std::isfinite(ky) && std::isfinite(kz), "sample_spectrum: index must be finite");
+  const Context c = make_context(k);
   TileFn tf = nullptr;
   SampleFn sf = nullptr;
-  pick(spectrum.options().storage, poly, tf, sf);
-  return sf(c, kx, ky, kz);
+  pick(k, gather, tf, sf);
+  const double kappa[3] = {kx, ky, kz};
+  return sf(c, kappa);
 }
 
 HalfSpectrum extract_slice(const Spectrum& spectrum, const SliceRequest& request, int threads) {
+  return extract_slice(spectrum.slice_kernel(request.kernel), request, threads);
+}
+
+HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& request, int threads) {
+  const Spectrum& spectrum = kernel.spectrum();
   const int M = request.size;
   require(M >= 2 && M % 2 == 0, "slice extraction: image size M must be even and >= 2, got " +
                                     std::to_string(M));
   require(M <= (1 << 15), "slice extraction: image size M = " + std::to_string(M) + " is over 32768");
   require(std::isfinite(request.pixel) && request.pixel > 0,
           "slice extraction: pixel size must be finite and > 0, got " + std::to_string(request.pixel));
-  check_supported(spectrum, request.kernel);
   const Vec3 u = request.basis.u, v = request.basis.v;
   require(std::isfinite(norm(u)) && std::isfinite(norm(v)) && std::abs(norm(u) - 1) < 1e-6 &&
               std::abs(norm(v) - 1) < 1e-6 && std::abs(dot(u, v)) < 1e-6,
           "slice extraction: view basis u, v must be orthonormal (use make_view_basis)");
 
-  const TapPolynomials poly = make_tap_polynomials(spectrum.resolve(request.kernel));
-  Context c = make_context(spectrum, poly);
+  Context c = make_context(kernel);
   TileFn tf = nullptr;
   SampleFn sf = nullptr;
-  pick(spectrum.options().storage, poly, tf, sf);
+  pick(kernel, request.gather, tf, sf);
   // The 1e-9 relative slack keeps the Nyquist planes of grid-aligned slices inside.
   c.band_limit = request.band_limit;
   for (int i = 0; i < 3; ++i) c.half_cell[i] = 0.5 * spectrum.padded_dims()[i] * (1 + 1e-9);
@@ -329,8 +464,17 @@ HalfSpectrum extract_slice(const Spectrum& spectrum, const SliceRequest& request
   }
   const int cols = M / 2 + 1, rows = M + 1;
   std::vector<cfloat> raw(static_cast<size_t>(rows) * cols);
+  // Tile rows handed out one at a time: their cost varies (rows beyond the
+  // band limit are nearly free), so a static split would leave a thread idle.
+  // Each sample is computed by the same code whatever thread takes it, so
+  // the result does not depend on the thread count.
   const int tile_rows = (rows + kTile - 1) / kTile;
-  parallel_for(0, tile_rows, [&](int lo, int hi) { tf(c, M, a, b, lo, hi, raw.data()); }, threads);
+  std::atomic<int> next{0};
+  const int workers = std::clamp(threads > 0 ? threads : default_thread_count(), 1, tile_rows);
+  parallel_for(0, workers, [&](int, int) {
+    for (int ty; (ty = next.fetch_add(1, std::memory_order_relaxed)) < tile_rows;)
+      tf(c, M, a, b, ty, ty + 1, raw.data());
+  }, workers);
 
   // Assemble A_0 = (sx sy sz / s^2) (-1)^(m1 + m2) S(m) with the Nyquist
   // averages; S(m) at raw[(m2 + M/2) * cols + m1].

@@ -12,16 +12,27 @@
 // complex inverse DFT.
 //
 // Implementation: the half plane (m1 in [0, M/2], m2 in [-M/2, M/2]) is cut
-// into 16 x 16 tiles, rows of tiles spread over threads; a tile's samples
-// touch a compact 3-D neighbourhood of the spectrum, which stays in cache.
-// Per sample: kappa in double, wrapped (x into [-P_x/2, P_x/2), mirrored to
-// kx >= 0, y and z into [0, P)), W tap weights per axis from the kernel's
-// tap polynomials (no division, no modulo, no branch on the taps), then a W^3
-// gather over the ghosted rows with 4-wide float vectors. Software pipeline:
-// the taps of the next 16 samples are prepared and their rows prefetched
-// while the current 16 are gathered; int16 and half are decoded inside the gather (half by bit moves,
-// its 2^112 exponent fix folded into the x weights; int16's scale and offset
-// applied once per sample, as the gather is linear).
+// into 16 x 16 tiles; threads take rows of tiles from a shared counter (so
+// a thread that drew the mostly empty rows beyond the band limit takes more).
+// A tile's samples touch a compact 3-D neighbourhood of the spectrum, which
+// stays in cache. Per sample: kappa in double, wrapped (x into
+// [-P_x/2, P_x/2), mirrored to kx >= 0, y and z into [0, P)), W tap weights
+// per axis from the kernel's tap polynomials (no division, no modulo, no
+// branch on the taps), then the separable W^3 sum over the ghosted rows:
+// sum_z wz sum_y wy (row of W x taps), the x weights applied once at the end.
+// Software pipeline: the taps of the next 16 samples are prepared and their
+// rows prefetched while the current 16 are gathered. The decoding map of
+// int16 / half storage (server/spectrum_storage.h) is applied once per
+// sample, as the sum is linear.
+//
+// Two gathers compute that sum: the portable one (GCC vector extensions,
+// 4 floats wide, the reference) and one with AVX2 + FMA over the contiguous
+// x taps (8 floats: 4 complex taps per load), F16C widening half storage and
+// AVX2 widening int16, chosen at run time when the CPU has all three
+// (__builtin_cpu_supports). Both share the tap preparation (positions and
+// weights are bit-identical); they differ only in the order and fusion of
+// the W^3 multiply-adds, so their results agree to float rounding
+// (tests/server/slice_extractor_test.cpp states the bound).
 
 #include "common/geometry.h"
 #include "common/half_spectrum.h"
@@ -29,6 +40,11 @@
 #include "server/spectrum.h"
 
 namespace fwvr {
+
+// Which gather computes the samples (see above). kAuto: AVX2 when the CPU
+// supports it, else portable. Asking for kAvx2 on a CPU without it throws.
+enum class GatherPath { kAuto, kPortable, kAvx2 };
+bool gather_available(GatherPath path);
 
 struct SliceRequest {
   ViewBasis basis;
@@ -43,17 +59,22 @@ struct SliceRequest {
   // corners of oblique slices pick up wrapped spectrum. false keeps the
   // periodic DFT everywhere (what the direct-DFT oracle tests compare with).
   bool band_limit = true;
+  GatherPath gather = GatherPath::kAuto;
 };
 
 // Throws fwvr::Error for an unsupported kernel, odd or non-positive size,
-// or a non-positive / non-finite pixel size.
+// or a non-positive / non-finite pixel size. Checks request.kernel against
+// the spectrum (Spectrum::slice_kernel) and calls the overload below.
 HalfSpectrum extract_slice(const Spectrum& spectrum, const SliceRequest& request, int threads = 0);
+// The same with a kernel the spectrum has already checked and resolved (a
+// view plan keeps one); request.kernel is not read.
+HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& request, int threads = 0);
 
 // The interpolated spectrum sum_n k(kappa - n) F[n] (separable, periodic,
 // Hermitian) at one continuous index kappa = (kx, ky, kz), by the same code
 // path as extract_slice (tests, direct paths). Throws like extract_slice for
 // an unsupported kernel.
 cfloat sample_spectrum(const Spectrum& spectrum, const KernelSpec& kernel, double kx, double ky,
-                       double kz);
+                       double kz, GatherPath gather = GatherPath::kAuto);
 
 }  // namespace fwvr

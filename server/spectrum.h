@@ -11,10 +11,11 @@
 //     3 / (2 + cos(2 pi x_i / P_i)) per axis);
 //  4. r2c 3-D FFT with FFTW dims (P_z, P_y, P_x): x is the fast, halved axis;
 //     F[kz][ky][kx], kx in [0, P_x/2];
-//  5. store as float32, int16 (the paper: one linear map of every component to
-//     the full range of short, decoded with one multiply and one add) or
-//     half (fp16 of F / global scale, relative precision 2^-11 over the
-//     spectrum's whole dynamic range).
+//  5. store in the ghosted layout of server/spectrum_storage.h as float32,
+//     int16 (the paper: one linear map of every component to the full range
+//     of short, decoded with one multiply and one add) or half (fp16 of
+//     F / global scale, relative precision 2^-11 over the spectrum's whole
+//     dynamic range).
 // Frequency convention: F[k] = sum_n f[n] exp(-2 pi i k.n / P) with n the
 // centred (signed) index, so at world frequency w (cycles per world unit) the
 // index is kappa_i = P_i s_i w_i. Values at negative kx come from
@@ -22,24 +23,16 @@
 
 #include <array>
 #include <cstddef>
-#include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
-#include <vector>
-
-#include <Imath/half.h>
 
 #include "common/fft.h"
 #include "server/volume.h"
 #include "server/interpolation_kernel.h"
+#include "server/spectrum_storage.h"
 
 namespace fwvr {
-
-enum class SpectrumStorage { kFloat32, kInt16, kHalf };
-
-SpectrumStorage parse_storage(const std::string& name);  // "float", "int16", "half"
-std::string storage_name(SpectrumStorage storage);
-std::vector<std::string> storage_names();
 
 struct SpectrumOptions {
   double pad = 0.2;                                   // zero padding fraction, >= 0
@@ -57,6 +50,29 @@ struct SpectrumBuildStats {
   double pad_ms = 0, weight_ms = 0, fft_ms = 0, store_ms = 0;
 };
 
+class Spectrum;
+
+// A kernel checked against one spectrum (its spatial weight and width match
+// what the spectrum was built for) and resolved (oversampling 0 replaced by
+// the spectrum's), with its tap polynomials: what slice extraction takes, so
+// the check and the polynomial fit happen once per view plan, not per slice.
+// Made only by Spectrum::slice_kernel; it refers to that spectrum, which
+// must stay in place (not be moved from) while the kernel is used.
+class SliceKernel {
+ public:
+  const Spectrum& spectrum() const { return *spectrum_; }
+  const KernelSpec& spec() const { return spec_; }
+  const TapPolynomials& taps() const { return taps_; }
+
+ private:
+  friend class Spectrum;
+  SliceKernel(const Spectrum& spectrum, const KernelSpec& spec)
+      : spectrum_(&spectrum), spec_(spec), taps_(make_tap_polynomials(spec)) {}
+  const Spectrum* spectrum_;
+  KernelSpec spec_;
+  TapPolynomials taps_;
+};
+
 class Spectrum {
  public:
   // Throws fwvr::Error for a negative or non-finite pad, an empty volume, or a
@@ -72,10 +88,17 @@ class Spectrum {
   const std::array<int, 3>& padded_dims() const;     // P
   const std::array<double, 3>& spacing() const;      // s (world units)
   double voxel_volume() const;
+  // The options of the build, the kernel resolved (its oversampling filled in).
   const SpectrumOptions& options() const;
   // True when `kernel` can be evaluated on this spectrum: its spatial weight
   // (premultiplication / prefilter) and width match what was built.
   bool supports(const KernelSpec& kernel) const;
+  // `kernel` checked and resolved for this spectrum. Throws fwvr::Error,
+  // naming both kernels, when it is not supported.
+  SliceKernel slice_kernel(const KernelSpec& kernel) const;
+  // The same, empty when `kernel` is not supported (callers with their own
+  // error path: the view planner).
+  std::optional<SliceKernel> try_slice_kernel(const KernelSpec& kernel) const;
   // sigma = min_i P_i / N_i, what KB/ES kernels with oversampling 0 are tuned for.
   double oversampling() const;
   // `kernel` with oversampling 0 replaced by oversampling().
@@ -86,54 +109,14 @@ class Spectrum {
   // symmetry for kx outside [0, P_x/2]). For tests and the direct paths.
   cfloat at(int kx, int ky, int kz) const;
 
-  struct Impl;
-  const Impl& impl() const { return *impl_; }
+  // The stored layout and its decoding (server/spectrum_storage.h), for the
+  // slice extractor and the storage tests.
+  const StoredSpectrum& stored() const;
 
  private:
+  struct Impl;
   explicit Spectrum(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
-};
-
-// Stored layout, shared with the slice extractor (server/slice_extractor.cpp).
-// Rows (kz, ky), kz in [0, P_z), ky in [0, P_y), each of row_len = P_x/2 + 1 + 2G
-// complex values for kx in [-G, P_x/2 + G]: the columns outside [0, P_x/2] are
-// ghosts filled by Hermitian symmetry and periodicity, so a tap window of width
-// W <= kMaxKernelWidth around any kx in [0, P_x/2] needs no test. ky and kz wrap
-// through tables: element of (kx, ky, kz), -G <= ky < P_y + G (same for kz),
-//   z_offset[kz + G] + y_offset[ky + G] + (kx + G).
-// Decoding: float32 is F itself; int16 stores each component c as
-// q = round((c - offset) / scale), decoded c = q scale + offset (offset a whole
-// number of steps, so 0 decodes to 0); half stores
-// c / scale (scale = max |component| / 2^15), decoded c = h scale.
-struct Spectrum::Impl {
-  static constexpr int kMaxKernelWidth = 8;
-  static constexpr int kGhost = kMaxKernelWidth / 2 + 1;  // G
-
-  std::array<int, 3> dims{};     // N
-  std::array<int, 3> padded{};   // P
-  std::array<double, 3> spacing{};
-  SpectrumOptions options;
-  int row_len = 0;
-  AlignedVector<cfloat> f32;     // row_len * P_y * P_z, float32 storage
-  AlignedVector<int16_t> i16;    // 2 per element (re, im), int16 storage
-  AlignedVector<Imath::half> f16;  // 2 per element, half storage
-  float scale = 1.f, offset = 0.f;
-  std::vector<int> y_offset, z_offset;  // P + 2G + 1 entries each
-
-  size_t element(int kx, int ky, int kz) const {
-    return static_cast<size_t>(z_offset[kz + kGhost]) + y_offset[ky + kGhost] + (kx + kGhost);
-  }
-  // Decoded stored value at a stored element index.
-  cfloat decode(size_t e) const {
-    switch (options.storage) {
-      case SpectrumStorage::kFloat32: return f32[e];
-      case SpectrumStorage::kInt16:
-        return {i16[2 * e] * scale + offset, i16[2 * e + 1] * scale + offset};
-      case SpectrumStorage::kHalf:
-        return {static_cast<float>(f16[2 * e]) * scale, static_cast<float>(f16[2 * e + 1]) * scale};
-    }
-    return {};
-  }
 };
 
 }  // namespace fwvr

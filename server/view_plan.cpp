@@ -1,6 +1,7 @@
 #include "server/view_plan.h"
 
 #include <algorithm>
+#include <cassert>
 #include <chrono>
 #include <cmath>
 
@@ -68,7 +69,8 @@ ViewPlan plan_view(const v1::ViewRequest& request, const Dataset& dataset, int v
   } catch (const Error& e) {
     throw bad(e.what());
   }
-  if (!dataset.spectrum.supports(plan.kernel)) {
+  plan.slice_kernel = dataset.spectrum.try_slice_kernel(plan.kernel);
+  if (!plan.slice_kernel) {
     throw bad("kernel " + kernel_name(plan.kernel) + " is not available on dataset " + dataset.name +
               " (its spectrum was built for " + dataset.kernels.front() + ")");
   }
@@ -143,9 +145,9 @@ ViewComputation compute_view(const ViewPlan& plan, int threads) {
   slice.basis = plan.basis;
   slice.size = plan.size;
   slice.pixel = plan.pixel;
-  slice.kernel = plan.kernel;
+  assert(plan.slice_kernel && "compute_view needs a plan from plan_view");
   const auto t0 = Clock::now();
-  HalfSpectrum a0 = extract_slice(plan.dataset->spectrum, slice, threads);
+  HalfSpectrum a0 = extract_slice(*plan.slice_kernel, slice, threads);
   const auto t1 = Clock::now();
   out.bands = fourier_wavelet_decompose(a0, *shared_filter_bank(plan.wavelet, plan.size), plan.levels);
   const auto t2 = Clock::now();

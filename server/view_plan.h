@@ -16,6 +16,7 @@
 //   * the request's finest_level f (0 = 1): j_f = max(f, viewport rule).
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -25,6 +26,7 @@
 #include "proto/fwvr.pb.h"
 #include "server/dataset_registry.h"
 #include "server/interpolation_kernel.h"
+#include "server/spectrum.h"
 
 namespace fwvr {
 
@@ -49,6 +51,7 @@ struct ViewPlan {
   int levels = 0;       // J
   Wavelet wavelet = Wavelet::kHaar;
   KernelSpec kernel;
+  std::optional<SliceKernel> slice_kernel;  // `kernel` as the dataset's spectrum checked and resolved it
   bool interacting = false;
   int finest_level = 1; // finest detail level sent; J + 1 = none
   std::vector<BandSlot> bands;

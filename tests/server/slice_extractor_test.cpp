@@ -530,14 +530,102 @@ TEST_CASE("storage precision seen in the image", "[slice][storage]") {
 }
 
 TEST_CASE("threads do not change the slice", "[slice]") {
+  // Each sample is computed by the same code whatever thread takes its tile
+  // row, so every thread count gives the same bits, on both gathers.
   const Volume vol = random_volume({30, 26, 20}, {1, 1, 1}, 16);
   const Spectrum sp = build_spectrum(vol, "kb6", 0.2);
-  const SliceRequest rq = request({0.3, 0.5, 1}, 50, 1.1, "kb6");
-  const HalfSpectrum a = extract_slice(sp, rq, 1), b = extract_slice(sp, rq, 2), c = extract_slice(sp, rq, 7);
-  for (size_t i = 0; i < a.count(); ++i) {
-    REQUIRE(a.data()[i] == b.data()[i]);  // each sample is computed by the same code: bit-identical
-    REQUIRE(a.data()[i] == c.data()[i]);
+  for (GatherPath path : {GatherPath::kPortable, GatherPath::kAvx2}) {
+    if (!gather_available(path)) continue;
+    SliceRequest rq = request({0.3, 0.5, 1}, 50, 1.1, "kb6");
+    rq.gather = path;
+    const HalfSpectrum a = extract_slice(sp, rq, 1);
+    for (int threads : {2, 3, 7}) {
+      const HalfSpectrum b = extract_slice(sp, rq, threads);
+      for (size_t i = 0; i < a.count(); ++i) REQUIRE(a.data()[i] == b.data()[i]);
+    }
   }
+}
+
+TEST_CASE("the AVX2 gather equals the portable reference to float rounding", "[slice][simd]") {
+  // Both gathers share the tap positions and weights bit for bit and sum the
+  // same W^3 products sum_n w_x w_y w_z raw[n] in a different order, the
+  // AVX2 one with fused multiply-adds. Each path's float error is at most
+  // gamma_n sum |w_x w_y w_z| |raw[n]| scale (Higham's bound for a nested sum
+  // of depth n: three products, W-term sums per axis, the decoding map,
+  // n = 3 W + 4, gamma_n = n u / (1 - n u), u = 2^-24), so the two differ by
+  // at most twice that. |raw| scale is |F| for float and half and at most
+  // |F| + |offset| for int16 (raw = (F - offset) / scale). The bound is
+  // formed with the exact kernel values (kernel_value), which the tap
+  // polynomials match to < 1e-6 of k(0) (KB) and ~0.3 e^-beta (ES): a margin
+  // of 2 covers that. Checked on every interior sample of random oblique
+  // views (the Nyquist row and column and column 0 are averages of two).
+  if (!gather_available(GatherPath::kAvx2)) {
+    WARN("this CPU lacks AVX2, FMA or F16C: only the portable gather exists here");
+    return;
+  }
+  const Volume vol = random_volume({20, 18, 16}, {1, 1, 1.5}, 31);
+  std::mt19937 rng(32);
+  std::normal_distribution<double> gauss;
+  const int M = 32;
+  const double pixel = 0.9;
+  int checked = 0, differing = 0;
+  for (const char* kname : {"nearest", "linear", "cubic", "bspline", "kb4", "kb5", "kb6", "kb7", "kb8", "es4",
+                            "es5", "es6", "es7", "es8"}) {
+    for (SpectrumStorage st : {SpectrumStorage::kFloat32, SpectrumStorage::kInt16, SpectrumStorage::kHalf}) {
+      const Spectrum sp = build_spectrum(vol, kname, 0.2, st);
+      const KernelSpec kernel = sp.resolve(parse_kernel(kname));
+      const int W = kernel.width;
+      const double gamma = (3 * W + 4) * 0x1p-24 / (1 - (3 * W + 4) * 0x1p-24);
+      const double offset = std::abs(sp.stored().offset());
+      const auto& P = sp.padded_dims();
+      const auto& s = sp.spacing();
+      const double scale = sp.voxel_volume() / (pixel * pixel);
+      for (int view = 0; view < 2; ++view) {
+        SliceRequest rq = request({gauss(rng), gauss(rng), gauss(rng)}, M, pixel, kname);
+        rq.band_limit = view == 0;
+        rq.gather = GatherPath::kPortable;
+        const HalfSpectrum ref = extract_slice(sp, rq);
+        rq.gather = GatherPath::kAvx2;
+        const HalfSpectrum simd = extract_slice(sp, rq);
+        for (int k2 = 0; k2 < M; ++k2) {
+          if (k2 == M / 2) continue;
+          const int m2 = k2 < M / 2 ? k2 : k2 - M;
+          for (int k1 = 1; k1 < M / 2; ++k1) {
+            double kappa[3];
+            bool inside = true;
+            for (int i = 0; i < 3; ++i) {
+              kappa[i] = P[i] * s[i] * (k1 * rq.basis.u[i] + m2 * rq.basis.v[i]) / (M * pixel);
+              inside = inside && std::abs(kappa[i]) <= 0.5 * P[i];
+            }
+            if (rq.band_limit && !inside) continue;
+            // sum over the W^3 taps n0 + j, n0 = floor(kappa - W/2) + 1.
+            double abs_sum = 0;
+            int n0[3];
+            for (int i = 0; i < 3; ++i) n0[i] = static_cast<int>(std::floor(kappa[i] - 0.5 * W)) + 1;
+            for (int jz = 0; jz < W; ++jz)
+              for (int jy = 0; jy < W; ++jy)
+                for (int jx = 0; jx < W; ++jx) {
+                  const double w = std::abs(kernel_value(kernel, kappa[0] - n0[0] - jx) *
+                                            kernel_value(kernel, kappa[1] - n0[1] - jy) *
+                                            kernel_value(kernel, kappa[2] - n0[2] - jz));
+                  abs_sum += w * (std::abs(sp.at(n0[0] + jx, n0[1] + jy, n0[2] + jz)) + offset);
+                }
+            const double bound = 2 * 2 * gamma * abs_sum * scale;
+            const double diff = std::abs(std::complex<double>(simd(k1, k2)) - std::complex<double>(ref(k1, k2)));
+            if (diff > bound) {
+              FAIL_CHECK(kname << " " << storage_name(st) << " sample (" << k1 << ", " << m2 << "): |diff| "
+                               << diff << " > bound " << bound);
+            }
+            ++checked;
+            differing += diff > 0;
+          }
+        }
+      }
+    }
+  }
+  std::printf("AVX2 vs portable gather: %d samples checked, %d differ in some bit\n", checked, differing);
+  CHECK(checked > 10000);
+  CHECK(differing > 0);  // the paths really are two (a dispatch to one code would agree exactly)
 }
 
 TEST_CASE("slice extraction rejects bad input", "[slice][invalid]") {

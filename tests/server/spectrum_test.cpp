@@ -152,8 +152,8 @@ TEST_CASE("storage float vs int16 vs half: error and bytes", "[spectrum][storage
   const Spectrum si = Spectrum::build(v, options_for("cubic", 0.2, SpectrumStorage::kInt16));
   const Spectrum sh = Spectrum::build(v, options_for("cubic", 0.2, SpectrumStorage::kHalf));
   const auto P = sf.padded_dims();
-  const auto& mi = si.impl();
-  const auto& mh = sh.impl();
+  const auto& mi = si.stored();
+  const auto& mh = sh.stored();
   double max_abs = 0, sum2 = 0, e2_i = 0, e2_h = 0, worst_i = 0, worst_h_rel = 0, small2 = 0, small_e2_i = 0,
          small_e2_h = 0;
   bool int16_bounded = true, half_bounded = true;
@@ -167,17 +167,17 @@ TEST_CASE("storage float vs int16 vs half: error and bytes", "[spectrum][storage
         e2_h += std::norm(xh - x);
         // int16: per component |error| <= scale / 2 (rounding to the grid),
         // plus float rounding of q scale + offset (offset ~ |F(0)|, 2 ulps).
-        const double bi = 0.5 * mi.scale + 2 * std::abs(mi.offset) * std::numeric_limits<float>::epsilon();
+        const double bi = 0.5 * mi.scale() + 2 * std::abs(mi.offset()) * std::numeric_limits<float>::epsilon();
         int16_bounded &= std::abs(xi.real() - x.real()) <= bi && std::abs(xi.imag() - x.imag()) <= bi;
         worst_i = std::max(worst_i, double(std::abs(xi - x)));
         // half: relative 2^-11 per component (round to nearest, 11 significant
         // bits), absolute 2^-25 scale below half's normal range.
         for (int c = 0; c < 2; ++c) {
           const double a = c ? x.imag() : x.real(), h = c ? xh.imag() : xh.real();
-          const double bound = std::ldexp(std::abs(a), -11) * (1 + 1e-6) + std::ldexp(double(mh.scale), -25) +
+          const double bound = std::ldexp(std::abs(a), -11) * (1 + 1e-6) + std::ldexp(double(mh.scale()), -25) +
                                4 * std::abs(a) * std::numeric_limits<float>::epsilon();
           half_bounded &= std::abs(h - a) <= bound;
-          if (std::abs(a) > 1e3 * mh.scale) worst_h_rel = std::max(worst_h_rel, std::abs(h - a) / std::abs(a));
+          if (std::abs(a) > 1e3 * mh.scale()) worst_h_rel = std::max(worst_h_rel, std::abs(h - a) / std::abs(a));
         }
         if (std::abs(x) < 1e-4 * max_abs && kx + ky + kz > 0) {
           small2 += std::norm(x);
@@ -206,7 +206,7 @@ TEST_CASE("storage float vs int16 vs half: error and bytes", "[spectrum][storage
   // for a high-dynamic-range spectrum. half keeps 2^-12 relative on average
   // everywhere (measured 2.3e-4, 2.0e-4): bound 5e-4.
   const double n_values = double(P[0] / 2 + 1) * P[1] * P[2];
-  const double bound_i = std::sqrt(2 * n_values) * 0.5 * mi.scale / std::sqrt(sum2);
+  const double bound_i = std::sqrt(2 * n_values) * 0.5 * mi.scale() / std::sqrt(sum2);
   CHECK(nrmse_i > 0.2 * bound_i / std::sqrt(3.0));
   CHECK(nrmse_i <= bound_i);
   CHECK(small_i > 0.03);
@@ -216,7 +216,7 @@ TEST_CASE("storage float vs int16 vs half: error and bytes", "[spectrum][storage
 
   // Bytes: rows P_y P_z of P_x/2 + 1 + 2G elements, 8 bytes (float) or 4
   // (two int16, two half), plus the two int wrap tables.
-  const size_t G = Spectrum::Impl::kGhost;
+  const size_t G = StoredSpectrum::kGhost;
   const size_t elems = (P[0] / 2 + 1 + 2 * G) * size_t(P[1]) * P[2];
   const size_t tables = (P[1] + 2 * G + 1 + P[2] + 2 * G + 1) * sizeof(int);
   CHECK(sf.bytes_held() == elems * 8 + tables);
@@ -243,13 +243,13 @@ TEST_CASE("int16 storage is unbiased: 0 decodes to 0, tiny components carry no c
         v.at(i, j, k) = std::hypot(i - 15.5, j - 15.5, k - 15.5) < 10 ? 1.f : 0.f;
   const Spectrum sf = Spectrum::build(v, options_for("cubic", 0.5, SpectrumStorage::kFloat32));
   const Spectrum si = Spectrum::build(v, options_for("cubic", 0.5, SpectrumStorage::kInt16));
-  const auto& mi = si.impl();
+  const auto& mi = si.stored();
   // offset / scale is a whole number to float rounding (offset is formed
   // as k scale in float: relative 6e-8 of k ~ 3e4).
-  const double k = -static_cast<double>(mi.offset) / mi.scale;
+  const double k = -static_cast<double>(mi.offset()) / mi.scale();
   CHECK(std::abs(k - std::nearbyint(k)) < 1e-2);
   const int16_t code = static_cast<int16_t>(std::nearbyint(k));
-  CHECK(code * mi.scale + mi.offset == 0.f);
+  CHECK(code * mi.scale() + mi.offset() == 0.f);
   const auto P = sf.padded_dims();
   std::complex<double> bias = 0;
   size_t n = 0;
@@ -257,16 +257,16 @@ TEST_CASE("int16 storage is unbiased: 0 decodes to 0, tiny components carry no c
     for (int ky = 0; ky < P[1]; ++ky)
       for (int kx = 0; kx <= P[0] / 2; ++kx) {
         const cfloat x = sf.at(kx, ky, kz);
-        if (std::abs(x.real()) < 0.1 * mi.scale && std::abs(x.imag()) < 0.1 * mi.scale) {
+        if (std::abs(x.real()) < 0.1 * mi.scale() && std::abs(x.imag()) < 0.1 * mi.scale()) {
           bias += std::complex<double>(si.at(kx, ky, kz) - x);
           ++n;
         }
       }
   REQUIRE(n > 1000);
   bias /= static_cast<double>(n);
-  std::printf("int16 bias over %zu components below 0.1 step: (%.3g, %.3g) steps\n", n, bias.real() / mi.scale,
-              bias.imag() / mi.scale);
-  CHECK(std::abs(bias) < 0.01 * mi.scale);
+  std::printf("int16 bias over %zu components below 0.1 step: (%.3g, %.3g) steps\n", n, bias.real() / mi.scale(),
+              bias.imag() / mi.scale());
+  CHECK(std::abs(bias) < 0.01 * mi.scale());
 }
 
 TEST_CASE("storage names", "[spectrum]") {

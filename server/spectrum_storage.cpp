@@ -1,0 +1,161 @@
+#include "server/spectrum_storage.h"
+
+#include <sys/mman.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+#include <cstring>
+
+#include <Imath/half.h>
+
+#include "common/error.h"
+
+namespace fwvr {
+namespace {
+
+int wrap(long long n, int p) {
+  const long long r = n % p;
+  return static_cast<int>(r < 0 ? r + p : r);
+}
+
+}  // namespace
+
+template <class T>
+void allocate_huge(AlignedVector<T>& v, size_t n) {
+  v.clear();
+  v.reserve(n);
+  const size_t page = static_cast<size_t>(sysconf(_SC_PAGE_SIZE));
+  const uintptr_t begin = (reinterpret_cast<uintptr_t>(v.data()) + page - 1) / page * page;
+  const uintptr_t end = (reinterpret_cast<uintptr_t>(v.data()) + n * sizeof(T)) / page * page;
+  if (end > begin + (static_cast<size_t>(2) << 20))
+    madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);  // advice only: failure is fine
+  v.resize(n);
+}
+template void allocate_huge(AlignedVector<float>&, size_t);
+template void allocate_huge(AlignedVector<cfloat>&, size_t);
+template void allocate_huge(AlignedVector<int16_t>&, size_t);
+template void allocate_huge(AlignedVector<uint16_t>&, size_t);
+
+SpectrumStorage parse_storage(const std::string& name) {
+  if (name == "float" || name == "float32") return SpectrumStorage::kFloat32;
+  if (name == "int16") return SpectrumStorage::kInt16;
+  if (name == "half") return SpectrumStorage::kHalf;
+  throw Error("unknown spectrum storage '" + name + "'; valid: float, int16, half");
+}
+
+std::string storage_name(SpectrumStorage storage) {
+  switch (storage) {
+    case SpectrumStorage::kFloat32: return "float";
+    case SpectrumStorage::kInt16: return "int16";
+    case SpectrumStorage::kHalf: return "half";
+  }
+  return "?";
+}
+
+std::vector<std::string> storage_names() { return {"float", "int16", "half"}; }
+
+size_t StoredSpectrum::element_bytes(SpectrumStorage s) {
+  return s == SpectrumStorage::kFloat32 ? sizeof(cfloat) : 2 * sizeof(int16_t);
+}
+
+StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float lo, float hi)
+    : storage_(storage) {
+  const int px = padded[0], py = padded[1], pz = padded[2];
+  constexpr int G = kGhost;
+  row_len_ = px / 2 + 1 + 2 * G;
+  y_offset_.resize(py + 2 * G + 1);
+  z_offset_.resize(pz + 2 * G + 1);
+  for (int n = -G; n <= py + G; ++n) y_offset_[n + G] = wrap(n, py) * row_len_;
+  for (int n = -G; n <= pz + G; ++n) z_offset_[n + G] = wrap(n, pz) * py * row_len_;
+  const size_t count = static_cast<size_t>(row_len_) * py * pz;
+  switch (storage) {
+    case SpectrumStorage::kFloat32: allocate_huge(f32_, count); break;
+    case SpectrumStorage::kInt16: {
+      // Map [lo, hi] onto [-32768, 32767]: c = q scale + offset, with the
+      // offset snapped to a whole number of steps (offset = k scale) so that
+      // c = 0 decodes to exactly 0. Without the snap every component far
+      // below one step (most of a padded volume's high frequencies) rounds
+      // to the same q and decodes to the same nonzero value, up to scale / 2:
+      // a constant added to the whole spectrum, i.e. a spike at the image's
+      // origin (measured: 2.4 % of the image's range at the centre pixel of a
+      // kb6 128^3 phantom view, against 0.6 % elsewhere). The snap moves the
+      // map by less than a step, so the range gets one step of room:
+      // step = range / 65534, k = floor(lo / step + 32768) puts lo at
+      // q in [-32768, -32767) and hi = lo + 65534 step at q in (32766, 32767].
+      // offset is formed in float as k * scale, so 0 decodes as
+      // (-k) scale + k scale = 0 (to one rounding if the decode fuses).
+      const double range = std::max(static_cast<double>(hi) - lo, 1e-30);
+      scale_ = static_cast<float>(range / 65534.0);
+      const double k = std::floor(lo / static_cast<double>(scale_) + 32768.0);
+      offset_ = static_cast<float>(k) * scale_;
+      allocate_huge(i16_, 2 * count);
+      break;
+    }
+    case SpectrumStorage::kHalf: {
+      // |c| / scale <= 2^15 < 65504 (half's largest); normals reach 2^-14,
+      // so components down to 2^-29 of the maximum keep full relative precision.
+      const double amax = std::max({std::abs(static_cast<double>(lo)), static_cast<double>(hi), 1e-30});
+      scale_ = static_cast<float>(amax / 32768.0);
+      allocate_huge(f16_, 2 * count);
+      break;
+    }
+  }
+  inv_scale_ = 1.0 / scale_;
+}
+
+size_t StoredSpectrum::bytes_held() const {
+  return f32_.size() * sizeof(cfloat) + i16_.size() * sizeof(int16_t) + f16_.size() * sizeof(uint16_t) +
+         (y_offset_.size() + z_offset_.size()) * sizeof(int);
+}
+
+void StoredSpectrum::encode(size_t e, cfloat c) {
+  switch (storage_) {
+    case SpectrumStorage::kFloat32: f32_[e] = c; return;
+    case SpectrumStorage::kInt16: {
+      auto q = [&](float x) {
+        const double v = std::nearbyint((x - static_cast<double>(offset_)) * inv_scale_);
+        return static_cast<int16_t>(std::clamp(v, -32768.0, 32767.0));
+      };
+      i16_[2 * e] = q(c.real());
+      i16_[2 * e + 1] = q(c.imag());
+      return;
+    }
+    case SpectrumStorage::kHalf:
+      f16_[2 * e] = Imath::half(static_cast<float>(c.real() * inv_scale_)).bits();
+      f16_[2 * e + 1] = Imath::half(static_cast<float>(c.imag() * inv_scale_)).bits();
+      return;
+  }
+}
+
+cfloat StoredSpectrum::decode(size_t e) const {
+  switch (storage_) {
+    case SpectrumStorage::kFloat32: return f32_[e];
+    case SpectrumStorage::kInt16: return {i16_[2 * e] * scale_ + offset_, i16_[2 * e + 1] * scale_ + offset_};
+    case SpectrumStorage::kHalf: {
+      Imath::half re, im;
+      re.setBits(f16_[2 * e]);
+      im.setBits(f16_[2 * e + 1]);
+      return {static_cast<float>(re) * scale_, static_cast<float>(im) * scale_};
+    }
+  }
+  return {};
+}
+
+RawView StoredSpectrum::raw() const {
+  RawView r;
+  r.storage = storage_;
+  r.data = storage_ == SpectrumStorage::kFloat32 ? static_cast<const void*>(f32_.data())
+           : storage_ == SpectrumStorage::kInt16 ? static_cast<const void*>(i16_.data())
+                                                 : static_cast<const void*>(f16_.data());
+  r.y_offset = y_offset_.data() + kGhost;
+  r.z_offset = z_offset_.data() + kGhost;
+  if (storage_ != SpectrumStorage::kFloat32) {
+    r.scale = scale_;
+    r.offset = offset_;
+  }
+  return r;
+}
+
+}  // namespace fwvr

@@ -1,0 +1,100 @@
+#pragma once
+// StoredSpectrum: the layout in which a Spectrum keeps its values and the one
+// owner of their encodings (float32, int16, half).
+//
+// Layout. Rows (kz, ky), kz in [0, P_z), ky in [0, P_y), each of
+// row_len = P_x/2 + 1 + 2G elements for kx in [-G, P_x/2 + G]: the columns
+// outside [0, P_x/2] are ghosts (filled by the builder from Hermitian
+// symmetry and periodicity), so a tap window of width W <= kMaxKernelWidth
+// around any kx in [0, P_x/2] needs no test, and a read of up to 8 elements
+// from its first tap stays inside the row. ky and kz wrap through tables:
+// the element of (kx, ky, kz), -G <= ky < P_y + G (same for kz), is
+//   z_offset[kz + G] + y_offset[ky + G] + (kx + G).
+//
+// Encodings. Each element is two components (re, im), stored as
+//   float32  c itself;
+//   int16    q = round((c - offset) / scale), decoded c = q scale + offset:
+//            one linear map of every component onto the range of short, the
+//            offset a whole number of steps so that 0 decodes to exactly 0;
+//   half     h = fp16(c / scale), scale = max |c| / 2^15, decoded c = h scale:
+//            relative precision 2^-11 over the whole dynamic range.
+// Every decoding is affine per component, c = raw scale + offset (float32:
+// scale 1, offset 0; half: offset 0), and the same map for all elements, so a
+// weighted sum of elements decodes as scale sum w raw + offset sum w: the
+// slice extractor sums raw values and applies the map once per sample
+// (RawView).
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "common/fft.h"
+
+namespace fwvr {
+
+enum class SpectrumStorage { kFloat32, kInt16, kHalf };
+
+SpectrumStorage parse_storage(const std::string& name);  // "float", "int16", "half"
+std::string storage_name(SpectrumStorage storage);
+std::vector<std::string> storage_names();
+
+// What the gather reads: the raw components and the decoding map. `data`
+// points to 2 row_len P_y P_z components of type float (kFloat32), int16_t
+// (kInt16) or IEEE binary16 bits as uint16_t (kHalf).
+struct RawView {
+  SpectrumStorage storage = SpectrumStorage::kFloat32;
+  const void* data = nullptr;
+  const int* y_offset = nullptr;  // y_offset[n] for n in [-G, P_y + G] (already shifted by G)
+  const int* z_offset = nullptr;
+  float scale = 1.f, offset = 0.f;  // decoded component = raw scale + offset
+};
+
+// Sizes `v` to n elements, value-initialised as by resize(), asking for
+// transparent huge pages before the first touch: on this project's VMs a
+// first touch of fresh 4 KiB pages costs ~3 us each (360 ms for the 131 MB
+// input of a 256^3 volume), with huge pages 14 ms.
+template <class T>
+void allocate_huge(AlignedVector<T>& v, size_t n);
+
+class StoredSpectrum {
+ public:
+  static constexpr int kMaxKernelWidth = 8;
+  static constexpr int kGhost = kMaxKernelWidth / 2 + 1;  // G
+
+  StoredSpectrum() = default;
+  // Rows for padded dims P in `storage`, the int16 / half maps chosen to cover
+  // the component range [lo, hi] (ignored for float32); values zero.
+  StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float lo, float hi);
+
+  // Bytes of one element (two components) in `storage`.
+  static size_t element_bytes(SpectrumStorage storage);
+
+  SpectrumStorage storage() const { return storage_; }
+  int row_len() const { return row_len_; }
+  float scale() const { return scale_; }
+  float offset() const { return offset_; }
+  size_t bytes_held() const;
+
+  // Element index of (kx, ky, kz), kx in [-G, P_x/2 + G], ky, kz in [-G, P + G].
+  size_t element(int kx, int ky, int kz) const {
+    return static_cast<size_t>(z_offset_[kz + kGhost]) + y_offset_[ky + kGhost] + (kx + kGhost);
+  }
+  void encode(size_t e, cfloat c);
+  cfloat decode(size_t e) const;
+
+  RawView raw() const;
+
+ private:
+  SpectrumStorage storage_ = SpectrumStorage::kFloat32;
+  int row_len_ = 0;
+  AlignedVector<cfloat> f32_;     // row_len P_y P_z elements (float32)
+  AlignedVector<int16_t> i16_;    // 2 per element (int16)
+  AlignedVector<uint16_t> f16_;   // 2 per element, binary16 bits (half)
+  float scale_ = 1.f, offset_ = 0.f;
+  double inv_scale_ = 1.0;
+  std::vector<int> y_offset_, z_offset_;  // P + 2G + 1 entries each
+};
+
+}  // namespace fwvr
