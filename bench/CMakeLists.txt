@@ -21,3 +21,11 @@ endforeach()
 if(TARGET fwvr-bandwidth-bench)
   target_link_libraries(fwvr-bandwidth-bench PRIVATE ZLIB::ZLIB)  # deflate estimate of the bands
 endif()
+if(TARGET fwvr-coding-bench)
+  # OpenJPEG's decoder in process (its decode time per refresh, docs/coding.md).
+  pkg_check_modules(OPENJP2 IMPORTED_TARGET libopenjp2)
+  if(OPENJP2_FOUND)
+    target_link_libraries(fwvr-coding-bench PRIVATE PkgConfig::OPENJP2)
+    target_compile_definitions(fwvr-coding-bench PRIVATE FWVR_HAVE_OPENJP2=1)
+  endif()
+endif()

@@ -22,7 +22,8 @@
 // wavelet: thread CPU ms of the slice (1 thread), the bare M^2 c2r, the
 // encode, the full decode, the mean and max decode + refine + c2r per packet
 // refresh, stream bytes, final PSNR, lossless JPEG 2000 bytes, the JPEG 2000
-// main + tile header bytes at its lowest rate).
+// main + tile header bytes at its lowest rate, OpenJPEG's in-process decode
+// of the whole r25 and r6 codestreams; encode_2k_ms: a 2 KB budget).
 // Options: --data DIR (default ../shared/data), --out PREFIX, --quick (CT head
 // and phantom at 256^2, one direction), --tmp DIR.
 
@@ -33,11 +34,16 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <string>
 #include <vector>
+
+#if FWVR_HAVE_OPENJP2
+#include <openjpeg-2.5/openjpeg.h>  // by its versioned path: ITK ships an older, mangled openjpeg.h on the include path
+#endif
 
 #include "client/band_decoder.h"
 #include "client/progressive_image.h"
@@ -138,6 +144,66 @@ long j2k_header_bytes(const std::string& path) {
   return -1;
 }
 
+// In-process OpenJPEG decode of a whole codestream from memory (what a
+// client would run on every refresh: OpenJPEG decodes a codestream from its
+// start, it cannot continue a previous decode). Returns thread CPU ms, best of 3.
+struct MemoryStream {
+  const std::string* bytes;
+  size_t pos = 0;
+};
+
+double openjpeg_decode_ms(const std::string& path) {
+#if !FWVR_HAVE_OPENJP2
+  (void)path;
+  return NAN;
+#else
+  std::ifstream f(path, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  double best = 1e300;
+  for (int rep = 0; rep < 3; ++rep) {
+    const double t0 = cpu_ms();
+    MemoryStream ms{&bytes, 0};
+    opj_stream_t* stream = opj_stream_create(1 << 16, OPJ_TRUE);
+    opj_stream_set_user_data(stream, &ms, nullptr);
+    opj_stream_set_user_data_length(stream, bytes.size());
+    opj_stream_set_read_function(stream, [](void* buf, OPJ_SIZE_T n, void* user) -> OPJ_SIZE_T {
+      auto* m = static_cast<MemoryStream*>(user);
+      const size_t left = m->bytes->size() - m->pos;
+      if (left == 0) return static_cast<OPJ_SIZE_T>(-1);
+      const size_t k = std::min<size_t>(n, left);
+      std::memcpy(buf, m->bytes->data() + m->pos, k);
+      m->pos += k;
+      return k;
+    });
+    opj_stream_set_skip_function(stream, [](OPJ_OFF_T n, void* user) -> OPJ_OFF_T {
+      auto* m = static_cast<MemoryStream*>(user);
+      const OPJ_OFF_T k = std::min<OPJ_OFF_T>(n, static_cast<OPJ_OFF_T>(m->bytes->size() - m->pos));
+      m->pos += static_cast<size_t>(k);
+      return k;
+    });
+    opj_stream_set_seek_function(stream, [](OPJ_OFF_T n, void* user) -> OPJ_BOOL {
+      auto* m = static_cast<MemoryStream*>(user);
+      if (n < 0 || static_cast<size_t>(n) > m->bytes->size()) return OPJ_FALSE;
+      m->pos = static_cast<size_t>(n);
+      return OPJ_TRUE;
+    });
+    opj_codec_t* codec = opj_create_decompress(OPJ_CODEC_J2K);
+    opj_dparameters_t params;
+    opj_set_default_decoder_parameters(&params);
+    opj_setup_decoder(codec, &params);
+    opj_image_t* image = nullptr;
+    const bool ok = opj_read_header(stream, codec, &image) && opj_decode(codec, stream, image) &&
+                    opj_end_decompress(codec, stream);
+    if (image) opj_image_destroy(image);
+    opj_destroy_codec(codec);
+    opj_stream_destroy(stream);
+    require(ok, path + ": OpenJPEG could not decode it");
+    best = std::min(best, cpu_ms() - t0);
+  }
+  return best;
+#endif
+}
+
 struct Csvs {
   FILE* rd = nullptr;
   FILE* times = nullptr;
@@ -186,6 +252,7 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
   const std::string base = tmp + "/fwvr_coding_" + std::to_string(::getpid());
   write_pgm16(base + ".pgm", ref, M);
   long lossless = -1, header = -1;
+  double opj_decode_r25 = NAN, opj_decode_r6 = NAN;
   if (have_tool("opj_compress") && have_tool("opj_decompress")) {
     run_or_throw("opj_compress -i " + base + ".pgm -o " + base + ".j2k");
     lossless = static_cast<long>(fs::file_size(base + ".j2k"));
@@ -194,6 +261,8 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
     for (int r : {3000, 1500, 800, 400, 200, 100, 50, 25, 12, 6, 3}) {
       run_or_throw("opj_compress -I -r " + std::to_string(r) + " -i " + base + ".pgm -o " + base + ".j2k");
       if (header < 0) header = j2k_header_bytes(base + ".j2k");
+      if (r == 25) opj_decode_r25 = openjpeg_decode_ms(base + ".j2k");
+      if (r == 6) opj_decode_r6 = openjpeg_decode_ms(base + ".j2k");
       run_or_throw("opj_decompress -i " + base + ".j2k -o " + base + "_d.pgm");
       row("jpeg2000", "", "r" + std::to_string(r), static_cast<double>(fs::file_size(base + ".j2k")),
           psnr16(ref, read_pgm(base + "_d.pgm", M)));
@@ -264,6 +333,19 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
       d.feed(0, e.stream, e.layout.total_steps());
       full_decode_ms = std::min(full_decode_ms, cpu_ms() - t0);
     }
+    // Prefixes shorter than the first packet (a decoder can stop at any step).
+    for (uint64_t cut : {48, 96, 160, 240, 360, 480}) {
+      if (cut >= e.packets.front().length) break;
+      uint64_t steps = 0;
+      double est = 0;
+      for (const RateMark& m : e.marks)
+        if (m.bytes <= cut) steps = m.steps, est = m.psnr_db;
+      BandDecoder pd(e.layout);
+      pd.feed(0, std::span<const uint8_t>(e.stream).first(cut), steps);
+      ProgressiveImage pi(bank, J);
+      pd.refine(pi);
+      row("fwvr_coded", wn, "est" + std::to_string(est), static_cast<double>(cut), psnr16(ref, mapped(pi.image(), map)));
+    }
     BandDecoder d(e.layout);
     ProgressiveImage img(bank, J, FftEffort::kEstimate);
     double refresh_sum = 0, refresh_max = 0, final_db = 0;
@@ -278,10 +360,19 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
       final_db = psnr16(ref, mapped(pic, map));
       row("fwvr_coded", wn, "est" + std::to_string(p.psnr_db), static_cast<double>(p.offset + p.length), final_db);
     }
-    std::fprintf(out.times, "%s,%d,%s,%s,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%zu,%zu,%.2f,%ld,%ld\n", v.dataset.c_str(), M,
-                 v.dir_name.c_str(), wn.c_str(), slice_ms, c2r_ms, encode_ms, full_decode_ms,
-                 refresh_sum / std::max<size_t>(1, e.packets.size()), refresh_max, e.packets.size(), e.stream.size(),
-                 final_db, lossless, header);
+    // Encode with a small budget (an interacting request's 2 KB).
+    double encode_2k_ms = 1e300;
+    for (int rep = 0; rep < 3; ++rep) {
+      CodingOptions small;
+      small.byte_budget = 2048;
+      const double t0 = cpu_ms();
+      const EncodedView cut = encode_view(bands, bank, small);
+      encode_2k_ms = std::min(encode_2k_ms, cpu_ms() - t0);
+    }
+    std::fprintf(out.times, "%s,%d,%s,%s,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%zu,%zu,%.2f,%ld,%ld,%.3f,%.3f\n",
+                 v.dataset.c_str(), M, v.dir_name.c_str(), wn.c_str(), slice_ms, c2r_ms, encode_ms, encode_2k_ms,
+                 full_decode_ms, refresh_sum / std::max<size_t>(1, e.packets.size()), refresh_max, e.packets.size(),
+                 e.stream.size(), final_db, lossless, header, opj_decode_r25, opj_decode_r6);
     std::fflush(out.times);
   }
   std::fflush(out.rd);
@@ -306,8 +397,9 @@ int run(int argc, char** argv) {
   require(out.rd && out.times, "cannot write the CSV files at " + prefix);
   std::fprintf(out.rd, "dataset,size,direction,method,wavelet,config,bytes,psnr_db\n");
   std::fprintf(out.times,
-               "dataset,size,direction,wavelet,slice_ms,c2r_ms,encode_ms,decode_full_ms,refresh_mean_ms,"
-               "refresh_max_ms,packets,stream_bytes,final_psnr_db,j2k_lossless_bytes,j2k_header_bytes\n");
+               "dataset,size,direction,wavelet,slice_ms,c2r_ms,encode_ms,encode_2k_ms,decode_full_ms,refresh_mean_ms,"
+               "refresh_max_ms,packets,stream_bytes,final_psnr_db,j2k_lossless_bytes,j2k_header_bytes,"
+               "opj_decode_r25_ms,opj_decode_r6_ms\n");
 
   struct Source {
     std::string name, path;

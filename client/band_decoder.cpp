@@ -40,9 +40,9 @@ void BandDecoder::feed(uint64_t offset, std::span<const uint8_t> bytes, uint64_t
     require(decoder_.start(), "coded view: steps claimed decodable before the first 4 bytes");
     while (coder_.steps_done() < steps) {
       coder_.code_step();
-      require(!decoder_.overrun(), "coded view: step " + std::to_string(coder_.steps_done()) +
-                                       " needs more than the " + std::to_string(decoder_.bytes_held()) +
-                                       " bytes held");
+      if (decoder_.overrun())  // (not require(): its message would be built every step)
+        throw Error("coded view: step " + std::to_string(coder_.steps_done()) + " needs more than the " +
+                    std::to_string(decoder_.bytes_held()) + " bytes held");
     }
   }
   failed_ = false;

@@ -78,22 +78,26 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   const std::vector<coding::CodedBandInfo> all = coding::coded_band_order(M, J, 1);
   const std::vector<double> gains = coding::band_gains(bank, J, all);
 
-  std::vector<std::vector<float>> coeffs(all.size());
   for (size_t b = 0; b < all.size(); ++b) {
     const HalfSpectrum& x = band_of(bands, all[b].level, all[b].kind);
     require(x.size() == all[b].size, "band encoder: band of level " + std::to_string(all[b].level) +
                                          " has size " + std::to_string(x.size()));
-    coeffs[b] = spatial_coefficients(x);
-    for (float v : coeffs[b]) require(std::isfinite(v), "band encoder: a band has a non-finite coefficient");
   }
 
   // Image range from the approximation (see the header), the step from it.
-  const auto [lo, hi] = std::minmax_element(coeffs[0].begin(), coeffs[0].end());
+  const std::vector<float> approx = spatial_coefficients(bands.approximation);
+  bool finite = true;  // (require() in the loop would build its message per coefficient)
+  for (float v : approx) finite &= std::isfinite(v);
+  require(finite, "band encoder: a band has a non-finite coefficient");
+  const auto [lo, hi] = std::minmax_element(approx.begin(), approx.end());
   double range = (static_cast<double>(*hi) - *lo) / std::ldexp(1.0, J);
   if (!(range > 0)) {
     double m = 0;
-    for (const auto& c : coeffs)
-      for (float v : c) m = std::max(m, static_cast<double>(std::fabs(v)));
+    for (const coding::CodedBandInfo& info : all) {
+      const HalfSpectrum& x = band_of(bands, info.level, info.kind);
+      const float* f = reinterpret_cast<const float*>(x.data());
+      for (size_t i = 0; i < 2 * x.count(); ++i) m = std::max(m, static_cast<double>(std::fabs(f[i])));
+    }
     range = m > 0 ? m : 1.0;
   }
   const double delta = range * std::pow(10.0, -o.final_psnr_db / 20.0) * std::sqrt(12.0);
@@ -104,56 +108,63 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   for (size_t b = 0; b < all.size(); ++b) steps[b] = delta / std::sqrt(gains[b]);
   for (size_t b = 0; b < layout.bands.size(); ++b) layout.bands[b].step = static_cast<float>(steps[b]);
 
-  // Quantise; the error of the uncoded bands stays in the sum for ever.
-  double uncoded = 0;
+  // The uncoded (finer) bands' error stays in the sum for ever; their energy
+  // from the half array by Parseval, sum c^2 = (1/L^2) sum_full |X|^2 (columns
+  // 0 and L/2 once, the others twice), without an inverse FFT.
+  double error = 0;
+  for (size_t b = layout.bands.size(); b < all.size(); ++b) {
+    const HalfSpectrum& x = band_of(bands, all[b].level, all[b].kind);
+    const int L = x.size();
+    double e = 0;
+    for (int k2 = 0; k2 < L; ++k2)
+      for (int k1 = 0; k1 <= L / 2; ++k1) e += (k1 == 0 || k1 == L / 2 ? 1.0 : 2.0) * std::norm(x(k1, k2));
+    require(std::isfinite(e), "band encoder: a band has a non-finite coefficient");
+    error += e / (static_cast<double>(L) * L) / (steps[b] * steps[b]);
+  }
+
+  // Quantise every coded band straight into the coder's state (one pass:
+  // |u|, q, the sign, the error sum, each block's top plane).
+  coding::RangeEncoder encoder;
+  BitplaneCoder<EncoderSide> coder(layout);
+  coder.side.coder = &encoder;
   uint32_t max_mag = 0;
-  std::vector<std::vector<float>> absu(layout.bands.size());
-  std::vector<std::vector<uint32_t>> mags(layout.bands.size());
-  std::vector<std::vector<uint8_t>> negative(layout.bands.size());
-  for (size_t b = 0; b < all.size(); ++b) {
-    const double inv = 1.0 / static_cast<double>(b < layout.bands.size() ? layout.bands[b].step : steps[b]);
-    if (b >= layout.bands.size()) {
-      for (float v : coeffs[b]) uncoded += (v * inv) * (v * inv);
-      continue;
+  const double limit = std::ldexp(1.0, coding::kMaxPlanes);
+  for (size_t b = 0; b < layout.bands.size(); ++b) {
+    BandCodingState& s = coder.bands()[b];
+    const std::vector<float> own = b == 0 ? std::vector<float>() : spatial_coefficients(band_of(bands, all[b].level, all[b].kind));
+    const std::vector<float>& c = b == 0 ? approx : own;
+    const double inv = 1.0 / static_cast<double>(layout.bands[b].step);
+    const int L = s.size;
+    s.mag.resize(c.size());
+    s.absu.resize(c.size());
+    s.block_top.assign(static_cast<size_t>(s.blocks) * s.blocks, 0);
+    bool ok = true;
+    for (int r = 0; r < L; ++r) {
+      uint8_t* flags = &s.flags[s.flag_index(r, 0)];
+      uint8_t* top = &s.block_top[static_cast<size_t>(r / coding::kBlockSide) * s.blocks];
+      for (int col = 0; col < L; ++col) {
+        const size_t i = static_cast<size_t>(r) * L + col;
+        const double u = c[i] * inv;
+        const double a = std::fabs(u);
+        ok &= a < limit;  // false for NaN too
+        const uint32_t q = a < limit ? static_cast<uint32_t>(a) : 0;
+        s.absu[i] = static_cast<float>(a);
+        s.mag[i] = q;
+        if (u < 0) flags[col] |= coding::kNeg;
+        error += a * a;
+        max_mag = std::max(max_mag, q);
+        uint8_t& t = top[col / coding::kBlockSide];
+        t = std::max<uint8_t>(t, static_cast<uint8_t>(std::bit_width(q)));
+      }
     }
-    const size_t n = coeffs[b].size();
-    absu[b].resize(n);
-    mags[b].resize(n);
-    negative[b].resize(n);
-    for (size_t i = 0; i < n; ++i) {
-      const double u = coeffs[b][i] * inv;
-      const double a = std::fabs(u);
-      require(a < std::ldexp(1.0, coding::kMaxPlanes), "band encoder: final PSNR too high for 30 bit-planes");
-      absu[b][i] = static_cast<float>(a);
-      mags[b][i] = static_cast<uint32_t>(a);
-      negative[b][i] = u < 0;
-      max_mag = std::max(max_mag, mags[b][i]);
+    if (!ok) {
+      for (float v : c) require(std::isfinite(v), "band encoder: a band has a non-finite coefficient");
+      throw Error("band encoder: final PSNR too high for 30 bit-planes");
     }
   }
   layout.planes = max_mag ? std::bit_width(max_mag) : 0;
   coding::validate_layout(layout);
-
-  coding::RangeEncoder encoder;
-  BitplaneCoder<EncoderSide> coder(layout);
-  coder.side.coder = &encoder;
-  double error = uncoded;
-  for (size_t b = 0; b < layout.bands.size(); ++b) {
-    BandCodingState& s = coder.bands()[b];
-    s.mag = std::move(mags[b]);
-    s.absu = std::move(absu[b]);
-    for (int r = 0; r < s.size; ++r)
-      for (int c = 0; c < s.size; ++c) {
-        const size_t i = static_cast<size_t>(r) * s.size + c;
-        if (negative[b][i]) s.flags[s.flag_index(r, c)] |= coding::kNeg;
-        error += static_cast<double>(s.absu[i]) * s.absu[i];
-      }
-    s.block_top.assign(static_cast<size_t>(s.blocks) * s.blocks, 0);
-    for (int r = 0; r < s.size; ++r)
-      for (int c = 0; c < s.size; ++c) {
-        uint8_t& top = s.block_top[static_cast<size_t>(r / coding::kBlockSide) * s.blocks + c / coding::kBlockSide];
-        top = std::max<uint8_t>(top, static_cast<uint8_t>(std::bit_width(s.mag[static_cast<size_t>(r) * s.size + c])));
-      }
-  }
+  coder.restart();  // the schedule's length follows from the planes
   coder.set_error_sum(error);
 
   const double mse_per_unit = delta * delta / (static_cast<double>(M) * M);

@@ -115,6 +115,15 @@ class BitplaneCoder {
     if (layout.planes > 0) pos_.plane = layout.planes - 1;
   }
 
+  // Re-reads layout.planes (the encoder knows them only after quantising
+  // into the state); before the first step only.
+  void restart() {
+    assert(steps_done_ == 0);
+    total_steps_ = layout_.total_steps();
+    pos_ = StepPosition{};
+    if (layout_.planes > 0) pos_.plane = layout_.planes - 1;
+  }
+
   Side side;
   std::vector<BandCodingState>& bands() { return bands_; }
   const std::vector<BandCodingState>& bands() const { return bands_; }
