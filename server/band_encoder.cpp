@@ -142,19 +142,27 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
     for (int r = 0; r < L; ++r) {
       uint8_t* flags = &s.flags[s.flag_index(r, 0)];
       uint8_t* top = &s.block_top[static_cast<size_t>(r / coding::kBlockSide) * s.blocks];
-      for (int col = 0; col < L; ++col) {
-        const size_t i = static_cast<size_t>(r) * L + col;
-        const double u = c[i] * inv;
-        const double a = std::fabs(u);
-        ok &= a < limit;  // false for NaN too
-        const uint32_t q = a < limit ? static_cast<uint32_t>(a) : 0;
-        s.absu[i] = static_cast<float>(a);
-        s.mag[i] = q;
-        if (u < 0) flags[col] |= coding::kNeg;
-        error += a * a;
-        max_mag = std::max(max_mag, q);
-        uint8_t& t = top[col / coding::kBlockSide];
-        t = std::max<uint8_t>(t, static_cast<uint8_t>(std::bit_width(q)));
+      for (int c0 = 0; c0 < L; c0 += coding::kBlockSide) {
+        // One block row: the OR of the q has the bit width of their maximum.
+        const int c1 = std::min(c0 + coding::kBlockSide, L);
+        uint32_t any = 0;
+        double e = 0;
+        for (int col = c0; col < c1; ++col) {
+          const size_t i = static_cast<size_t>(r) * L + col;
+          const double u = c[i] * inv;
+          const double a = std::fabs(u);
+          ok &= a < limit;  // false for NaN too
+          const uint32_t q = a < limit ? static_cast<uint32_t>(a) : 0;
+          s.absu[i] = static_cast<float>(a);
+          s.mag[i] = q;
+          if (u < 0) flags[col] |= coding::kNeg;
+          e += a * a;
+          any |= q;
+        }
+        error += e;
+        max_mag = std::max(max_mag, any);  // only its bit width is used
+        uint8_t& t = top[c0 / coding::kBlockSide];
+        t = std::max<uint8_t>(t, static_cast<uint8_t>(std::bit_width(any)));
       }
     }
     if (!ok) {
