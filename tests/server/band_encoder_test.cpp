@@ -148,3 +148,35 @@ TEST_CASE("band encoder: refuses bands that do not fit and options out of range"
   nan.details[0][1](3, 4) = cfloat(std::nanf(""), 0.f);
   CHECK_THROWS_AS(encode_view(nan, bank, CodingOptions{}), Error);
 }
+
+TEST_CASE("band encoder: a finest level above 1 codes only the coarser bands, and the estimate counts the rest",
+          "[coding]") {
+  // The viewport rule sends details down to finest_level only (and an
+  // interacting request the approximation alone, finest_level = J + 1). The
+  // uncoded bands' error enters the PSNR estimate by Parseval from their half
+  // arrays; compared here with the measured PSNR against the full-band picture
+  // (same 3 dB as above; measured within 0.1 dB at finest level 2 and J + 1).
+  const int M = 128, J = 3;
+  const auto view = testing::coded_test_view(M, Wavelet::kCdf97, J);
+  const FilterBank bank = make_filter_bank(Wavelet::kCdf97, M);
+  ProgressiveImage exact(bank, J);
+  exact.add(J, BandKind::kApproximation, view.bands.approximation);
+  for (int j = 1; j <= J; ++j)
+    for (int k = 0; k < 3; ++k) exact.add(j, static_cast<BandKind>(k + 1), view.bands.details[j - 1][k]);
+  const Image ref = exact.image();
+  for (int finest : {2, J + 1}) {
+    CodingOptions o;
+    o.finest_level = finest;
+    const EncodedView e = encode_view(view.bands, bank, o);
+    REQUIRE(e.layout.bands.size() == static_cast<size_t>(1 + 3 * (J + 1 - finest)));
+    BandDecoder d(e.layout);
+    d.feed(0, e.stream, e.layout.total_steps());
+    ProgressiveImage img(bank, J);
+    d.refine(img);
+    const double measured = psnr(img.image(), ref);
+    INFO("finest level " << finest << ": estimate " << e.packets.back().psnr_db << " measured " << measured);
+    CHECK(std::fabs(e.packets.back().psnr_db - measured) < 3.0);
+    // The whole stream of a finest level above 1 stops short of the full picture.
+    CHECK(measured < 70);
+  }
+}
