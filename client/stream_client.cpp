@@ -5,6 +5,7 @@
 
 #include <algorithm>
 
+#include "common/coding/coded_layout.h"
 #include "common/error.h"
 #include "common/wavelet_filters.h"
 
@@ -179,13 +180,34 @@ v1::ViewRequest make_view_request(const ViewParams& p, uint64_t request_id) {
   r.set_interacting(p.interacting);
   r.set_viewport_width(static_cast<uint32_t>(std::max(0, p.viewport_width)));
   r.set_viewport_height(static_cast<uint32_t>(std::max(0, p.viewport_height)));
+  if (p.coding == "raw") {
+    r.set_coding(v1::CODING_RAW);
+  } else if (p.coding == "embedded") {
+    r.set_coding(v1::CODING_EMBEDDED);
+  } else {
+    require(p.coding.empty(), "coding must be raw, embedded or empty (the server's default), not '" + p.coding + "'");
+  }
+  r.set_byte_budget(p.byte_budget);
+  r.set_target_psnr_db(p.target_psnr_db);
   return r;
 }
 
 uint64_t StreamClient::request_view(const ViewParams& p) {
   v1::ClientMessage m;
   const uint64_t id = next_id_++;
-  *m.mutable_view_request() = make_view_request(p, id);
+  v1::ViewRequest& r = *m.mutable_view_request();
+  r = make_view_request(p, id);
+  if (p.interacting && p.frame_interval_ms > 0) {
+    r.set_frame_interval_ms(p.frame_interval_ms);
+    r.set_link_bytes_per_second(rate_bps_);
+    r.set_round_trip_ms(rtt_ms_);
+  }
+  // JPIP-like cache model: the stream the client holds, whatever the view;
+  // the server resumes only when the new view has the same key.
+  if (p.resume && band_decoder_ && decoder_key_ != 0 && band_decoder_->bytes_held() > 0) {
+    r.mutable_cache()->set_stream_key(decoder_key_);
+    r.mutable_cache()->set_held_bytes(band_decoder_->bytes_held());
+  }
   send(m);
   current_id_ = id;
   sent_at_ = Clock::now();
@@ -195,6 +217,12 @@ uint64_t StreamClient::request_view(const ViewParams& p) {
   progressive_ = nullptr;
   bands_received_ = 0;
   assembler_.clear();  // a partial band of the superseded view is abandoned
+  coded_ = false;
+  view_failed_ = false;
+  refresh_pending_ = false;
+  refreshes_ = 0;
+  packets_ = 0;
+  header_seen_ = false;
   return id;
 }
 
@@ -204,7 +232,23 @@ void StreamClient::cancel(uint64_t request_id) {
   send(m);
 }
 
+ProgressiveImage* StreamClient::image_for(Wavelet w, int size, int levels) {
+  const auto key = std::make_tuple(static_cast<int>(w), size, levels);
+  auto& slot = images_[key];
+  if (!slot) slot = std::make_unique<ProgressiveImage>(make_filter_bank(w, size), levels, options_.effort);
+  return slot.get();
+}
+
 void StreamClient::handle_header(const v1::ViewHeader& h) {
+  if (!header_seen_) {
+    header_seen_ = true;
+    const double sample = ms_since(sent_at_);
+    rtt_ms_ = rtt_ms_ > 0 ? 0.7 * rtt_ms_ + 0.3 * sample : sample;
+  }
+  if (h.coding() == v1::CODING_EMBEDDED) {
+    handle_coded_header(h);
+    return;
+  }
   require(h.size() >= 2 && h.size() % 2 == 0 && h.size() <= 65536 && h.levels() <= 30 &&
               (h.size() >> h.levels()) >= 2 && h.bands_size() >= 1 && h.bands_size() <= 1 + 3 * 30,
           "bad view header from the server");
@@ -217,14 +261,119 @@ void StreamClient::handle_header(const v1::ViewHeader& h) {
   stage_work_ms_ = 0;
   const int J = static_cast<int>(h.levels());
   require(J >= 1, "view header with J = 0");
-  {
-    const Wavelet w = parse_wavelet(h.wavelet());
-    const auto key = std::make_tuple(static_cast<int>(w), static_cast<int>(h.size()), J);
-    auto& slot = images_[key];
-    if (!slot) slot = std::make_unique<ProgressiveImage>(make_filter_bank(w, static_cast<int>(h.size())), J, options_.effort);
-    slot->reset();
-    progressive_ = slot.get();
+  progressive_ = image_for(parse_wavelet(h.wavelet()), static_cast<int>(h.size()), J);
+  progressive_->reset();
+  if (progressive_ == decoder_image_) band_decoder_.reset();  // its picture is gone
+}
+
+void StreamClient::handle_coded_header(const v1::ViewHeader& h) {
+  const uint64_t id = h.request_id();
+  try {
+    const auto* p = reinterpret_cast<const uint8_t*>(h.layout().data());
+    const coding::CodedLayout layout = coding::parse_layout(std::span<const uint8_t>(p, h.layout().size()));
+    require(layout.size == static_cast<int>(h.size()) && layout.levels == static_cast<int>(h.levels()) &&
+                layout.wavelet == parse_wavelet(h.wavelet()) &&
+                layout.finest_level == static_cast<int>(h.finest_level()),
+            "coded view: the layout does not match the view header");
+    require(h.resume_offset() <= h.stop_offset() && h.stop_offset() <= h.stream_bytes(),
+            "coded view: resume " + std::to_string(h.resume_offset()) + " / stop " + std::to_string(h.stop_offset()) +
+                " / stream " + std::to_string(h.stream_bytes()) + " bytes out of order");
+    ProgressiveImage* image = image_for(layout.wavelet, layout.size, layout.levels);
+    if (h.resume_offset() > 0) {
+      require(band_decoder_ && decoder_key_ == h.stream_key() && decoder_image_ == image &&
+                  band_decoder_->bytes_held() >= h.resume_offset(),
+              "coded view: the server resumes at byte " + std::to_string(h.resume_offset()) +
+                  " of a stream this client does not hold");
+      have_image_ = image_.width == layout.size && refreshes_ == 0;
+    } else {
+      image->reset();
+      band_decoder_ = std::make_unique<BandDecoder>(layout);
+      decoder_key_ = h.stream_key();
+      decoder_image_ = image;
+    }
+    progressive_ = image;
+  } catch (const Error& e) {
+    view_failed_ = true;
+    band_decoder_.reset();
+    decoder_key_ = 0;
+    throw ProtocolError(v1::ERROR_BAD_FRAME, "view " + std::to_string(id) + ": " + e.what(), false, id);
   }
+  header_ = h;
+  have_header_ = true;
+  coded_ = true;
+  stop_offset_ = h.stop_offset();
+  // The first packet is shown at once.
+  last_refresh_ = Clock::now() - std::chrono::hours(1);
+}
+
+void StreamClient::handle_packet(const v1::CodedPacket& packet, const std::function<void(const StageEvent&)>& on_stage) {
+  const uint64_t id = packet.request_id();
+  if (view_failed_) return;  // the view already ended with an error
+  try {
+    require(have_header_ && coded_, "coded view: packet without a coded view header");
+    require(packet.offset() <= stop_offset_ && packet.payload().size() <= stop_offset_ - packet.offset(),
+            "coded view: packet [" + std::to_string(packet.offset()) + ", +" +
+                std::to_string(packet.payload().size()) + ") runs past the view's stop offset " +
+                std::to_string(stop_offset_));
+    const auto* p = reinterpret_cast<const uint8_t*>(packet.payload().data());
+    band_decoder_->feed(packet.offset(), std::span<const uint8_t>(p, packet.payload().size()), packet.steps());
+  } catch (const Error& e) {
+    view_failed_ = true;
+    refresh_pending_ = false;
+    band_decoder_.reset();
+    decoder_key_ = 0;
+    throw ProtocolError(v1::ERROR_BAD_FRAME, "view " + std::to_string(id) + ": " + e.what(), false, id);
+  }
+  const auto now = Clock::now();
+  if (packets_ == 0) {
+    first_packet_at_ = now;
+    first_packet_bytes_ = view_bytes_;
+  }
+  ++packets_;
+  psnr_db_ = packet.psnr_db();
+  refresh_pending_ = true;
+  const bool last = band_decoder_->bytes_held() >= stop_offset_;
+  if (last && packets_ > 1) {
+    // Downlink rate: bytes after the first packet over the time they took,
+    // accumulated over views with a decay (so long views weigh more).
+    const double dt = std::chrono::duration<double>(now - first_packet_at_).count();
+    if (dt > 1e-3) {
+      rate_bytes_ = 0.7 * rate_bytes_ + static_cast<double>(view_bytes_ - first_packet_bytes_);
+      rate_seconds_ = 0.7 * rate_seconds_ + dt;
+      rate_bps_ = rate_bytes_ / rate_seconds_;
+    }
+  }
+  if (last || std::chrono::duration<double, std::milli>(now - last_refresh_).count() >= options_.refresh_ms) {
+    refresh(last, on_stage);
+  }
+}
+
+void StreamClient::refresh(bool last, const std::function<void(const StageEvent&)>& on_stage) {
+  const auto t0 = Clock::now();
+  band_decoder_->refine(*progressive_);
+  const auto t1 = Clock::now();
+  image_ = progressive_->image();
+  const double c2r_ms = ms_since(t1);
+  have_image_ = true;
+  refresh_pending_ = false;
+  last_refresh_ = Clock::now();
+  StageEvent e;
+  e.request_id = current_id_;
+  e.stage = refreshes_++;
+  e.level = static_cast<int>(header_.finest_level());
+  e.bytes_received = view_bytes_;
+  e.ms_since_request = ms_since(sent_at_);
+  e.reconstruction_ms = std::chrono::duration<double, std::milli>(t1 - t0).count() + c2r_ms;
+  e.c2r_ms = c2r_ms;
+  e.last = last;
+  e.image = &image_;
+  e.coded = true;
+  e.stream_bytes = band_decoder_->bytes_held();
+  e.steps = band_decoder_->steps_decoded();
+  e.psnr_db = psnr_db_;
+  e.packets = packets_;
+  if (last) coded_ = false;  // nothing more of this view
+  if (on_stage) on_stage(e);
 }
 
 void StreamClient::handle_chunk(const v1::Band& chunk, const std::function<void(const StageEvent&)>& on_stage) {
@@ -276,8 +425,21 @@ void StreamClient::handle_band(const QuantisedBand& band, uint32_t index,
 std::optional<v1::ServerMessage> StreamClient::poll(std::chrono::milliseconds timeout,
                                                     const std::function<void(const StageEvent&)>& on_stage) {
   size_t frame_bytes = 0;
-  auto m = read_message(timeout, &frame_bytes);
-  if (!m) return m;
+  std::optional<v1::ServerMessage> m;
+  const auto deadline = Clock::now() + timeout;
+  for (;;) {
+    // A coded refresh that is due waits for no message.
+    auto wait = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
+    const auto refresh_at = last_refresh_ + std::chrono::microseconds(static_cast<int64_t>(options_.refresh_ms * 1000));
+    if (refresh_pending_) {
+      wait = std::min(wait, std::chrono::duration_cast<std::chrono::milliseconds>(refresh_at - Clock::now()) +
+                                std::chrono::milliseconds(1));
+    }
+    m = read_message(std::max(wait, std::chrono::milliseconds(0)), &frame_bytes);
+    if (m) break;
+    if (refresh_pending_ && Clock::now() >= refresh_at) refresh(false, on_stage);
+    if (Clock::now() >= deadline) return m;
+  }
   switch (m->body_case()) {
     case v1::ServerMessage::kViewHeader:
       if (m->view_header().request_id() == current_id_) {
@@ -304,6 +466,27 @@ std::optional<v1::ServerMessage> StreamClient::poll(std::chrono::milliseconds ti
           throw ProtocolError(v1::ERROR_BAD_FRAME, what, true, current_id_);
         }
         assembler_.clear();
+        if (coded_ && !view_failed_ && !m->view_done().cancelled()) {
+          // The view's last picture: at once if packets are waiting, or the
+          // held picture when nothing was left to send (everything held, or
+          // the target already reached).
+          if (band_decoder_->bytes_held() < stop_offset_) {
+            view_failed_ = true;
+            band_decoder_.reset();
+            decoder_key_ = 0;
+            throw ProtocolError(v1::ERROR_BAD_FRAME,
+                                "view " + std::to_string(current_id_) + ": done before its stop offset " +
+                                    std::to_string(stop_offset_) + ": packets missing",
+                                false, current_id_);
+          }
+          refresh(true, on_stage);
+        }
+      }
+      break;
+    case v1::ServerMessage::kPacket:
+      if (m->packet().request_id() == current_id_) {
+        view_bytes_ += frame_bytes;
+        handle_packet(m->packet(), on_stage);
       }
       break;
     case v1::ServerMessage::kError:

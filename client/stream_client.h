@@ -21,6 +21,21 @@
 // last chunk has arrived (so stages complete exactly as with whole bands). A
 // partial band of a superseded view is dropped; a malformed chunk sequence
 // closes the connection with a ProtocolError(BAD_FRAME).
+//
+// Protocol v3 coded views (CODING_EMBEDDED, the default): CodedPackets feed a
+// BandDecoder (client/band_decoder.h) as they arrive; the picture is refined
+// (decoder changes into the ProgressiveImage, one c2r) at most once per
+// options.refresh_ms while packets keep coming, and at once for the view's
+// last packet, each refresh a StageEvent (stage = refresh number). The client
+// keeps the decoder of its last coded view and, unless ViewParams.resume is
+// false, tells the server in each request what it holds of that stream
+// (CacheState): a request for the same view (e.g. the settled one after an
+// interacting one) then continues from those bytes. A payload the decoder
+// refuses ends that view with a ProtocolError(BAD_FRAME, not fatal, naming the
+// request): the connection stays open and the next request works. The client
+// measures the link (downlink bytes per second over each coded view's
+// packets, and request -> first frame) and sends both with interacting
+// requests that give a frame interval, so the server sizes their budget.
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
@@ -35,6 +50,7 @@
 #include <tuple>
 #include <vector>
 
+#include "client/band_decoder.h"
 #include "client/progressive_image.h"
 #include "common/fft.h"
 #include "common/geometry.h"
@@ -57,6 +73,7 @@ struct StreamClientOptions {
   std::chrono::milliseconds timeout{10000};  // connect and each blocking exchange
   FftEffort effort = FftEffort::kEstimate;
   int receive_buffer = 0;           // SO_RCVBUF before connecting; 0 = OS default
+  double refresh_ms = 40;           // coded views: at most one picture per this many ms (25 Hz) while packets arrive
 };
 
 struct ViewParams {
@@ -72,6 +89,12 @@ struct ViewParams {
   bool interacting = false;
   int viewport_width = 0;           // 0: the hello's
   int viewport_height = 0;
+  // Protocol v3 (coded views; ignored by version-1/2 servers).
+  std::string coding;               // "": the server's default (embedded on v3), "raw", "embedded"
+  uint64_t byte_budget = 0;         // payload bytes; 0 = none (interacting: the server's default)
+  double target_psnr_db = 0;        // 0 = none
+  double frame_interval_ms = 0;     // interacting: wanted time between pictures (sizes the budget)
+  bool resume = true;               // tell the server what the client holds of the same view
 };
 
 // The ViewRequest that carries `params` (negative sizes and levels sent as 0).
@@ -88,6 +111,12 @@ struct StageEvent {
   double c2r_ms = 0;                // the inverse FFT alone
   bool last = false;                // no more bands will follow for this view
   const Image* image = nullptr;     // valid until the next poll()
+  // Coded views (protocol v3).
+  bool coded = false;
+  uint64_t stream_bytes = 0;        // bytes of the view's stream held (resumed ones included)
+  uint64_t steps = 0;               // schedule steps decoded
+  float psnr_db = 0;                // the server's estimate for those bytes
+  int packets = 0;                  // packets of this view decoded so far
 };
 
 struct ViewSummary {
@@ -135,6 +164,10 @@ class StreamClient {
   ViewSummary render(const ViewParams& params, const std::function<void(const StageEvent&)>& on_stage = {});
 
   uint64_t current_request() const { return current_id_; }
+  // Link measurements (0 until measured): downlink bytes per second and
+  // request -> first frame of a view, smoothed over views.
+  double measured_bytes_per_second() const { return rate_bps_; }
+  double measured_round_trip_ms() const { return rtt_ms_; }
   const Image* current_image() const { return have_image_ ? &image_ : nullptr; }
   bool connected() const;
   void close();
@@ -151,6 +184,11 @@ class StreamClient {
   void handle_header(const v1::ViewHeader& header);
   void handle_chunk(const v1::Band& chunk, const std::function<void(const StageEvent&)>& on_stage);
   void handle_band(const QuantisedBand& band, uint32_t index, const std::function<void(const StageEvent&)>& on_stage);
+  void handle_coded_header(const v1::ViewHeader& header);
+  void handle_packet(const v1::CodedPacket& packet, const std::function<void(const StageEvent&)>& on_stage);
+  // Coded: refine the picture and report it (last: the view's final one).
+  void refresh(bool last, const std::function<void(const StageEvent&)>& on_stage);
+  ProgressiveImage* image_for(Wavelet wavelet, int size, int levels);
   v1::ServerMessage expect(v1::ServerMessage::BodyCase body, const char* what);
 
   StreamClientOptions options_;
@@ -179,6 +217,25 @@ class StreamClient {
   ProgressiveImage* progressive_ = nullptr;
   Image image_;
   bool have_image_ = false;
+
+  // Coded view (protocol v3).
+  bool coded_ = false;
+  bool view_failed_ = false;        // the decoder refused a packet: the rest of the view is ignored
+  std::unique_ptr<BandDecoder> band_decoder_;
+  uint64_t decoder_key_ = 0;        // stream key of band_decoder_'s bytes
+  ProgressiveImage* decoder_image_ = nullptr;  // the picture band_decoder_ refines
+  uint64_t stop_offset_ = 0;
+  bool refresh_pending_ = false;
+  int refreshes_ = 0;
+  int packets_ = 0;
+  float psnr_db_ = 0;
+  Clock::time_point last_refresh_;
+  Clock::time_point first_packet_at_;
+  uint64_t first_packet_bytes_ = 0; // view bytes when the first packet arrived
+  bool header_seen_ = false;        // for the round-trip measurement
+  double rate_bps_ = 0;
+  double rate_bytes_ = 0, rate_seconds_ = 0;  // decayed sums behind rate_bps_
+  double rtt_ms_ = 0;
 };
 
 }  // namespace fwvr

@@ -33,10 +33,12 @@ namespace fwvr {
 
 // Protocol versions this build speaks (Hello.min_version..max_version).
 // 1: one Band message per band. 2: bands may be split into chunks
-// (Band.chunk_offset / band_bytes, see BandAssembler).
-inline constexpr uint32_t kProtocolVersion = 2;
+// (Band.chunk_offset / band_bytes, see BandAssembler). 3: the embedded coded
+// stream (CodedPacket), budgets, target PSNR and resume (CacheState).
+inline constexpr uint32_t kProtocolVersion = 3;
 inline constexpr uint32_t kMinProtocolVersion = 1;
 inline constexpr uint32_t kFirstChunkedVersion = 2;
+inline constexpr uint32_t kFirstCodedVersion = 3;
 
 // Client -> server frames are small (the largest, a ViewRequest, is ~100 bytes).
 inline constexpr size_t kMaxClientFrameBytes = 64 * 1024;

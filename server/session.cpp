@@ -13,6 +13,8 @@
 #include <cstdio>
 
 #include "common/wire.h"
+#include "server/coded_view.h"
+#include "server/packet_schedule.h"
 #include "server/quantiser.h"
 
 namespace fwvr {
@@ -33,6 +35,18 @@ struct ViewJob {
   double quantise_ms = 0;
   uint64_t bytes_sent = 0;    // header and band frames queued
   uint32_t bands_sent = 0;
+  // CODING_EMBEDDED: the stream (computed and encoded by one pool task, or
+  // the session's last one when the key matches), the request's limits and
+  // the packets they select.
+  bool coded = false;
+  uint64_t key = 0;
+  uint64_t held_bytes = 0;    // the client's CacheState, when its key matches
+  uint64_t byte_budget = 0;
+  double target_psnr_db = 0;
+  std::shared_ptr<const CodedStream> stream;
+  PacketRange range;
+  size_t next_packet = 0;
+  uint32_t packets_sent = 0;
 };
 
 namespace {
@@ -133,6 +147,8 @@ SessionStats Session::stats() const {
   s.peak_queued_bytes = stat_peak_.load();
   s.bytes_written = stat_written_.load();
   s.views_completed = stat_views_.load();
+  s.max_stale_bytes = stat_stale_bytes_.load();
+  s.max_stale_frames = stat_stale_frames_.load();
   s.open = stat_open_.load();
   return s;
 }
@@ -349,8 +365,24 @@ void Session::on_view(const v1::ViewRequest& request) {
   limits.max_image_size = o.max_image_size;
   limits.max_levels = o.max_levels;
   limits.max_band_frame_bytes = band_budget_;
-  ViewPlan plan = plan_view(request, *dataset_, viewport, limits);
+  check_rate_fields(request);
+  if (!v1::Coding_IsValid(request.coding())) {
+    throw ProtocolError(v1::ERROR_BAD_REQUEST, "unknown coding " + std::to_string(request.coding()), false, id);
+  }
+  const bool coded = request.coding() == v1::CODING_EMBEDDED ||
+                     (request.coding() == v1::CODING_DEFAULT && version_ >= kFirstCodedVersion);
+  if (coded && version_ < kFirstCodedVersion) {
+    throw ProtocolError(v1::ERROR_BAD_REQUEST, "coding EMBEDDED needs protocol version 3", false, id);
+  }
+  // A coded view's stream covers every band the viewport rule allows, for
+  // interacting requests too (they get a small budget instead of fewer
+  // bands), so the settled request after a drag continues the same stream.
+  v1::ViewRequest planned = request;
+  if (coded) planned.set_interacting(false);
+  ViewPlan plan = plan_view(planned, *dataset_, viewport, limits);
+  plan.interacting = request.interacting();
   for (const BandSlot& b : plan.bands) {
+    if (coded) break;  // packets, not bands, are queued
     // Chunk headers add to the band's frame: it must still fit an empty queue.
     if (band_queue_bytes_bound(b.size, chunk_bytes_) > band_budget_) {
       throw ProtocolError(v1::ERROR_BAD_REQUEST,
@@ -372,7 +404,28 @@ void Session::on_view(const v1::ViewRequest& request) {
   job_->plan = std::move(plan);
   job_->received = now;
 
-  const ViewPlan& p = job_->plan;
+  stale_bytes_run_ = 0;
+  stale_frames_run_ = 0;
+  if (coded) {
+    ViewJob& j = *job_;
+    j.coded = true;
+    j.key = stream_key(j.plan, coder_name());
+    j.held_bytes = request.has_cache() && request.cache().stream_key() == j.key ? request.cache().held_bytes() : 0;
+    j.byte_budget = request.byte_budget();
+    if (j.byte_budget == 0 && request.interacting()) j.byte_budget = interacting_budget(request, o.interacting_budget_bytes);
+    j.target_psnr_db = request.target_psnr_db();
+    pump();  // the header follows once the stream exists
+    return;
+  }
+  const v1::ServerMessage header = view_header(*job_);
+  enqueue(header, id);
+  job_->bytes_sent += frame_size(header.ByteSizeLong());
+  pump();
+}
+
+v1::ServerMessage Session::view_header(const ViewJob& job) const {
+  const ViewPlan& p = job.plan;
+  const uint64_t id = p.request_id;
   v1::ServerMessage header;
   auto* h = header.mutable_view_header();
   h->set_request_id(id);
@@ -391,12 +444,25 @@ void Session::on_view(const v1::ViewRequest& request) {
     r->set_kind(to_wire(b.kind));
     r->set_size(static_cast<uint32_t>(b.size));
   }
-  h->set_quantisation(v1::QUANTISATION_INT16_LE);
   h->set_interacting(p.interacting);
   h->set_finest_level(static_cast<uint32_t>(p.finest_level));
-  enqueue(header, id);
-  job_->bytes_sent += frame_size(header.ByteSizeLong());
-  pump();
+  if (!job.coded) {
+    h->set_quantisation(v1::QUANTISATION_INT16_LE);
+    if (version_ >= kFirstCodedVersion) h->set_coding(v1::CODING_RAW);
+    return header;
+  }
+  const CodedStream& s = *job.stream;
+  h->set_coding(v1::CODING_EMBEDDED);
+  h->set_stream_key(job.key);
+  h->set_coder(s.coder);
+  h->set_stream_bytes(s.bytes.size());
+  h->set_stream_packets(static_cast<uint32_t>(s.packets.size()));
+  h->set_resume_offset(job.range.resume_offset);
+  h->set_stop_offset(job.range.stop_offset);
+  h->set_byte_budget(job.byte_budget);
+  h->set_target_psnr_db(job.target_psnr_db);
+  h->set_layout(s.layout);
+  return header;
 }
 
 void Session::on_cancel(const v1::Cancel& cancel) {
@@ -416,6 +482,10 @@ void Session::pump() {
   if (closed_ || closing_ || producing_ || !job_ || job_->finished) return;
   auto job = job_;
   auto self = shared_from_this();
+  if (job->coded) {
+    pump_coded(job);
+    return;
+  }
   const auto& hook = ctx_.options.pool_hook;
   if (!job->computed) {
     producing_ = true;
@@ -489,6 +559,84 @@ void Session::pump() {
   finish_view(*job, false);
 }
 
+void Session::pump_coded(const std::shared_ptr<ViewJob>& job) {
+  if (!job->stream) {
+    if (last_stream_ && last_stream_->key == job->key) {
+      start_stream(*job, last_stream_);
+      job->quantise_ms = 0;  // nothing encoded for this request
+      if (closing_ || closed_) return;
+    } else {
+      producing_ = true;
+      auto self = shared_from_this();
+      const int threads = ctx_.options.job_threads;
+      const auto& hook = ctx_.options.pool_hook;
+      // Catches everything, as the raw path's pool tasks do.
+      asio::post(*ctx_.pool, [self, job, threads, hook] {
+        std::shared_ptr<const CodedStream> stream;
+        try {
+          if (!job->cancelled) {
+            if (hook) hook("compute", job->plan.request_id);
+            job->result = compute_view(job->plan, threads);
+            stream = encode_coded_view(job->plan, *job->result);
+            job->result->bands = WaveletBands{};  // the stream is all the session keeps
+          }
+        } catch (const std::exception& e) {
+          job->error = e.what();
+        } catch (...) {
+          job->error = "unknown exception";
+        }
+        asio::post(self->strand_, self->guarded([self, job, stream] {
+          self->producing_ = false;
+          if (job != self->job_ || job->cancelled || self->closed_ || self->closing_) return;
+          if (!job->error.empty()) {
+            job->finished = true;
+            self->send_error(ProtocolError(v1::ERROR_INTERNAL, "view computation failed: " + job->error, false,
+                                           job->plan.request_id));
+            self->log_view(*job, "failed");
+            return;
+          }
+          self->last_stream_ = stream;
+          self->start_stream(*job, stream);
+          self->pump();
+        }));
+      });
+      return;
+    }
+  }
+  // Packets are small (the coder's <= ~600 bytes), so they are queued one by
+  // one while they fit under the cap; the writer calls pump() again.
+  const CodedStream& s = *job->stream;
+  const size_t cap = ctx_.options.queue_cap_bytes;
+  v1::ServerMessage m;
+  while (job->next_packet < job->range.end) {
+    const PacketInfo& info = s.packets[job->next_packet];
+    if (queued_bytes_ + info.size + 64 > band_budget_) return;
+    auto* p = m.mutable_packet();
+    p->set_request_id(job->plan.request_id);
+    p->set_index(static_cast<uint32_t>(job->next_packet));
+    p->set_offset(info.offset);
+    p->set_payload(s.bytes.data() + info.offset, info.size);
+    p->set_steps(info.steps);
+    p->set_psnr_db(info.psnr_db);
+    std::string frame = encode_frame(m, cap);
+    job->bytes_sent += frame.size();
+    push_frame(std::move(frame), job->plan.request_id);
+    job->next_packet++;
+    job->packets_sent++;
+  }
+  finish_view(*job, false);
+}
+
+void Session::start_stream(ViewJob& job, std::shared_ptr<const CodedStream> stream) {
+  job.stream = std::move(stream);
+  job.computed = true;
+  job.quantise_ms = job.stream->encode_ms;
+  job.range = select_packets(job.stream->packets, job.held_bytes, job.byte_budget, job.target_psnr_db);
+  job.next_packet = job.range.first;
+  const v1::ServerMessage header = view_header(job);
+  if (enqueue(header, job.plan.request_id)) job.bytes_sent += frame_size(header.ByteSizeLong());
+}
+
 void Session::on_computed(const std::shared_ptr<ViewJob>& job) {
   if (job != job_ || job->cancelled || closed_ || closing_) {
     job->result.reset();
@@ -548,6 +696,14 @@ void Session::finish_view(ViewJob& job, bool cancelled) {
   done->set_bytes_sent(job.bytes_sent);
   done->set_bands_sent(job.bands_sent);
   done->set_cancelled(cancelled);
+  if (job.coded && job.stream) {
+    const auto& packets = job.stream->packets;
+    const size_t sent_end = job.next_packet;
+    done->set_stream_end(sent_end > 0 ? packets[sent_end - 1].offset + packets[sent_end - 1].size : 0);
+    done->set_packets_sent(job.packets_sent);
+    done->set_stop(cancelled ? v1::STOP_UNSPECIFIED : job.range.stop);
+    done->set_psnr_db(sent_end > 0 ? packets[sent_end - 1].psnr_db : 0.f);
+  }
   enqueue(m, job.plan.request_id);
   if (!cancelled) stat_views_++;
   if (ctx_.options.log_requests && ctx_.log) {
@@ -732,6 +888,13 @@ asio::awaitable<void> Session::writer(std::shared_ptr<Session> self) {
       queue_.pop_front();
       co_await write_shaped(frame.bytes, frame.queued);
       if (closed_) break;
+      if (frame.request_id != 0 && frame.request_id < last_request_id_) {
+        // A frame of a view already superseded when it was written.
+        stale_bytes_run_ += frame.bytes.size();
+        stale_frames_run_++;
+        stat_stale_bytes_ = std::max<uint64_t>(stat_stale_bytes_.load(), stale_bytes_run_);
+        stat_stale_frames_ = std::max<uint64_t>(stat_stale_frames_.load(), stale_frames_run_);
+      }
       queued_bytes_ -= frame.bytes.size();
       stat_queued_ = queued_bytes_;
       pump();

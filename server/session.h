@@ -63,6 +63,7 @@ struct SessionContext {
 };
 
 struct ViewJob;
+struct CodedStream;
 
 class Session : public std::enable_shared_from_this<Session> {
  public:
@@ -108,6 +109,11 @@ class Session : public std::enable_shared_from_this<Session> {
   // Producer: starts the next pool task of the current job when allowed.
   void pump();
   void on_computed(const std::shared_ptr<ViewJob>& job);
+  // CODING_EMBEDDED: compute + encode on the pool (or reuse last_stream_),
+  // then queue the selected packets.
+  void pump_coded(const std::shared_ptr<ViewJob>& job);
+  void start_stream(ViewJob& job, std::shared_ptr<const CodedStream> stream);
+  v1::ServerMessage view_header(const ViewJob& job) const;
   void on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<std::string> frames, double ms);
   void finish_view(ViewJob& job, bool cancelled);
 
@@ -178,6 +184,12 @@ class Session : public std::enable_shared_from_this<Session> {
 
   // Current view.
   std::shared_ptr<ViewJob> job_;
+  // The last embedded stream encoded (kept for resume: a request with the
+  // same key is served from it without computing again).
+  std::shared_ptr<const CodedStream> last_stream_;
+  // Frames of superseded views written since the last accepted request.
+  uint64_t stale_bytes_run_ = 0;
+  uint64_t stale_frames_run_ = 0;
   bool producing_ = false;        // a pool task of this session is in flight
 
   bool closing_ = false;          // fatal error queued: write it, then close
@@ -187,6 +199,8 @@ class Session : public std::enable_shared_from_this<Session> {
   std::atomic<size_t> stat_peak_{0};
   std::atomic<uint64_t> stat_written_{0};
   std::atomic<uint64_t> stat_views_{0};
+  std::atomic<uint64_t> stat_stale_bytes_{0};
+  std::atomic<uint64_t> stat_stale_frames_{0};
   std::atomic<bool> stat_open_{true};
 };
 

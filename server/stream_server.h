@@ -48,6 +48,10 @@ struct StreamServerOptions {
   // one chunk being written: 4096 bytes = 0.26 s at 128 kbit/s, 33 ms at
   // 1 Mbit/s, for ~30 bytes (0.7 %) of overhead per chunk. 0: whole bands.
   size_t chunk_bytes = 4096;
+  // Protocol v3: payload budget of an interacting coded request that names
+  // none and does not give its link rate and frame interval (1024 bytes =
+  // 64 ms at 128 kbit/s: 8 pictures a second with a 50 ms round trip).
+  uint64_t interacting_budget_bytes = 1024;
   double max_requests_per_second = 100;      // view requests, token bucket ...
   double request_burst = 50;                 // ... of this depth
   double hello_timeout_s = 10;     // connect -> hello
@@ -72,6 +76,11 @@ struct SessionStats {
   size_t peak_queued_bytes = 0;
   uint64_t bytes_written = 0;
   uint64_t views_completed = 0;
+  // Largest run of bytes / frames of superseded views written after the
+  // request that superseded them was handled (the one frame being written,
+  // when frames are never cut).
+  uint64_t max_stale_bytes = 0;
+  uint64_t max_stale_frames = 0;
   bool open = false;
 };
 

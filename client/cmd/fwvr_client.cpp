@@ -39,7 +39,11 @@ R"(fwvr-client --headless: stream views from fwvr-server and write every stage.
   --kernel K             interpolation kernel (default: the dataset's)
   --viewport WxH         viewport announced in the hello (default: no limit)
   --finest-level J       finest detail level wanted (default: all)
-  --interacting          approximation only
+  --interacting          approximation only (raw) / a small budget (coded)
+  --coding C             embedded (the v3 default: the coded stream) or raw (int16 bands)
+  --budget BYTES         coded: payload bytes to send (default: all)
+  --target-psnr DB       coded: stop at this estimated PSNR (default: none)
+  --refresh-ms T         coded: at most one picture per T ms (default 40)
   --out-prefix PATH      stage images PATH_v<view>_s<stage>.<format> (default: none written)
   --format F             exr | pfm | png (default exr)
   --log FILE             JSON lines: one per stage (default: stdout)
@@ -84,6 +88,11 @@ int run(int argc, char** argv) {
   p.kernel = args.text("kernel", "");
   p.finest_level = args.integer("finest-level", 0, 0, 30);
   p.interacting = args.has("interacting");
+  p.coding = args.text("coding", "");
+  require(p.coding.empty() || p.coding == "raw" || p.coding == "embedded", "--coding must be raw or embedded");
+  p.byte_budget = static_cast<uint64_t>(args.number("budget", 0, 0, 1e12));
+  p.target_psnr_db = args.number("target-psnr", 0, 0, 200);
+  co.refresh_ms = args.number("refresh-ms", 40, 0, 60000);
   const int orbit = args.integer("orbit", 1, 1, 100000);
   const std::string prefix = args.text("out-prefix", "");
   const std::string format = args.text("format", "exr");
@@ -130,10 +139,11 @@ int run(int argc, char** argv) {
       std::snprintf(line, sizeof line,
                     "{\"view\":%d,\"request_id\":%llu,\"stage\":%d,\"level\":%d,\"bytes\":%llu,"
                     "\"ms_since_request\":%.3f,\"reconstruction_ms\":%.3f,\"c2r_ms\":%.3f,\"last\":%s,"
-                    "\"image\":\"%s\"}",
+                    "\"coded\":%s,\"stream_bytes\":%llu,\"psnr_db\":%.2f,\"packets\":%d,\"image\":\"%s\"}",
                     view, static_cast<unsigned long long>(e.request_id), e.stage, e.level,
                     static_cast<unsigned long long>(e.bytes_received), e.ms_since_request, e.reconstruction_ms,
-                    e.c2r_ms, e.last ? "true" : "false", path.c_str());
+                    e.c2r_ms, e.last ? "true" : "false", e.coded ? "true" : "false",
+                    static_cast<unsigned long long>(e.stream_bytes), e.psnr_db, e.packets, path.c_str());
       log << line << "\n" << std::flush;
     };
     const ViewSummary s = client.render(vp, on_stage);

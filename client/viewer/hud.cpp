@@ -69,6 +69,10 @@ std::vector<std::string> hud_lines(const HudStatus& s) {
   std::string stage;
   if (!s.have_stage) {
     stage = s.connected ? "waiting for the first stage" : "not connected";
+  } else if (s.coded) {
+    stage = format("coded %s  %.1f dB  %.0f ms  fwr %.1f ms  %s", kilobytes(s.bytes).c_str(), s.psnr_db,
+                   s.latency_ms, s.reconstruct_ms, s.interacting ? "moving" : (s.complete ? "done" : "refining"));
+    if (s.waiting) stage += " ...";
   } else {
     stage = format("stage %d/%d  level %d  %s  %.0f ms  fwr %.1f ms  %s", s.stage + 1, s.stages, s.level,
                    kilobytes(s.bytes).c_str(), s.latency_ms, s.reconstruct_ms,
@@ -85,6 +89,12 @@ std::vector<std::string> hud_lines(const HudStatus& s) {
 }
 
 std::string stage_line(const HudStatus& s) {
+  if (s.coded) {
+    return format("coded req %llu refresh %d bytes %llu psnr %.1f dB latency %.1f ms fwr %.2f ms %s",
+                  static_cast<unsigned long long>(s.request_id), s.stage + 1, static_cast<unsigned long long>(s.bytes),
+                  s.psnr_db, s.latency_ms, s.reconstruct_ms,
+                  s.interacting ? "interacting" : (s.complete ? "final" : "settled"));
+  }
   return format("stage req %llu %d/%d level %d bytes %llu latency %.1f ms fwr %.2f ms %s",
                 static_cast<unsigned long long>(s.request_id), s.stage + 1, s.stages, s.level,
                 static_cast<unsigned long long>(s.bytes), s.latency_ms, s.reconstruct_ms,

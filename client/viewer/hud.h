@@ -47,6 +47,8 @@ struct HudStatus {
   double latency_ms = 0;        // request sent -> this stage shown
   double reconstruct_ms = 0;    // FWR + inverse FFT of this stage
   double link_kbit_s = 0;       // measured throughput of this request (0: unknown)
+  bool coded = false;           // protocol v3 coded view: bytes and the estimated PSNR instead of stages
+  double psnr_db = 0;           // the server's estimate for the bytes shown
   int size = 0;                 // M
   double pixel_size = 0;        // s, world units
   int levels = 0;               // J requested

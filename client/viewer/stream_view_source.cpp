@@ -10,6 +10,7 @@
 
 #include "client/stream_client.h"
 #include "common/error.h"
+#include "common/wire.h"
 
 namespace fwvr {
 namespace {
@@ -32,6 +33,10 @@ ViewParams to_stream(const ViewerRequest& r) {
   p.interacting = r.interacting;
   p.viewport_width = r.viewport_width;
   p.viewport_height = r.viewport_height;
+  // Coded views: interacting requests are sized by the server from the
+  // client's measured rate and round trip for one picture per 100 ms (the
+  // drag's 10 Hz); the settled one resumes the same stream.
+  if (r.interacting) p.frame_interval_ms = 100;
   return p;
 }
 
@@ -106,7 +111,15 @@ struct StreamViewSource::Impl {
     s.stats.bytes = e.bytes_received;
     s.stats.latency_ms = e.ms_since_request;
     s.stats.reconstruct_ms = e.reconstruction_ms;
-    if (header) {
+    s.stats.coded = e.coded;
+    s.stats.psnr_db = e.psnr_db;
+    if (header && e.coded) {
+      s.stats.stages = 0;  // open-ended: one per refresh
+      s.stats.level = static_cast<int>(header->finest_level());
+      s.size = static_cast<int>(header->size());
+      s.pixel_size = header->pixel_size();
+      s.view.levels = static_cast<int>(header->levels());
+    } else if (header) {
       const int levels = static_cast<int>(header->levels());
       s.stats.stages = stage_count(*header);
       s.stats.level = e.stage == 0 ? levels : levels - e.stage + 1;
@@ -147,7 +160,14 @@ struct StreamViewSource::Impl {
     try {
       while (!stop.load()) {
         send_newest();
-        if (auto m = client.poll(kPollSlice, [this](const StageEvent& e) { on_stage(e); })) handle(*m);
+        try {
+          if (auto m = client.poll(kPollSlice, [this](const StageEvent& e) { on_stage(e); })) handle(*m);
+        } catch (const ProtocolError& e) {
+          if (e.fatal()) throw;
+          // A coded view the decoder refused: that view ends, the link goes on.
+          note(std::string("view failed: ") + e.what());
+          if (e.request_id() == request_id) finish_ticket();
+        }
       }
     } catch (const std::exception& e) {
       std::lock_guard<std::mutex> lock(mutex);

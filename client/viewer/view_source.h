@@ -54,6 +54,9 @@ struct StageStats {
   uint64_t bytes = 0;       // received for this request so far (frames, prefixes included)
   double latency_ms = 0;    // request sent -> stage image ready
   double reconstruct_ms = 0;  // FWR + inverse FFT of this stage
+  // Coded views (protocol v3): every refresh is a stage.
+  bool coded = false;
+  double psnr_db = 0;       // the server's estimate for the bytes decoded
 };
 
 struct StageImage {

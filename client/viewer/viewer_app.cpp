@@ -245,6 +245,8 @@ class Viewer {
     status_.bytes = st.bytes;
     status_.latency_ms = st.latency_ms;
     status_.reconstruct_ms = st.reconstruct_ms;
+    status_.coded = st.coded;
+    status_.psnr_db = st.psnr_db;
     status_.link_kbit_s = st.latency_ms > 0 ? st.bytes * 8.0 / st.latency_ms : 0;
     status_.size = s.size;
     status_.pixel_size = s.pixel_size;

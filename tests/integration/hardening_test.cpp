@@ -56,8 +56,11 @@ struct TestServer {
   std::vector<std::string> log;
 };
 
+// Raw int16 bands (the pool hook's "band" stage is theirs; v3 clients
+// default to the coded stream).
 ViewParams view(Vec3 d, int size, int levels) {
   ViewParams p;
+  p.coding = "raw";
   p.direction = d;
   p.size = size;
   p.levels = levels;

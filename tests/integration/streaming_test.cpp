@@ -105,8 +105,11 @@ double max_diff(const Image& a, const Image& b) {
 // image's peak; a wrong band order or a missing band is off by > 1e-2.
 constexpr double kQuantTolerance = 1e-3;
 
+// The raw int16 bands (protocol v1/v2, CODING_RAW in v3): what this file
+// tests; the coded stream is tested in coded_streaming_test.cpp.
 ViewParams view(Vec3 d, int size, int levels, const std::string& wavelet = "haar") {
   ViewParams p;
+  p.coding = "raw";
   p.direction = d;
   p.size = size;
   p.levels = levels;
@@ -640,7 +643,7 @@ TEST_CASE("bands arrive in chunks with unchanged images and version 1 gets whole
   TestServer s(o);
   StreamClient c(s.client());
   c.connect();
-  CHECK(c.server_hello().version() == 2);
+  CHECK(c.server_hello().version() == kProtocolVersion);  // raw bands are chunked from version 2 on
   c.open_dataset("phantom");
   const int M = 64, J = 2;
   const ChunkedView v = receive_counting(c, view({1, 0.4, 0.2}, M, J));

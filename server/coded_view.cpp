@@ -1,0 +1,39 @@
+#include "server/coded_view.h"
+
+#include "common/coding/coded_layout.h"
+#include "server/band_encoder.h"
+
+namespace fwvr {
+
+namespace {
+
+// The stream's identity beyond the view (server/band_encoder.h): the final
+// PSNR that sets the image step. 80 dB ends the stream above the issue's
+// 75 dB from the float render.
+constexpr double kFinalPsnrDb = 80;
+
+}  // namespace
+
+const std::string& coder_name() {
+  static const std::string name = "fwvr-bitplane/1 final_psnr_db=80";
+  return name;
+}
+
+std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const ViewComputation& view) {
+  CodingOptions o;
+  o.final_psnr_db = kFinalPsnrDb;
+  o.finest_level = plan.finest_level;
+  const EncodedView v = encode_view(view.bands, *shared_filter_bank(plan.wavelet, plan.size), o);
+  auto out = std::make_shared<CodedStream>();
+  out->key = stream_key(plan, coder_name());
+  out->coder = coder_name();
+  const std::vector<uint8_t> layout = coding::serialise_layout(v.layout);
+  out->layout.assign(layout.begin(), layout.end());
+  out->bytes.assign(v.stream.begin(), v.stream.end());
+  out->packets.reserve(v.packets.size());
+  for (const CodedPacket& p : v.packets) out->packets.push_back({p.offset, p.length, p.steps, p.psnr_db});
+  out->encode_ms = v.encode_ms;
+  return out;
+}
+
+}  // namespace fwvr

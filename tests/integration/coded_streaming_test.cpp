@@ -1,0 +1,438 @@
+// Protocol v3 end to end: coded views (CODING_EMBEDDED) from an in-process
+// StreamServer to a StreamClient, against the engine's direct path; raw mode
+// and version-2 clients on the same server; budget, target, cache resume and
+// supersede; hostile packets through a tampering proxy. Every wait is
+// bounded; the phantom is small (32^3).
+
+#include <catch2/catch.hpp>
+
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/read.hpp>
+#include <boost/asio/write.hpp>
+
+#include <atomic>
+#include <functional>
+#include <cmath>
+#include <thread>
+
+#include "client/stream_client.h"
+#include "render/image_metrics.h"
+#include "common/image_synthesis.h"
+#include "server/phantom.h"
+#include "common/wire.h"
+#include "client/fourier_wavelet_reconstruction.h"
+#include "server/fourier_wavelet_decomposition.h"
+#include "server/slice_extractor.h"
+#include "server/stream_server.h"
+
+using namespace fwvr;
+using namespace std::chrono_literals;
+
+namespace {
+
+std::shared_ptr<const DatasetRegistry> registry() {
+  static const std::shared_ptr<const DatasetRegistry> r = [] {
+    init_fft();
+    auto reg = std::make_shared<DatasetRegistry>();
+    SpectrumOptions o;
+    o.threads = 1;
+    reg->add("phantom", voxelise_phantom({32, 32, 32}), o);
+    return reg;
+  }();
+  return r;
+}
+
+struct Server {
+  explicit Server(StreamServerOptions o = {}) {
+    o.port = 0;
+    o.workers = 2;
+    o.log_requests = false;
+    o.log = [](const std::string&) {};
+    server = std::make_unique<StreamServer>(registry(), o);
+    server->start();
+  }
+  ~Server() { server->stop(500); }
+  StreamClientOptions client(uint16_t port = 0) const {
+    StreamClientOptions c;
+    c.port = port ? port : server->port();
+    c.timeout = 10s;
+    return c;
+  }
+  std::unique_ptr<StreamServer> server;
+};
+
+Vec3 vec(const v1::Vec3& v) { return {v.x(), v.y(), v.z()}; }
+
+// The engine's direct picture of the view a header names (all bands, float).
+Image direct_image(const v1::ViewHeader& h) {
+  const Dataset& d = *registry()->find(h.dataset());
+  SliceRequest r;
+  r.basis = {vec(h.d()), vec(h.u()), vec(h.v())};
+  r.size = static_cast<int>(h.size());
+  r.pixel = h.pixel_size();
+  r.kernel = parse_kernel(h.kernel());
+  const HalfSpectrum a0 = extract_slice(d.spectrum, r, 1);
+  const FilterBank bank = make_filter_bank(parse_wavelet(h.wavelet()), r.size);
+  const WaveletBands bands = fourier_wavelet_decompose(a0, bank, static_cast<int>(h.levels()));
+  ImageSynthesiser synth(r.size);
+  return synth.synthesise(reconstruct_pyramidal(bands, bank));
+}
+
+ViewParams view(Vec3 d, int size, int levels, const std::string& wavelet = "haar") {
+  ViewParams p;
+  p.direction = d;
+  p.size = size;
+  p.levels = levels;
+  p.wavelet = wavelet;
+  p.fit = true;
+  return p;
+}
+
+// Every message of one view, with the stage events.
+struct Recorded {
+  ViewSummary summary;
+  std::vector<v1::CodedPacket> packets;
+};
+
+Recorded record(StreamClient& c, uint64_t id) {
+  Recorded r;
+  const auto until = std::chrono::steady_clock::now() + 20s;
+  std::vector<StageEvent> stages;
+  while (std::chrono::steady_clock::now() < until) {
+    auto m = c.poll(200ms, [&](const StageEvent& e) {
+      StageEvent copy = e;
+      copy.image = nullptr;
+      r.summary.stages.push_back(copy);
+      r.summary.final_image = *e.image;
+    });
+    if (!m) continue;
+    if (m->has_packet() && m->packet().request_id() == id) r.packets.push_back(m->packet());
+    if (m->has_view_header() && m->view_header().request_id() == id) r.summary.header = m->view_header();
+    if (m->has_error()) FAIL("server error: " << m->error().message());
+    if (m->has_view_done() && m->view_done().request_id() == id) {
+      r.summary.done = m->view_done();
+      break;
+    }
+  }
+  return r;
+}
+
+uint64_t payload_bytes(const std::vector<v1::CodedPacket>& packets) {
+  uint64_t n = 0;
+  for (const auto& p : packets) n += p.payload().size();
+  return n;
+}
+
+}  // namespace
+
+TEST_CASE("coded views: whole stream close to the direct picture and PSNR estimates that rise", "[coded]") {
+  Server s;
+  StreamClient c(s.client());
+  c.connect();
+  CHECK(c.server_hello().version() == 3);
+  c.open_dataset("phantom");
+  for (const char* wavelet : {"haar", "cdf97"}) {
+    const int J = std::string(wavelet) == "haar" ? 3 : 2;  // cdf97 at M = 64: J <= 2
+    const Recorded r = record(c, c.request_view(view({1, 0.3, 0.2}, 64, J, wavelet)));
+    const v1::ViewHeader& h = r.summary.header;
+    INFO(wavelet);
+    REQUIRE(h.coding() == v1::CODING_EMBEDDED);
+    CHECK(h.resume_offset() == 0);
+    CHECK(h.stop_offset() == h.stream_bytes());
+    CHECK(r.summary.done.stop() == v1::STOP_END);
+    CHECK(r.summary.done.stream_end() == h.stream_bytes());
+    CHECK(r.packets.size() == h.stream_packets());
+    // Consecutive byte ranges, <= 600 payload bytes, frames below 800 bytes.
+    uint64_t at = 0;
+    float last_psnr = 0;
+    for (const auto& p : r.packets) {
+      CHECK(p.offset() == at);
+      at += p.payload().size();
+      CHECK(p.payload().size() <= 600);
+      v1::ServerMessage m;
+      *m.mutable_packet() = p;
+      CHECK(frame_size(m.ByteSizeLong()) <= 800);
+      CHECK(p.psnr_db() >= last_psnr);
+      last_psnr = p.psnr_db();
+    }
+    CHECK(at == h.stream_bytes());
+    REQUIRE_FALSE(r.summary.stages.empty());
+    CHECK(r.summary.stages.back().last);
+    CHECK(r.summary.stages.back().stream_bytes == h.stream_bytes());
+    // Refreshes are bounded: fewer pictures than packets (unshaped loopback
+    // delivers the packets in a burst), every one coded.
+    CHECK(r.summary.stages.size() <= r.packets.size());
+    for (const auto& e : r.summary.stages) CHECK(e.coded);
+    // The stream is coded to 80 dB of the image range; 60 dB against the
+    // direct float picture leaves room for the estimate's error on cdf97 and
+    // fails for a missing band or level (< 40 dB).
+    const Image direct = direct_image(h);
+    const double p = psnr(r.summary.final_image, direct);
+    INFO("PSNR of the whole coded stream against the direct picture: " << p << " dB, estimate "
+                                                                        << r.summary.done.psnr_db());
+    CHECK(p >= 60);
+  }
+}
+
+TEST_CASE("raw mode and a version-2 client still work against the v3 server", "[coded][compat]") {
+  Server s;
+  const ViewParams p = view({1, 0.3, 0.2}, 64, 2);
+  // v3 client asking for raw bands.
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  ViewParams raw = p;
+  raw.coding = "raw";
+  const ViewSummary a = c.render(raw);
+  CHECK(a.header.coding() == v1::CODING_RAW);
+  CHECK(a.header.quantisation() == v1::QUANTISATION_INT16_LE);
+  CHECK(a.stages.size() == 3);
+  // Version-2 client (max_version 2): today's chunked int16 bands, no coding field.
+  StreamClientOptions o2 = s.client();
+  o2.max_version = 2;
+  StreamClient old(o2);
+  old.connect();
+  CHECK(old.server_hello().version() == 2);
+  old.open_dataset("phantom");
+  const ViewSummary b = old.render(p);  // coding "" = the server's default, raw for v2
+  CHECK(b.header.coding() == v1::CODING_DEFAULT);
+  CHECK(b.header.quantisation() == v1::QUANTISATION_INT16_LE);
+  CHECK(b.stages.size() == 3);
+  const Image direct = direct_image(b.header);
+  CHECK(psnr(b.final_image, direct) >= 80);  // int16 per band: ~90 dB
+  CHECK(a.final_image.pixels == b.final_image.pixels);  // the same bands, chunked alike
+  // A v2 session asking for the coded stream is refused, the session goes on.
+  ViewParams coded = p;
+  coded.coding = "embedded";
+  CHECK_THROWS_AS(old.render(coded), ProtocolError);
+  CHECK(old.render(p).stages.size() == 3);
+}
+
+TEST_CASE("byte budget and target PSNR stop the coded stream at packet boundaries", "[coded]") {
+  Server s;
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  ViewParams p = view({0.2, 1, 0.4}, 64, 3);
+  p.resume = false;
+  p.byte_budget = 1000;
+  const Recorded b = record(c, c.request_view(p));
+  CHECK(b.summary.done.stop() == v1::STOP_BUDGET);
+  CHECK(payload_bytes(b.packets) <= 1000);
+  CHECK(b.summary.done.stream_end() == payload_bytes(b.packets));
+  CHECK(b.summary.header.stop_offset() == b.summary.done.stream_end());
+  REQUIRE_FALSE(b.summary.stages.empty());
+  CHECK(b.summary.stages.back().last);
+
+  p.byte_budget = 0;
+  p.target_psnr_db = 35;
+  const Recorded t = record(c, c.request_view(p));
+  CHECK(t.summary.done.stop() == v1::STOP_TARGET);
+  REQUIRE(t.packets.size() >= 1);
+  CHECK(t.packets.back().psnr_db() >= 35);
+  if (t.packets.size() > 1) CHECK(t.packets[t.packets.size() - 2].psnr_db() < 35);
+  CHECK(t.summary.header.stop_offset() < t.summary.header.stream_bytes());
+}
+
+TEST_CASE("cache resume: the settled view after an interacting one sends no byte the client has", "[coded][resume]") {
+  Server s;
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  ViewParams p = view({1, 0.45, 0.25}, 64, 3);
+  p.interacting = true;  // the server's default budget (1024 bytes)
+  const Recorded drag = record(c, c.request_view(p));
+  CHECK(drag.summary.header.interacting());
+  CHECK(drag.summary.done.stop() == v1::STOP_BUDGET);
+  const uint64_t held = drag.summary.done.stream_end();
+  CHECK(held == payload_bytes(drag.packets));
+  CHECK(held <= 1024);
+
+  p.interacting = false;
+  const Recorded settled = record(c, c.request_view(p));
+  const v1::ViewHeader& h = settled.summary.header;
+  CHECK(h.stream_key() == drag.summary.header.stream_key());
+  CHECK(h.resume_offset() == held);
+  REQUIRE_FALSE(settled.packets.empty());
+  CHECK(settled.packets.front().offset() == held);  // nothing the client has
+  CHECK(held + payload_bytes(settled.packets) == h.stream_bytes());
+  CHECK(settled.summary.done.stop() == v1::STOP_END);
+
+  // The resumed picture is the one a fresh client gets for the whole stream.
+  StreamClient fresh(s.client());
+  fresh.connect();
+  fresh.open_dataset("phantom");
+  const Recorded whole = record(fresh, fresh.request_view(p));
+  CHECK(whole.summary.header.resume_offset() == 0);
+  CHECK(whole.summary.header.stream_key() == h.stream_key());
+  CHECK(psnr(settled.summary.final_image, whole.summary.final_image) >= 100);
+
+  // A different view does not resume; nor does a client that does not ask.
+  ViewParams other = p;
+  other.direction = {1, 0.45, 0.26};
+  const Recorded o = record(c, c.request_view(other));
+  CHECK(o.summary.header.resume_offset() == 0);
+  CHECK(o.summary.header.stream_key() != h.stream_key());
+  ViewParams again = other;
+  again.resume = false;
+  CHECK(record(c, c.request_view(again)).summary.header.resume_offset() == 0);
+}
+
+TEST_CASE("supersede on a 128 kbit/s link with a 50 ms round trip: at most one frame of stale data", "[coded][shaping]") {
+  StreamServerOptions o;
+  o.link.kbps = 128;
+  o.link.latency_ms = 25;  // each way
+  Server s(o);
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  // A 128^2 J = 3 view: a stream of many packets, seconds on this link.
+  const uint64_t first = c.request_view(view({1, 0.3, 0.2}, 128, 3));
+  int packets = 0;
+  for (int i = 0; i < 200 && packets < 5; ++i) {
+    auto m = c.poll(50ms);
+    if (m && m->has_packet() && m->packet().request_id() == first) ++packets;
+  }
+  REQUIRE(packets == 5);
+  uint64_t stale_after_send = 0;
+  const uint64_t second = c.request_view(view({0, 1, 0.2}, 64, 2));
+  bool header = false;
+  for (int i = 0; i < 400 && !header; ++i) {
+    size_t bytes = 0;
+    auto m = c.read_message(50ms, &bytes);
+    if (!m) continue;
+    if (m->has_packet() && m->packet().request_id() == first) stale_after_send += bytes;
+    header = m->has_view_header() && m->view_header().request_id() == second;
+  }
+  REQUIRE(header);
+  const auto stats = s.server->session_stats();
+  REQUIRE(stats.size() == 1);
+  // Server side: after the supersede only the frame being written went out.
+  CHECK(stats.front().max_stale_frames <= 1);
+  CHECK(stats.front().max_stale_bytes <= 800);
+  // Client side this adds what was already on the emulated line when the
+  // request left (about rate x round trip); reported, not asserted (timing).
+  WARN("old view's bytes received after the superseding request was sent: " << stale_after_send
+                                                                             << " (rate x round trip = 800)");
+}
+
+namespace {
+
+namespace asio = boost::asio;
+
+// A man in the middle between a client and the real server: client bytes go
+// up unchanged; server frames are decoded, CodedPackets of request 1 passed
+// through `tamper`, and re-encoded. Ends when either side closes.
+class TamperingProxy {
+ public:
+  using Tamper = std::function<void(v1::CodedPacket&)>;
+  TamperingProxy(uint16_t server_port, Tamper tamper)
+      : acceptor_(io_, asio::ip::tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0)),
+        client_(io_), server_(io_), tamper_(std::move(tamper)) {
+    thread_ = std::thread([this, server_port] {
+      try {
+        acceptor_.accept(client_);
+        server_.connect(asio::ip::tcp::endpoint(asio::ip::make_address("127.0.0.1"), server_port));
+        up_ = std::thread([this] {
+          char b[4096];
+          try {
+            for (;;) asio::write(server_, asio::buffer(b, client_.read_some(asio::buffer(b))));
+          } catch (const std::exception&) {
+          }
+          boost::system::error_code ec;
+          server_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
+        });
+        FrameDecoder decoder(64 << 20);
+        v1::ServerMessage m;
+        char b[4096];
+        for (;;) {
+          decoder.feed(b, server_.read_some(asio::buffer(b)));
+          while (decoder.next(m)) {
+            if (m.has_packet() && m.packet().request_id() == 1) tamper_(*m.mutable_packet());
+            asio::write(client_, asio::buffer(encode_frame(m, 64 << 20)));
+          }
+        }
+      } catch (const std::exception&) {
+      }
+      boost::system::error_code ec;
+      client_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
+    });
+  }
+  ~TamperingProxy() {
+    boost::system::error_code ec;
+    client_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
+    server_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
+    thread_.join();
+    if (up_.joinable()) up_.join();
+  }
+  uint16_t port() const { return acceptor_.local_endpoint().port(); }
+
+ private:
+  asio::io_context io_;
+  asio::ip::tcp::acceptor acceptor_;
+  asio::ip::tcp::socket client_, server_;
+  Tamper tamper_;
+  std::thread thread_, up_;
+};
+
+}  // namespace
+
+TEST_CASE("a hostile coded payload ends that view with a clear error; the session and the server go on", "[coded][invalid]") {
+  Server s;
+  const ViewParams p = view({1, 0.3, 0.2}, 64, 3);
+  struct Case {
+    const char* name;
+    TamperingProxy::Tamper tamper;
+    const char* message;  // part of the error; "" = garbage: an error or none, never a crash
+  };
+  const std::vector<Case> cases = {
+      {"steps beyond the schedule", [](v1::CodedPacket& k) { if (k.index() == 1) k.set_steps(uint64_t{1} << 40); },
+       "coded view"},
+      {"a gap in the offsets", [](v1::CodedPacket& k) { if (k.index() == 2) k.set_offset(k.offset() + 7); },
+       "coded view"},
+      {"past the stop offset", [](v1::CodedPacket& k) { if (k.index() == 1) k.set_offset(k.offset() + (1u << 30)); },
+       "stop offset"},
+      {"random payload bytes", [](v1::CodedPacket& k) {
+         std::string bytes = k.payload();
+         for (size_t i = 0; i < bytes.size(); ++i) bytes[i] = static_cast<char>((i * 2654435761u) >> 13);
+         k.set_payload(bytes);
+       }, ""},
+  };
+  for (const Case& t : cases) {
+    INFO(t.name);
+    TamperingProxy proxy(s.server->port(), t.tamper);
+    StreamClient c(s.client(proxy.port()));
+    c.connect();
+    c.open_dataset("phantom");
+    std::string what;
+    try {
+      c.render(p);  // request 1: tampered
+    } catch (const ProtocolError& e) {
+      CHECK(e.code() == v1::ERROR_BAD_FRAME);
+      CHECK_FALSE(e.fatal());
+      CHECK(e.request_id() == 1);
+      what = e.what();
+    }
+    if (*t.message) {
+      CHECK(what.find(t.message) != std::string::npos);
+    } else if (!what.empty()) {
+      // Garbage decodes to garbage until a packet claims more steps than
+      // its bytes can hold, which the decoder notices.
+      CHECK(what.find("coded view") != std::string::npos);
+    }
+    UNSCOPED_INFO(t.name << ": " << what);
+    CHECK(c.connected());
+    // The same session goes on: request 2 passes the proxy untouched (another
+    // view: undetectable garbage would otherwise be resumed from).
+    ViewParams q = p;
+    q.direction = {0.3, 1, 0.2};
+    const ViewSummary v = c.render(q);
+    REQUIRE_FALSE(v.stages.empty());
+    CHECK(psnr(v.final_image, direct_image(v.header)) >= 60);
+  }
+  // And the server serves others as before.
+  StreamClient other(s.client());
+  other.connect();
+  other.open_dataset("phantom");
+  CHECK_FALSE(other.render(p).stages.empty());
+}
