@@ -38,10 +38,22 @@
 //   interaction_resume  a settled view, then after a delay one interacting request:
 //                 its request -> first image time (the frame being written when
 //                 the request arrives is completed before anything new).
+//   (The sections above stream the raw int16 bands, CODING_RAW; "latency" in
+//   them is the shaper's delay each way since protocol v3.)
+//   ttq, ttq_curve  protocol v3 coded stream vs raw bands, one settled view at
+//                 128 kbit/s and 1 Mbit/s with a 50 ms round trip: PSNR against
+//                 the server's float render of every picture as it arrives, the
+//                 time to 30..60 dB, and JPEG 2000's bytes for that PSNR (quality
+//                 layers of the same render, interpolated) / rate + round trip + 20 ms;
+//   drag, drag_events  the 10 Hz scripted drag at 128 kbit/s + 50 ms round trip,
+//                 coded and raw in one run (the viewer's one-in-flight policy):
+//                 pictures per second and the median PSNR of the pictures
+//                 against the float render of their own direction.
 // Options: --phantom N (256; with M = N the pixel is one voxel), --size M (256), --levels J (3), --wavelet W
 // (haar), --drag-s S (3), --quick (phantom 128, M 128, 1 s drag, fewer runs),
 // --csv PREFIX, --tmp DIR (JPEG 2000 scratch, default /tmp), --dump DIR (reference
-// and stage images as .pfm), --only resume|interaction|rd (that section alone).
+// and stage images as .pfm), --only resume|interaction|rd|ttq|drag|coded (that
+// section alone; coded = ttq + drag).
 
 #include <unistd.h>
 
@@ -71,7 +83,9 @@
 #include "server/phantom.h"
 #include "common/wire.h"
 #include "render/offline_render.h"
+#include "common/image_synthesis.h"
 #include "server/quantiser.h"
+#include "server/slice_extractor.h"
 #include "server/stream_server.h"
 #include "server/view_plan.h"
 
@@ -142,6 +156,7 @@ struct Setup {
     p.levels = levels;
     p.wavelet = wavelet;
     p.fit = true;
+    p.coding = "raw";  // the int16 bands; the coded sections set "embedded"
     return p;
   }
 };
@@ -439,6 +454,43 @@ std::vector<double> deflated_stage_payloads(const DatasetRegistry& registry, con
   return stages;
 }
 
+// JPEG 2000 of the server's float render `img` (16-bit codes in `win`), as
+// quality layers: one LRCP codestream with SOP markers, one row per layer
+// prefix (bytes up to the layer's end, its decoded picture). Empty, with a
+// notice, without the OpenJPEG tools.
+std::vector<RdRow> jpeg2000_layer_rows(const Image& img, const PngWindow& win, const std::string& base) {
+  std::vector<RdRow> rows;
+  if (!have_tool("opj_compress") || !have_tool("opj_decompress")) {
+    std::fprintf(stderr,
+                 "notice: opj_compress/opj_decompress not found (Debian package libopenjp2-tools): "
+                 "JPEG 2000 rows skipped\n");
+    return rows;
+  }
+  write_pgm16(base + ".pgm", img, win);
+  // Compression ratios against the 16-bit raw size; 1 = lossless.
+  const std::vector<int> ratios = {1000, 500, 250, 120, 60, 30, 15, 8, 4, 2, 1};
+  std::string r_arg;
+  for (int x : ratios) r_arg += (r_arg.empty() ? "" : ",") + std::to_string(x);
+  auto t0 = Clock::now();
+  run_or_throw("opj_compress -i " + base + ".pgm -o " + base + "_q.j2k -n 6 -p LRCP -SOP -r " + r_arg);
+  const double enc_q = ms_since(t0);
+  // Packets per layer: one per resolution (one component, one precinct each).
+  const auto q_ends = sop_prefix_ends(base + "_q.j2k", static_cast<int>(ratios.size()), 6);
+  if (q_ends.empty()) std::fprintf(stderr, "notice: SOP markers not as expected; layer bytes from the ratio\n");
+  for (size_t l = 1; l <= ratios.size(); ++l) {
+    t0 = Clock::now();
+    run_or_throw("opj_decompress -i " + base + "_q.j2k -o " + base + "_d.pgm -l " + std::to_string(l));
+    const double dec = ms_since(t0);
+    int w = 0, h = 0;
+    const auto q = read_pgm(base + "_d.pgm", w, h);
+    const double bytes = q_ends.empty() ? 2.0 * img.pixels.size() / ratios[l - 1] : static_cast<double>(q_ends[l - 1]);
+    rows.push_back({"jpeg2000_layers", "layers" + std::to_string(l) + "_ratio" + std::to_string(ratios[l - 1]),
+                    bytes, decode_codes(q, w, h, win, 65535.0), enc_q, dec});
+  }
+  for (const char* suffix : {".pgm", "_q.j2k", "_d.pgm"}) fs::remove(base + suffix);
+  return rows;
+}
+
 void rd_section(const DatasetRegistry& registry, const Setup& s, const References& ref,
                 const std::vector<StageRecord>& stream, const std::string& tmp_dir, const std::string& prefix) {
   std::vector<RdRow> rows;
@@ -494,36 +546,12 @@ void rd_section(const DatasetRegistry& registry, const Setup& s, const Reference
     rows.push_back({"exr", "float_zip", static_cast<double>(fs::file_size(base + ".exr")), back, enc, ms_since(t1)});
     fs::remove(base + ".exr");
   }
-  if (!have_tool("opj_compress") || !have_tool("opj_decompress")) {
-    std::fprintf(stderr,
-                 "notice: opj_compress/opj_decompress not found (Debian package libopenjp2-tools): "
-                 "JPEG 2000 rows skipped\n");
-  } else {
+  for (RdRow& r : jpeg2000_layer_rows(img, win, base)) rows.push_back(std::move(r));
+  if (have_tool("opj_compress") && have_tool("opj_decompress")) {
     write_pgm16(base + ".pgm", img, win);
-    // Quality layers: compression ratios against the 16-bit raw size, one
-    // codestream, LRCP so that every layer is a contiguous prefix.
-    const std::vector<int> ratios = {1000, 500, 250, 120, 60, 30, 15, 8, 4, 2, 1};  // 1 = lossless
-    std::string r_arg;
-    for (int x : ratios) r_arg += (r_arg.empty() ? "" : ",") + std::to_string(x);
-    auto t0 = Clock::now();
-    run_or_throw("opj_compress -i " + base + ".pgm -o " + base + "_q.j2k -n 6 -p LRCP -SOP -r " + r_arg);
-    const double enc_q = ms_since(t0);
-    // Packets per layer: one per resolution (one component, one precinct each).
-    const auto q_ends = sop_prefix_ends(base + "_q.j2k", static_cast<int>(ratios.size()), 6);
-    if (q_ends.empty()) std::fprintf(stderr, "notice: SOP markers not as expected; layer bytes from the ratio\n");
-    for (size_t l = 1; l <= ratios.size(); ++l) {
-      t0 = Clock::now();
-      run_or_throw("opj_decompress -i " + base + "_q.j2k -o " + base + "_d.pgm -l " + std::to_string(l));
-      const double dec = ms_since(t0);
-      int w = 0, h = 0;
-      const auto q = read_pgm(base + "_d.pgm", w, h);
-      const double bytes = q_ends.empty() ? 2.0 * img.pixels.size() / ratios[l - 1] : static_cast<double>(q_ends[l - 1]);
-      rows.push_back({"jpeg2000_layers", "layers" + std::to_string(l) + "_ratio" + std::to_string(ratios[l - 1]),
-                      bytes, decode_codes(q, w, h, win, 65535.0), enc_q, dec});
-    }
     // Resolution progression, lossless (5/3), J levels like fwvr: decode the
     // prefix of resolutions 0..J-k with -r k and upsample.
-    t0 = Clock::now();
+    auto t0 = Clock::now();
     run_or_throw("opj_compress -i " + base + ".pgm -o " + base + "_r.j2k -n " + std::to_string(s.levels + 1) +
                  " -p RLCP -SOP");
     const double enc_r = ms_since(t0);
@@ -540,7 +568,7 @@ void rd_section(const DatasetRegistry& registry, const Setup& s, const Reference
       rows.push_back({"jpeg2000_resolutions", "reduce" + std::to_string(k), bytes,
                       upsample(decode_codes(q, w, h, win, 65535.0), s.size), enc_r, dec});
     }
-    for (const char* suffix : {".pgm", "_q.j2k", "_r.j2k", "_d.pgm"}) fs::remove(base + suffix);
+    for (const char* suffix : {".pgm", "_r.j2k", "_d.pgm"}) fs::remove(base + suffix);
   }
   Csv csv(prefix, "rd",
           "method,config,bytes,psnr_analytic_db,psnr_smoothed_db,psnr_render_db,nrmse_analytic,model_128k_ms,"
@@ -625,6 +653,12 @@ class Driver {
     return n;
   }
   void set_origin(Clock::time_point t0) { t0_ = t0; }
+  // Keep the last picture of every request (for PSNRs).
+  void capture_images() { capture_ = true; }
+  const Image* last_image(uint64_t id) const {
+    auto it = last_image_.find(id);
+    return it == last_image_.end() ? nullptr : &it->second;
+  }
 
  private:
   RequestLog* find(uint64_t id) {
@@ -635,6 +669,7 @@ class Driver {
   void on_stage(const StageEvent& e) {
     RequestLog* r = find(e.request_id);
     if (!r) return;
+    if (capture_) last_image_[e.request_id] = *e.image;
     if (r->stages == 0) r->first_image_ms = e.ms_since_request;
     r->stages++;
     if (e.last) r->done_ms = e.ms_since_request;
@@ -647,6 +682,8 @@ class Driver {
   std::map<uint64_t, Clock::time_point> sent_at_;
   std::vector<double> shown_at_;
   Clock::time_point t0_ = Clock::now();
+  bool capture_ = false;
+  std::map<uint64_t, Image> last_image_;
 };
 
 double median(std::vector<double> x) {
@@ -794,6 +831,177 @@ void resume_section(const std::shared_ptr<DatasetRegistry>& registry, const Setu
   }
 }
 
+
+// ------------------------------------------------------------------ coded stream (protocol v3)
+
+// The server's own float picture of a view (FVR: the slice, one c2r), the
+// reference of the coded sections' PSNRs.
+Image float_render(const DatasetRegistry& registry, const ViewParams& p) {
+  const Dataset* ds = registry.find("phantom");
+  require(ds != nullptr, "phantom dataset missing");
+  const ViewPlan plan = plan_view(make_view_request(p, 1), *ds, 0, ViewLimits{});
+  SliceRequest r;
+  r.basis = plan.basis;
+  r.size = plan.size;
+  r.pixel = plan.pixel;
+  r.kernel = plan.kernel;
+  ImageSynthesiser synth(plan.size);
+  return synth.synthesise(extract_slice(ds->spectrum, r, 1));
+}
+
+// JPEG 2000's bytes for `target` dB from its quality-layer points (psnr,
+// bytes), interpolated linearly in log(bytes) between the two layers around
+// it; NaN when no layer reaches it.
+double j2k_bytes_for(const std::vector<std::pair<double, double>>& points, double target) {
+  for (size_t i = 0; i < points.size(); ++i) {
+    if (points[i].first < target) continue;
+    if (i == 0) return points[0].second;
+    const auto [p0, b0] = points[i - 1];
+    const auto [p1, b1] = points[i];
+    const double t = (target - p0) / (p1 - p0);
+    return std::exp(std::log(b0) + t * (std::log(b1) - std::log(b0)));
+  }
+  return NAN;
+}
+
+// Time to quality of one settled view over a shaped link with a 50 ms round
+// trip (25 ms each way): every picture's PSNR against the server's float
+// render as it arrives (coded: the client refreshes on every packet,
+// refresh_ms = 0; raw: per stage), and the time to 40 and 50 dB next to
+// JPEG 2000's bytes for that PSNR / rate + round trip + 20 ms.
+void ttq_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& s, const References& ref,
+                 const std::string& tmp_dir, const std::string& prefix) {
+  Csv curve(prefix, "ttq_curve", "kbps,rtt_ms,mode,ms,wire_bytes,stream_bytes,psnr_estimate_db,psnr_render_db,refresh_ms");
+  Csv summary(prefix, "ttq",
+              "kbps,rtt_ms,mode,target_db,ms,wire_bytes,j2k_bytes,j2k_model_ms,ratio_to_j2k_model");
+  const PngWindow win = auto_window(ref.render);
+  std::vector<std::pair<double, double>> j2k;
+  for (const RdRow& r : jpeg2000_layer_rows(ref.render, win, tmp_dir + "/fwvr_ttq_" + std::to_string(::getpid())))
+    j2k.emplace_back(psnr(r.image, ref.render), r.bytes);
+  std::sort(j2k.begin(), j2k.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
+  const double rtt = 50;
+  for (double kbps : {128.0, 1000.0}) {
+    for (const std::string mode : {"embedded", "raw"}) {
+      StreamClientOptions co;
+      co.refresh_ms = 0;
+      bench::LoopbackLink link(registry, bench::quiet_server_options(kbps, rtt / 2), std::chrono::milliseconds(120000),
+                               "phantom", co);
+      ViewParams p = s.params();
+      p.coding = mode;
+      std::map<double, std::pair<double, uint64_t>> first;  // target -> (ms, wire bytes)
+      link.client().render(p, [&](const StageEvent& e) {
+        const double q = psnr(*e.image, ref.render);
+        curve.row("%.0f,%.0f,%s,%.1f,%llu,%llu,%.2f,%.2f,%.3f", kbps, rtt, mode.c_str(), e.ms_since_request,
+                  static_cast<unsigned long long>(e.bytes_received), static_cast<unsigned long long>(e.stream_bytes),
+                  e.psnr_db, db(q), e.reconstruction_ms);
+        for (double target : {30.0, 35.0, 40.0, 45.0, 50.0, 60.0})
+          if (q >= target && !first.count(target)) first[target] = {e.ms_since_request, e.bytes_received};
+      });
+      for (double target : {30.0, 35.0, 40.0, 45.0, 50.0, 60.0}) {
+        const double jb = j2k_bytes_for(j2k, target);
+        const double model = jb * 8 / kbps + rtt + 20;
+        const auto it = first.find(target);
+        const double ms = it == first.end() ? NAN : it->second.first;
+        summary.row("%.0f,%.0f,%s,%.0f,%.1f,%llu,%.0f,%.1f,%.2f", kbps, rtt, mode.c_str(), target, ms,
+                    static_cast<unsigned long long>(it == first.end() ? 0 : it->second.second), jb, model, ms / model);
+      }
+    }
+  }
+}
+
+// The 10 Hz scripted drag at 128 kbit/s with a 50 ms round trip, coded and
+// raw in one run, with the viewer's policy (one interacting request in
+// flight; the next with the newest direction once the previous is
+// complete), then a settle: pictures per second during the drag and the
+// PSNR of each request's last picture against the float render of its own
+// direction. Coded interacting requests give a 100 ms frame interval, so
+// the server sizes their budget from the client's measurements.
+void drag_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& s, double drag_s,
+                  const std::string& prefix) {
+  Csv summary(prefix, "drag",
+              "kbps,rtt_ms,coding,hz,drag_s,requests,pictures,pictures_per_s,refreshes_per_s,median_psnr_db,"
+              "min_psnr_db,median_bytes,median_first_image_ms,settle_done_ms,settle_bytes,settle_psnr_db");
+  Csv events(prefix, "drag_events", "kbps,rtt_ms,coding,request,tick,sent_ms,first_image_ms,done_ms,bytes,psnr_db");
+  const double hz = 10, kbps = 128, rtt = 50;
+  const int ticks = std::max(1, static_cast<int>(std::lround(drag_s * hz)));
+  const auto dir = [&](int k) {
+    const double a = 0.35 + k * 3.0 * M_PI / 180;
+    return Vec3{std::cos(a), std::sin(a), 0.2};
+  };
+  std::map<int, Image> renders;
+  const auto render_of = [&](int k) -> const Image& {
+    auto it = renders.find(k);
+    if (it != renders.end()) return it->second;
+    ViewParams p = s.params();
+    p.direction = dir(k);
+    return renders[k] = float_render(*registry, p);
+  };
+  for (const std::string coding : {"embedded", "raw"}) {
+    bench::LoopbackLink link(registry, bench::quiet_server_options(kbps, rtt / 2), std::chrono::milliseconds(60000));
+    Driver d(link.client(), link.server());
+    d.capture_images();
+    const auto t0 = Clock::now();
+    d.set_origin(t0);
+    ViewParams p = s.params();
+    p.coding = coding;
+    p.frame_interval_ms = 1000 / hz;
+    const auto tick_time = [&](int k) { return t0 + std::chrono::microseconds(static_cast<long>(k * 1e6 / hz)); };
+    std::map<uint64_t, int> tick_of;
+    int sent_tick = -1;
+    uint64_t outstanding = 0;
+    const auto give_up = std::chrono::seconds(2);  // the viewer's: a request unanswered for 2 s no longer blocks
+    auto outstanding_at = Clock::now();
+    for (auto now = Clock::now(); now < tick_time(ticks); now = Clock::now()) {
+      const int k = std::min(ticks - 1, static_cast<int>(ms_since(t0) * hz / 1000));
+      const bool free = outstanding == 0 || d.completed(outstanding) || now - outstanding_at > give_up;
+      if (free && k != sent_tick) {
+        p.direction = dir(k);
+        p.interacting = true;
+        outstanding = d.send(p, t0);
+        outstanding_at = now;
+        tick_of[outstanding] = k;
+        sent_tick = k;
+      }
+      d.poll_until(std::min(tick_time(ticks), now + std::chrono::milliseconds(2)));
+    }
+    const double drag_end_ms = ticks * 1000.0 / hz;
+    const int refreshes = d.frames_shown_between(0, drag_end_ms);
+    p.direction = dir(ticks - 1);
+    p.interacting = false;
+    const uint64_t settle = d.send(p, t0);
+    tick_of[settle] = ticks - 1;
+    d.finish(settle, Clock::now() + std::chrono::seconds(60));
+    std::vector<double> psnrs, bytes, first;
+    int pictures = 0, requests = 0;
+    double settle_psnr = NAN;
+    for (const RequestLog& r : d.logs()) {
+      const int k = tick_of[r.id];
+      const Image* img = d.last_image(r.id);
+      const double q = img ? db(psnr(*img, render_of(k))) : NAN;
+      events.row("%.0f,%.0f,%s,%llu,%d,%.1f,%.1f,%.1f,%llu,%.2f", kbps, rtt, coding.c_str(),
+                 static_cast<unsigned long long>(r.id), k, r.sent_ms, r.first_image_ms, r.done_ms,
+                 static_cast<unsigned long long>(r.bytes), q);
+      if (!r.interacting) {
+        settle_psnr = q;
+        continue;
+      }
+      requests++;
+      if (img && r.sent_ms + r.first_image_ms <= drag_end_ms) {
+        pictures++;
+        psnrs.push_back(q);
+        bytes.push_back(static_cast<double>(r.bytes));
+        first.push_back(r.first_image_ms);
+      }
+    }
+    const double min_psnr = psnrs.empty() ? NAN : *std::min_element(psnrs.begin(), psnrs.end());
+    const RequestLog& st = d.logs().back();
+    summary.row("%.0f,%.0f,%s,%.0f,%.1f,%d,%d,%.2f,%.2f,%.2f,%.2f,%.0f,%.1f,%.1f,%llu,%.2f", kbps, rtt, coding.c_str(),
+                hz, drag_end_ms / 1000, requests, pictures, pictures / (drag_end_ms / 1000),
+                refreshes / (drag_end_ms / 1000), median(psnrs), min_psnr, median(bytes), median(first), st.done_ms,
+                static_cast<unsigned long long>(st.bytes), settle_psnr);
+  }
+}
+
 int run(int argc, char** argv) {
   const ArgParser args(argc, argv, {"quick"});
   const bool quick = args.has("quick");
@@ -806,9 +1014,11 @@ int run(int argc, char** argv) {
   const std::string prefix = args.text("csv", "");
   const std::string tmp = args.text("tmp", "/tmp");
   const std::string dump = args.text("dump", "");
-  const std::string only = args.text("only", "");  // "resume", "interaction" or "rd": that section alone
-  require(only.empty() || only == "resume" || only == "interaction" || only == "rd",
-          "--only must be resume, interaction or rd");
+  // "resume", "interaction", "rd", "ttq" or "drag": that section alone
+  const std::string only = args.text("only", "");
+  require(only.empty() || only == "resume" || only == "interaction" || only == "rd" || only == "ttq" ||
+              only == "drag" || only == "coded",
+          "--only must be resume, interaction, rd, ttq, drag or coded (ttq + drag)");
   args.reject_unknown();
 
   init_fft();
@@ -822,6 +1032,9 @@ int run(int argc, char** argv) {
     resume_section(registry, s, quick, prefix);
     return 0;
   }
+  if (only == "ttq" || only == "coded") ttq_section(registry, s, ref, tmp, prefix);
+  if (only == "drag" || only == "coded") drag_section(registry, s, drag_s, prefix);
+  if (only == "ttq" || only == "drag" || only == "coded") return 0;
   if (only == "interaction") {
     interaction_section(registry, s, drag_s, quick, prefix);
     return 0;
@@ -842,6 +1055,8 @@ int run(int argc, char** argv) {
   rd_section(*registry, s, ref, runs.at({10000, 0}), tmp, prefix);
   interaction_section(registry, s, drag_s, quick, prefix);
   resume_section(registry, s, quick, prefix);
+  ttq_section(registry, s, ref, tmp, prefix);
+  drag_section(registry, s, drag_s, prefix);
   return 0;
 }
 

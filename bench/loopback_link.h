@@ -26,10 +26,11 @@ inline StreamServerOptions quiet_server_options(double kbps = 0, double latency_
 
 class LoopbackLink {
  public:
+  // `client`: the client's options but for port and timeout (e.g. refresh_ms).
   LoopbackLink(std::shared_ptr<const DatasetRegistry> registry, const StreamServerOptions& options,
                std::chrono::milliseconds timeout = StreamClientOptions{}.timeout,
-               const std::string& dataset = "phantom")
-      : server_(std::move(registry), options), client_(started(server_, timeout)) {
+               const std::string& dataset = "phantom", StreamClientOptions client = {})
+      : server_(std::move(registry), options), client_(started(server_, timeout, std::move(client))) {
     client_.connect();
     client_.open_dataset(dataset);
   }
@@ -47,9 +48,9 @@ class LoopbackLink {
   StreamClient& client() { return client_; }
 
  private:
-  static StreamClientOptions started(StreamServer& server, std::chrono::milliseconds timeout) {
+  static StreamClientOptions started(StreamServer& server, std::chrono::milliseconds timeout,
+                                     StreamClientOptions co) {
     server.start();
-    StreamClientOptions co;
     co.port = server.port();
     co.timeout = timeout;
     return co;

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The main job (README): install what is missing, build, start fwvr-server on
 # the built-in head phantom behind a simulated 128 kbit/s link, and stream a
-# view to the viewer (when there is a display) or the headless client, printing
-# per-stage bytes and times. Then render the phantom (and the real CT head when
+# view to the viewer (when there is a display) or the headless client over
+# the coded stream (protocol v3), printing bytes, the estimated PSNR and times
+# per refresh. Then render the phantom (and the real CT head when
 # ../shared/data is present) offline with fwvr-render into out/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -12,8 +13,8 @@ cmake --build build -j "$(nproc)"
 mkdir -p out
 
 KBPS=${FWVR_LINK_KBPS:-128}
-LAT=${FWVR_LINK_LATENCY_MS:-20}
-echo "== fwvr-server: phantom 128^3, link ${KBPS} kbit/s, ${LAT} ms one way =="
+LAT=${FWVR_LINK_LATENCY_MS:-25}
+echo "== fwvr-server: phantom 128^3, link ${KBPS} kbit/s, ${LAT} ms each way (round trip $((2 * LAT)) ms) =="
 build/server/fwvr-server --port 0 --phantom-size 128 --link-kbps "$KBPS" --link-latency-ms "$LAT" \
   > out/server.out 2> out/server.log &
 SERVER=$!
@@ -31,12 +32,12 @@ if [ -n "${DISPLAY:-}" ] && [ -z "${FWVR_HEADLESS:-}" ]; then
   echo "== fwvr-viewer on port $PORT (drag to rotate, Q to quit) =="
   build/client/viewer/fwvr-viewer --port "$PORT" --levels 3 --invert
 else
-  echo "== fwvr-client --headless on port $PORT: 256^2 view, Haar J = 3 =="
+  echo "== fwvr-client --headless on port $PORT: 256^2 view, Haar J = 3, coded stream =="
   build/client/fwvr-client --headless --port "$PORT" --direction 1,0.4,0.25 --size 256 --levels 3 \
-    --out-prefix out/stream --format png --log out/stages.jsonl
-  echo "stage  level     bytes  ms since request  reconstruction ms"
+    --coding embedded --refresh-ms 250 --out-prefix out/stream --format png --log out/stages.jsonl
+  echo "refresh     bytes  est. PSNR dB  ms since request  reconstruction ms"
   awk -F'[,:}]' '{ for (i = 1; i < NF; i += 2) v[$i] = $(i + 1);
-      printf "%5s  %5s  %8s  %16s  %17s\n", v["\"stage\""], v["\"level\""], v["\"bytes\""],
+      printf "%7s  %8s  %12s  %16s  %17s\n", v["\"stage\""], v["\"bytes\""], v["\"psnr_db\""],
              v["\"ms_since_request\""], v["\"reconstruction_ms\""] }' out/stages.jsonl
 fi
 kill $SERVER 2>/dev/null || true
