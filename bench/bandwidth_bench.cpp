@@ -137,6 +137,7 @@ uint64_t message_request(const v1::ServerMessage& m) {
   if (m.has_view_header()) return m.view_header().request_id();
   if (m.has_band()) return m.band().request_id();
   if (m.has_view_done()) return m.view_done().request_id();
+  if (m.has_packet()) return m.packet().request_id();
   return 0;
 }
 

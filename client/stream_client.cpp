@@ -428,14 +428,20 @@ std::optional<v1::ServerMessage> StreamClient::poll(std::chrono::milliseconds ti
   std::optional<v1::ServerMessage> m;
   const auto deadline = Clock::now() + timeout;
   for (;;) {
-    // A coded refresh that is due waits for no message.
+    if (!refresh_pending_) {
+      m = read_message(timeout, &frame_bytes);
+      if (!m) return m;
+      break;
+    }
+    // A coded refresh that is due waits for no message (at least 1 ms per
+    // read, so the wait never spins).
     auto wait = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
     const auto refresh_at = last_refresh_ + std::chrono::microseconds(static_cast<int64_t>(options_.refresh_ms * 1000));
     if (refresh_pending_) {
       wait = std::min(wait, std::chrono::duration_cast<std::chrono::milliseconds>(refresh_at - Clock::now()) +
                                 std::chrono::milliseconds(1));
     }
-    m = read_message(std::max(wait, std::chrono::milliseconds(0)), &frame_bytes);
+    m = read_message(std::max(wait, std::chrono::milliseconds(1)), &frame_bytes);
     if (m) break;
     if (refresh_pending_ && Clock::now() >= refresh_at) refresh(false, on_stage);
     if (Clock::now() >= deadline) return m;
