@@ -69,6 +69,10 @@ class FftPlan {
 
   // Real-to-complex 3-D, out of place: in n0*n1*n2 floats, out n0*n1*(n2/2+1).
   static FftPlan r2c_3d(int n0, int n1, int n2, FftEffort effort, int threads = 1);
+  // Real-to-complex 3-D in place: one array of n0*n1*(n2/2+1) complex values,
+  // its real input rows n2 floats long at a stride of 2 (n2/2 + 1) floats;
+  // execute_r2c(reinterpret_cast<float*>(a), a).
+  static FftPlan r2c_3d_in_place(int n0, int n1, int n2, FftEffort effort, int threads = 1);
   // Complex-to-real 2-D, out of place: in n0*(n1/2+1) complex (destroyed), out n0*n1.
   static FftPlan c2r_2d(int n0, int n1, FftEffort effort, int threads = 1);
   // Complex-to-complex 2-D, out of place; sign -1 forward (FFTW_FORWARD), +1 backward.

@@ -177,7 +177,7 @@ struct PortableGather {
   static v4f load2(const void* data, size_t e) {
     v4f v;
     if constexpr (S == SpectrumStorage::kFloat32) {
-      std::memcpy(&v, static_cast<const cfloat*>(data) + e, sizeof v);
+      std::memcpy(&v, static_cast<const float*>(data) + 2 * e, sizeof v);
     } else if constexpr (S == SpectrumStorage::kInt16) {
       v4s q;
       std::memcpy(&q, static_cast<const int16_t*>(data) + 2 * e, sizeof q);
@@ -229,7 +229,7 @@ struct Avx2Gather {
   template <SpectrumStorage S>
   [[FWVR_AVX2]] static inline __m256 load4(const void* data, size_t e) {
     if constexpr (S == SpectrumStorage::kFloat32) {
-      return _mm256_loadu_ps(reinterpret_cast<const float*>(static_cast<const cfloat*>(data) + e));
+      return _mm256_loadu_ps(static_cast<const float*>(data) + 2 * e);
     } else if constexpr (S == SpectrumStorage::kInt16) {
       const __m128i q = _mm_loadu_si128(reinterpret_cast<const __m128i*>(static_cast<const int16_t*>(data) + 2 * e));
       return _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(q));
@@ -241,7 +241,7 @@ struct Avx2Gather {
   template <SpectrumStorage S>
   [[FWVR_AVX2]] static inline __m128 load2(const void* data, size_t e) {
     if constexpr (S == SpectrumStorage::kFloat32) {
-      return _mm_loadu_ps(reinterpret_cast<const float*>(static_cast<const cfloat*>(data) + e));
+      return _mm_loadu_ps(static_cast<const float*>(data) + 2 * e);
     } else if constexpr (S == SpectrumStorage::kInt16) {
       const __m128i q = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(static_cast<const int16_t*>(data) + 2 * e));
       return _mm_cvtepi32_ps(_mm_cvtepi16_epi32(q));

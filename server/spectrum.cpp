@@ -81,47 +81,28 @@ std::array<int, 3> padded_dims_for(const std::array<int, 3>& N, double pad) {
 }
 
 // Size checks before any allocation: element indices are int (the gather's
-// offset tables), and the peak (real input + complex output, then complex
-// output + stored copy) must fit in 3/4 of physical memory.
+// offset tables), and the peak (the in-place FFT array + the stored copy)
+// must fit in 3/4 of physical memory.
 void check_memory(const std::array<int, 3>& P, SpectrumStorage storage) {
   const int px = P[0], py = P[1], pz = P[2];
-  const size_t real_count = static_cast<size_t>(px) * py * pz;
   const size_t complex_count = static_cast<size_t>(px / 2 + 1) * py * pz;
   const size_t stored_count = static_cast<size_t>(px / 2 + 1 + 2 * StoredSpectrum::kGhost) * py * pz;
   require(stored_count < static_cast<size_t>(std::numeric_limits<int>::max()),
           "spectrum: padded size " + dims_text(P) + " has too many elements for 32-bit offsets");
-  const size_t peak = std::max(real_count * sizeof(float) + complex_count * sizeof(cfloat),
-                               complex_count * sizeof(cfloat) + stored_count * StoredSpectrum::element_bytes(storage));
+  const size_t peak = complex_count * sizeof(cfloat) + stored_count * StoredSpectrum::element_bytes(storage);
   const size_t limit = physical_memory_bytes() / 4 * 3;
   require(peak <= limit, "spectrum: padded size " + dims_text(P) + " needs " + std::to_string(peak >> 20) +
                              " MiB, over the limit of " + std::to_string(limit >> 20) + " MiB");
 }
 
-// Steps 1-2, pad and centre: voxel (i, j, k) -> ((i - Nx/2) mod Px, ...) of
-// `real` (P_x fastest, already zero).
-void pad_and_centre(const Volume& volume, const std::array<int, 3>& P, float* real, int threads) {
-  const auto& N = volume.dims;
-  const int px = P[0], py = P[1], pz = P[2];
-  const int hx = N[0] / 2;
-  parallel_for(0, N[2], [&](int lo, int hi) {
-    for (int k = lo; k < hi; ++k)
-      for (int j = 0; j < N[1]; ++j) {
-        float* row = real + (static_cast<size_t>(wrap(k - N[2] / 2, pz)) * py + wrap(j - N[1] / 2, py)) * px;
-        const float* src = volume.data.data() + volume.index(0, j, k);
-        // i in [0, hx) -> px - hx + i; i in [hx, Nx) -> i - hx.
-        std::memcpy(row + px - hx, src, sizeof(float) * hx);
-        std::memcpy(row, src + hx, sizeof(float) * (N[0] - hx));
-      }
-  }, threads);
-}
-
-// Step 3: spatial weight w(x) w(y) w(z), t = (centred index) / P, over the
-// volume's support (zero elsewhere, where the padding already is).
-void apply_spatial_weight(const KernelSpec& kernel, const std::array<int, 3>& N, const std::array<int, 3>& P,
-                          float* real, int threads) {
+// Per-axis spatial weight w_a(x) at padded index x, t = (centred index) / P,
+// over the volume's support (the weight of a voxel that exists); empty
+// when the kernel needs none (unit weight).
+std::array<std::vector<float>, 3> axis_weights(const KernelSpec& kernel, const std::array<int, 3>& N,
+                                               const std::array<int, 3>& P) {
   const KernelSpec plain{KernelType::kTricubic, 4, false};
-  if (same_spatial_weight(kernel, plain)) return;
   std::array<std::vector<float>, 3> w;
+  if (same_spatial_weight(kernel, plain)) return w;
   for (int a = 0; a < 3; ++a) {
     w[a].resize(P[a]);
     for (int x = 0; x < P[a]; ++x) {
@@ -130,15 +111,49 @@ void apply_spatial_weight(const KernelSpec& kernel, const std::array<int, 3>& N,
       w[a][x] = inside ? static_cast<float>(spatial_weight(kernel, double(c) / P[a])) : 0.f;
     }
   }
+  return w;
+}
+
+// Steps 1-3 in one pass over the FFT's own array, which is also its first
+// touch (every float of every row written once, rows spread over threads):
+// pad, centre (voxel (i, j, k) -> ((i - Nx/2) mod Px, ...)) and weight
+// (value f w_x w_y w_z, formed as f (w_y w_z w_x)). Rows are `stride`
+// floats apart (the in-place r2c's 2 (P_x/2 + 1)); what is not volume is 0.
+void pad_centre_weight(const Volume& volume, const std::array<std::vector<float>, 3>& w,
+                       const std::array<int, 3>& P, size_t stride, float* grid, int threads) {
+  const auto& N = volume.dims;
   const int px = P[0], py = P[1], pz = P[2];
+  const int hx = N[0] / 2;
+  const bool weighted = !w[0].empty();
+  // Source index of padded index x along axis a, -1 outside the volume.
+  auto source = [&](int a, int x) {
+    const int c = x <= P[a] / 2 ? x : x - P[a];
+    return c >= -(N[a] / 2) && c < N[a] - N[a] / 2 ? c + N[a] / 2 : -1;
+  };
   parallel_for(0, pz, [&](int lo, int hi) {
     for (int z = lo; z < hi; ++z) {
-      if (w[2][z] == 0.f) continue;
+      const int k = source(2, z);
       for (int y = 0; y < py; ++y) {
-        const float wyz = w[1][y] * w[2][z];
-        if (wyz == 0.f) continue;
-        float* row = real + (static_cast<size_t>(z) * py + y) * px;
-        for (int x = 0; x < px; ++x) row[x] *= wyz * w[0][x];
+        float* row = grid + (static_cast<size_t>(z) * py + y) * stride;
+        const int j = k < 0 ? -1 : source(1, y);
+        if (j < 0) {
+          std::memset(row, 0, sizeof(float) * stride);
+          continue;
+        }
+        const float* src = volume.data.data() + volume.index(0, j, k);
+        // i in [hx, Nx) -> i - hx; zeros; i in [0, hx) -> px - hx + i.
+        const int right = N[0] - hx;
+        if (!weighted) {
+          std::memcpy(row, src + hx, sizeof(float) * right);
+          std::memcpy(row + px - hx, src, sizeof(float) * hx);
+        } else {
+          const float wyz = w[1][y] * w[2][z];
+          const float* wx = w[0].data();
+          for (int x = 0; x < right; ++x) row[x] = src[hx + x] * (wyz * wx[x]);
+          for (int x = px - hx; x < px; ++x) row[x] = src[x - (px - hx)] * (wyz * wx[x]);
+        }
+        std::memset(row + right, 0, sizeof(float) * (px - hx - right));
+        std::memset(row + px, 0, sizeof(float) * (stride - px));
       }
     }
   }, threads);
@@ -260,37 +275,43 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   if (m->options.kernel.oversampling <= 0) m->options.kernel.oversampling = m->sigma;
 
   const auto& P = m->padded;
-  const size_t real_count = static_cast<size_t>(P[0]) * P[1] * P[2];
-  const size_t complex_count = static_cast<size_t>(P[0] / 2 + 1) * P[1] * P[2];
+  const int hw = P[0] / 2 + 1;
+  const size_t complex_count = static_cast<size_t>(hw) * P[1] * P[2];
   const int threads = options.threads > 0 ? options.threads : default_thread_count();
   SpectrumBuildStats st;
+  auto step = [&](const char* name) {
+    if (options.progress) options.progress(name);
+  };
 
-  // Plan first: FftPlan plans on its own scratch arrays, freed before ours exist.
-  const FftPlan plan = FftPlan::r2c_3d(P[2], P[1], P[0], options.effort, threads);
+  // Plan first: FftPlan plans on its own scratch array, freed before ours
+  // exists. With a wisdom file the plan is read from it when it holds one
+  // for this size and effort, and the file is rewritten after.
+  step("plan");
+  if (!options.fft_wisdom.empty()) init_fft(options.fft_wisdom);
+  const FftPlan plan = FftPlan::r2c_3d_in_place(P[2], P[1], P[0], options.effort, threads);
+  if (!options.fft_wisdom.empty()) save_fft_wisdom();
 
+  // Steps 1-3 into the FFT's array (in place: rows of 2 hw floats).
+  step("pad");
   auto t0 = Clock::now();
-  AlignedVector<float> real;
-  allocate_huge(real, real_count);  // zero-filled
-  AlignedVector<cfloat> out;        // the r2c output, touched here so fft_ms is the transform alone
-  allocate_huge(out, complex_count);
-  pad_and_centre(volume, P, real.data(), threads);
+  HugeArray<float> grid(2 * complex_count);
+  pad_centre_weight(volume, axis_weights(m->options.kernel, m->dims, P), P, 2 * static_cast<size_t>(hw),
+                    grid.data(), threads);
   st.pad_ms = ms_since(t0);
 
+  // Step 4: r2c in place, FFTW dims (Pz, Py, Px).
+  step("fft");
   t0 = Clock::now();
-  apply_spatial_weight(m->options.kernel, m->dims, P, real.data(), threads);
-  st.weight_ms = ms_since(t0);
-
-  // Step 4: r2c, FFTW dims (Pz, Py, Px).
-  t0 = Clock::now();
-  plan.execute_r2c(real.data(), out.data());
+  cfloat* out = reinterpret_cast<cfloat*>(grid.data());
+  plan.execute_r2c(grid.data(), out);
   st.fft_ms = ms_since(t0);
-  AlignedVector<float>().swap(real);
 
+  step("store");
   t0 = Clock::now();
   std::pair<float, float> range{0.f, 0.f};
-  if (options.storage != SpectrumStorage::kFloat32) range = component_range(out.data(), complex_count, threads);
+  if (options.storage != SpectrumStorage::kFloat32) range = component_range(out, complex_count, threads);
   m->stored = StoredSpectrum(P, options.storage, range.first, range.second);
-  store_with_ghosts(out.data(), P, m->stored, threads);
+  store_with_ghosts(out, P, m->stored, threads);
   st.store_ms = ms_since(t0);
   if (stats) *stats = st;
   return Spectrum(std::move(m));

@@ -23,6 +23,7 @@
 
 #include <array>
 #include <cstddef>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -40,10 +41,18 @@ struct SpectrumOptions {
   KernelSpec kernel;                                  // fixes weights and ghost width
   int threads = 0;                                    // 0: default_thread_count()
   FftEffort effort = FftEffort::kEstimate;
+  // FFTW wisdom file (empty: none): read before planning, rewritten after,
+  // so a kMeasure plan is measured once per size and machine.
+  std::string fft_wisdom;
+  // Called as each step of the build starts: "plan", "pad", "fft", "store"
+  // (for a 512^3 volume the steps take seconds each).
+  std::function<void(const char* step)> progress;
 };
 
 // Times of one build (ms), for the tool's report and the benchmarks. pad_ms
-// includes allocating and first touching the FFT input and output arrays;
+// covers allocating the in-place FFT array and the one pass that pads,
+// centres and weights the volume into it (its first touch); weight_ms is 0
+// (the weight is fused into that pass; kept for the reports' columns);
 // fft_ms is the r2c execution alone (the plan is made before, untimed);
 // store_ms covers the range scan, quantisation and the ghost columns.
 struct SpectrumBuildStats {

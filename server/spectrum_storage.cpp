@@ -7,6 +7,7 @@
 #include <cassert>
 #include <cmath>
 #include <cstring>
+#include <new>
 
 #include <Imath/half.h>
 
@@ -23,20 +24,26 @@ int wrap(long long n, int p) {
 }  // namespace
 
 template <class T>
-void allocate_huge(AlignedVector<T>& v, size_t n) {
-  v.clear();
-  v.reserve(n);
+HugeArray<T>::HugeArray(size_t n) : size_(n) {
+  if (n == 0) return;
+  if (n > static_cast<size_t>(-1) / sizeof(T)) throw std::bad_array_new_length();
+  data_.reset(static_cast<T*>(fftwf_malloc(n * sizeof(T))));
+  if (!data_) throw std::bad_alloc();
   const size_t page = static_cast<size_t>(sysconf(_SC_PAGE_SIZE));
-  const uintptr_t begin = (reinterpret_cast<uintptr_t>(v.data()) + page - 1) / page * page;
-  const uintptr_t end = (reinterpret_cast<uintptr_t>(v.data()) + n * sizeof(T)) / page * page;
+  const uintptr_t begin = (reinterpret_cast<uintptr_t>(data_.get()) + page - 1) / page * page;
+  const uintptr_t end = (reinterpret_cast<uintptr_t>(data_.get()) + n * sizeof(T)) / page * page;
   if (end > begin + (static_cast<size_t>(2) << 20))
     madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);  // advice only: failure is fine
-  v.resize(n);
 }
-template void allocate_huge(AlignedVector<float>&, size_t);
-template void allocate_huge(AlignedVector<cfloat>&, size_t);
-template void allocate_huge(AlignedVector<int16_t>&, size_t);
-template void allocate_huge(AlignedVector<uint16_t>&, size_t);
+
+template <class T>
+void HugeArray<T>::Free::operator()(T* p) const {
+  fftwf_free(p);
+}
+
+template class HugeArray<float>;
+template class HugeArray<int16_t>;
+template class HugeArray<uint16_t>;
 
 SpectrumStorage parse_storage(const std::string& name) {
   if (name == "float" || name == "float32") return SpectrumStorage::kFloat32;
@@ -71,7 +78,7 @@ StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage
   for (int n = -G; n <= pz + G; ++n) z_offset_[n + G] = wrap(n, pz) * py * row_len_;
   const size_t count = static_cast<size_t>(row_len_) * py * pz;
   switch (storage) {
-    case SpectrumStorage::kFloat32: allocate_huge(f32_, count); break;
+    case SpectrumStorage::kFloat32: f32_ = HugeArray<float>(2 * count); break;
     case SpectrumStorage::kInt16: {
       // Map [lo, hi] onto [-32768, 32767]: c = q scale + offset, with the
       // offset snapped to a whole number of steps (offset = k scale) so that
@@ -90,7 +97,7 @@ StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage
       scale_ = static_cast<float>(range / 65534.0);
       const double k = std::floor(lo / static_cast<double>(scale_) + 32768.0);
       offset_ = static_cast<float>(k) * scale_;
-      allocate_huge(i16_, 2 * count);
+      i16_ = HugeArray<int16_t>(2 * count);
       break;
     }
     case SpectrumStorage::kHalf: {
@@ -98,7 +105,7 @@ StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage
       // so components down to 2^-29 of the maximum keep full relative precision.
       const double amax = std::max({std::abs(static_cast<double>(lo)), static_cast<double>(hi), 1e-30});
       scale_ = static_cast<float>(amax / 32768.0);
-      allocate_huge(f16_, 2 * count);
+      f16_ = HugeArray<uint16_t>(2 * count);
       break;
     }
   }
@@ -106,13 +113,16 @@ StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage
 }
 
 size_t StoredSpectrum::bytes_held() const {
-  return f32_.size() * sizeof(cfloat) + i16_.size() * sizeof(int16_t) + f16_.size() * sizeof(uint16_t) +
+  return f32_.size() * sizeof(float) + i16_.size() * sizeof(int16_t) + f16_.size() * sizeof(uint16_t) +
          (y_offset_.size() + z_offset_.size()) * sizeof(int);
 }
 
 void StoredSpectrum::encode(size_t e, cfloat c) {
   switch (storage_) {
-    case SpectrumStorage::kFloat32: f32_[e] = c; return;
+    case SpectrumStorage::kFloat32:
+      f32_[2 * e] = c.real();
+      f32_[2 * e + 1] = c.imag();
+      return;
     case SpectrumStorage::kInt16: {
       auto q = [&](float x) {
         const double v = std::nearbyint((x - static_cast<double>(offset_)) * inv_scale_);
@@ -131,7 +141,7 @@ void StoredSpectrum::encode(size_t e, cfloat c) {
 
 cfloat StoredSpectrum::decode(size_t e) const {
   switch (storage_) {
-    case SpectrumStorage::kFloat32: return f32_[e];
+    case SpectrumStorage::kFloat32: return {f32_[2 * e], f32_[2 * e + 1]};
     case SpectrumStorage::kInt16: return {i16_[2 * e] * scale_ + offset_, i16_[2 * e + 1] * scale_ + offset_};
     case SpectrumStorage::kHalf: {
       Imath::half re, im;

@@ -27,6 +27,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -51,12 +52,29 @@ struct RawView {
   float scale = 1.f, offset = 0.f;  // decoded component = raw scale + offset
 };
 
-// Sizes `v` to n elements, value-initialised as by resize(), asking for
-// transparent huge pages before the first touch: on this project's VMs a
+// n values of a trivial type T from fftwf_malloc (FFTW's alignment), left
+// uninitialised so that the first writer (a parallel pass) is also the first
+// touch, with transparent huge pages asked for: on this project's VMs a
 // first touch of fresh 4 KiB pages costs ~3 us each (360 ms for the 131 MB
-// input of a 256^3 volume), with huge pages 14 ms.
+// input of a 256^3 volume, on one thread), with huge pages 14 ms.
 template <class T>
-void allocate_huge(AlignedVector<T>& v, size_t n);
+class HugeArray {
+ public:
+  HugeArray() = default;
+  explicit HugeArray(size_t n);
+  T* data() { return data_.get(); }
+  const T* data() const { return data_.get(); }
+  size_t size() const { return size_; }
+  T& operator[](size_t i) { return data_.get()[i]; }
+  const T& operator[](size_t i) const { return data_.get()[i]; }
+
+ private:
+  struct Free {
+    void operator()(T* p) const;
+  };
+  std::unique_ptr<T, Free> data_;
+  size_t size_ = 0;
+};
 
 class StoredSpectrum {
  public:
@@ -65,7 +83,8 @@ class StoredSpectrum {
 
   StoredSpectrum() = default;
   // Rows for padded dims P in `storage`, the int16 / half maps chosen to cover
-  // the component range [lo, hi] (ignored for float32); values zero.
+  // the component range [lo, hi] (ignored for float32); values unset until
+  // encoded (the builder encodes every element once, in parallel).
   StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float lo, float hi);
 
   // Bytes of one element (two components) in `storage`.
@@ -89,9 +108,10 @@ class StoredSpectrum {
  private:
   SpectrumStorage storage_ = SpectrumStorage::kFloat32;
   int row_len_ = 0;
-  AlignedVector<cfloat> f32_;     // row_len P_y P_z elements (float32)
-  AlignedVector<int16_t> i16_;    // 2 per element (int16)
-  AlignedVector<uint16_t> f16_;   // 2 per element, binary16 bits (half)
+  // Two components (re, im) per element, row_len P_y P_z elements.
+  HugeArray<float> f32_;
+  HugeArray<int16_t> i16_;
+  HugeArray<uint16_t> f16_;      // binary16 bits
   float scale_ = 1.f, offset_ = 0.f;
   double inv_scale_ = 1.0;
   std::vector<int> y_offset_, z_offset_;  // P + 2G + 1 entries each

@@ -44,6 +44,7 @@ Spectrum (preprocessing, once per dataset):
             << join_names(kernel_names()) << R"(
   --storage S            spectrum storage (default float): )" << join_names(storage_names()) << R"(
   --measure              FFTW_MEASURE planning
+  --fft-wisdom PATH      FFTW wisdom file, read before planning and rewritten after
 Network:
   --bind ADDR            address to listen on (default 127.0.0.1)
   --port P               TCP port, 0 = ephemeral (default 7341); prints
@@ -115,6 +116,7 @@ int run(int argc, char** argv) {
   spectrum.kernel = parse_kernel(args.text("kernel", "cubic"));
   spectrum.storage = parse_storage(args.text("storage", "float"));
   spectrum.effort = args.has("measure") ? FftEffort::kMeasure : FftEffort::kEstimate;
+  spectrum.fft_wisdom = args.text("fft-wisdom", "");
 
   StreamServerOptions o;
   o.bind = args.text("bind", "127.0.0.1");

@@ -2,15 +2,20 @@
 
 #include "tests/support/test_support.h"
 
+#include <unistd.h>
+
 #include <cmath>
 #include <complex>
 #include <cstdio>
 #include <limits>
 #include <numbers>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "common/error.h"
+#include "common/geometry.h"
+#include "server/slice_extractor.h"
 #include "server/spectrum.h"
 
 using namespace fwvr;
@@ -307,4 +312,87 @@ TEST_CASE("spectrum rejects bad input", "[spectrum][invalid]") {
   CHECK_THROWS_WITH(Spectrum::build(bad_spacing, o), Catch::Contains("spacing"));
   o.kernel = KernelSpec{KernelType::kKaiserBessel, 12, true};
   CHECK_THROWS_AS(Spectrum::build(v, o), Error);
+}
+
+TEST_CASE("build reports its steps and keeps FFTW wisdom in the named file", "[spectrum]") {
+  const Volume v = random_volume({12, 10, 8}, {1, 1, 1}, 41);
+  SpectrumOptions o = options_for("kb6", 0.2);
+  const std::string path = std::string(FWVR_BINARY_DIR) + "/spectrum_test_wisdom.txt";
+  std::remove(path.c_str());
+  o.fft_wisdom = path;
+  o.effort = FftEffort::kMeasure;
+  std::vector<std::string> steps;
+  o.progress = [&](const char* step) { steps.push_back(step); };
+  const Spectrum a = Spectrum::build(v, o);
+  CHECK(steps == std::vector<std::string>{"plan", "pad", "fft", "store"});
+  std::FILE* f = std::fopen(path.c_str(), "r");
+  REQUIRE(f != nullptr);
+  char head[32] = {};
+  CHECK(std::fread(head, 1, sizeof head - 1, f) > 0);
+  std::fclose(f);
+  CHECK(std::string(head).find("fftw") != std::string::npos);  // FFTW's wisdom header
+  // Same spectrum without the file and with the plain estimate (planning
+  // changes the order of the FFT's sums only: rounding).
+  SpectrumOptions plain = options_for("kb6", 0.2);
+  const Spectrum b = Spectrum::build(v, plain);
+  double worst = 0, peak = 0;
+  const auto P = a.padded_dims();
+  for (int kz = 0; kz < P[2]; ++kz)
+    for (int ky = 0; ky < P[1]; ++ky)
+      for (int kx = 0; kx <= P[0] / 2; ++kx) {
+        worst = std::max(worst, double(std::abs(a.at(kx, ky, kz) - b.at(kx, ky, kz))));
+        peak = std::max(peak, double(std::abs(b.at(kx, ky, kz))));
+      }
+  CHECK(worst <= 1e-5 * peak);
+  std::remove(path.c_str());
+}
+
+TEST_CASE("a 512^3 volume in half storage is built and sliced (1024^2 view)", "[spectrum][slow]") {
+  // Peak memory: the volume (512 MiB float), the in-place FFT array of the
+  // padded 630^3 (1.0 GB) and the half copy with ghosts (0.5 GB): ~2 GB.
+  // Left out with a notice on machines with less than 6 GB of RAM.
+  const double ram_gb = double(sysconf(_SC_PHYS_PAGES)) * double(sysconf(_SC_PAGE_SIZE)) / 1e9;
+  if (ram_gb < 6) {
+    WARN("skipped: this machine has " << ram_gb << " GB of RAM, the 512^3 build needs ~2 GB with room to spare");
+    return;
+  }
+  // Separable volume f(i, j, k) = g(i) g(j) g(k): its DFT is G(kx) G(ky) G(kz)
+  // with G the 1-D DFT of g over the centred index, an exact oracle.
+  const int n = 512;
+  std::vector<double> g(n);
+  for (int i = 0; i < n; ++i) g[i] = std::exp(-std::pow((i - n / 2) / 60.0, 2)) + 0.1 * std::cos(0.3 * i);
+  Volume v;
+  v.dims = {n, n, n};
+  v.name = "separable512";
+  v.data.resize(v.voxel_count());
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) v.at(i, j, k) = static_cast<float>(g[i] * g[j] * g[k]);
+  SpectrumOptions o = options_for("cubic", 0.2, SpectrumStorage::kHalf);
+  const Spectrum sp = Spectrum::build(v, o);
+  const auto P = sp.padded_dims();
+  CHECK(P == std::array<int, 3>{630, 630, 630});
+  auto G = [&](int k) {
+    cdouble s = 0;
+    for (int i = 0; i < n; ++i) s += g[i] * std::polar(1.0, -2 * std::numbers::pi * k * (i - n / 2) / P[0]);
+    return s;
+  };
+  const double peak = std::pow(std::abs(G(0)), 3);
+  for (auto [kx, ky, kz] : {std::array<int, 3>{0, 0, 0}, {3, 1, 2}, {40, 0, 7}, {19, 601, 33}}) {
+    const cdouble want = G(kx) * G(ky) * G(kz);
+    const cdouble got(sp.at(kx, ky, kz));
+    // half: 2^-11 relative per component, plus the 2^-25 scale floor and the
+    // float FFT's rounding (1e-6 of the peak over log2(630^3) stages).
+    CHECK(std::abs(got - want) <= std::ldexp(std::abs(want), -10) + 1e-6 * peak);
+  }
+  // A 1024^2 view, pixel 1/2: the centre sample is F(0) times the scale.
+  SliceRequest rq;
+  rq.basis = make_view_basis({1, 0.7, 0.4});
+  rq.size = 1024;
+  rq.pixel = 0.5;
+  rq.kernel = parse_kernel("cubic");
+  const HalfSpectrum a0 = extract_slice(sp, rq);
+  const double scale = sp.voxel_volume() / (rq.pixel * rq.pixel);
+  CHECK(std::abs(cdouble(a0(0, 0)) - scale * cdouble(sp.at(0, 0, 0))) <= 1e-6 * scale * peak);
+  std::printf("512^3 half: bytes held %zu (%.0f MiB)\n", sp.bytes_held(), sp.bytes_held() / 1048576.0);
 }
