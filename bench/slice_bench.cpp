@@ -7,6 +7,9 @@
 // extract_slice of an M x M view (oblique direction), ns_per_sample over the
 // (M + 1)(M/2 + 1) samples computed. ratio_c2r / ratio_r2c divide median_ms
 // by the bare transforms measured in the same run. Medians of repeats.
+// Column gather (slice rows): "avx2" or "portable" (server/slice_extractor.h),
+// "-" elsewhere; in_cell: the samples inside the spectrum's cell (the rest
+// are zero without a gather), ns_per_cell_sample = median_ms over those.
 // Usage: fwvr-slice-bench [repeats=7] [max_n=256: 128 skips the 256^3 rows]
 
 #include <algorithm>
@@ -78,16 +81,19 @@ Volume make_volume(int n, unsigned seed) {
 }
 
 void row(const char* section, int n, int p, int m, const std::string& kernel, const std::string& storage,
-         int threads, double ms, double ns_per_sample, double c2r_ms, double r2c_ms) {
-  std::printf("%s,%d,%d,%d,%s,%s,%d,%.4f,%.3f,%.3f,%.4f\n", section, n, p, m, kernel.c_str(), storage.c_str(),
-              threads, ms, ns_per_sample, c2r_ms > 0 ? ms / c2r_ms : 0.0, r2c_ms > 0 ? ms / r2c_ms : 0.0);
+         int threads, double ms, double ns_per_sample, double c2r_ms, double r2c_ms, const char* gather = "-",
+         double ns_per_cell_sample = 0) {
+  std::printf("%s,%d,%d,%d,%s,%s,%d,%.4f,%.3f,%.3f,%.4f,%s,%.3f\n", section, n, p, m, kernel.c_str(),
+              storage.c_str(), threads, ms, ns_per_sample, c2r_ms > 0 ? ms / c2r_ms : 0.0,
+              r2c_ms > 0 ? ms / r2c_ms : 0.0, gather, ns_per_cell_sample);
   std::fflush(stdout);
 }
 
 void run(int repeats, int max_n) {
   init_fft();
   const int all = default_thread_count();
-  std::printf("section,N,P,M,kernel,storage,threads,median_ms,ns_per_sample,ratio_c2r,ratio_r2c\n");
+  std::printf("section,N,P,M,kernel,storage,threads,median_ms,ns_per_sample,ratio_c2r,ratio_r2c,gather,"
+              "ns_per_cell_sample\n");
   for (int n : {128, 256}) {
     if (n > max_n) break;
     const int M = 2 * n;
@@ -117,7 +123,7 @@ void run(int repeats, int max_n) {
         t.push_back(time_ms([&] { plan.execute_c2r(scratch.data(), out.data()); }));
       }
       const double ms = median(t);
-      if (threads == all) c2r_ms = ms;
+      if (threads == 1) c2r_ms = ms;  // the unit: one thread, as the ratios
       row("bare_c2r", n, P, M, "-", "-", threads, ms, 0, ms, r2c_ms);
     }
     row("bare_r2c", n, P, 0, "-", "-", all, r2c_ms, 0, c2r_ms, r2c_ms);
@@ -128,7 +134,7 @@ void run(int repeats, int max_n) {
         SpectrumOptions o = base;
         o.kernel = parse_kernel(kname);
         o.storage = st;
-        std::vector<double> pad, weight, fft, store;
+        std::vector<double> pad, weight, fft, store, total;
         for (int r = 0; r < std::max(3, repeats / 2); ++r) {
           SpectrumBuildStats s;
           (void)Spectrum::build(vol, o, &s);
@@ -136,12 +142,14 @@ void run(int repeats, int max_n) {
           weight.push_back(s.weight_ms);
           fft.push_back(s.fft_ms);
           store.push_back(s.store_ms);
+          total.push_back(s.pad_ms + s.weight_ms + s.fft_ms + s.store_ms);
         }
         const std::string sn = storage_name(st);
         row("pre_pad", n, P, 0, kname, sn, all, median(pad), 0, c2r_ms, r2c_ms);
         row("pre_weight", n, P, 0, kname, sn, all, median(weight), 0, c2r_ms, r2c_ms);
         row("pre_fft", n, P, 0, kname, sn, all, median(fft), 0, c2r_ms, r2c_ms);
         row("pre_store", n, P, 0, kname, sn, all, median(store), 0, c2r_ms, r2c_ms);
+        row("pre_total", n, P, 0, kname, sn, all, median(total), 0, c2r_ms, r2c_ms);
       }
     }
     // Slice extraction per kernel; one spectrum per spatial weight.
@@ -157,7 +165,10 @@ void run(int repeats, int max_n) {
         {"bspline", {"bspline"}, SpectrumStorage::kFloat32},
         {"kb4", {"kb4"}, SpectrumStorage::kFloat32},
         {"kb6", {"kb6"}, SpectrumStorage::kFloat32},
+        {"kb6", {"kb6"}, SpectrumStorage::kInt16},
+        {"kb6", {"kb6"}, SpectrumStorage::kHalf},
         {"kb8", {"kb8"}, SpectrumStorage::kFloat32},
+        {"kb8", {"kb8"}, SpectrumStorage::kHalf},
         {"es6", {"es6"}, SpectrumStorage::kFloat32},
     };
     SliceRequest rq;
@@ -171,15 +182,35 @@ void run(int repeats, int max_n) {
       o.storage = c.storage;
       o.effort = FftEffort::kEstimate;  // the build is not timed here
       const Spectrum sp = Spectrum::build(vol, o);
+      // Samples inside the cell |kappa_i| <= P_i / 2 (the others cost no gather).
+      double in_cell = 0;
+      {
+        const auto& Pd = sp.padded_dims();
+        for (int r = 0; r <= M; ++r)
+          for (int m1 = 0; m1 <= M / 2; ++m1) {
+            bool in = true;
+            for (int i = 0; i < 3; ++i) {
+              const double kappa = Pd[i] * (m1 * rq.basis.u[i] + (r - M / 2) * rq.basis.v[i]) / (M * rq.pixel);
+              in = in && std::abs(kappa) <= 0.5 * Pd[i];
+            }
+            in_cell += in;
+          }
+      }
       for (const char* kname : c.kernels) {
         rq.kernel = parse_kernel(kname);
-        for (int threads : {1, all}) {
-          std::vector<double> t;
-          (void)extract_slice(sp, rq, threads);  // warm the caches and pages
-          for (int r = 0; r < repeats; ++r) t.push_back(time_ms([&] { (void)extract_slice(sp, rq, threads); }));
-          const double ms = median(t);
-          row("slice", n, sp.padded_dims()[0], M, kname, storage_name(c.storage), threads, ms, ms * 1e6 / samples,
-              c2r_ms, r2c_ms);
+        for (GatherPath path : {GatherPath::kAvx2, GatherPath::kPortable}) {
+          if (!gather_available(path)) continue;
+          rq.gather = path;
+          const char* gname = path == GatherPath::kAvx2 ? "avx2" : "portable";
+          for (int threads : {1, all}) {
+            if (path == GatherPath::kPortable && threads != 1) continue;
+            std::vector<double> t;
+            (void)extract_slice(sp, rq, threads);  // warm the caches and pages
+            for (int r = 0; r < repeats; ++r) t.push_back(time_ms([&] { (void)extract_slice(sp, rq, threads); }));
+            const double ms = median(t);
+            row("slice", n, sp.padded_dims()[0], M, kname, storage_name(c.storage), threads, ms,
+                ms * 1e6 / samples, c2r_ms, r2c_ms, gname, ms * 1e6 / in_cell);
+          }
         }
       }
     }

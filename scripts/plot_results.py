@@ -506,6 +506,39 @@ def chart_scaling():
     save(fig, "scaling")
 
 
+def chart_slice_taps():
+    """ns per in-cell sample against taps W^3, per storage and gather, with
+    the arithmetic floor: W^3 complex multiply-adds by a real weight are
+    4 W^3 flops, at 32 flops per cycle (two 8-wide FMAs) and the clock of
+    /proc/cpuinfo (2.1 GHz on the VM that measured)."""
+    rows = read_csv("slice.csv")
+    if not rows or "ns_per_cell_sample" not in rows[0]:
+        return
+    width = {"nearest": 1, "linear": 2, "cubic": 4, "bspline": 4, "kb4": 4, "kb6": 6, "kb8": 8, "es6": 6}
+    n = max(r["N"] for r in rows if r["section"] == "slice")
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    series = {}
+    for r in rows:
+        if r["section"] != "slice" or r["N"] != n or r["threads"] != 1 or r["kernel"] not in width:
+            continue
+        if r["kernel"] in ("bspline", "es6"):
+            continue  # same widths as cubic / kb6
+        series.setdefault((r["storage"], r["gather"]), []).append((width[r["kernel"]] ** 3, r["ns_per_cell_sample"]))
+    for (storage, gather), pts in sorted(series.items()):
+        pts.sort()
+        ax.plot(*zip(*pts), marker="o", linestyle="-" if gather == "avx2" else "--", label=f"{storage}, {gather}")
+    taps = [1, 8, 64, 216, 512]
+    ax.plot(taps, [4 * t / (32 * 2.1) for t in taps], color="k", linewidth=2, label="arithmetic floor (AVX2, 2.1 GHz)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("taps per sample W^3")
+    ax.set_ylabel("ns per in-cell sample (1 thread)")
+    ax.set_title(f"slice extraction, {int(n)}^3 -> {int(2 * n)}^2 (slice.csv)", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(True, which="both", alpha=0.3)
+    save(fig, "slice_taps")
+
+
 # ------------------------------------------------------------------ baselines (ray casting, wavelet splatting)
 def fitted_exponent(pts):
     """Least-squares slope of log y on log x (as fitted_exponent in bench/scaling_bench.cpp)."""
@@ -734,7 +767,8 @@ def chart_splatting():
 
 CHARTS = [chart_error_vs_time, chart_error_vs_memory, chart_oracle, summarise_accuracy, chart_fig3_grid,
           chart_fig4_profiles, chart_fig89_stages, chart_aliasing, chart_dishing, chart_levels,
-          chart_quantisation, chart_placement, chart_scaling, chart_scaling_baselines, chart_splatting]
+          chart_quantisation, chart_placement, chart_scaling, chart_slice_taps, chart_scaling_baselines,
+          chart_splatting]
 
 
 def main():
