@@ -1,5 +1,6 @@
 #include "common/geometry.h"
 
+#include <algorithm>
 #include <cstdlib>
 #include <sstream>
 
@@ -10,17 +11,27 @@ namespace {
 
 bool finite(Vec3 a) { return std::isfinite(a.x) && std::isfinite(a.y) && std::isfinite(a.z); }
 
+// a / |a| for a finite a, {0, 0, 0} for a zero one. Divided by its largest
+// |component| m first, so every component is in [-1, 1] with one at +-1 and
+// the norm is in [1, sqrt 3]: dot(a, a) itself overflows to inf for
+// |a| >~ 1.3e154 and underflows to 0 for |a| <~ 1.5e-154.
+Vec3 unit(Vec3 a) {
+  const double m = std::max({std::abs(a.x), std::abs(a.y), std::abs(a.z)});
+  if (m == 0) return {};
+  const Vec3 s{a.x / m, a.y / m, a.z / m};  // not (1 / m) a: 1 / m overflows for denormal m
+  return (1.0 / norm(s)) * s;
+}
+
 }  // namespace
 
 ViewBasis make_view_basis(Vec3 direction, Vec3 up) {
   require(finite(direction), "view direction must be finite");
   require(finite(up), "up vector must be finite");
-  const double dn = norm(direction);
-  require(dn > 1e-12, "view direction must not be zero");
-  require(norm(up) > 1e-12, "up vector must not be zero");
   ViewBasis b;
-  b.d = (1.0 / dn) * direction;
-  Vec3 w = (1.0 / norm(up)) * up;
+  b.d = unit(direction);
+  require(norm(b.d) > 0.5, "view direction must not be zero");
+  Vec3 w = unit(up);
+  require(norm(w) > 0.5, "up vector must not be zero");
   if (std::abs(dot(b.d, w)) > 0.99) w = {0, 1, 0};
   const Vec3 u = cross(b.d, w);
   b.u = (1.0 / norm(u)) * u;

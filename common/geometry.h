@@ -37,8 +37,9 @@ struct ViewBasis {
   Vec3 v;  // screen down (unit)
 };
 
-// Builds the frame under the convention above. Throws fwvr::Error for a zero,
-// non-finite or too short direction or up vector.
+// Builds the frame under the convention above. Throws fwvr::Error for a zero
+// or non-finite direction or up vector; a vector of any other magnitude
+// (even 1e300 or 1e-300) gives the frame of the unit vector.
 ViewBasis make_view_basis(Vec3 direction, Vec3 up = {0, 0, 1});
 
 // Parses "x,y,z" (three finite numbers). Throws fwvr::Error naming `what`.

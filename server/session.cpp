@@ -29,6 +29,7 @@ struct ViewJob {
   std::atomic<bool> cancelled{false};
   bool computed = false;
   bool finished = false;
+  bool cancel_answered = false;  // ViewDone(cancelled) queued: a second cancel is UNKNOWN_REQUEST
   std::optional<ViewComputation> result;
   std::string error;          // a pool task's exception, reported on the strand
   size_t next_band = 0;
@@ -177,6 +178,7 @@ asio::awaitable<size_t> Session::read_message(v1::ClientMessage& message) {
 asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
   (void)self;
   bool peer_gone = false;
+  bool half_closed = false;
   try {
     v1::ClientMessage message;
     while (!closing_ && !closed_) {
@@ -202,11 +204,19 @@ asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
     fail(e.code(), e.what(), e.request_id());
   } catch (const boost::system::system_error& e) {
     peer_gone = true;
+    // Half-close after hello: the client has sent all it will send; the
+    // writer finishes what it asked for, then closes (docs/protocol.md).
+    half_closed = e.code() == asio::error::eof && hello_done_ && !closing_ && !closed_;
     if (!closing_ && !closed_ && !is_disconnect(e.code()) && ctx_.log) {
       ctx_.log("session " + std::to_string(id_) + " " + peer_ + ": read error: " + e.code().message());
     }
   } catch (const std::exception& e) {
     fail(v1::ERROR_INTERNAL, e.what());
+  }
+  if (half_closed) {
+    read_closed_ = true;
+    wake_.cancel();
+    co_return;
   }
   // Lingering close: after a fatal error, keep reading (and discarding) until
   // the peer closes or the goodbye deadline passes. Closing with unread bytes
@@ -250,6 +260,10 @@ void Session::handle_delayed(const v1::ClientMessage& message) {
 
 void Session::handle(const v1::ClientMessage& message) {
   try {
+    if (message.body_case() == v1::ClientMessage::BODY_NOT_SET) {
+      // Before the state check: an empty frame is undecodable whatever the state.
+      throw ProtocolError(v1::ERROR_BAD_FRAME, "message without a body (unknown message type?)", true);
+    }
     if (!hello_done_ && message.body_case() != v1::ClientMessage::kHello) {
       throw ProtocolError(v1::ERROR_PROTOCOL_STATE, "the first message must be hello", true);
     }
@@ -259,8 +273,7 @@ void Session::handle(const v1::ClientMessage& message) {
       case v1::ClientMessage::kOpenDataset: on_open(message.open_dataset()); break;
       case v1::ClientMessage::kViewRequest: on_view(message.view_request()); break;
       case v1::ClientMessage::kCancel: on_cancel(message.cancel()); break;
-      case v1::ClientMessage::BODY_NOT_SET:
-        throw ProtocolError(v1::ERROR_BAD_FRAME, "message without a body (unknown message type?)", true);
+      case v1::ClientMessage::BODY_NOT_SET: break;  // refused above
     }
   } catch (const ProtocolError& e) {
     if (e.fatal()) throw;
@@ -467,11 +480,16 @@ v1::ServerMessage Session::view_header(const ViewJob& job) const {
 
 void Session::on_cancel(const v1::Cancel& cancel) {
   const uint64_t id = cancel.request_id();
-  if (!job_ || job_->plan.request_id != id) {
+  // A view is cancellable until its last frame has gone to the socket, and
+  // only once: a cancelled or fully written view is no longer current.
+  const bool frames_left = job_ && std::any_of(queue_.begin(), queue_.end(),
+                                                [id](const Frame& f) { return f.request_id == id; });
+  if (!job_ || job_->plan.request_id != id || job_->cancel_answered || (job_->finished && !frames_left)) {
     throw ProtocolError(v1::ERROR_UNKNOWN_REQUEST,
                         "request " + std::to_string(id) + " is not the session's current view", false, id);
   }
   job_->cancelled = true;
+  job_->cancel_answered = true;
   purge_view_frames();
   finish_view(*job_, true);
 }
@@ -877,6 +895,10 @@ asio::awaitable<void> Session::writer(std::shared_ptr<Session> self) {
           // Goodbye written: half-close; the reader drains until the peer closes.
           boost::system::error_code ec;
           socket_.shutdown(tcp::socket::shutdown_send, ec);
+          break;
+        }
+        if (read_closed_ && !producing_ && (!job_ || job_->finished) && inbox_.empty()) {
+          close();  // half-closed by the client and everything it asked for is written
           break;
         }
         wake_.expires_at(Clock::time_point::max());

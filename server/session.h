@@ -192,6 +192,7 @@ class Session : public std::enable_shared_from_this<Session> {
   uint64_t stale_frames_run_ = 0;
   bool producing_ = false;        // a pool task of this session is in flight
 
+  bool read_closed_ = false;      // the client half-closed after hello: finish, then close
   bool closing_ = false;          // fatal error queued: write it, then close
   bool closed_ = false;
 

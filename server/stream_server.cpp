@@ -27,6 +27,7 @@ struct StreamServer::Impl {
   SessionContext context;
   mutable std::mutex mutex;
   std::vector<std::weak_ptr<Session>> sessions;
+  asio::ip::address bound;
   uint64_t next_id = 1;
   bool started = false;
   bool stopped = false;
@@ -107,9 +108,19 @@ void StreamServer::start() {
   require(!m.started, "stream server started twice");
   const auto& o = m.context.options;
   boost::system::error_code ec;
+  // An IP address as it is, else a host name resolved (first address;
+  // "localhost" gives 127.0.0.1 or ::1 as /etc/hosts says).
+  tcp::endpoint endpoint;
   const auto address = asio::ip::make_address(o.bind, ec);
-  require(!ec, "--bind: '" + o.bind + "' is not an IP address");
-  const tcp::endpoint endpoint(address, o.port);
+  if (!ec) {
+    endpoint = tcp::endpoint(address, o.port);
+  } else {
+    tcp::resolver resolver(m.io);
+    const auto results = resolver.resolve(o.bind, std::to_string(o.port), tcp::resolver::passive, ec);
+    require(!ec && !results.empty(), "--bind: '" + o.bind + "' is neither an IP address nor a host name that resolves" +
+                                         (ec ? ": " + ec.message() : std::string()));
+    endpoint = results.begin()->endpoint();
+  }
   m.acceptor.emplace(m.io);
   m.acceptor->open(endpoint.protocol(), ec);
   if (!ec) m.acceptor->set_option(asio::socket_base::reuse_address(true), ec);
@@ -117,6 +128,7 @@ void StreamServer::start() {
   if (!ec) m.acceptor->listen(asio::socket_base::max_listen_connections, ec);
   require(!ec, "cannot listen on " + o.bind + ":" + std::to_string(o.port) + ": " + ec.message());
   port_ = m.acceptor->local_endpoint().port();
+  m.bound = m.acceptor->local_endpoint().address();
 
   const int workers = o.workers > 0 ? o.workers : std::max(1u, std::thread::hardware_concurrency());
   m.pool = std::make_unique<asio::thread_pool>(workers);
@@ -164,7 +176,8 @@ void StreamServer::stop(int grace_ms) {
 }
 
 std::string StreamServer::address() const {
-  return impl_->context.options.bind + ":" + std::to_string(port_);
+  const auto& a = impl_->bound;
+  return (a.is_v6() ? "[" + a.to_string() + "]" : a.to_string()) + ":" + std::to_string(port_);
 }
 
 std::vector<SessionStats> StreamServer::session_stats() const {

@@ -4,7 +4,13 @@
 
 #include <catch2/catch.hpp>
 
+#include <boost/asio/connect.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/read.hpp>
+#include <boost/asio/write.hpp>
+
 #include <atomic>
+#include <cmath>
 #include <condition_variable>
 #include <mutex>
 #include <thread>
@@ -73,6 +79,43 @@ void check_still_serving(const TestServer& s) {
   ok.connect();
   ok.open_dataset("phantom");
   CHECK(ok.render(view({0, 1, 0}, 32, 2)).stages.size() == 3);
+}
+
+// A plain socket speaking frames, for what StreamClient does not do
+// (half-close, frames it would never send).
+struct RawClient {
+  boost::asio::io_context io;
+  boost::asio::ip::tcp::socket socket{io};
+  explicit RawClient(uint16_t port) {
+    socket.connect({boost::asio::ip::make_address("127.0.0.1"), port});
+  }
+  void send(const v1::ClientMessage& m) {
+    boost::asio::write(socket, boost::asio::buffer(encode_frame(m, kMaxClientFrameBytes)));
+  }
+  void send_bytes(const std::string& bytes) { boost::asio::write(socket, boost::asio::buffer(bytes)); }
+  // Every message until the server closes (bounded by the server's own
+  // timeouts: each test sets them short).
+  std::vector<v1::ServerMessage> read_to_eof() {
+    FrameDecoder decoder(kDefaultMaxServerFrameBytes);
+    std::vector<v1::ServerMessage> out;
+    char buf[65536];
+    for (;;) {
+      boost::system::error_code ec;
+      const size_t n = socket.read_some(boost::asio::buffer(buf), ec);
+      if (n) decoder.feed(buf, n);
+      v1::ServerMessage m;
+      while (decoder.next(m)) out.push_back(m);
+      if (ec) break;
+    }
+    return out;
+  }
+};
+
+v1::ClientMessage hello_message() {
+  v1::ClientMessage m;
+  m.mutable_hello()->set_max_version(kProtocolVersion);
+  m.mutable_hello()->set_min_version(kMinProtocolVersion);
+  return m;
 }
 
 // A gate the pool hook waits at until the test opens it.
@@ -274,4 +317,128 @@ TEST_CASE("a failing pool task with room in the queue: an error for that view, t
       check_still_serving(s);
     }
   }
+}
+
+TEST_CASE("directions and up vectors of any finite magnitude give the unit vector's view", "[stream][hardening]") {
+  TestServer s;
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  const ViewSummary ref = c.render(view({1, 0.5, 0.25}, 32, 1));
+  for (double scale : {1e300, 1e155, 1e-300}) {
+    INFO("scale " << scale);
+    ViewParams p = view({scale, scale / 2, scale / 4}, 32, 1);
+    p.up = {0, 0, scale};
+    const ViewSummary v = c.render(p);
+    const auto& h = v.header;
+    for (const v1::Vec3& w : {h.d(), h.u(), h.v()}) {
+      CHECK(std::isfinite(w.x()));
+      CHECK(std::isfinite(w.y()));
+      CHECK(std::isfinite(w.z()));
+    }
+    CHECK(std::abs(h.d().x() - ref.header.d().x()) < 1e-12);
+    REQUIRE(v.final_image.pixels.size() == ref.final_image.pixels.size());
+    double diff = 0;
+    for (size_t i = 0; i < v.final_image.pixels.size(); ++i) {
+      diff = std::max(diff, static_cast<double>(std::abs(v.final_image.pixels[i] - ref.final_image.pixels[i])));
+    }
+    CHECK(diff == 0);  // the same basis to the last bit or close: the same quantised bands
+  }
+}
+
+TEST_CASE("a client that half-closes after its request gets the whole stream", "[stream][hardening]") {
+  StreamServerOptions o;
+  o.idle_timeout_s = 5;  // bounds read_to_eof should the server never close
+  TestServer s(o);
+  RawClient r(s.server->port());
+  r.send(hello_message());
+  v1::ClientMessage open;
+  open.mutable_open_dataset()->set_name("phantom");
+  r.send(open);
+  v1::ClientMessage request;
+  *request.mutable_view_request() = make_view_request(view({1, 0.2, 0}, 64, 2), 1);
+  r.send(request);
+  r.socket.shutdown(boost::asio::ip::tcp::socket::shutdown_send);
+  const auto messages = r.read_to_eof();
+  int bands = 0;
+  bool header = false, done = false;
+  for (const auto& m : messages) {
+    CHECK_FALSE(m.has_error());
+    header = header || m.has_view_header();
+    if (m.has_band()) ++bands;
+    if (m.has_view_done()) {
+      done = true;
+      CHECK_FALSE(m.view_done().cancelled());
+      CHECK(m.view_done().bands_sent() == 7);
+    }
+  }
+  CHECK(header);
+  CHECK(bands >= 7);  // 7 bands, some in several chunks
+  CHECK(done);
+  check_still_serving(s);
+}
+
+TEST_CASE("cancel of a finished view, an empty frame before hello", "[stream][hardening][invalid]") {
+  TestServer s;
+  SECTION("cancel of a finished view answers UNKNOWN_REQUEST, a second cancel too") {
+    StreamClient c(s.client());
+    c.connect();
+    c.open_dataset("phantom");
+    const ViewSummary v = c.render(view({1, 0, 0}, 32, 1));
+    for (int i = 0; i < 2; ++i) {
+      v1::ClientMessage m;
+      m.mutable_cancel()->set_request_id(v.header.request_id());
+      c.send(m);
+      std::optional<v1::ServerMessage> reply;
+      for (int k = 0; k < 100 && !reply; ++k) reply = c.read_message(100ms);
+      REQUIRE(reply);
+      REQUIRE(reply->has_error());
+      CHECK(v1::ErrorCode_Name(reply->error().code()) == "ERROR_UNKNOWN_REQUEST");
+      CHECK_FALSE(reply->error().fatal());
+    }
+    // A running view's cancel is answered once with ViewDone(cancelled), then UNKNOWN_REQUEST.
+    const uint64_t id = c.request_view(view({0, 1, 0}, 512, 3));
+    for (int i = 0; i < 2; ++i) {
+      v1::ClientMessage m;
+      m.mutable_cancel()->set_request_id(id);
+      c.send(m);
+    }
+    bool cancelled = false, unknown = false;
+    for (int k = 0; k < 200 && !(cancelled && unknown); ++k) {
+      auto reply = c.read_message(100ms);
+      if (!reply) continue;
+      if (reply->has_view_done()) {
+        CHECK_FALSE(cancelled);  // only once
+        cancelled = reply->view_done().cancelled();
+      }
+      if (reply->has_error()) {
+        CHECK(v1::ErrorCode_Name(reply->error().code()) == "ERROR_UNKNOWN_REQUEST");
+        unknown = true;
+      }
+    }
+    CHECK(cancelled);
+    CHECK(unknown);
+    CHECK(c.render(view({0, 0, 1}, 32, 1)).stages.size() == 2);
+  }
+  SECTION("an empty frame before hello is BAD_FRAME") {
+    RawClient r(s.server->port());
+    r.send_bytes(std::string(1, '\0'));  // length prefix 0: an empty message
+    const auto messages = r.read_to_eof();
+    REQUIRE(messages.size() == 1);
+    REQUIRE(messages[0].has_error());
+    CHECK(v1::ErrorCode_Name(messages[0].error().code()) == "ERROR_BAD_FRAME");
+    CHECK(messages[0].error().fatal());
+  }
+  check_still_serving(s);
+}
+
+TEST_CASE("--bind takes a host name", "[stream][hardening]") {
+  StreamServerOptions o;
+  o.bind = "localhost";
+  TestServer s(o);
+  const std::string a = s.server->address();
+  CHECK((a.rfind("127.0.0.1:", 0) == 0 || a.rfind("[::1]:", 0) == 0));
+  if (a.rfind("127.0.0.1:", 0) == 0) check_still_serving(s);
+  o.bind = "no-such-host.invalid";
+  CHECK_THROWS_AS(TestServer(o), Error);
 }
