@@ -25,8 +25,13 @@ RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-ins
     && useradd --system --uid 10001 --home-dir /nonexistent --shell /usr/sbin/nologin fwvr
 COPY --from=build /build/server/fwvr-server /build/render/fwvr-render /build/client/fwvr-client /usr/local/bin/
 USER fwvr
+# Port and token come from the environment, read by the server and by the
+# health check alike (a --port or --token among the run arguments would be
+# seen by the server only):
+#   docker run -e FWVR_PORT=7400 -e FWVR_TOKEN=s3cret -p 7400:7400 fwvr-server
+ENV FWVR_PORT=7341 FWVR_TOKEN=
 EXPOSE 7341
-# Healthy when the daemon answers a hello and lists its datasets.
+# Healthy when the daemon answers a hello (with the token) and lists its datasets.
 HEALTHCHECK --interval=30s --timeout=5s --start-period=120s --retries=3 \
-  CMD ["fwvr-client", "--headless", "--list", "--port", "7341", "--timeout-ms", "3000"]
-ENTRYPOINT ["fwvr-server", "--bind", "0.0.0.0", "--port", "7341"]
+  CMD ["sh", "-c", "exec fwvr-client --headless --list --port \"$FWVR_PORT\" ${FWVR_TOKEN:+--token \"$FWVR_TOKEN\"} --timeout-ms 3000"]
+ENTRYPOINT ["sh", "-c", "exec fwvr-server --bind 0.0.0.0 --port \"$FWVR_PORT\" ${FWVR_TOKEN:+--token \"$FWVR_TOKEN\"} \"$@\"", "fwvr-server"]

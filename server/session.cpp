@@ -103,7 +103,8 @@ Session::Session(tcp::socket socket, Strand strand, SessionContext& context, uin
       uplink_timer_(strand_) {
   boost::system::error_code ec;
   const auto ep = socket_.remote_endpoint(ec);
-  peer_ = ec ? std::string("?") : ep.address().to_string() + ":" + std::to_string(ep.port());
+  address_ = ec ? std::string("?") : ep.address().to_string();
+  peer_ = ec ? std::string("?") : address_ + ":" + std::to_string(ep.port());
   socket_.set_option(tcp::no_delay(true), ec);
   if (ctx_.options.socket_send_buffer > 0) {
     socket_.set_option(asio::socket_base::send_buffer_size(ctx_.options.socket_send_buffer), ec);
@@ -123,6 +124,7 @@ Session::~Session() = default;
 
 void Session::start(std::optional<v1::ErrorCode> reject, const std::string& why) {
   auto self = shared_from_this();
+  if (reject) stat_refused_ = true;
   asio::dispatch(strand_, guarded([self, reject, why] {
     if (reject) self->fail(*reject, why);
     // A coroutine's escaping exception arrives here, on the strand.
@@ -151,6 +153,8 @@ SessionStats Session::stats() const {
   s.max_stale_bytes = stat_stale_bytes_.load();
   s.max_stale_frames = stat_stale_frames_.load();
   s.open = stat_open_.load();
+  s.refused = stat_refused_.load();
+  s.address = address_;
   return s;
 }
 
@@ -301,6 +305,7 @@ void Session::on_hello(const v1::Hello& hello) {
   chunk_bytes_ = chosen >= kFirstChunkedVersion ? ctx_.options.chunk_bytes : 0;
   viewport_ = static_cast<int>(std::min<uint32_t>(std::max(hello.viewport_width(), hello.viewport_height()), 1u << 20));
   frame_deadline_ = Clock::time_point::max();
+  first_view_deadline_ = Clock::now() + seconds(ctx_.options.first_view_timeout_s);
   watchdog_timer_.cancel();
 
   v1::ServerMessage reply;
@@ -350,6 +355,7 @@ void Session::on_open(const v1::OpenDataset& open) {
 }
 
 void Session::on_view(const v1::ViewRequest& request) {
+  first_view_deadline_ = Clock::time_point::max();  // any view request, even a refused one, uses the slot
   const uint64_t id = request.request_id();
   if (!dataset_) throw ProtocolError(v1::ERROR_BAD_REQUEST, "no dataset is open", false, id);
   if (id <= last_request_id_) {
@@ -940,11 +946,15 @@ asio::awaitable<void> Session::watchdog(std::shared_ptr<Session> self) {
       fail(v1::ERROR_TIMEOUT, hello_done_ ? "frame not completed within the read timeout"
                                           : "no hello within the hello timeout");
       continue;
+    } else if (now >= first_view_deadline_) {
+      fail(v1::ERROR_TIMEOUT, "no view request within the first-view timeout after hello");
+      continue;
     } else if (now >= last_activity_ + idle) {
       fail(v1::ERROR_TIMEOUT, "idle timeout");
       continue;
     }
-    const auto deadline = closing_ ? goodbye_deadline_ : std::min(frame_deadline_, last_activity_ + idle);
+    const auto deadline =
+        closing_ ? goodbye_deadline_ : std::min({frame_deadline_, first_view_deadline_, last_activity_ + idle});
     watchdog_timer_.expires_at(deadline);
     boost::system::error_code ec;
     co_await watchdog_timer_.async_wait(asio::redirect_error(asio::use_awaitable, ec));

@@ -6,8 +6,10 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/post.hpp>
+#include <boost/asio/steady_timer.hpp>
 #include <boost/asio/thread_pool.hpp>
 
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
 #include <future>
@@ -29,14 +31,31 @@ struct StreamServer::Impl {
   std::vector<std::weak_ptr<Session>> sessions;
   asio::ip::address bound;
   uint64_t next_id = 1;
+  bool listening = false;
   bool started = false;
   bool stopped = false;
 
+  // Accept errors: out of descriptors (EMFILE, ENFILE) or kernel memory,
+  // retrying at once would spin at 100 % of a core while nothing frees one,
+  // so the acceptor waits kAcceptBackoff (as the Asio examples do) and the
+  // error is logged at most once per kAcceptLogInterval, with the count.
+  static constexpr auto kAcceptBackoff = std::chrono::milliseconds(100);
+  static constexpr auto kAcceptLogInterval = std::chrono::seconds(5);
+  std::optional<asio::steady_timer> accept_timer;
+  std::chrono::steady_clock::time_point accept_logged_at{};
+  uint64_t accept_errors_unlogged = 0;
+
   void accept_next();
-  size_t live_sessions_locked() const {
+  void on_accept_error(const boost::system::error_code& ec);
+  // Sessions holding a slot: open and not refused; `address` non-empty:
+  // from that client address only.
+  size_t live_sessions_locked(const std::string& address = {}, bool include_refused = false) const {
     size_t n = 0;
     for (const auto& w : sessions) {
-      if (auto s = w.lock(); s && s->stats().open) ++n;
+      auto s = w.lock();
+      if (!s) continue;
+      const SessionStats st = s->stats();
+      if (st.open && (include_refused || !st.refused) && (address.empty() || st.address == address)) ++n;
     }
     return n;
   }
@@ -49,6 +68,7 @@ StreamServer::StreamServer(std::shared_ptr<const DatasetRegistry> datasets, Stre
   require(options.workers >= 0 && options.workers <= 256, "--workers must be in [0, 256]");
   require(options.job_threads >= 0 && options.job_threads <= 256, "--job-threads must be in [0, 256]");
   require(options.max_sessions >= 1, "--max-sessions must be >= 1");
+  require(options.max_sessions_per_address >= 0, "--max-sessions-per-address must be >= 0 (0: no limit)");
   require(options.max_image_size >= 2 && options.max_image_size <= 8192, "--max-image-size must be in [2, 8192]");
   require(options.max_levels >= 0 && options.max_levels <= 16, "--max-levels must be in [0, 16]");
   require(options.queue_cap_bytes >= 2 * options.control_reserve_bytes && options.queue_cap_bytes <= (size_t{1} << 31),
@@ -56,7 +76,8 @@ StreamServer::StreamServer(std::shared_ptr<const DatasetRegistry> datasets, Stre
   require(options.chunk_bytes == 0 || (options.chunk_bytes >= 256 && options.chunk_bytes <= options.queue_cap_bytes),
           "--chunk-bytes must be 0 (whole bands) or in [256, queue cap]");
   require(options.max_requests_per_second > 0 && options.request_burst >= 1, "request rate limits must be positive");
-  require(options.hello_timeout_s > 0 && options.idle_timeout_s > 0 && options.read_timeout_s > 0,
+  require(options.hello_timeout_s > 0 && options.idle_timeout_s > 0 && options.read_timeout_s > 0 &&
+              options.first_view_timeout_s > 0,
           "timeouts must be positive");
   if (!options.log) {
     options.log = [](const std::string& line) {
@@ -73,29 +94,57 @@ StreamServer::StreamServer(std::shared_ptr<const DatasetRegistry> datasets, Stre
 
 StreamServer::~StreamServer() { stop(0); }
 
+void StreamServer::Impl::on_accept_error(const boost::system::error_code& ec) {
+  const auto now = std::chrono::steady_clock::now();
+  ++accept_errors_unlogged;
+  if (context.log && now - accept_logged_at >= kAcceptLogInterval) {
+    context.log("accept failed: " + ec.message() +
+                (accept_errors_unlogged > 1
+                     ? " (" + std::to_string(accept_errors_unlogged) + " times since the last report)"
+                     : std::string()) +
+                "; retrying every " + std::to_string(kAcceptBackoff.count()) + " ms");
+    accept_logged_at = now;
+    accept_errors_unlogged = 0;
+  }
+  const bool resources = ec == asio::error::no_descriptors || ec.value() == ENFILE || ec.value() == ENOBUFS ||
+                         ec.value() == ENOMEM;
+  if (!resources) {
+    accept_next();  // e.g. ECONNABORTED: that connection is gone, the next may be fine
+    return;
+  }
+  accept_timer->expires_after(kAcceptBackoff);
+  accept_timer->async_wait([this](boost::system::error_code wait_ec) {
+    if (wait_ec || !acceptor->is_open()) return;
+    accept_next();
+  });
+}
+
 void StreamServer::Impl::accept_next() {
   acceptor->async_accept([this](boost::system::error_code ec, tcp::socket socket) {
+    if (ec == asio::error::operation_aborted || !acceptor->is_open()) return;
     if (ec) {
-      if (ec != asio::error::operation_aborted && context.log) {
-        context.log("accept failed: " + ec.message());
-      }
-      if (ec == asio::error::operation_aborted || !acceptor->is_open()) return;
-      accept_next();
+      on_accept_error(ec);
       return;
     }
     auto strand = asio::make_strand(io);
     std::shared_ptr<Session> session;
-    bool busy = false;
+    std::string busy;
     {
       std::lock_guard lock(mutex);
       std::erase_if(sessions, [](const std::weak_ptr<Session>& w) { return w.expired(); });
-      busy = live_sessions_locked() >= static_cast<size_t>(context.options.max_sessions);
       session = std::make_shared<Session>(std::move(socket), strand, context, next_id++);
+      const std::string address = session->stats().address;
+      if (live_sessions_locked() >= static_cast<size_t>(context.options.max_sessions)) {
+        busy = "server busy: " + std::to_string(context.options.max_sessions) + " sessions";
+      } else if (context.options.max_sessions_per_address > 0 &&
+                 live_sessions_locked(address) >= static_cast<size_t>(context.options.max_sessions_per_address)) {
+        busy = "server busy: " + std::to_string(context.options.max_sessions_per_address) +
+               " sessions from this address";
+      }
       sessions.push_back(session);
     }
-    if (busy) {
-      session->start(v1::ERROR_SERVER_BUSY,
-                     "server busy: " + std::to_string(context.options.max_sessions) + " sessions");
+    if (!busy.empty()) {
+      session->start(v1::ERROR_SERVER_BUSY, busy);
     } else {
       session->start();
     }
@@ -103,9 +152,9 @@ void StreamServer::Impl::accept_next() {
   });
 }
 
-void StreamServer::start() {
+void StreamServer::listen() {
   Impl& m = *impl_;
-  require(!m.started, "stream server started twice");
+  require(!m.listening, "stream server: listen() twice");
   const auto& o = m.context.options;
   boost::system::error_code ec;
   // An IP address as it is, else a host name resolved (first address;
@@ -122,6 +171,7 @@ void StreamServer::start() {
     endpoint = results.begin()->endpoint();
   }
   m.acceptor.emplace(m.io);
+  m.accept_timer.emplace(m.io);
   m.acceptor->open(endpoint.protocol(), ec);
   if (!ec) m.acceptor->set_option(asio::socket_base::reuse_address(true), ec);
   if (!ec) m.acceptor->bind(endpoint, ec);
@@ -129,7 +179,14 @@ void StreamServer::start() {
   require(!ec, "cannot listen on " + o.bind + ":" + std::to_string(o.port) + ": " + ec.message());
   port_ = m.acceptor->local_endpoint().port();
   m.bound = m.acceptor->local_endpoint().address();
+  m.listening = true;
+}
 
+void StreamServer::start() {
+  Impl& m = *impl_;
+  require(!m.started, "stream server started twice");
+  if (!m.listening) listen();
+  const auto& o = m.context.options;
   const int workers = o.workers > 0 ? o.workers : std::max(1u, std::thread::hardware_concurrency());
   m.pool = std::make_unique<asio::thread_pool>(workers);
   m.context.pool = m.pool.get();
@@ -149,6 +206,7 @@ void StreamServer::stop(int grace_ms) {
     asio::post(m.io, [&m, &closed] {
       boost::system::error_code ec;
       m.acceptor->close(ec);
+      m.accept_timer->cancel();
       closed.set_value();
     });
     closed.get_future().wait();
@@ -163,7 +221,7 @@ void StreamServer::stop(int grace_ms) {
   for (auto& s : live) s->shutdown(v1::ERROR_SHUTTING_DOWN, "server shutting down");
   live.clear();
   const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(grace_ms);
-  while (session_count() > 0 && std::chrono::steady_clock::now() < until) {
+  while (session_count() > 0 && std::chrono::steady_clock::now() < until) {  // refused ones included
     std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
   // Compute tasks finish (they are bounded); their completions may still post
@@ -191,7 +249,7 @@ std::vector<SessionStats> StreamServer::session_stats() const {
 
 size_t StreamServer::session_count() const {
   std::lock_guard lock(impl_->mutex);
-  return impl_->live_sessions_locked();
+  return impl_->live_sessions_locked({}, true);
 }
 
 }  // namespace fwvr

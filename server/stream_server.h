@@ -35,6 +35,7 @@ struct StreamServerOptions {
   int workers = 0;                 // compute pool threads; 0: hardware concurrency
   int job_threads = 1;             // threads per slice extraction (parallel_for)
   int max_sessions = 64;
+  int max_sessions_per_address = 32;  // sessions from one client IP address (refused ones never count)
   std::string token;               // required in Hello when not empty
   std::string server_name = "fwvr-server";
 
@@ -57,6 +58,7 @@ struct StreamServerOptions {
   double hello_timeout_s = 10;     // connect -> hello
   double idle_timeout_s = 300;     // no message read and no byte written
   double read_timeout_s = 10;      // first byte of a frame -> its last byte
+  double first_view_timeout_s = 30;  // hello -> first view request (a session must use its slot)
 
   LinkShape link;                  // per-connection shaping of the bytes sent
   int socket_send_buffer = 0;      // SO_SNDBUF of accepted sockets; 0: OS default
@@ -82,6 +84,8 @@ struct SessionStats {
   uint64_t max_stale_bytes = 0;
   uint64_t max_stale_frames = 0;
   bool open = false;
+  bool refused = false;           // started with a fatal error (busy): holds no slot
+  std::string address;            // client IP address
 };
 
 class Session;
@@ -94,8 +98,11 @@ class StreamServer {
   StreamServer(const StreamServer&) = delete;
   StreamServer& operator=(const StreamServer&) = delete;
 
-  // Binds, listens and starts the threads. Throws fwvr::Error (bad options,
-  // address in use).
+  // Binds and listens, accepting nothing yet (connections wait in the
+  // backlog), so a caller can bind before long preprocessing. Throws
+  // fwvr::Error (address in use, a --bind that does not resolve).
+  void listen();
+  // listen() unless done, then accepts and starts the threads.
   void start();
   // Sends SHUTTING_DOWN to every session, closes them (waiting up to
   // `grace_ms` for the goodbyes to be written), stops every thread. Idempotent;

@@ -51,6 +51,9 @@ Network:
                          "listening on ADDR:PORT" on stdout
   --token T              clients must send this token in their hello
   --max-sessions N       concurrent sessions (default 64)
+  --max-sessions-per-address N
+                         concurrent sessions from one client address (default 32;
+                         0 = no limit); refused connections hold no slot
   --io-threads N         I/O threads (default 1)
   --workers N            compute threads (default: all cores)
   --job-threads N        threads per slice extraction (default 1)
@@ -66,6 +69,7 @@ Limits:
   --hello-timeout S      seconds from connect to hello (default 10)
   --idle-timeout S       seconds without reading or writing (default 300)
   --read-timeout S       seconds for one frame once it has begun (default 10)
+  --first-view-timeout S seconds from hello to the first view request (default 30)
 Link shaping (per connection, for benchmarks and slow-link tests):
   --link-kbps R          token bucket rate in kbit/s (0 = off)
   --link-latency-ms L    added one-way delay
@@ -123,6 +127,7 @@ int run(int argc, char** argv) {
   o.port = static_cast<uint16_t>(args.integer("port", 7341, 0, 65535));
   o.token = args.text("token", "");
   o.max_sessions = args.integer("max-sessions", 64, 1, 100000);
+  o.max_sessions_per_address = args.integer("max-sessions-per-address", 32, 0, 100000);
   o.io_threads = args.integer("io-threads", 1, 1, 64);
   o.workers = args.integer("workers", 0, 0, 256);
   o.job_threads = args.integer("job-threads", 1, 0, 256);
@@ -135,6 +140,7 @@ int run(int argc, char** argv) {
   o.hello_timeout_s = args.number("hello-timeout", 10, 0.01, 86400);
   o.idle_timeout_s = args.number("idle-timeout", 300, 0.01, 86400 * 7);
   o.read_timeout_s = args.number("read-timeout", 10, 0.01, 86400);
+  o.first_view_timeout_s = args.number("first-view-timeout", 30, 0.01, 86400);
   o.link.kbps = args.number("link-kbps", 0, 0, 1e8);
   o.link.latency_ms = args.number("link-latency-ms", 0, 0, 60000);
   o.link.burst_bytes = static_cast<size_t>(args.integer("link-burst", 0, 0, 1 << 30));
@@ -153,6 +159,10 @@ int run(int argc, char** argv) {
 
   init_fft();
   auto registry = std::make_shared<DatasetRegistry>();
+  // The port first: "address in use" comes before minutes of preprocessing.
+  // Connections that arrive meanwhile wait in the listen backlog.
+  StreamServer server(registry, o);
+  server.listen();
   const auto progress = [](const std::string& line) {
     std::fprintf(stderr, "%s\n", line.c_str());
     std::fflush(stderr);
@@ -171,7 +181,6 @@ int run(int argc, char** argv) {
   progress("spectra hold " + std::to_string(registry->bytes_held() / (1024 * 1024)) + " MiB; process RSS " +
            std::to_string(current_rss_bytes() / (1024 * 1024)) + " MiB");
 
-  StreamServer server(registry, o);
   server.start();
   std::printf("listening on %s\n", server.address().c_str());
   std::fflush(stdout);

@@ -86,7 +86,12 @@ void check_still_serving(const TestServer& s) {
 struct RawClient {
   boost::asio::io_context io;
   boost::asio::ip::tcp::socket socket{io};
-  explicit RawClient(uint16_t port) {
+  // `source`: a local address of the loopback range to connect from.
+  explicit RawClient(uint16_t port, const std::string& source = {}) {
+    if (!source.empty()) {
+      socket.open(boost::asio::ip::tcp::v4());
+      socket.bind({boost::asio::ip::make_address(source), 0});
+    }
     socket.connect({boost::asio::ip::make_address("127.0.0.1"), port});
   }
   void send(const v1::ClientMessage& m) {
@@ -202,7 +207,10 @@ enum class Outcome { kSlowConsumer, kRoomLeft, kOther };
 
 Outcome run_full_queue_case(const std::string& stage) {
   const size_t cap = 64 * 1024;
-  const std::string long_failure(300, 'f');  // an error reply longer than any space left
+  // An error reply far longer than the few bytes the kernel may still take
+  // after the queue looked settled (a receive queue collapsed under memory
+  // pressure frees room late), so it cannot fit.
+  const std::string long_failure(30000, 'f');
   Gate gate;
   std::atomic<int> bands{0};
   std::atomic<bool> armed{true};  // the sleeper's view only, not the check's
@@ -432,7 +440,7 @@ TEST_CASE("cancel of a finished view, an empty frame before hello", "[stream][ha
   check_still_serving(s);
 }
 
-TEST_CASE("--bind takes a host name", "[stream][hardening]") {
+TEST_CASE("bind takes a host name", "[stream][hardening]") {
   StreamServerOptions o;
   o.bind = "localhost";
   TestServer s(o);
@@ -441,4 +449,105 @@ TEST_CASE("--bind takes a host name", "[stream][hardening]") {
   if (a.rfind("127.0.0.1:", 0) == 0) check_still_serving(s);
   o.bind = "no-such-host.invalid";
   CHECK_THROWS_AS(TestServer(o), Error);
+}
+
+TEST_CASE("slots cannot be held: first-view deadline, per-address cap, refused connections not counted",
+          "[stream][hardening]") {
+  SECTION("hello and then lists only: TIMEOUT at the first-view deadline, though never idle") {
+    StreamServerOptions o;
+    o.first_view_timeout_s = 0.5;
+    TestServer s(o);
+    StreamClient c(s.client());
+    c.connect();
+    std::optional<v1::ErrorReply> e;
+    const auto until = std::chrono::steady_clock::now() + 10s;
+    while (!e && std::chrono::steady_clock::now() < until) {
+      v1::ClientMessage m;
+      m.mutable_list_datasets();
+      c.send(m);  // activity: renews the idle timeout, not the first-view deadline
+      try {
+        auto r = c.read_message(100ms);
+        if (r && r->has_error()) e = r->error();
+      } catch (const Error&) {
+        break;
+      }
+      std::this_thread::sleep_for(20ms);
+    }
+    REQUIRE(e);
+    CHECK(v1::ErrorCode_Name(e->code()) == "ERROR_TIMEOUT");
+    CHECK(e->fatal());
+    CHECK(std::string(e->message()).find("first-view") != std::string::npos);
+    check_still_serving(s);
+  }
+  SECTION("per-address cap: the third session from 127.0.0.1 is refused, 127.0.0.2 is served") {
+    StreamServerOptions o;
+    o.max_sessions_per_address = 2;
+    TestServer s(o);
+    StreamClient a(s.client()), b(s.client()), c(s.client());
+    a.connect();
+    b.connect();
+    try {
+      c.connect();
+      FAIL("a third session from one address was accepted");
+    } catch (const ProtocolError& e) {
+      CHECK(v1::ErrorCode_Name(e.code()) == "ERROR_SERVER_BUSY");
+      CHECK(std::string(e.what()).find("this address") != std::string::npos);
+    }
+    RawClient other(s.server->port(), "127.0.0.2");
+    other.send(hello_message());
+    v1::ClientMessage list;
+    list.mutable_list_datasets();
+    other.send(list);
+    other.socket.shutdown(boost::asio::ip::tcp::socket::shutdown_send);
+    const auto messages = other.read_to_eof();
+    REQUIRE(messages.size() == 2);
+    CHECK(messages[0].has_hello());
+    CHECK(messages[1].has_dataset_list());
+  }
+  SECTION("refused connections do not hold slots: a flood of them, then a real client") {
+    StreamServerOptions o;
+    o.max_sessions = 2;
+    o.max_sessions_per_address = 0;
+    TestServer s(o);
+    auto a = std::make_unique<StreamClient>(s.client());
+    StreamClient b(s.client());
+    a->connect();
+    b.connect();
+    // 20 refused clients that stay connected (so their sessions linger
+    // until the 2 s goodbye deadline).
+    std::vector<std::unique_ptr<RawClient>> flood;
+    for (int i = 0; i < 20; ++i) {
+      flood.push_back(std::make_unique<RawClient>(s.server->port()));
+      flood.back()->send(hello_message());
+    }
+    // Every one of them is answered SERVER_BUSY.
+    for (auto& f : flood) {
+      FrameDecoder decoder(kDefaultMaxServerFrameBytes);
+      char buf[4096];
+      v1::ServerMessage m;
+      bool got = false;
+      while (!got) {
+        boost::system::error_code ec;
+        const size_t n = f->socket.read_some(boost::asio::buffer(buf), ec);
+        if (n) decoder.feed(buf, n);
+        got = decoder.next(m);
+        if (ec) break;
+      }
+      REQUIRE(got);
+      CHECK(v1::ErrorCode_Name(m.error().code()) == "ERROR_SERVER_BUSY");
+    }
+    a->close();
+    a.reset();
+    // Wait (bounded) until the server has seen that close: one slot free.
+    for (int i = 0; i < 200; ++i) {
+      size_t holding = 0;
+      for (const auto& st : s.server->session_stats()) holding += st.open && !st.refused;
+      if (holding < 2) break;
+      std::this_thread::sleep_for(10ms);
+    }
+    StreamClient c(s.client());
+    c.connect();  // the refused sessions are still open, but hold no slot
+    c.open_dataset("phantom");
+    CHECK(c.render(view({1, 0, 0}, 32, 1)).stages.size() == 2);
+  }
 }

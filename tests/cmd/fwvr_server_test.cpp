@@ -1,0 +1,165 @@
+// fwvr-server as an operator runs it (issue #11 defect 3, issue #10): out of
+// file descriptors it backs off and logs once per interval, and serves again
+// once descriptors are free; a port in use is reported before any spectrum
+// is built, with exit code 2. The server is the real binary, started through
+// the shell (ulimit) on 127.0.0.1.
+
+#include <catch2/catch.hpp>
+
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <boost/asio/ip/tcp.hpp>
+
+#include <array>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <thread>
+
+#include "client/stream_client.h"
+
+using namespace fwvr;
+using namespace std::chrono_literals;
+
+namespace {
+
+std::string server_binary() { return std::string(FWVR_BINARY_DIR) + "/server/fwvr-server"; }
+
+std::string temp_path(const std::string& name) {
+  const auto dir = std::filesystem::temp_directory_path() / ("fwvr_server_test_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  return (dir / name).string();
+}
+
+std::string read_text(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+size_t count_of(const std::string& text, const std::string& what) {
+  size_t n = 0;
+  for (size_t p = text.find(what); p != std::string::npos; p = text.find(what, p + 1)) ++n;
+  return n;
+}
+
+// The server started by `sh -c "<prefix> exec fwvr-server ARGS"`, stderr to a
+// file; its pid and port come from its stdout ("pid N", "listening on A:P").
+struct ServerProcess {
+  FILE* out = nullptr;
+  pid_t pid = -1;
+  uint16_t port = 0;
+  std::string err_path;
+  ServerProcess(const std::string& prefix, const std::string& args) {
+    err_path = temp_path("stderr_" + std::to_string(reinterpret_cast<uintptr_t>(this)));
+    const std::string cmd = "echo pid $$; " + prefix + " exec " + server_binary() + " " + args + " 2>" + err_path;
+    out = popen(cmd.c_str(), "r");
+    REQUIRE(out != nullptr);
+    std::array<char, 512> line{};
+    while (fgets(line.data(), line.size(), out)) {
+      const std::string l = line.data();
+      if (l.rfind("pid ", 0) == 0) pid = static_cast<pid_t>(std::stol(l.substr(4)));
+      if (const auto at = l.find("listening on "); at != std::string::npos) {
+        port = static_cast<uint16_t>(std::stoi(l.substr(l.rfind(':') + 1)));
+        break;
+      }
+    }
+    REQUIRE(pid > 0);
+    REQUIRE(port != 0);
+  }
+  ~ServerProcess() {
+    if (pid > 0) ::kill(pid, SIGTERM);
+    if (out) pclose(out);
+  }
+  std::string log() const { return read_text(err_path); }
+};
+
+}  // namespace
+
+TEST_CASE("out of file descriptors: accept backs off, logs once per interval and serves again", "[cmd][hardening]") {
+  // 40 descriptors: the process needs ~15 of its own; 60 held connections
+  // take the rest and leave more in the listen backlog, so every accept
+  // fails with EMFILE until they close.
+  ServerProcess server("ulimit -n 40;", "--port 0 --phantom-size 16 --hello-timeout 60 --quiet");
+  boost::asio::io_context io;
+  std::vector<std::unique_ptr<boost::asio::ip::tcp::socket>> held;
+  for (int i = 0; i < 60; ++i) {
+    auto s = std::make_unique<boost::asio::ip::tcp::socket>(io);
+    s->connect({boost::asio::ip::make_address("127.0.0.1"), server.port});
+    held.push_back(std::move(s));
+  }
+  // Time for a busy loop to show itself (the old server logged ~77,000 lines
+  // a second here); the count below does not depend on this length.
+  std::this_thread::sleep_for(1500ms);
+  const std::string log = server.log();
+  INFO(log.substr(0, 2000));
+  const size_t lines = count_of(log, "accept failed");
+  CHECK(lines >= 1);
+  CHECK(lines <= 3);  // one per 5 s interval, plus its summary
+  CHECK(log.find("Too many open files") != std::string::npos);
+  held.clear();
+
+  StreamClientOptions co;
+  co.port = server.port;
+  co.timeout = 20s;
+  StreamClient c(co);
+  c.connect();
+  c.open_dataset("phantom");
+  ViewParams p;
+  p.size = 16;
+  p.levels = 1;
+  p.fit = true;
+  CHECK(c.render(p).stages.size() == 2);
+}
+
+TEST_CASE("a port in use is reported before the spectra are built, with exit code 2", "[cmd][hardening]") {
+  boost::asio::io_context io;
+  boost::asio::ip::tcp::acceptor busy(io, {boost::asio::ip::make_address("127.0.0.1"), 0});
+  const uint16_t port = busy.local_endpoint().port();
+  const std::string err = temp_path("in_use");
+  const std::string cmd = server_binary() + " --port " + std::to_string(port) + " --phantom-size 64 2>" + err;
+  const int st = std::system(cmd.c_str());
+  REQUIRE(WIFEXITED(st));
+  CHECK(WEXITSTATUS(st) == 2);
+  const std::string log = read_text(err);
+  INFO(log);
+  CHECK(log.find("Address already in use") != std::string::npos);
+  CHECK(log.find("building spectrum") == std::string::npos);  // nothing built before the bind
+  CHECK(log.find("voxelising") == std::string::npos);
+}
+
+// The HEALTHCHECK of docker/Dockerfile, run as the container runs it (sh -c
+// with FWVR_PORT and FWVR_TOKEN in the environment), against a server on
+// 127.0.0.1 with a changed port and a token.
+TEST_CASE("the Docker health check follows FWVR_PORT and FWVR_TOKEN", "[cmd][hardening]") {
+  const std::string dockerfile = read_text(std::string(FWVR_SOURCE_DIR) + "/docker/Dockerfile");
+  const std::string marker = "CMD [\"sh\", \"-c\", \"";
+  const size_t at = dockerfile.find(marker);
+  REQUIRE(at != std::string::npos);
+  const size_t end = dockerfile.find("\"]", at);
+  std::string script = dockerfile.substr(at + marker.size(), end - at - marker.size());
+  for (size_t p; (p = script.find("\\\"")) != std::string::npos;) script.replace(p, 2, "\"");  // JSON \" -> "
+  REQUIRE(script.find("$FWVR_PORT") != std::string::npos);
+
+  ServerProcess server("", "--port 0 --phantom-size 16 --quiet --token s3cret");
+  const auto check = [&](const std::string& port, const std::string& token) {
+    const std::string file = temp_path("health.sh");
+    std::ofstream(file) << script << "\n";
+    const std::string cmd = "PATH=" + std::string(FWVR_BINARY_DIR) + "/client:$PATH FWVR_PORT=" + port +
+                            " FWVR_TOKEN=" + token + " sh " + file + " >/dev/null 2>&1";
+    const int st = std::system(cmd.c_str());
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  };
+  const std::string port = std::to_string(server.port);
+  CHECK(check(port, "s3cret") == 0);
+  CHECK(check(port, "wrong") != 0);
+  CHECK(check(port, "") != 0);
+  CHECK(check(std::to_string(server.port == 65535 ? 65534 : server.port + 1), "s3cret") != 0);
+}
