@@ -23,8 +23,21 @@ namespace fwvr {
 // that owns it at the time (compute, then one band at a time) and read on the
 // strand after that task's completion is posted back, so the post orders
 // every access; `cancelled` alone is read by running pool tasks.
+// Bytes of the server's memory budget held by one view's compute buffers;
+// given back when the view's result is dropped or the job destroyed.
+struct MemoryLease {
+  std::atomic<size_t>* pool = nullptr;
+  size_t bytes = 0;
+  void release() {
+    if (pool && bytes) pool->fetch_sub(bytes);
+    bytes = 0;
+  }
+  ~MemoryLease() { release(); }
+};
+
 struct ViewJob {
   ViewPlan plan;
+  MemoryLease lease;
   Session::Clock::time_point received;
   std::atomic<bool> cancelled{false};
   bool computed = false;
@@ -413,6 +426,22 @@ void Session::on_view(const v1::ViewRequest& request) {
     }
   }
 
+  // Memory budget: the compute buffers of this view, against everything the
+  // server holds now (the view it supersedes is still computing, so counts).
+  const size_t slice_bytes = size_t(plan.size) * size_t(plan.size / 2 + 1) * 8;
+  const size_t compute_bytes = 3 * slice_bytes;
+  if (o.memory_budget_bytes) {
+    const size_t used = ctx_.memory_used.fetch_add(compute_bytes) + compute_bytes;
+    if (used > o.memory_budget_bytes) {
+      ctx_.memory_used.fetch_sub(compute_bytes);
+      const auto mib = [](size_t b) { return std::to_string((b + (1 << 19)) >> 20); };
+      throw ProtocolError(v1::ERROR_RATE_LIMITED,
+                          "server memory budget: this view needs " + mib(compute_bytes) + " MiB, " +
+                              mib(used - compute_bytes) + " of " + mib(o.memory_budget_bytes) +
+                              " MiB are in use; retry later or ask for a smaller size",
+                          false, id);
+    }
+  }
   last_request_id_ = id;
   if (job_ && !job_->finished) {
     job_->cancelled = true;
@@ -420,6 +449,10 @@ void Session::on_view(const v1::ViewRequest& request) {
   }
   purge_view_frames();
   job_ = std::make_shared<ViewJob>();
+  if (o.memory_budget_bytes) {
+    job_->lease.pool = &ctx_.memory_used;
+    job_->lease.bytes = compute_bytes;
+  }
   job_->plan = std::move(plan);
   job_->received = now;
 
@@ -664,10 +697,12 @@ void Session::start_stream(ViewJob& job, std::shared_ptr<const CodedStream> stre
 void Session::on_computed(const std::shared_ptr<ViewJob>& job) {
   if (job != job_ || job->cancelled || closed_ || closing_) {
     job->result.reset();
+    job->lease.release();
     return;
   }
   if (!job->error.empty()) {
     job->finished = true;
+    job->lease.release();
     send_error(ProtocolError(v1::ERROR_INTERNAL, "view computation failed: " + job->error, false,
                              job->plan.request_id));
     log_view(*job, "failed");
@@ -681,6 +716,7 @@ void Session::on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<s
   if (!job->error.empty()) {
     job->finished = true;
     job->result.reset();
+    job->lease.release();
     send_error(ProtocolError(v1::ERROR_INTERNAL, "band encoding failed: " + job->error, false,
                              job->plan.request_id));
     return;
@@ -696,7 +732,7 @@ void Session::on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<s
   const auto now = Clock::now();
   for (std::string& frame : frames) queue_.push_back(Frame{std::move(frame), job->plan.request_id, now});
   queued_bytes_ += bytes;
-  stat_queued_ = queued_bytes_;
+  note_queued();
   stat_peak_ = std::max(stat_peak_.load(), queued_bytes_);
   wake_.cancel();
   job->next_band++;
@@ -707,9 +743,11 @@ void Session::on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<s
 
 void Session::finish_view(ViewJob& job, bool cancelled) {
   job.finished = true;
+  ctx_.views_finished++;
   const double slice_ms = job.result ? job.result->slice_ms : 0;
   const double fwd_ms = job.result ? job.result->fwd_ms : 0;
   job.result.reset();
+  job.lease.release();
   v1::ServerMessage m;
   auto* done = m.mutable_view_done();
   done->set_request_id(job.plan.request_id);
@@ -780,9 +818,17 @@ bool Session::enqueue(const v1::ServerMessage& message, uint64_t request_id) {
 void Session::push_frame(std::string frame, uint64_t request_id) {
   queued_bytes_ += frame.size();
   queue_.push_back(Frame{std::move(frame), request_id, Clock::now()});
-  stat_queued_ = queued_bytes_;
+  note_queued();
   stat_peak_ = std::max(stat_peak_.load(), queued_bytes_);
   wake_.cancel();
+}
+
+void Session::note_queued() {
+  const size_t now = queued_bytes_;
+  // Modular arithmetic: a decrease adds the two's complement.
+  ctx_.memory_used.fetch_add(now - queued_reported_);
+  queued_reported_ = now;
+  stat_queued_ = now;
 }
 
 void Session::purge_view_frames() {
@@ -796,7 +842,7 @@ void Session::purge_view_frames() {
     }
   }
   queue_.erase(keep, queue_.end());
-  stat_queued_ = queued_bytes_;
+  note_queued();
 }
 
 v1::ServerMessage Session::error_message(const ProtocolError& error) {
@@ -866,7 +912,7 @@ void Session::close() {
   inbox_.clear();
   queue_.clear();
   queued_bytes_ = 0;
-  stat_queued_ = 0;
+  note_queued();
   stat_open_ = false;
 }
 
@@ -924,7 +970,7 @@ asio::awaitable<void> Session::writer(std::shared_ptr<Session> self) {
         stat_stale_frames_ = std::max<uint64_t>(stat_stale_frames_.load(), stale_frames_run_);
       }
       queued_bytes_ -= frame.bytes.size();
-      stat_queued_ = queued_bytes_;
+      note_queued();
       pump();
     }
   } catch (const std::exception&) {

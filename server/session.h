@@ -60,6 +60,8 @@ struct SessionContext {
   asio::thread_pool* pool = nullptr;
   std::function<void(const std::string&)> log;
   std::atomic<bool> stopping{false};
+  std::atomic<size_t> memory_used{0};       // queues + compute leases, all sessions
+  std::atomic<uint64_t> views_finished{0};  // for the trim timer
 };
 
 struct ViewJob;
@@ -196,6 +198,8 @@ class Session : public std::enable_shared_from_this<Session> {
   bool closing_ = false;          // fatal error queued: write it, then close
   bool closed_ = false;
 
+  void note_queued();             // stat_queued_ and the server's memory_used follow queued_bytes_
+  size_t queued_reported_ = 0;
   std::atomic<size_t> stat_queued_{0};
   std::atomic<size_t> stat_peak_{0};
   std::atomic<uint64_t> stat_written_{0};

@@ -9,6 +9,8 @@
 #include <boost/asio/steady_timer.hpp>
 #include <boost/asio/thread_pool.hpp>
 
+#include <malloc.h>
+
 #include <cerrno>
 #include <chrono>
 #include <cstdio>
@@ -42,6 +44,12 @@ struct StreamServer::Impl {
   static constexpr auto kAcceptBackoff = std::chrono::milliseconds(100);
   static constexpr auto kAcceptLogInterval = std::chrono::seconds(5);
   std::optional<asio::steady_timer> accept_timer;
+  // malloc_trim(0) every trim_interval_s while views finish: glibc keeps the
+  // freed slices, bands and queues of a burst in its arenas otherwise
+  // (issue #11: RSS 100-315 MB after a soak against 34 MB at start).
+  std::optional<asio::steady_timer> trim_timer;
+  uint64_t trimmed_at_views = 0;
+  void trim_next();
   std::chrono::steady_clock::time_point accept_logged_at{};
   uint64_t accept_errors_unlogged = 0;
 
@@ -68,6 +76,7 @@ StreamServer::StreamServer(std::shared_ptr<const DatasetRegistry> datasets, Stre
   require(options.workers >= 0 && options.workers <= 256, "--workers must be in [0, 256]");
   require(options.job_threads >= 0 && options.job_threads <= 256, "--job-threads must be in [0, 256]");
   require(options.max_sessions >= 1, "--max-sessions must be >= 1");
+  require(options.trim_interval_s >= 0, "--trim-interval must be >= 0");
   require(options.max_sessions_per_address >= 0, "--max-sessions-per-address must be >= 0 (0: no limit)");
   require(options.max_image_size >= 2 && options.max_image_size <= 8192, "--max-image-size must be in [2, 8192]");
   require(options.max_levels >= 0 && options.max_levels <= 16, "--max-levels must be in [0, 16]");
@@ -116,6 +125,22 @@ void StreamServer::Impl::on_accept_error(const boost::system::error_code& ec) {
   accept_timer->async_wait([this](boost::system::error_code wait_ec) {
     if (wait_ec || !acceptor->is_open()) return;
     accept_next();
+  });
+}
+
+void StreamServer::Impl::trim_next() {
+  const double s = context.options.trim_interval_s;
+  if (s <= 0) return;
+  trim_timer->expires_after(std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+      std::chrono::duration<double>(s)));
+  trim_timer->async_wait([this](boost::system::error_code ec) {
+    if (ec || context.stopping) return;
+    const uint64_t views = context.views_finished.load();
+    if (views != trimmed_at_views) {
+      trimmed_at_views = views;
+      ::malloc_trim(0);
+    }
+    trim_next();
   });
 }
 
@@ -172,6 +197,7 @@ void StreamServer::listen() {
   }
   m.acceptor.emplace(m.io);
   m.accept_timer.emplace(m.io);
+  m.trim_timer.emplace(m.io);
   m.acceptor->open(endpoint.protocol(), ec);
   if (!ec) m.acceptor->set_option(asio::socket_base::reuse_address(true), ec);
   if (!ec) m.acceptor->bind(endpoint, ec);
@@ -193,6 +219,7 @@ void StreamServer::start() {
   m.guard.emplace(m.io.get_executor());
   m.started = true;
   m.accept_next();
+  m.trim_next();
   for (int i = 0; i < o.io_threads; ++i) m.threads.emplace_back([&m] { m.io.run(); });
 }
 
@@ -207,6 +234,7 @@ void StreamServer::stop(int grace_ms) {
       boost::system::error_code ec;
       m.acceptor->close(ec);
       m.accept_timer->cancel();
+      m.trim_timer->cancel();
       closed.set_value();
     });
     closed.get_future().wait();
@@ -246,6 +274,8 @@ std::vector<SessionStats> StreamServer::session_stats() const {
   }
   return out;
 }
+
+size_t StreamServer::memory_in_use() const { return impl_->context.memory_used.load(); }
 
 size_t StreamServer::session_count() const {
   std::lock_guard lock(impl_->mutex);

@@ -60,6 +60,16 @@ struct StreamServerOptions {
   double read_timeout_s = 10;      // first byte of a frame -> its last byte
   double first_view_timeout_s = 30;  // hello -> first view request (a session must use its slot)
 
+  // Memory budget of the whole server in bytes (0: none): every session's
+  // send queue and every view's compute buffers (estimate: 3 x the slice,
+  // M (M/2 + 1) complex floats, for the slice, the bands and their frames)
+  // count against it; a view that would pass it is refused (RATE_LIMITED,
+  // not fatal, "memory budget" in the message) and can be retried.
+  size_t memory_budget_bytes = 0;
+  // Seconds between malloc_trim(0) calls while views have finished since the
+  // last one (glibc keeps freed memory otherwise); 0: never.
+  double trim_interval_s = 2;
+
   LinkShape link;                  // per-connection shaping of the bytes sent
   int socket_send_buffer = 0;      // SO_SNDBUF of accepted sockets; 0: OS default
   bool log_requests = true;        // one stderr line per view
@@ -112,6 +122,8 @@ class StreamServer {
   uint16_t port() const { return port_; }
   std::string address() const;  // "127.0.0.1:PORT"
   std::vector<SessionStats> session_stats() const;
+  // Bytes counted against the memory budget now (queues + compute leases).
+  size_t memory_in_use() const;
   size_t session_count() const;
 
  private:

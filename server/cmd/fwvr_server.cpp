@@ -59,6 +59,9 @@ Network:
   --job-threads N        threads per slice extraction (default 1)
 Limits:
   --max-image-size M     largest image size (default 2048)
+  --memory-budget BYTES  all sessions' send queues and views' compute buffers
+                         together (default 0 = none); a view that would pass
+                         it is refused with RATE_LIMITED "server memory budget"
   --max-levels J         largest J (default 8)
   --queue-cap BYTES      per-session send queue (default 8388608)
   --chunk-bytes N        band payload bytes per frame, protocol v2 (default 4096:
@@ -132,6 +135,7 @@ int run(int argc, char** argv) {
   o.workers = args.integer("workers", 0, 0, 256);
   o.job_threads = args.integer("job-threads", 1, 0, 256);
   o.max_image_size = args.integer("max-image-size", 2048, 2, 8192);
+  o.memory_budget_bytes = static_cast<size_t>(args.number("memory-budget", 0, 0, 1e15));
   o.max_levels = args.integer("max-levels", 8, 0, 16);
   o.queue_cap_bytes = static_cast<size_t>(args.number("queue-cap", 8 << 20, 64 * 1024, 2147483648.0));
   o.chunk_bytes = static_cast<size_t>(args.integer("chunk-bytes", 4096, 0, 1 << 30));

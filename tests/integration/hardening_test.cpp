@@ -145,19 +145,21 @@ struct Gate {
   }
 };
 
-// The one session's stats (the test has one client connected).
-SessionStats only_session(const TestServer& s) {
+// The stats of the newest open session (the client the test connected last).
+std::optional<SessionStats> newest_session(const TestServer& s) {
+  std::optional<SessionStats> newest;
   for (const auto& st : s.server->session_stats()) {
-    if (st.open) return st;
+    if (st.open && (!newest || st.id > newest->id)) newest = st;
   }
-  FAIL("no open session");
-  return {};
+  return newest;
 }
 
-// Fills the send queue of the one session (whose client does not read) with
+// Fills the send queue of the newest session (whose client does not read) with
 // UNKNOWN_DATASET replies until `target` <= cap - queued < target + 30 (the
 // smallest reply is ~30 bytes; each name byte adds one to the reply).
-void fill_queue(TestServer& s, StreamClient& c, size_t cap, size_t target) {
+// False when the session ended meanwhile (a reply did not fit: on a loaded
+// machine the settled state can be stale; the caller tries again).
+bool fill_queue(TestServer& s, StreamClient& c, size_t cap, size_t target) {
   const auto open_unknown = [&](size_t n) {
     v1::ClientMessage m;
     m.mutable_open_dataset()->set_name(std::string(n, 'x'));
@@ -166,21 +168,26 @@ void fill_queue(TestServer& s, StreamClient& c, size_t cap, size_t target) {
   const auto settle = [&](uint64_t expected) {
     // Wait until the replies are all queued or written and the writer is
     // blocked (nothing moves for 200 ms).
-    SessionStats last{};
+    std::optional<SessionStats> last = SessionStats{};
     int still = 0;
-    for (int i = 0; i < 1000 && still < 20; ++i) {
+    for (int i = 0; i < 2000 && still < 20; ++i) {
       std::this_thread::sleep_for(10ms);
-      const SessionStats st = only_session(s);
+      const auto now = newest_session(s);
+      if (!now) return std::optional<SessionStats>();
+      const SessionStats st = *now;
       const bool all = st.queued_bytes + st.bytes_written >= expected;
-      still = all && st.queued_bytes == last.queued_bytes && st.bytes_written == last.bytes_written ? still + 1 : 0;
+      still = all && st.queued_bytes == last->queued_bytes && st.bytes_written == last->bytes_written ? still + 1 : 0;
       last = st;
     }
     return last;
   };
-  SessionStats st = settle(0);
+  auto settled = settle(0);
+  if (!settled) return false;
+  SessionStats st = *settled;
   uint64_t total = st.queued_bytes + st.bytes_written;
   open_unknown(64);
-  st = settle(total + 1);
+  if (!(settled = settle(total + 1))) return false;
+  st = *settled;
   const size_t d64 = st.queued_bytes + st.bytes_written - total;  // frame of a 64-byte name
   REQUIRE(d64 > 64);
   total += d64;
@@ -190,16 +197,18 @@ void fill_queue(TestServer& s, StreamClient& c, size_t cap, size_t target) {
     const size_t remaining = cap - st.queued_bytes;
     REQUIRE(remaining >= target);
     const size_t excess = remaining - target;
-    if (excess < base + 1) return;
+    if (excess < base + 1) return true;
     const size_t n = excess >= d64 ? 64 : excess - base;
-    const size_t count = std::max<size_t>(1, excess / d64 / 2);  // big steps while far away
+    const size_t count = std::max<size_t>(1, excess / d64 / 4);  // big steps while far away
     for (size_t k = 0; k < (n == 64 ? count : 1); ++k) {
       open_unknown(n);
       total += base + n;
     }
-    st = settle(total);
+    if (!(settled = settle(total))) return false;
+    st = *settled;
   }
   FAIL("queue never filled");
+  return false;
 }
 
 // What the non-reading client finally sees once it reads everything.
@@ -255,7 +264,10 @@ Outcome run_full_queue_case(const std::string& stage) {
       target += encode_frame(m, cap).size();
     }
   }
-  fill_queue(s, sleeper, cap, target);
+  if (!fill_queue(s, sleeper, cap, target)) {
+    gate.release();
+    return Outcome::kRoomLeft;  // try again
+  }
   gate.release();
   Outcome outcome = Outcome::kOther;
   const auto until = std::chrono::steady_clock::now() + 10s;
@@ -550,4 +562,61 @@ TEST_CASE("slots cannot be held: first-view deadline, per-address cap, refused c
     c.open_dataset("phantom");
     CHECK(c.render(view({1, 0, 0}, 32, 1)).stages.size() == 2);
   }
+}
+
+TEST_CASE("memory budget: compute buffers and send queues of all sessions count; over it a view is refused",
+          "[stream][hardening][memory]") {
+  StreamServerOptions o;
+  o.memory_budget_bytes = 2 << 20;  // 2 MiB
+  o.queue_cap_bytes = 2 << 20;
+  o.socket_send_buffer = 4096;
+  o.max_image_size = 512;
+  TestServer s(o);
+  const auto refused_for_memory = [&](StreamClient& c, const ViewParams& p) {
+    const uint64_t id = c.request_view(p);
+    for (int k = 0; k < 100; ++k) {
+      auto m = c.read_message(100ms);
+      if (!m) continue;
+      if (m->has_error() && m->error().request_id() == id) {
+        CHECK_FALSE(m->error().fatal());
+        CHECK(v1::ErrorCode_Name(m->error().code()) == "ERROR_RATE_LIMITED");
+        CHECK(std::string(m->error().message()).find("memory budget") != std::string::npos);
+        return true;
+      }
+      if (m->has_view_done() && m->view_done().request_id() == id) return false;
+    }
+    FAIL("neither an error nor the view");
+    return false;
+  };
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  // 512^2: 3 x 512 x 257 x 8 bytes = 3.2 MB of compute buffers > 2 MiB.
+  CHECK(refused_for_memory(c, view({1, 0, 0}, 512, 4)));
+  // 256^2: 0.8 MB fits.
+  CHECK_FALSE(refused_for_memory(c, view({1, 0, 0}, 256, 3)));
+
+  // A client that does not read holds ~1.6 MB of queue: then 256^2 no longer fits.
+  StreamClientOptions co = s.client();
+  co.receive_buffer = 4096;
+  auto sleeper = std::make_unique<StreamClient>(co);
+  sleeper->connect();
+  REQUIRE(fill_queue(s, *sleeper, o.queue_cap_bytes, 400 * 1024));
+  CHECK(s.server->memory_in_use() >= 1500 * 1024);
+  CHECK(refused_for_memory(c, view({0, 1, 0}, 256, 3)));
+  sleeper.reset();  // its queue goes with it
+  bool admitted = false;
+  for (int i = 0; i < 50 && !admitted; ++i) {
+    admitted = !refused_for_memory(c, view({0, 0, 1}, 256, 3));
+    if (!admitted) std::this_thread::sleep_for(100ms);
+  }
+  CHECK(admitted);
+  c.close();
+  // Every lease and queue byte is given back.
+  size_t in_use = 1;
+  for (int i = 0; i < 200 && in_use != 0; ++i) {
+    in_use = s.server->memory_in_use();
+    if (in_use) std::this_thread::sleep_for(10ms);
+  }
+  CHECK(in_use == 0);
 }
