@@ -13,6 +13,8 @@
 //     counted as a ghost. NB: along +x at pad 1.0 the slice lands on the
 //     spectrum grid (P = M), so every interpolating kernel is exact there;
 //     the oblique view is off the grid at every pad.
+//   default_method.csv      peak ghost and per-view cost per kernel at the
+//     default padding (see default_method_study).
 //   stability_dishing.csv   intensity fall-off: a hard-edged uniform cube of
 //     density 1, side 0.8 N, N = 128, viewed along +x with M = 2N = 256,
 //     s = 1 (the paper's geometry: off the spectrum grid except at pad 1.0,
@@ -185,6 +187,95 @@ void aliasing_study(const std::string& dir, bool quick) {
                 nrmse(img, analytic, mask));
       }
   }
+}
+
+// ---------------------------------------------------------------- default method
+// The measurement behind the default kernel (docs/results.md, "The default
+// method"): per kernel at the default padding, the peak ghost of the head
+// phantom 128^3 against the DTFT stand-in (kb8 @ pad 1.0, the interpolation
+// error alone) in two geometries, M = N (the default fit of the volume) and
+// M = 2N at s = 1 (a field of view wider than the period P = 160, the first
+// replica inside the picture), front (0, 1, 0) and oblique (1, 0.7, 0.4);
+//   ghost_peak_out = max |img - ref| where the smoothed projection is zero,
+//   ghost_peak_all = max |img - ref| over the whole image, both / max ref;
+// and the per-view cost: extract_slice + c2r synthesis of the 256^3 phantom
+// into 256^2 (oblique, s = 1, one thread, median of `repeats`) over FFTW's
+// bare c2r of the same M timed right before (the accuracy bench's unit).
+void default_method_study(const std::string& dir, bool quick) {
+  Csv csv(dir + "/default_method.csv",
+          "kernel,pad,geometry,direction,M,ghost_peak_out,ghost_peak_all,nrmse_obj_analytic,view_over_c2r");
+  const double pad = SpectrumOptions{}.pad;
+  const std::vector<std::string> kernels = {"linear", "cubic", "bspline", "kb4", "kb5", "kb6",
+                                            "es4",    "es5",   "es6",     "es7"};
+  using Clock = std::chrono::steady_clock;
+  const auto median_ms = [](std::vector<double> t) {
+    std::sort(t.begin(), t.end());
+    return t[t.size() / 2];
+  };
+  // Per-view cost, 256^3 -> 256^2 (the accuracy bench's unit and view).
+  const int repeats = quick ? 3 : 9;
+  std::vector<double> cost(kernels.size(), 0.0);
+  {
+    const int n = 256, m = 256;
+    const Volume vol = voxelise_phantom({n, n, n});
+    const ViewBasis b = make_view_basis({1, 0.7, 0.4});
+    FftPlan c2r = FftPlan::c2r_2d(m, m, FftEffort::kMeasure, 1);
+    AlignedVector<cfloat> in(size_t(m) * (m / 2 + 1), cfloat(1e-3f, 0.f)), scratch(in.size());
+    AlignedVector<float> out(size_t(m) * m);
+    for (size_t k = 0; k < kernels.size(); ++k) {
+      const Spectrum sp = build(vol, kernels[k], pad);
+      SliceRequest rq{b, m, 1.0, parse_kernel(kernels[k])};
+      ImageSynthesiser synth(m);
+      Image img;
+      std::vector<double> tv, tc;
+      for (int r = 0; r < 2 * repeats; ++r) {
+        std::copy(in.begin(), in.end(), scratch.begin());
+        const auto t0 = Clock::now();
+        c2r.execute_c2r(scratch.data(), out.data());
+        tc.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+      }
+      for (int r = 0; r < repeats; ++r) {
+        const auto t0 = Clock::now();
+        synth.synthesise(extract_slice(sp, rq, 1), img);
+        tv.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+      }
+      cost[k] = median_ms(tv) / median_ms(tc);
+    }
+  }
+  const int n = 128;
+  const Volume vol = voxelise_phantom({n, n, n});
+  const auto head = head_phantom();
+  const Spectrum reference = build(vol, "kb8", 1.0);
+  struct Dir {
+    const char* name;
+    Vec3 d;
+  };
+  struct Geometry {
+    const char* name;
+    int m;
+  };
+  for (const Geometry g : {Geometry{"fit", n}, Geometry{"wide", 2 * n}})
+    for (const Dir& dr : {Dir{"front", {0, 1, 0}}, Dir{"oblique", {1, 0.7, 0.4}}}) {
+      const ViewBasis b = make_view_basis(dr.d);
+      const Image ref = render(reference, b, g.m, 1.0, "kb8");
+      const Image smoothed = project_smoothed_phantom(head, vol.dims, b, g.m, 1.0);
+      const Image analytic = project_phantom(head, vol.dims, b, g.m, 1.0);
+      const auto mask = mask_above(analytic, 0.01);
+      float mx = 0;
+      for (float v : ref.pixels) mx = std::max(mx, v);
+      for (size_t k = 0; k < kernels.size(); ++k) {
+        const Spectrum sp = build(vol, kernels[k], pad);
+        const Image img = render(sp, b, g.m, 1.0, kernels[k]);
+        double out = 0, all = 0;
+        for (size_t i = 0; i < img.pixels.size(); ++i) {
+          const double e = std::abs(double(img.pixels[i]) - ref.pixels[i]);
+          all = std::max(all, e);
+          if (smoothed.pixels[i] == 0.f) out = std::max(out, e);
+        }
+        csv.row("%s,%.2f,%s,%s,%d,%.4e,%.4e,%.4e,%.2f", kernels[k].c_str(), pad, g.name, dr.name, g.m, out / mx,
+                all / mx, nrmse(img, analytic, mask), cost[k]);
+      }
+    }
 }
 
 // ---------------------------------------------------------------- dishing
@@ -628,6 +719,7 @@ int run(int argc, char** argv) {
   step("quant_bands", [&] { quant_bands_study(out, quick); });
   step("dishing", [&] { dishing_study(out, quick); });
   step("aliasing", [&] { aliasing_study(out, quick); });
+  step("default_method", [&] { default_method_study(out, quick); });
   step("storage", [&] { storage_study(out, data, quick); });
   step("placement", [&] { placement_study(out, quick); });
   return 0;

@@ -39,6 +39,14 @@ ViewBasis make_view_basis(Vec3 direction, Vec3 up) {
   return b;
 }
 
+ViewBasis to_volume_frame(const ViewBasis& patient, const std::array<double, 9>& m) {
+  const auto t = [&m](Vec3 w) {
+    return Vec3{m[0] * w.x + m[3] * w.y + m[6] * w.z, m[1] * w.x + m[4] * w.y + m[7] * w.z,
+                m[2] * w.x + m[5] * w.y + m[8] * w.z};
+  };
+  return {t(patient.d), t(patient.u), t(patient.v)};
+}
+
 Vec3 parse_vec3(const std::string& text, const std::string& what) {
   double c[3];
   const char* p = text.c_str();

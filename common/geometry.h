@@ -42,6 +42,16 @@ struct ViewBasis {
 // (even 1e300 or 1e-300) gives the frame of the unit vector.
 ViewBasis make_view_basis(Vec3 direction, Vec3 up = {0, 0, 1});
 
+// A patient-frame view basis expressed in a volume's own frame: each vector
+// w becomes D^T w, with D the volume's orthonormal direction matrix
+// (server/volume.h: D[3 r + c] = component r of grid axis c). D^T = D^-1
+// for an orthonormal D, so the projection of the volume seen along d with
+// screen axes u, v in patient coordinates is the projection of the grid
+// along D^T d with screen axes D^T u, D^T v; a D with determinant -1 (a
+// mirrored grid, e.g. slices stored feet first) gives a left-handed basis in
+// the volume frame, which the slice extractor takes as it is.
+ViewBasis to_volume_frame(const ViewBasis& patient, const std::array<double, 9>& direction);
+
 // Parses "x,y,z" (three finite numbers). Throws fwvr::Error naming `what`.
 Vec3 parse_vec3(const std::string& text, const std::string& what);
 

@@ -9,6 +9,7 @@
 #include "common/error.h"
 #include "common/image_synthesis.h"
 #include "server/band_encoder.h"
+#include "server/field_of_view.h"
 #include "server/fourier_wavelet_decomposition.h"
 #include "server/quantiser.h"
 #include "server/slice_extractor.h"
@@ -97,8 +98,10 @@ RenderResult render_offline(const RenderOptions& o) {
   result.timings.load_ms = ms_since(t0);
   result.volume_dims = volume.dims;
   result.size = o.size ? o.size : default_image_size(volume.dims, o.levels);
-  result.pixel = o.pixel ? o.pixel : volume.min_spacing();
+  result.pixel = o.pixel ? o.pixel : fit_pixel(volume.dims, volume.spacing, result.size);
   if (o.levels > 0) check_levels(o.wavelet, result.size, o.levels);
+  // The view is given in patient coordinates; the spectrum is of the grid.
+  const ViewBasis grid_basis = to_volume_frame(basis, volume.direction);
 
   if (o.analytic) {
     result.image = project_phantom(head_phantom(o.densities), volume.dims, basis, result.size,
@@ -112,7 +115,8 @@ RenderResult render_offline(const RenderOptions& o) {
   result.padded_dims = spectrum.padded_dims();
   result.spectrum_bytes = spectrum.bytes_held();
 
-  SliceRequest request{basis, result.size, result.pixel, o.spectrum.kernel};
+  check_field_of_view(spectrum, spectrum.resolve(o.spectrum.kernel), grid_basis, result.size, result.pixel);
+  SliceRequest request{grid_basis, result.size, result.pixel, o.spectrum.kernel};
   t0 = Clock::now();
   const HalfSpectrum a0 = extract_slice(spectrum, request, o.spectrum.threads);
   result.timings.slice_ms = ms_since(t0);

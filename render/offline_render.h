@@ -39,9 +39,12 @@ struct RenderOptions {
   int phantom_size = 0;
   PhantomDensities densities = PhantomDensities::kHighContrast;
 
-  // View (common/geometry.h). size 0: the largest volume dimension rounded up
-  // to a multiple of 2^max(J, 1); pixel 0: the smallest spacing.
-  Vec3 direction{1, 0, 0};
+  // View (common/geometry.h) in patient coordinates (LPS, server/volume.h);
+  // the default looks at the patient from the front (anterior to posterior)
+  // with superior up, so screen right is the patient's left. size 0: the
+  // largest volume dimension rounded up to a multiple of 2^max(J, 1); pixel
+  // 0: fit the volume (server/field_of_view.h).
+  Vec3 direction{0, 1, 0};
   Vec3 up{0, 0, 1};
   int size = 0;
   double pixel = 0;

@@ -32,7 +32,7 @@ if [ -n "${DISPLAY:-}" ] && [ -z "${FWVR_HEADLESS:-}" ]; then
   echo "== fwvr-viewer on port $PORT (drag to rotate, Q to quit) =="
   build/client/viewer/fwvr-viewer --port "$PORT" --levels 3 --invert
 else
-  echo "== fwvr-client --headless on port $PORT: 256^2 view, Haar J = 3, coded stream =="
+  echo "== fwvr-client --headless on port $PORT: 256^2 view (the volume fitted), Haar J = 3, coded stream =="
   build/client/fwvr-client --headless --port "$PORT" --direction 1,0.4,0.25 --size 256 --levels 3 \
     --coding embedded --refresh-ms 250 --out-prefix out/stream --format png --log out/stages.jsonl
   echo "refresh     bytes  est. PSNR dB  ms since request  reconstruction ms"
@@ -45,7 +45,7 @@ wait $SERVER 2>/dev/null || true
 trap - EXIT
 
 R=build/render/fwvr-render
-echo "== fwvr-render: phantom 128^3, cubic, 20 % padding, Haar J = 3, every stage =="
+echo "== fwvr-render: phantom 128^3, default method (es6, 20 % padding, fit), Haar J = 3, every stage =="
 $R --phantom 128 --direction 1,0.4,0.25 --levels 3 --stages -o out/phantom.exr
 $R --phantom 128 --direction 1,0.4,0.25 -o out/phantom.png
 $R --phantom 128 --direction 1,0.4,0.25 --analytic -o out/phantom_analytic.png

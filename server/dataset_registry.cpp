@@ -8,6 +8,7 @@
 
 #include "common/error.h"
 #include "common/wire.h"
+#include "server/field_of_view.h"
 #include "server/interpolation_kernel.h"
 
 namespace fwvr {
@@ -18,7 +19,7 @@ int Dataset::default_size(int levels) const {
   return (n + step - 1) / step * step;
 }
 
-double Dataset::default_pixel() const { return std::min(spacing[0], std::min(spacing[1], spacing[2])); }
+double Dataset::default_pixel(int size) const { return fit_pixel(dims, spacing, size); }
 
 double Dataset::max_extent() const {
   double e = 0;
@@ -42,6 +43,7 @@ void DatasetRegistry::add(std::string name, const Volume& volume, const Spectrum
   const auto [lo, hi] = std::minmax_element(volume.data.begin(), volume.data.end());
   auto d = std::make_unique<Dataset>(Dataset{std::move(name), volume.dims, volume.spacing, *lo, *hi,
                                              Spectrum::build(volume, options), {}, 0});
+  d->direction = volume.direction;
   d->build_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   d->kernels.push_back(kernel_name(options.kernel));
   for (const std::string& base : kernel_names()) {

@@ -31,11 +31,14 @@ struct Dataset {
   Spectrum spectrum;
   std::vector<std::string> kernels;  // names the spectrum supports; first = the one it was built for
   double build_ms = 0;
+  // Volume::direction: views arrive in patient coordinates (LPS) and are
+  // mapped into the grid with to_volume_frame (common/geometry.h).
+  std::array<double, 9> direction{1, 0, 0, 0, 1, 0, 0, 0, 1};
 
   // Defaults for a view (as fwvr-render): M = largest dimension rounded up to
-  // a multiple of 2^max(J, 1), s = smallest spacing.
+  // a multiple of 2^max(J, 1), s = the fit of M (server/field_of_view.h).
   int default_size(int levels) const;
-  double default_pixel() const;
+  double default_pixel(int size) const;
   // Largest physical extent max_i N_i s_i (world units): "fit" uses s = extent / M.
   double max_extent() const;
 };

@@ -56,6 +56,13 @@ namespace fwvr {
 
 enum class KernelType { kNearest, kTrilinear, kTricubic, kBspline, kKaiserBessel, kExpSemicircle };
 
+// The programs' default kernel (fwvr-render --interp, fwvr-server --kernel,
+// hence the viewer's): the cheapest per view whose ghosts are invisible,
+// peak ghost < 1e-3 of the object's maximum at the default 20 % padding
+// (docs/results.md, "The default method"). The paper's cubic stays one flag
+// away (--interp cubic).
+inline constexpr const char* kDefaultKernelName = "es6";
+
 struct KernelSpec {
   KernelType type = KernelType::kTricubic;
   int width = 4;             // taps per axis W

@@ -363,7 +363,7 @@ void Session::on_open(const v1::OpenDataset& open) {
   info->set_max_levels(static_cast<uint32_t>(ctx_.options.max_levels));
   info->set_max_image_size(static_cast<uint32_t>(ctx_.options.max_image_size));
   info->set_default_image_size(static_cast<uint32_t>(d->default_size(1)));
-  info->set_default_pixel_size(d->default_pixel());
+  info->set_default_pixel_size(d->default_pixel(d->default_size(1)));
   enqueue(reply, 0);
 }
 

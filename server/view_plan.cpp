@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "common/wire.h"
+#include "server/field_of_view.h"
 #include "server/fourier_wavelet_decomposition.h"
 #include "server/slice_extractor.h"
 
@@ -95,10 +96,8 @@ ViewPlan plan_view(const v1::ViewRequest& request, const Dataset& dataset, int v
     throw bad(e.what());
   }
 
-  if (request.fit()) {
-    plan.pixel = dataset.max_extent() / plan.size;
-  } else if (request.pixel_size() == 0) {
-    plan.pixel = dataset.default_pixel();
+  if (request.fit() || request.pixel_size() == 0) {
+    plan.pixel = dataset.default_pixel(plan.size);
   } else {
     const double s = request.pixel_size();
     // The field of view M s must stay within 1e-3 .. 1e3 volume extents:
@@ -109,6 +108,13 @@ ViewPlan plan_view(const v1::ViewRequest& request, const Dataset& dataset, int v
       throw bad("pixel size must be positive with a field of view within 1e-3..1e3 of the volume's extent");
     }
     plan.pixel = s;
+  }
+
+  try {
+    check_field_of_view(dataset.spectrum, dataset.spectrum.resolve(plan.kernel),
+                        to_volume_frame(plan.basis, dataset.direction), plan.size, plan.pixel);
+  } catch (const Error& e) {
+    throw bad(e.what());
   }
 
   const int J = plan.levels;
@@ -142,7 +148,7 @@ ViewComputation compute_view(const ViewPlan& plan, int threads) {
   };
   ViewComputation out;
   SliceRequest slice;
-  slice.basis = plan.basis;
+  slice.basis = to_volume_frame(plan.basis, plan.dataset->direction);
   slice.size = plan.size;
   slice.pixel = plan.pixel;
   assert(plan.slice_kernel && "compute_view needs a plan from plan_view");

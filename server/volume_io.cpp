@@ -79,12 +79,14 @@ void swap_bytes(unsigned char* bytes, std::size_t count, std::size_t width) {
   for (std::size_t i = 0; i < count; ++i) std::reverse(bytes + i * width, bytes + (i + 1) * width);
 }
 
-enum class VoxelType { kUint8, kInt16, kUint16, kFloat32 };
+enum class VoxelType { kUint8, kInt16, kUint16, kInt32, kFloat32, kFloat64 };
 
 VoxelType voxel_type_of(const std::string& canonical) {
   if (canonical == "uint8") return VoxelType::kUint8;
   if (canonical == "int16") return VoxelType::kInt16;
   if (canonical == "uint16") return VoxelType::kUint16;
+  if (canonical == "int32") return VoxelType::kInt32;
+  if (canonical == "float64") return VoxelType::kFloat64;
   return VoxelType::kFloat32;
 }
 
@@ -93,7 +95,9 @@ void convert(VoxelType type, const unsigned char* bytes, std::size_t count, floa
     case VoxelType::kUint8: to_float<std::uint8_t>(bytes, count, out); break;
     case VoxelType::kInt16: to_float<std::int16_t>(bytes, count, out); break;
     case VoxelType::kUint16: to_float<std::uint16_t>(bytes, count, out); break;
+    case VoxelType::kInt32: to_float<std::int32_t>(bytes, count, out); break;
     case VoxelType::kFloat32: to_float<float>(bytes, count, out); break;
+    case VoxelType::kFloat64: to_float<double>(bytes, count, out); break;
   }
 }
 
@@ -299,6 +303,123 @@ void check_meta_payload(const std::string& path, std::uint64_t data_bytes) {
                                        std::to_string(data_bytes));
 }
 
+// The NRRD payload against the header, before anything is allocated (teem
+// allocates the whole declared array first and only then finds the data
+// short: a header declaring 1024^3 over a 38-byte gzip file took 1 GB of
+// RSS). The header ends at the first empty line (attached data follows it)
+// or at the end of a detached .nhdr; "data file" / "datafile" names the
+// data relative to the header, "byte skip" bytes are skipped (-1: the data
+// is the last bytes of the file), "line skip" lines too. raw: the file
+// must hold the bytes; gzip: the stream is inflated once to count (zlib
+// streams through a fixed buffer, so a bomb costs time, not memory).
+// Lists, patterns, bzip2 and text encodings are left to teem.
+void check_nrrd_payload(const std::string& path, std::uint64_t data_bytes) {
+  std::ifstream in(path, std::ios::binary);
+  require(in.good(), path + ": cannot open");
+  std::string line, data_file, encoding = "raw";
+  long long byte_skip = 0, line_skip = 0;
+  std::uint64_t data_offset = 0;
+  bool attached = true;
+  constexpr std::streamoff kMaxHeader = 1 << 20;
+  while (std::getline(in, line)) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) break;
+    if (in.tellg() > kMaxHeader) return;
+    if (line[0] == '#') continue;
+    const std::size_t colon = line.find(':');
+    if (colon == std::string::npos) continue;
+    std::string key = lower(line.substr(0, colon));
+    std::string value = line.substr(colon + 1);
+    if (!value.empty() && value[0] == '=') continue;  // key/value pairs ":="
+    const std::size_t b = value.find_first_not_of(" \t");
+    value = b == std::string::npos ? "" : value.substr(b);
+    key.erase(std::remove(key.begin(), key.end(), ' '), key.end());
+    if (key == "encoding") encoding = lower(value);
+    if (key == "byteskip") byte_skip = std::atoll(value.c_str());
+    if (key == "lineskip") line_skip = std::atoll(value.c_str());
+    if (key == "datafile") {
+      data_file = value;
+      attached = false;
+    }
+  }
+  if (attached) {
+    data_offset = in.good() ? static_cast<std::uint64_t>(in.tellg()) : file_size_or_throw(path, path);
+  }
+  if (!attached && (lower(data_file).rfind("list", 0) == 0 || data_file.find('%') != std::string::npos ||
+                    data_file.find(' ') != std::string::npos))
+    return;
+  if (line_skip != 0) return;
+  const bool gzip = encoding == "gzip" || encoding == "gz";
+  if (!(gzip || encoding == "raw")) return;
+  std::string holder = path;
+  if (!attached) {
+    fs::path external(data_file);
+    if (external.is_relative()) external = fs::path(path).parent_path() / external;
+    holder = external.string();
+    require(fs::is_regular_file(external), path + ": data file " + holder + " does not exist");
+    data_offset = 0;
+  }
+  const std::uint64_t size = file_size_or_throw(path, holder);
+  std::uint64_t available = 0;
+  if (gzip) {
+    if (byte_skip < 0) return;
+    const std::uint64_t start = std::min(size, data_offset + static_cast<std::uint64_t>(byte_skip));
+    available = inflated_size(path, holder, start, -1);
+  } else if (byte_skip < 0) {
+    available = size;
+  } else {
+    const std::uint64_t start = std::min(size, data_offset + static_cast<std::uint64_t>(byte_skip));
+    available = size - start;
+  }
+  require(available >= data_bytes, path + ": truncated voxel data: " + holder + " holds " +
+                                       std::to_string(available) + " data bytes" +
+                                       (gzip ? " (after decompression)" : "") + ", the header needs " +
+                                       std::to_string(data_bytes));
+}
+
+// Refuses NaN and infinite voxels, with their count: every view of such a
+// volume would be NaN.
+void check_finite(const std::string& path, const std::vector<float>& data) {
+  std::size_t bad = 0, first = 0;
+  for (std::size_t i = 0; i < data.size(); ++i)
+    if (!std::isfinite(data[i])) {
+      if (bad == 0) first = i;
+      ++bad;
+    }
+  require(bad == 0, path + ": " + std::to_string(bad) + " non-finite voxel" + (bad == 1 ? "" : "s") +
+                        " (NaN or infinite, or beyond float range), the first at index " + std::to_string(first));
+}
+
+// The direction matrix ITK reports (column a = grid axis a in LPS), padded
+// with the identity for 2-D images, checked orthonormal: |D^T D - I| <=
+// 1e-4 per entry (headers store directions with 6-7 digits; a sheared or
+// scaled matrix is refused instead of rendered wrong).
+std::array<double, 9> read_direction(const std::string& path, const itk::ImageIOBase& io, unsigned nd) {
+  std::array<double, 9> d{1, 0, 0, 0, 1, 0, 0, 0, 1};
+  const unsigned n = std::min(nd, 3u);
+  for (unsigned c = 0; c < n; ++c) {
+    const std::vector<double> col = io.GetDirection(c);
+    for (unsigned r = 0; r < n && r < col.size(); ++r) d[3 * r + c] = col[r];
+    for (unsigned r = n; r < 3; ++r) d[3 * r + c] = 0;
+  }
+  if (n < 3) {
+    // A 2-D image: its third axis is the one orthogonal to the first two.
+    const double x = d[3] * d[7] - d[6] * d[4], y = d[6] * d[1] - d[0] * d[7], z = d[0] * d[4] - d[3] * d[1];
+    d[2] = x, d[5] = y, d[8] = z;
+  }
+  for (double v : d) require(std::isfinite(v), path + ": non-finite direction matrix");
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) {
+      double g = 0;
+      for (int r = 0; r < 3; ++r) g += d[3 * r + a] * d[3 * r + b];
+      require(std::abs(g - (a == b ? 1.0 : 0.0)) <= 1e-4,
+              path + ": the direction matrix is not orthonormal (axes " + std::to_string(a) + " and " +
+                  std::to_string(b) + " give " + std::to_string(g) +
+                  "); sheared or scaled grids are not supported");
+    }
+  return d;
+}
+
 // ITK's descriptions start with "itk::ERROR: NrrdImageIO(0x55d1...): " (the
 // object address) and carry teem's multi-line error stack; drop the prefix
 // and keep the rest on one line.
@@ -348,32 +469,44 @@ Volume read_volume(const std::string& path) {
     case itk::IOComponentEnum::UCHAR: type = VoxelType::kUint8; break;
     case itk::IOComponentEnum::SHORT: type = VoxelType::kInt16; break;
     case itk::IOComponentEnum::USHORT: type = VoxelType::kUint16; break;
+    case itk::IOComponentEnum::INT: type = VoxelType::kInt32; break;
     case itk::IOComponentEnum::FLOAT: type = VoxelType::kFloat32; break;
+    case itk::IOComponentEnum::DOUBLE: type = VoxelType::kFloat64; break;
     default:
       throw Error(path + ": unsupported voxel type " +
                   itk::ImageIOBase::GetComponentTypeAsString(component) +
-                  " (supported: uint8, int16, uint16, float32)");
+                  " (supported: uint8, int16, uint16, int32, float32, float64)");
   }
 
   std::array<std::uint64_t, 3> n{1, 1, 1};
   std::array<double, 3> spacing{1, 1, 1};
   for (unsigned a = 0; a < std::min(nd, 3u); ++a) {
     n[a] = io->GetDimensions(a);
-    // A negative spacing (NIfTI pixdim of old writers, NRRD "spacings") means
-    // a flipped axis; orientation is not applied, so only the size counts.
-    spacing[a] = std::abs(io->GetSpacing(a));
+    // ITK reports a positive spacing with the sign in the direction for
+    // NRRD and NIfTI; a negative one left over (MetaImage ElementSpacing) is
+    // a flipped axis: folded into the direction below.
+    spacing[a] = io->GetSpacing(a);
   }
   check_dims(path, n);
+  std::array<double, 9> direction = read_direction(path, *io, nd);
+  for (int a = 0; a < 3; ++a)
+    if (spacing[a] < 0) {
+      spacing[a] = -spacing[a];
+      for (int r = 0; r < 3; ++r) direction[3 * r + a] = -direction[3 * r + a];
+    }
   check_spacing(path, spacing);
 
   Volume volume;
   volume.dims = {static_cast<int>(n[0]), static_cast<int>(n[1]), static_cast<int>(n[2])};
   volume.spacing = spacing;
+  volume.direction = direction;
+  for (unsigned a = 0; a < std::min(nd, 3u); ++a) volume.origin[a] = io->GetOrigin(a);
   volume.name = base_name(path);
   const std::size_t count = volume.voxel_count();
   const std::size_t width = io->GetComponentSize();
   if (format == Format::kNifti) check_nifti_file(path, std::min(nd, 3u), count);
   if (format == Format::kMeta) check_meta_payload(path, count * width);
+  if (format == Format::kNrrd) check_nrrd_payload(path, count * width);
 
   // ITK reads into the buffer in native byte order; the region must be set
   // (ImageFileReader normally does it) or some IOs read nothing.
@@ -392,6 +525,7 @@ Volume read_volume(const std::string& path) {
 
   volume.data.resize(count);
   convert(type, raw.data(), count, volume.data.data());
+  check_finite(path, volume.data);
   return volume;
 }
 
@@ -401,13 +535,16 @@ std::string parse_voxel_type_name(const std::string& text) {
   if (t == "int16" || t == "i16" || t == "short") return "int16";
   if (t == "uint16" || t == "u16" || t == "ushort") return "uint16";
   if (t == "float32" || t == "f32" || t == "float") return "float32";
-  throw Error("unsupported voxel type " + text + " (supported: uint8, int16, uint16, float32)");
+  if (t == "int32" || t == "i32" || t == "int") return "int32";
+  if (t == "float64" || t == "f64" || t == "double") return "float64";
+  throw Error("unsupported voxel type " + text + " (supported: uint8, int16, uint16, int32, float32, float64)");
 }
 
 std::size_t voxel_type_bytes(const std::string& type) {
   const std::string t = parse_voxel_type_name(type);
   if (t == "uint8") return 1;
-  if (t == "float32") return 4;
+  if (t == "float32" || t == "int32") return 4;
+  if (t == "float64") return 8;
   return 2;
 }
 
@@ -517,6 +654,7 @@ Volume read_raw_volume(const std::string& path, const RawVolumeSpec& spec) {
   volume.name = base_name(path);
   volume.data.resize(count);
   convert(type, raw.data(), count, volume.data.data());
+  check_finite(path, volume.data);
   return volume;
 }
 

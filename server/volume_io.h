@@ -15,12 +15,12 @@
 // Accepted content, checked from the header before any voxel is allocated:
 // * 3-D, or 2-D read as Nz = 1 with sz = 1; more dimensions only when the
 //   extra ones have size 1 (NIfTI files often say dim[0] = 4 with nt = 1);
-// * one component per voxel; component type uint8, int16, uint16 or float32
-//   (anything else is "unsupported voxel type");
+// * one component per voxel; component type uint8, int16, uint16, int32,
+//   float32 or float64, converted to float (anything else is "unsupported
+//   voxel type");
 // * each size in [1, kMaxVolumeDim] and at most kMaxVolumeVoxels voxels;
-// * every spacing finite and non-zero; a negative one (a flipped axis in old
-//   NIfTI writers or NRRD "spacings") is taken by magnitude, since
-//   orientation is not applied. A zero spacing is an error, not a silent 1:
+// * every spacing finite and non-zero; a negative one (MetaImage
+//   ElementSpacing) flips its axis in the direction matrix. A zero spacing is an error, not a silent 1:
 //   the spacing sets the aspect of every rendered image, and a guessed value
 //   gives a wrong picture that looks right. niftilib would turn pixdim 0 into
 //   1 before ITK sees it, so the raw NIfTI header is checked here. NRRD is
@@ -32,17 +32,25 @@
 //   NIfTI by vox_offset + voxels x bitpix / 8 against the file size, for
 //   .nii.gz by decompressing once to count (65-95 ms of CPU, a third
 //   of the load time of the real .nii.gz volumes); MetaImage by its header against the data
-//   file's size, compressed blocks by inflating them. NRRD truncation of raw
-//   and gzip data is reported by teem inside ITK.
+//   file's size, compressed blocks by inflating them; NRRD raw and gzip data
+//   likewise (check_nrrd_payload), before the voxel buffer is allocated, so
+//   a header declaring 1024^3 over a few bytes fails at once;
+// * every voxel finite (after conversion to float): NaN or infinite voxels
+//   are refused with their count.
 // NIfTI: ITK applies scl_slope / scl_inter itself and then reports float32
 // voxels; the Volume holds the scaled values. Quirk kept: for scl_slope 0
 // (no scaling, says the standard) ITK 5.2 uses slope 1 and still adds
 // scl_inter. Big- and little-endian files are read.
-// Orientation is NOT applied for any format: the qform/sform of NIfTI, the
-// space directions of NRRD and the TransformMatrix of MetaImage are ignored,
-// and voxel (i, j, k) of the Volume is voxel (i, j, k) of the file's grid.
-// Spacing is taken as ITK reports it (NIfTI pixdim[1..3], NRRD the length
-// of each space direction or the "spacings" field, MetaImage ElementSpacing).
+// Orientation: Volume::direction and Volume::origin are the patient (LPS)
+// frame as ITK reports it and 3D Slicer shows it: NRRD "space directions"
+// (normalised; "space" RAS/LPS converted by ITK) and "space origin", NIfTI
+// sform (else qform, converted from RAS by ITK), MetaImage TransformMatrix
+// and Offset. A direction matrix that is not orthonormal (to 1e-4) is
+// refused. Voxel (i, j, k) of the Volume is voxel (i, j, k) of the file's
+// grid; views are mapped into that grid (common/geometry.h,
+// to_volume_frame). Spacing is taken as ITK reports it (NIfTI
+// pixdim[1..3], NRRD the length of each space direction or the "spacings"
+// field, MetaImage ElementSpacing).
 //
 // Every failure, including those ITK reports as itk::ExceptionObject, is a
 // fwvr::Error whose message starts with the path.
@@ -82,8 +90,9 @@ struct RawVolumeSpec {
 // for a missing file, a size other than the expected one, a bad spec.
 Volume read_raw_volume(const std::string& path, const RawVolumeSpec& spec);
 
-// Canonical voxel type names: "uint8", "int16", "uint16", "float32". Also
-// accepted (case-insensitive): u8 uchar, i16 short, u16 ushort, f32 float.
+// Canonical voxel type names: "uint8", "int16", "uint16", "int32", "float32",
+// "float64". Also accepted (case-insensitive): u8 uchar, i16 short, u16
+// ushort, i32 int, f32 float, f64 double.
 // Returns the canonical name; throws fwvr::Error("unsupported voxel type X").
 std::string parse_voxel_type_name(const std::string& text);
 

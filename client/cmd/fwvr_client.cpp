@@ -29,7 +29,7 @@ R"(fwvr-client --headless: stream views from fwvr-server and write every stage.
   --token T              access token
   --dataset NAME         dataset to open (default: the first one listed)
   --list                 print the server's datasets and exit
-  --direction X,Y,Z      viewing direction (default 1,0,0)
+  --direction X,Y,Z      viewing direction, patient LPS (default 0,1,0: from the front)
   --up X,Y,Z             up vector (default 0,0,1)
   --orbit N              N views, rotated about the up axis by 360/N degrees each
   --size M               image size (default: the dataset's)
@@ -78,7 +78,7 @@ int run(int argc, char** argv) {
     require(co.viewport_width >= 0 && co.viewport_height >= 0, "--viewport must be non-negative");
   }
   ViewParams p;
-  p.direction = parse_vec3(args.text("direction", "1,0,0"), "--direction");
+  p.direction = parse_vec3(args.text("direction", "0,1,0"), "--direction");
   p.up = parse_vec3(args.text("up", "0,0,1"), "--up");
   p.size = args.integer("size", 0, 0, 65536);
   p.pixel = args.number("pixel", 0, 0, 1e9);

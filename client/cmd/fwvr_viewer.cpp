@@ -28,7 +28,7 @@ Connection:
   --dataset NAME         dataset to open (default phantom)
   --token T              access token, if the server wants one
 View:
-  --direction X,Y,Z      start (and reset) viewing direction (default 1,0,0)
+  --direction X,Y,Z      start (and reset) viewing direction, patient LPS (default 0,1,0)
   --up X,Y,Z             start up vector (default 0,0,1)
   --levels J             Fourier-wavelet levels 0..12 (default 3; keys 0-4, L)
   --wavelet W            haar | spline2 | cdf97 (default haar)

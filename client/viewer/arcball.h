@@ -35,7 +35,7 @@ Quaternion rotation_between(Vec3 from, Vec3 to);
 // Camera frame of the viewer: direction d and an up vector kept exactly
 // perpendicular to d (up = -v), so make_view_basis never swaps it for +y.
 struct ViewOrientation {
-  Vec3 direction{1, 0, 0};
+  Vec3 direction{0, 1, 0};  // patient frame (LPS): from the front, superior up
   Vec3 up{0, 0, 1};
 };
 

@@ -3,6 +3,7 @@
 // 0 success, 2 bad input (flags, files), 1 anything else.
 
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <sstream>
 #include <string>
@@ -33,14 +34,16 @@ Input (exactly one):
   --kak-slaney           phantom with the original Kak-Slaney densities
                          (default: the high-contrast set)
 View:
-  --direction X,Y,Z      viewing direction (default 1,0,0)
-  --up X,Y,Z             up vector (default 0,0,1)
+  --direction X,Y,Z      viewing direction in patient coordinates (LPS: +x left,
+                         +y posterior, +z superior; default 0,1,0: from the front)
+  --up X,Y,Z             up vector (default 0,0,1: superior up)
   --size M               image size in pixels, even (default: largest volume
                          dimension, rounded up to a multiple of 2^max(J,1))
-  --pixel S              pixel size in world units (default: smallest spacing)
+  --pixel S              pixel size in world units (default: fit)
+  --fit                  fit the volume's largest extent in the image (default))
 Method:
   --pad F                zero padding fraction per axis, >= 0 (default 0.2)
-  --interp K             interpolation kernel (default cubic): )" << join_names(kernel_names()) << R"(
+  --interp K             interpolation kernel (default )" << kDefaultKernelName << R"(, the paper's: cubic): )" << join_names(kernel_names()) << R"(
                          append +pre / -pre to switch spatial premultiplication
   --storage S            spectrum storage (default float): )" << join_names(storage_names()) << R"(
   --wavelet W            wavelet (default cdf97 coded, haar raw): )" << join_names(wavelet_names()) << R"(
@@ -93,6 +96,7 @@ std::string stage_path(const std::string& out, size_t stage) {
 }
 
 int run(int argc, char** argv) {
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);  // progress lines appear as they happen, also in a pipe
   // "-o" is the one short option: rewrite it before parsing.
   std::vector<std::string> storage(argv, argv + argc);
   for (auto& a : storage)
@@ -100,7 +104,7 @@ int run(int argc, char** argv) {
   std::vector<const char*> av;
   for (auto& a : storage) av.push_back(a.c_str());
   ArgParser args(static_cast<int>(av.size()), av.data(),
-                 {"help", "stages", "analytic", "kak-slaney", "measure"});
+                 {"help", "stages", "analytic", "kak-slaney", "measure", "fit"});
   if (args.has("help")) {
     print_help();
     return 0;
@@ -119,8 +123,9 @@ int run(int argc, char** argv) {
   if (auto u = args.text("up")) o.up = parse_vec3(*u, "--up");
   o.size = args.integer("size", 0, 2, 8192);
   o.pixel = args.number("pixel", 0, 1e-9, 1e9);
+  require(!(args.has("fit") && o.pixel > 0), "--fit and --pixel exclude each other");
   o.spectrum.pad = args.number("pad", 0.2, 0.0, 4.0);
-  o.spectrum.kernel = parse_kernel(args.text("interp", "cubic"));
+  o.spectrum.kernel = parse_kernel(args.text("interp", kDefaultKernelName));
   o.spectrum.storage = parse_storage(args.text("storage", "float"));
   o.spectrum.threads = args.integer("threads", 0, 0, 256);
   o.spectrum.effort = args.has("measure") ? FftEffort::kMeasure : FftEffort::kEstimate;
@@ -140,6 +145,14 @@ int run(int argc, char** argv) {
   require(!stages || o.levels >= 1, "--stages needs --levels J >= 1");
   require(!(o.analytic && o.levels > 0), "--analytic writes the exact projection; drop --levels");
   if (o.size) require(o.size % 2 == 0, "--size must be even, got " + std::to_string(o.size));
+
+  // Output folders are created (a fresh clone has no out/).
+  const std::filesystem::path parent = std::filesystem::path(*output).parent_path();
+  if (!parent.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(parent, ec);
+    require(!ec, parent.string() + ": cannot create the output folder: " + ec.message());
+  }
 
   const RenderResult r = render_offline(o);
 

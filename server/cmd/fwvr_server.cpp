@@ -40,7 +40,7 @@ Datasets (default: the built-in phantom, name "phantom"):
                          '#' starts a comment; command-line options win
 Spectrum (preprocessing, once per dataset):
   --pad F                zero padding fraction (default 0.2)
-  --kernel K             interpolation kernel the spectrum is built for (default cubic): )"
+  --kernel K             interpolation kernel the spectrum is built for (default )" << kDefaultKernelName << R"(): )"
             << join_names(kernel_names()) << R"(
   --storage S            spectrum storage (default float): )" << join_names(storage_names()) << R"(
   --measure              FFTW_MEASURE planning
@@ -120,7 +120,7 @@ int run(int argc, char** argv) {
 
   SpectrumOptions spectrum;
   spectrum.pad = args.number("pad", 0.2, 0.0, 4.0);
-  spectrum.kernel = parse_kernel(args.text("kernel", "cubic"));
+  spectrum.kernel = parse_kernel(args.text("kernel", kDefaultKernelName));
   spectrum.storage = parse_storage(args.text("storage", "float"));
   spectrum.effort = args.has("measure") ? FftEffort::kMeasure : FftEffort::kEstimate;
   spectrum.fft_wisdom = args.text("fft-wisdom", "");

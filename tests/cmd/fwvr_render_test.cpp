@@ -133,3 +133,47 @@ TEST_CASE("fwvr-render writes FVR, analytic and staged images that agree", "[cmd
   CHECK(sig[2] == 'N');
   CHECK(sig[3] == 'G');
 }
+
+TEST_CASE("fwvr-render's defaults: the phantom within 1.2x of kb6 @ 20 %", "[cmd]") {
+  // Default flags (kernel, padding, field of view) against the analytic
+  // projection, at a direction of this test's own, and the same view with
+  // kb6 @ 20 % (docs/results.md: the voxelisation floor). The paper's cubic
+  // @ 20 % is checked to miss the bound, so it can fail.
+  const std::string view = " --phantom 64 --direction 0.4,1,-0.3 --up 0.1,0,1";
+  const std::string def = temp_path("def.exr"), kb6 = temp_path("kb6.exr"), cubic = temp_path("cubic.exr"),
+                    exact = temp_path("def_exact.exr");
+  const Run d = run_render(view + " -o " + def);
+  INFO(d.output);
+  REQUIRE(d.status == 0);
+  REQUIRE(run_render(view + " --interp kb6 --pad 0.2 -o " + kb6).status == 0);
+  REQUIRE(run_render(view + " --interp cubic --pad 0.2 -o " + cubic).status == 0);
+  REQUIRE(run_render(view + " --analytic -o " + exact).status == 0);
+  const fwvr::Image e = fwvr::read_image(exact);
+  const double nd = fwvr::nrmse(fwvr::read_image(def), e), nk = fwvr::nrmse(fwvr::read_image(kb6), e),
+               nc = fwvr::nrmse(fwvr::read_image(cubic), e);
+  INFO("default " << nd << ", kb6 " << nk << ", cubic " << nc);
+  CHECK(nd <= 1.2 * nk);
+  CHECK(nc > 1.2 * nk);
+}
+
+TEST_CASE("fwvr-render refuses a ghosted field of view, naming --pad and --fit", "[cmd]") {
+  // 64^3 at pad 0.2 has P = 80: 128 px at s = 1 reaches 64 voxels off centre,
+  // past the first copy (80 - 32 = 48). cubic lets copies through: refused;
+  // es6 (the default) suppresses them: rendered.
+  const Run r = run_render("--phantom 64 --interp cubic --size 128 --pixel 1 -o " + temp_path("wide.exr"));
+  INFO(r.output);
+  CHECK(r.status == 2);
+  CHECK(r.output.find("--pad") != std::string::npos);
+  CHECK(r.output.find("--fit") != std::string::npos);
+  CHECK(run_render("--phantom 64 --size 128 --pixel 1 -o " + temp_path("wide.exr")).status == 0);
+  CHECK(run_render("--phantom 64 --fit --pixel 1 -o " + temp_path("wide.exr")).status == 2);
+}
+
+TEST_CASE("fwvr-render creates the output folder", "[cmd]") {
+  const auto dir = std::filesystem::temp_directory_path() / "fwvr_render_test" / "new" / "deeper";
+  std::filesystem::remove_all(dir.parent_path());
+  const Run r = run_render("--phantom 16 -o " + (dir / "x.png").string());
+  INFO(r.output);
+  CHECK(r.status == 0);
+  CHECK(std::filesystem::exists(dir / "x.png"));
+}

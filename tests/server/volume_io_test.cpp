@@ -273,7 +273,9 @@ TEST_CASE("raw volumes with explicit dims, type, byte order and header", "[volum
     CHECK_THROWS_AS(parse_dims(bad), Error);
   for (const char* bad : {"", "0", "-1", "1,2", "nan", "inf", "1,1,1,1", "1mm"})
     CHECK_THROWS_AS(parse_spacing(bad), Error);
-  CHECK_THAT(error_of([] { parse_voxel_type_name("int32"); }), Contains("unsupported voxel type int32"));
+  CHECK_THAT(error_of([] { parse_voxel_type_name("int64"); }), Contains("unsupported voxel type int64"));
+  CHECK(parse_voxel_type_name("i32") == "int32");
+  CHECK(voxel_type_bytes("double") == 8);
   CHECK_THROWS_AS(parse_raw_spec("5x4x3", "int16", "middle"), Error);
 }
 
@@ -296,8 +298,8 @@ TEST_CASE("raw volume errors name the file", "[volume_io][errors]") {
   headered.header_bytes = 1;
   CHECK_THAT(raw_error(headered, path), Contains("120 bytes"));
   RawVolumeSpec wrong_type = spec;
-  wrong_type.type = "double";
-  CHECK_THAT(raw_error(wrong_type, path), Contains("unsupported voxel type double"));
+  wrong_type.type = "complex";
+  CHECK_THAT(raw_error(wrong_type, path), Contains("unsupported voxel type complex"));
   RawVolumeSpec absurd = spec;
   absurd.dims = {4096, 4096, 4096};  // every size allowed, the product is not
   CHECK_THAT(raw_error(absurd, path), Contains("absurd dims"));
@@ -404,16 +406,16 @@ TEST_CASE("truncated voxel data is detected in every format", "[volume_io][error
 TEST_CASE("unsupported voxel types, components and dimensions", "[volume_io][errors]") {
   TempDir tmp("fwvr_volume_io", "types");
   const Bytes zeros(kCount * 8, 0);
-  write_file(tmp / "double.nrrd", cat(nrrd_header("double", "little", "raw"), zeros));
-  CHECK_THAT(read_error(tmp / "double.nrrd"), Contains("unsupported voxel type double"));
-  write_file(tmp / "int32.nrrd", cat(nrrd_header("int", "little", "raw"), head(zeros, kCount * 4)));
-  CHECK_THAT(read_error(tmp / "int32.nrrd"), Contains("unsupported voxel type"));
+  write_file(tmp / "int64.nrrd", cat(nrrd_header("int64", "little", "raw"), zeros));
+  CHECK_THAT(read_error(tmp / "int64.nrrd"), Contains("unsupported voxel type"));
+  write_file(tmp / "uint32.nrrd", cat(nrrd_header("uint", "little", "raw"), head(zeros, kCount * 4)));
+  CHECK_THAT(read_error(tmp / "uint32.nrrd"), Contains("unsupported voxel type"));
   write_file(tmp / "int8.mha", cat(mha_header("MET_CHAR", false, "LOCAL"), head(zeros, kCount)));
   CHECK_THAT(read_error(tmp / "int8.mha"), Contains("unsupported voxel type char"));
-  Bytes nii_double = nifti_header(64, 64, {kNx, kNy, kNz}, {1, 1, 1});
-  nii_double.insert(nii_double.end(), zeros.begin(), zeros.end());
-  write_file(tmp / "double.nii", nii_double);
-  CHECK_THAT(read_error(tmp / "double.nii"), Contains("unsupported voxel type double"));
+  Bytes nii_int64 = nifti_header(1024, 64, {kNx, kNy, kNz}, {1, 1, 1});
+  nii_int64.insert(nii_int64.end(), zeros.begin(), zeros.end());
+  write_file(tmp / "int64.nii", nii_int64);
+  CHECK_THAT(read_error(tmp / "int64.nii"), Contains("unsupported voxel type"));
 
   // Vector voxels: a NRRD with a 3-vector axis first.
   write_file(tmp / "rgb.nrrd",

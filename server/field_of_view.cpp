@@ -1,0 +1,47 @@
+#include "server/field_of_view.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+#include "common/error.h"
+
+namespace fwvr {
+
+double fit_pixel(const std::array<int, 3>& dims, const std::array<double, 3>& spacing, int size) {
+  double extent = 0;
+  for (int i = 0; i < 3; ++i) extent = std::max(extent, dims[i] * spacing[i]);
+  return extent / size;
+}
+
+bool suppresses_replicas(const KernelSpec& kernel, double sigma) {
+  const bool gridding = kernel.type == KernelType::kKaiserBessel || kernel.type == KernelType::kExpSemicircle;
+  // 1.2 less the rounding of P = next fast size >= ceil(1.2 N), which only rounds up.
+  return gridding && kernel.premultiply && kernel.width >= 6 && sigma >= 1.2 - 1e-9;
+}
+
+void check_field_of_view(const Spectrum& spectrum, const KernelSpec& kernel, const ViewBasis& b, int size,
+                         double pixel) {
+  if (suppresses_replicas(kernel, spectrum.oversampling())) return;
+  const auto& n = spectrum.volume_dims();
+  const auto& p = spectrum.padded_dims();
+  const auto& s = spectrum.spacing();
+  const double fov = size * pixel;
+  for (int i = 0; i < 3; ++i) {
+    const double reach = 0.5 * fov * (std::abs(b.u[i]) + std::abs(b.v[i]));
+    const double first_copy = (p[i] - 0.5 * n[i]) * s[i];
+    if (reach > first_copy) {
+      char text[512];
+      std::snprintf(text, sizeof text,
+                    "the field of view (%d px x %g = %g world units) reaches the first copy of the padded "
+                    "volume along grid axis %c (period %g, copy from %g off centre) and kernel %s does not "
+                    "suppress copies: use --fit or a smaller --size/--pixel, a larger --pad (now %.2f), or "
+                    "kernel es6 / kb6",
+                    size, pixel, fov, "xyz"[i], p[i] * s[i], first_copy, kernel_name(kernel).c_str(),
+                    spectrum.options().pad);
+      throw Error(text);
+    }
+  }
+}
+
+}  // namespace fwvr
