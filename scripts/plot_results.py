@@ -341,6 +341,52 @@ def chart_aliasing():
     note()
 
 
+def chart_default_method():
+    """Peak ghost per kernel at the default padding against per-view cost
+    (default_method.csv): the measurement behind the default kernel."""
+    rows = read_csv("default_method.csv")
+    if not rows:
+        return
+    kernels = list(dict.fromkeys(r["kernel"] for r in rows))
+    worst = {k: max(r["ghost_peak_all"] for r in rows if r["kernel"] == k) for k in kernels}
+    cost = {k: next(r["view_over_c2r"] for r in rows if r["kernel"] == k) for k in kernels}
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.3))
+    ax = axes[0]
+    geos = list(dict.fromkeys((r["geometry"], r["direction"]) for r in rows))
+    width = 0.8 / len(geos)
+    for g, (geo, d) in enumerate(geos):
+        vals = [next(r["ghost_peak_all"] for r in rows if r["kernel"] == k and r["geometry"] == geo
+                     and r["direction"] == d) for k in kernels]
+        ax.bar([i + (g - len(geos) / 2 + 0.5) * width for i in range(len(kernels))], vals, width,
+               label=f"{geo} ({'M = N' if geo == 'fit' else 'M = 2N'}), {d}")
+    ax.axhline(1e-3, color="k", ls="--", lw=1, label="0.1 % of the maximum")
+    ax.set_yscale("log")
+    ax.set_xticks(range(len(kernels)))
+    ax.set_xticklabels(kernels, fontsize=8)
+    ax.set_ylabel("peak |image - DTFT| / max")
+    ax.set_title("peak ghost at 20 % padding, 128^3 head", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(True, which="both", axis="y", alpha=0.3)
+    ax = axes[1]
+    for k in kernels:
+        ax.scatter(cost[k], worst[k], color=COLOURS[family(k)], s=25)
+        ax.annotate(k, (cost[k], worst[k]), fontsize=8, xytext=(3, 3), textcoords="offset points")
+    ax.axhline(1e-3, color="k", ls="--", lw=1)
+    ax.set_yscale("log")
+    ax.set_xlabel("per-view time / bare c2r (256^3 -> 256^2, one thread)")
+    ax.set_ylabel("worst peak ghost over the four views")
+    ax.set_title("the default: cheapest kernel below the line", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    save(fig, "default_method")
+    note("== default method (default_method.csv): worst peak ghost, per-view cost / c2r")
+    for k in kernels:
+        note(f"{k}: peak ghost {worst[k]:.2e}, view/c2r {cost[k]:.1f}")
+    clean = [k for k in kernels if worst[k] < 1e-3]
+    if clean:
+        note(f"cheapest below 1e-3: {min(clean, key=lambda k: cost[k])}")
+    note()
+
+
 def chart_dishing():
     rows = read_csv("stability_dishing.csv")
     if not rows:
@@ -766,7 +812,7 @@ def chart_splatting():
 
 
 CHARTS = [chart_error_vs_time, chart_error_vs_memory, chart_oracle, summarise_accuracy, chart_fig3_grid,
-          chart_fig4_profiles, chart_fig89_stages, chart_aliasing, chart_dishing, chart_levels,
+          chart_fig4_profiles, chart_fig89_stages, chart_aliasing, chart_default_method, chart_dishing, chart_levels,
           chart_quantisation, chart_placement, chart_scaling, chart_slice_taps, chart_scaling_baselines,
           chart_splatting]
 
