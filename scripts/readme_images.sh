@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 B=${1:-build}
-R=$B/server/fwvr-render
+R=$B/render/fwvr-render
 DATA=${FWVR_DATA_DIR:-../shared/data}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
