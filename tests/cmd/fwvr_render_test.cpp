@@ -4,6 +4,7 @@
 #include <catch2/catch.hpp>
 
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <array>
 #include <cstdio>
@@ -34,7 +35,8 @@ Run run_render(const std::string& args) {
 }
 
 std::string temp_path(const std::string& name) {
-  const auto dir = std::filesystem::temp_directory_path() / "fwvr_render_test";
+  // One folder per process: clones on one machine run this test at once.
+  const auto dir = std::filesystem::temp_directory_path() / ("fwvr_render_test_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   return (dir / name).string();
 }
@@ -170,7 +172,7 @@ TEST_CASE("fwvr-render refuses a ghosted field of view, naming --pad and --fit",
 }
 
 TEST_CASE("fwvr-render creates the output folder", "[cmd]") {
-  const auto dir = std::filesystem::temp_directory_path() / "fwvr_render_test" / "new" / "deeper";
+  const auto dir = std::filesystem::path(temp_path("new")) / "deeper";
   std::filesystem::remove_all(dir.parent_path());
   const Run r = run_render("--phantom 16 -o " + (dir / "x.png").string());
   INFO(r.output);
