@@ -31,7 +31,9 @@ Volume load_input(const RenderOptions& o) {
             "--phantom N must be in [8, 1024], got " + std::to_string(o.phantom_size));
     return voxelise_phantom({o.phantom_size, o.phantom_size, o.phantom_size}, o.densities);
   }
-  return o.raw ? read_raw_volume(o.volume_path, o.raw_spec) : read_volume(o.volume_path);
+  Volume v = o.raw ? read_raw_volume(o.volume_path, o.raw_spec) : read_volume(o.volume_path);
+  hounsfield_to_attenuation(v, o.hu);
+  return v;
 }
 
 // Coded path: stages at the first packet's end, then doubling byte counts,

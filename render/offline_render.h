@@ -38,6 +38,8 @@ struct RenderOptions {
   RawVolumeSpec raw_spec;
   int phantom_size = 0;
   PhantomDensities densities = PhantomDensities::kHighContrast;
+  // CT numbers to attenuation (server/volume_io.h): auto = a DICOM CT series.
+  HuMode hu = HuMode::kAuto;
 
   // View (common/geometry.h) in patient coordinates (LPS, server/volume.h);
   // the default looks at the patient from the front (anterior to posterior)

@@ -350,6 +350,17 @@ def chart_default_method():
     kernels = list(dict.fromkeys(r["kernel"] for r in rows))
     worst = {k: max(r["ghost_peak_all"] for r in rows if r["kernel"] == k) for k in kernels}
     cost = {k: next(r["view_over_c2r"] for r in rows if r["kernel"] == k) for k in kernels}
+    cost_from = "default_method.csv"
+    # The accuracy bench's per-view cost of the same view class (256^3 ->
+    # 256^2, oblique, pad 0.2, float), when present: its run is the quoted,
+    # quieter one (the study's own cost column carries the load of its run).
+    acc = read_csv("accuracy.csv") or []
+    acc_cost = {r["kernel"]: r["ratio_c2r"] for r in acc
+                if r["section"] == "render" and r["N"] == 256 and r["direction"] == "oblique"
+                and r["pad"] == 0.2 and r["storage"] == "float"
+                and bool(r["premultiplied"]) == r["kernel"].startswith(("kb", "es"))}
+    if all(k in acc_cost for k in kernels):
+        cost, cost_from = {k: acc_cost[k] for k in kernels}, "accuracy.csv"
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.3))
     ax = axes[0]
     geos = list(dict.fromkeys((r["geometry"], r["direction"]) for r in rows))
@@ -373,12 +384,12 @@ def chart_default_method():
         ax.annotate(k, (cost[k], worst[k]), fontsize=8, xytext=(3, 3), textcoords="offset points")
     ax.axhline(1e-3, color="k", ls="--", lw=1)
     ax.set_yscale("log")
-    ax.set_xlabel("per-view time / bare c2r (256^3 -> 256^2, one thread)")
+    ax.set_xlabel(f"per-view time / bare c2r (256^3 -> 256^2, one thread; {cost_from})")
     ax.set_ylabel("worst peak ghost over the four views")
     ax.set_title("the default: cheapest kernel below the line", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     save(fig, "default_method")
-    note("== default method (default_method.csv): worst peak ghost, per-view cost / c2r")
+    note(f"== default method (default_method.csv): worst peak ghost; per-view cost / c2r from {cost_from}")
     for k in kernels:
         note(f"{k}: peak ghost {worst[k]:.2e}, view/c2r {cost[k]:.1f}")
     clean = [k for k in kernels if worst[k] < 1e-3]

@@ -19,7 +19,7 @@ if [ -f "$DATA/cthead_stanford/CThead.nhdr" ]; then
 else
   echo "(no $DATA: docs/images/cthead.png left as it is)"
 fi
-$R --phantom 128 --levels 3 --stages -o "$tmp/phantom.pfm"
+$R --phantom 128 --levels 3 --wavelet haar --coding raw --stages -o "$tmp/phantom.pfm"
 $R --phantom 128 --analytic -o "$tmp/exact.pfm"
 /usr/bin/python3 - "$tmp" <<'PY'
 import sys

@@ -30,6 +30,7 @@ struct Volume {
   // D, row-major: D[3 r + c] = component r of the direction of grid axis c.
   std::array<double, 9> direction{1, 0, 0, 0, 1, 0, 0, 0, 1};
   std::array<double, 3> origin{0, 0, 0};         // patient position of voxel (0, 0, 0), mm
+  std::string modality;                          // DICOM (0008,0060), e.g. "CT"; empty for other files
 
   size_t voxel_count() const {
     return static_cast<size_t>(dims[0]) * dims[1] * dims[2];

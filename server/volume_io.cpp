@@ -13,7 +13,12 @@
 
 #include <zlib.h>
 
+#include <itkGDCMImageIO.h>
+#include <itkGDCMSeriesFileNames.h>
+#include <itkImage.h>
 #include <itkImageIOBase.h>
+#include <itkImageSeriesReader.h>
+#include <itkMetaDataObject.h>
 #include <itkMetaImageIO.h>
 #include <itkNiftiImageIO.h>
 #include <itkNrrdImageIO.h>
@@ -437,7 +442,115 @@ std::string itk_message(const itk::ExceptionObject& e) {
 
 }  // namespace
 
+namespace {
+
+// A DICOM series in a folder (see the header): GDCM's series helper lists
+// the files of the one series there, ordered along the slice normal by
+// ImagePositionPatient; ITK's series reader applies RescaleSlope /
+// RescaleIntercept, takes the in-plane spacing from PixelSpacing, the slice
+// spacing from the positions, the direction from ImageOrientationPatient
+// (third column: the normal) and the origin from the first position.
+Volume read_dicom_series(const std::string& path) {
+  using SeriesImage = itk::Image<float, 3>;
+  std::vector<std::string> uids, files;
+  try {
+    auto names = itk::GDCMSeriesFileNames::New();
+    names->SetUseSeriesDetails(false);
+    names->SetDirectory(path);
+    uids = names->GetSeriesUIDs();
+    if (uids.size() == 1) files = names->GetFileNames(uids.front());
+  } catch (const itk::ExceptionObject& e) {
+    throw Error(path + ": cannot list the DICOM series: " + itk_message(e));
+  }
+  require(!uids.empty(), path + ": a folder without a DICOM series (volumes are files; DICOM is a folder of slices)");
+  if (uids.size() > 1) {
+    std::string list;
+    for (const auto& u : uids) list += (list.empty() ? "" : ", ") + u;
+    throw Error(path + ": " + std::to_string(uids.size()) + " DICOM series in one folder (" + list +
+                "); give a folder holding one");
+  }
+  require(!files.empty(), path + ": the DICOM series has no readable slice");
+
+  auto io = itk::GDCMImageIO::New();
+  try {
+    io->SetFileName(files.front());
+    io->ReadImageInformation();
+  } catch (const itk::ExceptionObject& e) {
+    throw Error(path + ": cannot read the DICOM header of " + files.front() + ": " + itk_message(e));
+  }
+  require(io->GetNumberOfComponents() == 1, path + ": colour DICOM images are not volumes");
+  check_dims(path, {io->GetDimensions(0), io->GetNumberOfDimensions() > 1 ? io->GetDimensions(1) : 1,
+                    static_cast<std::uint64_t>(files.size())});
+
+  auto reader = itk::ImageSeriesReader<SeriesImage>::New();
+  reader->SetImageIO(io);
+  reader->SetFileNames(files);
+  try {
+    reader->Update();
+  } catch (const itk::ExceptionObject& e) {
+    throw Error(path + ": cannot read the DICOM series: " + itk_message(e));
+  }
+  const SeriesImage* image = reader->GetOutput();
+  const auto size = image->GetLargestPossibleRegion().GetSize();
+  Volume volume;
+  std::array<std::uint64_t, 3> n{};
+  for (int a = 0; a < 3; ++a) n[a] = size[a];
+  check_dims(path, n);
+  std::array<double, 9> d{};
+  for (int a = 0; a < 3; ++a) {
+    volume.dims[a] = static_cast<int>(size[a]);
+    volume.spacing[a] = image->GetSpacing()[a];
+    volume.origin[a] = image->GetOrigin()[a];
+    for (int r = 0; r < 3; ++r) d[3 * r + a] = image->GetDirection()[r][a];
+  }
+  // One slice: its spacing along the normal is unknown to ITK (1): kept.
+  check_spacing(path, volume.spacing);
+  for (double v : d) require(std::isfinite(v), path + ": non-finite ImageOrientationPatient");
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) {
+      double g = 0;
+      for (int r = 0; r < 3; ++r) g += d[3 * r + a] * d[3 * r + b];
+      require(std::abs(g - (a == b ? 1.0 : 0.0)) <= 1e-4,
+              path + ": ImageOrientationPatient is not orthonormal; sheared series are not supported");
+    }
+  volume.direction = d;
+  std::string folder = path;
+  while (folder.size() > 1 && folder.back() == '/') folder.pop_back();
+  volume.name = base_name(folder);
+  std::string modality;
+  itk::ExposeMetaData<std::string>(io->GetMetaDataDictionary(), "0008|0060", modality);
+  modality.erase(std::remove(modality.begin(), modality.end(), ' '), modality.end());
+  volume.modality = modality;
+  const float* buffer = image->GetBufferPointer();
+  volume.data.assign(buffer, buffer + volume.voxel_count());
+  check_finite(path, volume.data);
+  return volume;
+}
+
+}  // namespace
+
+bool hounsfield_to_attenuation(Volume& volume, HuMode mode, double mu_water) {
+  const bool apply = mode == HuMode::kOn || (mode == HuMode::kAuto && volume.modality == "CT");
+  if (!apply) return false;
+  require(std::isfinite(mu_water) && mu_water > 0, "mu_water must be finite and > 0");
+  // mu = mu_water (1 + HU / 1000), air (HU = -1000) and below clamped to 0.
+  for (float& v : volume.data) v = static_cast<float>(std::max(0.0, mu_water * (1.0 + v / 1000.0)));
+  return true;
+}
+
+HuMode parse_hu_mode(const std::string& text) {
+  const std::string t = lower(text);
+  if (t == "auto") return HuMode::kAuto;
+  if (t == "on") return HuMode::kOn;
+  if (t == "off") return HuMode::kOff;
+  throw Error("--hu: expected auto, on or off, got \"" + text + "\"");
+}
+
 Volume read_volume(const std::string& path) {
+  {
+    std::error_code ec;
+    if (fs::is_directory(path, ec)) return read_dicom_series(path);
+  }
   require_regular_file(path);
   const auto [format, io] = make_image_io(path);
 

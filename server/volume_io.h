@@ -71,9 +71,25 @@ inline constexpr int kMaxVolumeDim = 4096;
 // claims more is treated as corrupt ("absurd dims").
 inline constexpr std::size_t kMaxVolumeVoxels = std::size_t{1} << 30;
 
-// Reads a NRRD, NIfTI-1 or MetaImage volume (see above). Volume::name is the
-// file name without folders.
+// Reads a NRRD, NIfTI-1 or MetaImage volume (see above), or, when `path` is
+// a folder, the one DICOM series in it (ITK's GDCM IO: slices ordered by
+// ImagePositionPatient, orientation from ImageOrientationPatient, rescale
+// slope / intercept applied, Volume::modality from (0008,0060)). Volume::name
+// is the file or folder name without its parents.
 Volume read_volume(const std::string& path);
+
+// CT numbers to linear attenuation, as plastimatch drr does:
+//   mu = mu_water (1 + HU / 1000), clamped to >= 0 (air and below: 0),
+// in 1 / world unit (mm) when mu_water is; the projection is then the
+// line integral of mu, and exp(-p) the transmission. kAuto converts a
+// volume whose modality is "CT" (a DICOM CT series; NRRD, NIfTI and
+// MetaImage carry no modality and are left as they are), kOn always, kOff
+// never. Returns whether it converted.
+enum class HuMode { kAuto, kOn, kOff };
+HuMode parse_hu_mode(const std::string& text);  // "auto", "on", "off"
+// mu_water = 0.02 / mm: water near 70 keV (0.019-0.021 / mm).
+inline constexpr double kMuWaterPerMm = 0.02;
+bool hounsfield_to_attenuation(Volume& volume, HuMode mode, double mu_water = kMuWaterPerMm);
 
 // A headerless raw volume: voxels x fastest, then y, then z, immediately after
 // `header_bytes` bytes that are skipped. The file size must be exactly

@@ -53,4 +53,9 @@ int allowed_levels(int wanted, int wavelet_max_levels, int server_max) {
   return std::max(j, 0);
 }
 
+int cycle_levels(int levels, int step, int max_levels) {
+  const int j = std::clamp(levels, 1, max_levels) - 1 + step % max_levels + max_levels;
+  return j % max_levels + 1;
+}
+
 }  // namespace fwvr

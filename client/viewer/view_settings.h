@@ -73,4 +73,9 @@ double finest_spacing(const std::array<double, 3>& spacing);
 // (wavelet_max_levels) and the server's (server_max; 0 = none), at least 0.
 int allowed_levels(int wanted, int wavelet_max_levels, int server_max);
 
+// The level keys: L steps J by `step` (+1, or -1 with shift) through
+// 1..max_levels, wrapping. J = 0 (plain FVR, one band) is not offered: the
+// server streams Fourier-wavelet bands only (levels >= 1, protocol.md).
+int cycle_levels(int levels, int step, int max_levels);
+
 }  // namespace fwvr

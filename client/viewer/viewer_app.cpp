@@ -411,14 +411,15 @@ class Viewer {
       case GLFW_KEY_R:
         settings_.orientation = settings_.home;
         settings_.zoom = 1;
+        settings_.levels = options_.view.levels;
         auto_window_ = !options_.window_level.has_value();
         if (options_.window_level) adjust_window({options_.window_level->level, options_.window_level->window, wl_.invert});
         settled_pending_ = true;
         break;
-      case GLFW_KEY_0: case GLFW_KEY_1: case GLFW_KEY_2: case GLFW_KEY_3: case GLFW_KEY_4:
+      case GLFW_KEY_1: case GLFW_KEY_2: case GLFW_KEY_3: case GLFW_KEY_4:
         set_levels(key - GLFW_KEY_0);
         break;
-      case GLFW_KEY_L: set_levels((settings_.levels + ((mods & GLFW_MOD_SHIFT) ? kMaxLevelsKey : 1)) % (kMaxLevelsKey + 1)); break;
+      case GLFW_KEY_L: set_levels(cycle_levels(settings_.levels, (mods & GLFW_MOD_SHIFT) ? -1 : 1, kMaxLevelsKey)); break;
       case GLFW_KEY_I: wl_.invert = !wl_.invert; dirty_ = true; break;
       case GLFW_KEY_A:
         if (current_.image.width > 0) adjust_window(auto_window_level(current_.image, wl_.invert));

@@ -2,6 +2,7 @@
 // render_offline (render/offline_render.h) and writes the images. Exit codes:
 // 0 success, 2 bad input (flags, files), 1 anything else.
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -24,13 +25,16 @@ void print_help() {
 R"(fwvr-render: X-ray image of a volume by Fourier(-wavelet) volume rendering.
 
 Input (exactly one):
-  --volume PATH          .nrrd .nhdr .nii .nii.gz .mha .mhd, or raw with --raw-dims
+  --volume PATH          .nrrd .nhdr .nii .nii.gz .mha .mhd, a folder with one DICOM
+                         series, or raw with --raw-dims
   --raw-dims NXxNYxNZ    headerless file: dimensions, e.g. 256x256x113
   --raw-type T           uint8 | int16 | uint16 | float32 (default uint8)
   --raw-endian E         little | big (default little)
   --raw-spacing SX,SY,SZ voxel spacing (default 1,1,1)
   --raw-header BYTES     bytes to skip before the data (default 0)
   --phantom N            built-in Kak-Slaney head phantom voxelised at N^3
+  --hu MODE              CT numbers to attenuation mu = 0.02/mm (1 + HU/1000), air
+                         clamped to 0: auto (default: a DICOM CT series), on, off
   --kak-slaney           phantom with the original Kak-Slaney densities
                          (default: the high-contrast set)
 View:
@@ -61,6 +65,9 @@ Method:
   --measure              FFTW_MEASURE planning (slower start, faster FFT)
 Output:
   --output PATH, -o PATH .exr (float), .pfm (float, bottom row first), .png (16-bit, auto window)
+  --transmission         write exp(-p), the X-ray transmission, instead of the line
+                         integral p (plastimatch drr -e)
+  --window W --level L   PNG grey window: L - W/2 black, L + W/2 white (default: min..max)
   --help                 this text
 )";
 }
@@ -104,7 +111,7 @@ int run(int argc, char** argv) {
   std::vector<const char*> av;
   for (auto& a : storage) av.push_back(a.c_str());
   ArgParser args(static_cast<int>(av.size()), av.data(),
-                 {"help", "stages", "analytic", "kak-slaney", "measure", "fit"});
+                 {"help", "stages", "analytic", "kak-slaney", "measure", "fit", "transmission"});
   if (args.has("help")) {
     print_help();
     return 0;
@@ -118,6 +125,12 @@ int run(int argc, char** argv) {
                     !args.has("raw-header")),
           "--raw-type/--raw-endian/--raw-spacing/--raw-header need --raw-dims");
   o.phantom_size = args.integer("phantom", 0, 8, 1024);
+  o.hu = parse_hu_mode(args.text("hu", "auto"));
+  const bool transmission = args.has("transmission");
+  const bool windowed = args.has("window") || args.has("level");
+  const double window = args.number("window", 1, 1e-30, 1e30);
+  const double level = args.number("level", 0, -1e30, 1e30);
+  require(args.has("window") == args.has("level"), "--window and --level go together");
   if (args.has("kak-slaney")) o.densities = PhantomDensities::kKakSlaney;
   if (auto d = args.text("direction")) o.direction = parse_vec3(*d, "--direction");
   if (auto u = args.text("up")) o.up = parse_vec3(*u, "--up");
@@ -154,11 +167,22 @@ int run(int argc, char** argv) {
     require(!ec, parent.string() + ": cannot create the output folder: " + ec.message());
   }
 
-  const RenderResult r = render_offline(o);
+  RenderResult r = render_offline(o);
 
+  const auto write = [&](const std::string& path, Image image) {
+    if (transmission)
+      for (float& p : image.pixels) p = std::exp(-p);
+    if (windowed) {
+      require(path.size() >= 4 && path.compare(path.size() - 4, 4, ".png") == 0,
+              "--window/--level need a .png output");
+      write_image(path, image, PngWindow{static_cast<float>(level - window / 2), static_cast<float>(level + window / 2)});
+    } else {
+      write_image(path, image);
+    }
+  };
   if (stages)
-    for (size_t s = 0; s < r.stages.size(); ++s) write_image(stage_path(*output, s), r.stages[s].image);
-  write_image(*output, r.image);
+    for (size_t s = 0; s < r.stages.size(); ++s) write(stage_path(*output, s), r.stages[s].image);
+  write(*output, r.image);
 
   const auto& t = r.timings;
   std::printf("volume     %d x %d x %d, image %d x %d, pixel %g\n", r.volume_dims[0], r.volume_dims[1],

@@ -174,6 +174,8 @@ int run(int argc, char** argv) {
   for (const auto& [name, path] : volumes) {
     progress("dataset " + name + ": reading " + path);
     Volume volume = read_volume(path);
+    if (hounsfield_to_attenuation(volume, HuMode::kAuto))
+      progress("dataset " + name + ": CT numbers converted to attenuation, mu = 0.02/mm (1 + HU/1000)");
     registry->add(name, volume, spectrum, progress);
   }
   for (const auto& [name, n] : phantoms) {

@@ -66,3 +66,17 @@ TEST_CASE("levels are limited by the wavelet and the server", "[viewer]") {
   CHECK(allowed_levels(2, 6, 8) == 2);
   CHECK(allowed_levels(3, -1, 8) == 0);
 }
+
+TEST_CASE("the level keys cycle through 1..4 and never offer plain FVR", "[viewer]") {
+  CHECK(cycle_levels(3, 1, 4) == 4);
+  CHECK(cycle_levels(4, 1, 4) == 1);
+  CHECK(cycle_levels(1, -1, 4) == 4);
+  CHECK(cycle_levels(2, -1, 4) == 1);
+  CHECK(cycle_levels(0, 1, 4) == 2);  // a start value of 0 is lifted to 1 first
+  for (int j = -2; j <= 6; ++j)
+    for (int step : {-1, 1}) {
+      const int next = cycle_levels(j, step, 4);
+      CHECK(next >= 1);
+      CHECK(next <= 4);
+    }
+}
