@@ -314,7 +314,7 @@ TEST_CASE("missing files, missing data files, unknown extensions", "[volume_io][
   TempDir tmp("fwvr_volume_io", "missing");
   for (const char* name : {"none.nrrd", "none.nhdr", "none.nii", "none.nii.gz", "none.mha", "none.mhd"})
     CHECK_THAT(read_error(tmp / name), Contains("no such file"));
-  CHECK_THAT(read_error(tmp.dir.string()), Contains("not a regular file"));
+  CHECK_THAT(read_error(tmp.dir.string()), Contains("a folder without a DICOM series"));
 
   write_file(tmp / "lost.nhdr", cat(nrrd_header("short", "little", "raw", "5 4 3", "1 1 1", "lost.raw")));
   read_error(tmp / "lost.nhdr");
