@@ -162,6 +162,16 @@ int run(int argc, char** argv) {
   if (volumes.empty() && phantoms.empty()) phantoms.emplace_back("phantom", phantom_size);
 
   init_fft();
+  // Every descriptor the process needs for itself (the signal pipe, the
+  // io_contexts' eventfds) is opened before the port: once clients can
+  // connect they may take the rest, and a descriptor opened later would fail
+  // with EMFILE. A signal during preprocessing waits in the set and ends the
+  // server as soon as it is ready.
+  boost::asio::io_context signals_io;
+  boost::asio::signal_set signals(signals_io, SIGINT, SIGTERM);
+  signals.async_wait([](const boost::system::error_code&, int signal) {
+    std::fprintf(stderr, "signal %d: shutting down\n", signal);
+  });
   auto registry = std::make_shared<DatasetRegistry>();
   // The port first: "address in use" comes before minutes of preprocessing.
   // Connections that arrive meanwhile wait in the listen backlog.
@@ -191,11 +201,6 @@ int run(int argc, char** argv) {
   std::printf("listening on %s\n", server.address().c_str());
   std::fflush(stdout);
 
-  boost::asio::io_context signals_io;
-  boost::asio::signal_set signals(signals_io, SIGINT, SIGTERM);
-  signals.async_wait([](const boost::system::error_code&, int signal) {
-    std::fprintf(stderr, "signal %d: shutting down\n", signal);
-  });
   signals_io.run();
   server.stop();
   std::fprintf(stderr, "stopped\n");

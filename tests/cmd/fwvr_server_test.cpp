@@ -84,10 +84,11 @@ struct ServerProcess {
 }  // namespace
 
 TEST_CASE("out of file descriptors: accept backs off, logs once per interval and serves again", "[cmd][hardening]") {
-  // 40 descriptors: the process needs ~15 of its own; 60 held connections
+  // 36 descriptors above those the shell already has open (a CI runner may
+  // pass down dozens): the server needs ~12 of its own; 60 held connections
   // take the rest and leave more in the listen backlog, so every accept
   // fails with EMFILE until they close.
-  ServerProcess server("ulimit -n 40;", "--port 0 --phantom-size 16 --hello-timeout 60 --quiet");
+  ServerProcess server("ulimit -n $(( $(ls /proc/$$/fd | wc -l) + 36 ));", "--port 0 --phantom-size 16 --hello-timeout 60 --quiet");
   boost::asio::io_context io;
   std::vector<std::unique_ptr<boost::asio::ip::tcp::socket>> held;
   for (int i = 0; i < 60; ++i) {
