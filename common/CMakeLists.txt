@@ -8,4 +8,4 @@ file(GLOB FWVR_COMMON_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cp
 add_library(fwvr_common STATIC ${FWVR_COMMON_SOURCES})
 target_link_libraries(fwvr_common
   PUBLIC fwvr_proto PkgConfig::FFTW3F Threads::Threads Imath::Imath
-  PRIVATE fwvr_warnings fwvr_optimise ${FFTW3F_THREADS_LIB} OpenEXR::OpenEXR ZLIB::ZLIB)
+  PRIVATE fwvr_warnings fwvr_optimise ${FFTW3F_THREADS_LIB} OpenEXR::OpenEXR PNG::PNG)

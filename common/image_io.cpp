@@ -1,6 +1,6 @@
 #include "common/image_io.h"
 
-#include <zlib.h>
+#include <png.h>
 
 #include <ImfChannelList.h>
 #include <ImfFrameBuffer.h>
@@ -13,10 +13,12 @@
 #include <cctype>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <memory>
 #include <vector>
 
 #include "common/error.h"
@@ -65,10 +67,6 @@ std::vector<unsigned char> read_bytes(const std::string& path) {
   in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(size));
   require(static_cast<std::uint64_t>(in.gcount()) == size, path + ": read failed");
   return bytes;
-}
-
-void put_be32(std::vector<unsigned char>& out, std::uint32_t v) {
-  for (int shift = 24; shift >= 0; shift -= 8) out.push_back(static_cast<unsigned char>(v >> shift));
 }
 
 // ---- EXR --------------------------------------------------------------------
@@ -126,6 +124,8 @@ Image read_exr(const std::string& path) {
 }
 
 // ---- PFM --------------------------------------------------------------------
+// Hand-written on purpose: a three-token text header and raw float rows; none
+// of our libraries (OpenEXR, libpng, ITK) reads or writes PFM.
 
 void write_pfm(const std::string& path, const Image& image) {
   const std::string header = "Pf\n" + std::to_string(image.width) + " " + std::to_string(image.height) + "\n-1\n";
@@ -203,52 +203,80 @@ Image read_pfm(const std::string& path) {
 
 // ---- PNG --------------------------------------------------------------------
 
-void append_chunk(std::vector<unsigned char>& out, const char type[4], const unsigned char* data, std::size_t size) {
-  put_be32(out, static_cast<std::uint32_t>(size));
-  const std::size_t type_at = out.size();
-  out.insert(out.end(), type, type + 4);
-  out.insert(out.end(), data, data + size);
-  // CRC-32 (zlib's, the one PNG specifies) over type and data, not length.
-  uLong crc = crc32(0L, Z_NULL, 0);
-  crc = crc32(crc, out.data() + type_at, static_cast<uInt>(4 + size));
-  put_be32(out, static_cast<std::uint32_t>(crc));
+// libpng reports an error by calling its error function, which must not
+// return; ours records the message and longjmps back into encode_png. No
+// object with a destructor lives in encode_png between setjmp and the jump
+// (the rows, the file and the message buffer belong to the caller).
+struct PngErrorState {
+  char message[256] = {};
+};
+
+void on_png_error(png_structp png, png_const_charp message) {
+  auto* state = static_cast<PngErrorState*>(png_get_error_ptr(png));
+  std::snprintf(state->message, sizeof state->message, "%s", message);
+  png_longjmp(png, 1);
+}
+
+void on_png_warning(png_structp, png_const_charp) {}  // nothing we write can warn
+
+// Writes grey rows of `bits` (8 or 16, samples big-endian) to `file`.
+// Returns false with state.message set on a libpng error.
+bool encode_png(std::FILE* file, std::uint32_t width, std::uint32_t height, int bits,
+                unsigned char* const* rows, PngErrorState& state) {
+  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &state, on_png_error, on_png_warning);
+  if (!png) {
+    std::snprintf(state.message, sizeof state.message, "png_create_write_struct failed");
+    return false;
+  }
+  png_infop info = png_create_info_struct(png);
+  if (!info || setjmp(png_jmpbuf(png))) {
+    if (!info) std::snprintf(state.message, sizeof state.message, "png_create_info_struct failed");
+    png_destroy_write_struct(&png, info ? &info : nullptr);
+    return false;
+  }
+  png_init_io(png, file);
+  png_set_IHDR(png, info, width, height, bits, PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE,
+               PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  png_write_info(png, info);
+  png_write_image(png, const_cast<png_bytepp>(rows));  // libpng does not write through them
+  png_write_end(png, nullptr);
+  png_destroy_write_struct(&png, &info);
+  return true;
 }
 
 void write_png(const std::string& path, const Image& image, const PngWindow& window) {
   require(std::isfinite(window.lo) && std::isfinite(window.hi) && window.lo < window.hi,
           path + ": bad PNG window [" + std::to_string(window.lo) + ", " + std::to_string(window.hi) + "]");
+  require(window.bits == 8 || window.bits == 16,
+          path + ": PNG bit depth must be 8 or 16, got " + std::to_string(window.bits));
   const std::size_t w = static_cast<std::size_t>(image.width), h = static_cast<std::size_t>(image.height);
-  const std::size_t row_bytes = 1 + 2 * w;  // filter byte + big-endian 16-bit samples
-  std::vector<unsigned char> raw(row_bytes * h);
+  const std::size_t bytes_per_sample = window.bits / 8;
+  const double max_sample = window.bits == 16 ? 65535.0 : 255.0;
+  std::vector<unsigned char> raw(bytes_per_sample * w * h);
+  std::vector<unsigned char*> rows(h);
   const double scale = 1.0 / (static_cast<double>(window.hi) - window.lo);
   for (std::size_t r = 0; r < h; ++r) {
-    unsigned char* row = raw.data() + r * row_bytes;
-    row[0] = 0;  // filter type None
+    unsigned char* row = rows[r] = raw.data() + r * bytes_per_sample * w;
     for (std::size_t c = 0; c < w; ++c) {
       const float x = image.pixels[r * w + c];
       double t = std::isnan(x) ? 0.0 : std::clamp((x - static_cast<double>(window.lo)) * scale, 0.0, 1.0);
       if (window.invert) t = 1.0 - t;
-      const auto v = static_cast<std::uint16_t>(std::lround(t * 65535.0));
-      row[1 + 2 * c] = static_cast<unsigned char>(v >> 8);
-      row[2 + 2 * c] = static_cast<unsigned char>(v & 0xff);
+      const auto v = static_cast<std::uint16_t>(std::lround(t * max_sample));
+      if (bytes_per_sample == 2) {  // PNG samples are big-endian
+        row[2 * c] = static_cast<unsigned char>(v >> 8);
+        row[2 * c + 1] = static_cast<unsigned char>(v & 0xff);
+      } else {
+        row[c] = static_cast<unsigned char>(v);
+      }
     }
   }
-  uLongf z_size = compressBound(static_cast<uLong>(raw.size()));
-  std::vector<unsigned char> z(z_size);
-  require(compress2(z.data(), &z_size, raw.data(), static_cast<uLong>(raw.size()), 6) == Z_OK,
-          path + ": zlib compression failed");
-  require(z_size < (1u << 31), path + ": image too large for one PNG chunk");
-
-  std::vector<unsigned char> out = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
-  std::vector<unsigned char> ihdr;
-  put_be32(ihdr, static_cast<std::uint32_t>(w));
-  put_be32(ihdr, static_cast<std::uint32_t>(h));
-  // bit depth 16, colour type 0 (greyscale), compression 0, filter 0, no interlace
-  ihdr.insert(ihdr.end(), {16, 0, 0, 0, 0});
-  append_chunk(out, "IHDR", ihdr.data(), ihdr.size());
-  append_chunk(out, "IDAT", z.data(), z_size);
-  append_chunk(out, "IEND", nullptr, 0);
-  write_bytes(path, out);
+  const std::unique_ptr<std::FILE, int (*)(std::FILE*)> file(std::fopen(path.c_str(), "wb"), std::fclose);
+  require(file != nullptr, path + ": cannot open for writing");
+  PngErrorState state;
+  require(encode_png(file.get(), static_cast<std::uint32_t>(w), static_cast<std::uint32_t>(h), window.bits,
+                     rows.data(), state),
+          path + ": cannot write PNG: " + state.message);
+  require(std::fflush(file.get()) == 0 && !std::ferror(file.get()), path + ": write failed");
 }
 
 }  // namespace

@@ -7,11 +7,12 @@
 //         little-endian float32 rows, BOTTOM row first (the PFM convention;
 //         Image row 0 is the top, so rows are written in reverse). On reading,
 //         the sign of the scale gives the byte order (negative = little).
-//   .png  16-bit greyscale, for looking at (write only): pixel values are
-//         mapped linearly from a window [lo, hi] to 0..65535 and clamped; by
-//         default the window is min..max of the finite pixels. Written by
-//         hand with zlib: signature, IHDR, one IDAT (zlib stream of filter-0
-//         scanlines, samples big-endian), IEND, CRC-32 over type + data.
+//   .png  greyscale, 16-bit (or 8-bit when the window asks), for looking at
+//         (write only): pixel values are mapped linearly from a window
+//         [lo, hi] to 0..65535 (0..255) and clamped; by default the window
+//         is min..max of the finite pixels and the depth 16. Written by
+//         libpng (no gamma or colour chunks: the samples are the window's
+//         linear map).
 // Image row 0 is the top row in every format (EXR and PNG store top first).
 // Every failure is a fwvr::Error whose message starts with the path.
 
@@ -29,11 +30,13 @@ inline constexpr long long kMaxImagePixels = 1LL << 28;
 // Grey mapping of a PNG: value lo -> black, hi -> white, clamped outside;
 // with invert = true lo -> white, hi -> black (the inverted grey of the
 // paper's figures, dense material dark). NaN pixels become black (white when
-// inverted). lo < hi, both finite.
+// inverted). lo < hi, both finite. Sample = round(t (2^bits - 1)) with
+// t = clamp((x - lo) / (hi - lo), 0, 1) (1 - t when inverted).
 struct PngWindow {
   float lo = 0.f;
   float hi = 1.f;
   bool invert = false;
+  int bits = 16;  // 8 or 16
 };
 
 // min..max over the finite pixels; a constant image gets [v, v + 1] (so it

@@ -1,4 +1,5 @@
 #pragma once
+// Prefix parser hand-written on purpose: it refuses a length above the cap from the varint itself, before the body buffer exists.
 // Wire format of the streaming protocol (docs/protocol.md), without sockets.
 //
 // A frame is protobuf's length-delimited encoding of one message: a base-128

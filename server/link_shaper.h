@@ -1,4 +1,5 @@
 #pragma once
+// Hand-written on purpose: tc/netem shape a whole interface and need root; this shapes one connection in-process.
 // LinkShaper: emulates a slow link on one connection's outgoing bytes, so that
 // ISDN (128 kbit/s) or 1 Mbit/s can be reproduced on loopback.
 //

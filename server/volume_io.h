@@ -91,6 +91,8 @@ HuMode parse_hu_mode(const std::string& text);  // "auto", "on", "off"
 inline constexpr double kMuWaterPerMm = 0.02;
 bool hounsfield_to_attenuation(Volume& volume, HuMode mode, double mu_water = kMuWaterPerMm);
 
+// Hand-written on purpose: headerless data has no format for a library to
+// parse, only the size check against the file (before allocating) and a swap.
 // A headerless raw volume: voxels x fastest, then y, then z, immediately after
 // `header_bytes` bytes that are skipped. The file size must be exactly
 // header_bytes + Nx Ny Nz * bytes_per_voxel(type).

@@ -23,7 +23,7 @@ function(fwvr_add_tests side)
     endif()
     add_executable(${target} ${src})
     target_link_libraries(${target} PRIVATE fwvr_render fwvr_server fwvr_client fwvr_common
-                          Catch2::Catch2WithMain fwvr_warnings fwvr_optimise)
+                          Catch2::Catch2WithMain fwvr_warnings fwvr_optimise PNG::PNG)  # libpng reads PNGs back
     if(stem MATCHES "^viewer_")
       target_link_libraries(${target} PRIVATE fwvr_viewer_core)
     endif()

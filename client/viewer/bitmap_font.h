@@ -1,4 +1,5 @@
 #pragma once
+// Hand-written on purpose: 95 glyphs in the source need no font file, no FreeType, no licence to carry.
 // A 5 x 7 bitmap font embedded in the program (drawn for fwvr; no font files,
 // no licence to carry). It covers printable ASCII 32..126; lower-case letters
 // are drawn with the upper-case glyphs and anything else as '?'. Glyphs sit in

@@ -293,7 +293,7 @@ class Viewer {
     Image shot(w, h);
     for (size_t i = 0; i < grey.size(); ++i) shot.pixels[i] = grey[i] / 255.f;
     if (ends_with_png(options_.screenshot))
-      write_image(options_.screenshot, shot, PngWindow{0.f, 1.f, false});  // the bytes as shown
+      write_image(options_.screenshot, shot, PngWindow{0.f, 1.f, false, 8});  // the bytes as shown, 8-bit
     else
       write_image(options_.screenshot, shot);
     // Everything the smoke test needs to ask the headless client for the same view.

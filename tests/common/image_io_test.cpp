@@ -3,14 +3,16 @@
 #include "tests/support/test_support.h"
 
 #include <unistd.h>
-#include <zlib.h>
+#include <png.h>
 
 #include <OpenEXR/ImfChannelList.h>
 #include <OpenEXR/ImfHeader.h>
 #include <OpenEXR/ImfInputFile.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -58,66 +60,74 @@ bool bit_equal(const Image& a, const Image& b) {
          std::memcmp(a.pixels.data(), b.pixels.data(), a.pixels.size() * sizeof(float)) == 0;
 }
 
-std::uint32_t be32(const unsigned char* p) {
-  return (std::uint32_t{p[0]} << 24) | (std::uint32_t{p[1]} << 16) | (std::uint32_t{p[2]} << 8) | p[3];
-}
-
-// A minimal PNG decoder for what write_image produces: checks the
-// signature, every chunk CRC, IHDR, inflates the IDAT data and removes
-// the filter bytes (which must be 0). Returns the 16-bit samples.
+// The PNG as libpng reads it back, untransformed: IHDR fields, whether a
+// gamma or colour chunk is present, and the samples (16-bit big-endian or
+// 8-bit, as stored). error is non-empty when libpng refused the file.
 struct DecodedPng {
   std::uint32_t width = 0, height = 0;
   int bit_depth = 0, colour_type = -1, compression = -1, filter = -1, interlace = -1;
-  std::vector<std::string> chunk_types;
+  bool colour_chunks = false;  // gAMA, sRGB, iCCP or cHRM
   std::vector<std::uint16_t> samples;
+  std::string error;
   std::uint16_t at(std::uint32_t c, std::uint32_t r) const { return samples[r * width + c]; }
 };
 
-DecodedPng decode_png(const Bytes& file) {
-  const unsigned char signature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
-  REQUIRE(file.size() > 8);
-  REQUIRE(std::memcmp(file.data(), signature, 8) == 0);
+void on_read_error(png_structp png, png_const_charp message) {
+  static_cast<DecodedPng*>(png_get_error_ptr(png))->error = message;
+  png_longjmp(png, 1);
+}
+
+// libpng longjmps out on error: the C++ objects touched after setjmp are the
+// caller's (out, rows) and survive the jump.
+void read_png_into(std::FILE* file, DecodedPng& out, std::vector<png_bytep>& rows) {
+  png_structp png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &out, on_read_error, nullptr);
+  png_infop info = png_create_info_struct(png);
+  if (setjmp(png_jmpbuf(png))) {
+    png_destroy_read_struct(&png, &info, nullptr);
+    return;
+  }
+  png_init_io(png, file);
+  png_read_png(png, info, PNG_TRANSFORM_IDENTITY, nullptr);
+  out.width = png_get_image_width(png, info);
+  out.height = png_get_image_height(png, info);
+  out.bit_depth = png_get_bit_depth(png, info);
+  out.colour_type = png_get_color_type(png, info);
+  out.compression = png_get_compression_type(png, info);
+  out.filter = png_get_filter_type(png, info);
+  out.interlace = png_get_interlace_type(png, info);
+  out.colour_chunks = png_get_valid(png, info, PNG_INFO_gAMA | PNG_INFO_sRGB | PNG_INFO_iCCP | PNG_INFO_cHRM) != 0;
+  const png_bytepp row_pointers = png_get_rows(png, info);
+  rows.assign(row_pointers, row_pointers + out.height);
+  for (std::uint32_t r = 0; r < out.height; ++r)
+    for (std::uint32_t c = 0; c < out.width; ++c)
+      out.samples.push_back(out.bit_depth == 16
+                                ? static_cast<std::uint16_t>((rows[r][2 * c] << 8) | rows[r][2 * c + 1])
+                                : std::uint16_t{rows[r][c]});
+  png_destroy_read_struct(&png, &info, nullptr);
+}
+
+DecodedPng decode_png(const std::string& path) {
   DecodedPng png;
-  Bytes idat;
-  std::size_t pos = 8;
-  while (pos < file.size()) {
-    REQUIRE(pos + 12 <= file.size());
-    const std::uint32_t length = be32(&file[pos]);
-    REQUIRE(pos + 12 + length <= file.size());
-    const std::string type(reinterpret_cast<const char*>(&file[pos + 4]), 4);
-    const unsigned char* data = &file[pos + 8];
-    const std::uint32_t crc = static_cast<std::uint32_t>(crc32(crc32(0, Z_NULL, 0), &file[pos + 4], 4 + length));
-    INFO("chunk " << type);
-    CHECK(be32(data + length) == crc);
-    png.chunk_types.push_back(type);
-    if (type == "IHDR") {
-      REQUIRE(length == 13);
-      png.width = be32(data);
-      png.height = be32(data + 4);
-      png.bit_depth = data[8];
-      png.colour_type = data[9];
-      png.compression = data[10];
-      png.filter = data[11];
-      png.interlace = data[12];
-    } else if (type == "IDAT") {
-      idat.insert(idat.end(), data, data + length);
-    }
-    pos += 12 + length;
-  }
-  REQUIRE(pos == file.size());
-  const std::size_t row_bytes = 1 + 2 * std::size_t{png.width};
-  Bytes raw(row_bytes * png.height);
-  uLongf raw_size = raw.size();
-  REQUIRE(uncompress(raw.data(), &raw_size, idat.data(), idat.size()) == Z_OK);
-  REQUIRE(raw_size == raw.size());
-  for (std::uint32_t r = 0; r < png.height; ++r) {
-    REQUIRE(raw[r * row_bytes] == 0);  // filter type None
-    for (std::uint32_t c = 0; c < png.width; ++c) {
-      const unsigned char* s = &raw[r * row_bytes + 1 + 2 * c];
-      png.samples.push_back(static_cast<std::uint16_t>((s[0] << 8) | s[1]));
-    }
-  }
+  std::vector<png_bytep> rows;
+  std::FILE* file = std::fopen(path.c_str(), "rb");
+  REQUIRE(file != nullptr);
+  read_png_into(file, png, rows);
+  std::fclose(file);
+  INFO(path << ": " << png.error);
+  REQUIRE(png.error.empty());
+  REQUIRE(png.samples.size() == std::size_t{png.width} * png.height);
   return png;
+}
+
+// The window's map written out again, independently of the writer:
+// round(clamp((x - lo) / (hi - lo), 0, 1) * (2^bits - 1)), inverted if asked,
+// NaN as black (white inverted).
+std::uint16_t expected_sample(float x, const PngWindow& w) {
+  const double max = w.bits == 16 ? 65535.0 : 255.0;
+  double t = std::isnan(x) ? 0.0 : (static_cast<double>(x) - w.lo) / (static_cast<double>(w.hi) - w.lo);
+  t = std::min(1.0, std::max(0.0, t));
+  if (w.invert) t = 1.0 - t;
+  return static_cast<std::uint16_t>(std::floor(t * max + 0.5));
 }
 
 }  // namespace
@@ -223,7 +233,7 @@ TEST_CASE("bad PFM files", "[image_io][errors]") {
   CHECK_THAT(error_of([&] { read_image(tmp / "missing.pfm"); }), Contains("missing.pfm: no such file"));
 }
 
-TEST_CASE("PNG: 16-bit grey, CRCs, window, clamping and inversion", "[image_io]") {
+TEST_CASE("PNG: 16-bit grey read back by libpng, window, clamping and inversion", "[image_io]") {
   TempDir tmp("fwvr_image_io", "png");
   Image img(5, 3);
   // Window [10, 20]: below -> 0, lo -> 0, middle -> 32768 (32767.5 rounds up),
@@ -233,8 +243,8 @@ TEST_CASE("PNG: 16-bit grey, CRCs, window, clamping and inversion", "[image_io]"
                 11.f, 11.f, 11.f, 11.f, 11.f};
   const std::string path = tmp / "img.png";
   write_image(path, img, PngWindow{10.f, 20.f, false});
-  DecodedPng png = decode_png(read_file(path));
-  CHECK(png.chunk_types == std::vector<std::string>{"IHDR", "IDAT", "IEND"});
+  DecodedPng png = decode_png(path);
+  CHECK_FALSE(png.colour_chunks);  // the samples are the window's linear map, no gamma to apply
   CHECK(png.width == 5);
   CHECK(png.height == 3);
   CHECK(png.bit_depth == 16);
@@ -253,7 +263,7 @@ TEST_CASE("PNG: 16-bit grey, CRCs, window, clamping and inversion", "[image_io]"
   CHECK(png.at(0, 2) == 6554);   // 0.1 * 65535 = 6553.5 (row 2 is the bottom row: top-first order)
 
   write_image(tmp / "inv.png", img, PngWindow{10.f, 20.f, true});
-  png = decode_png(read_file(tmp / "inv.png"));
+  png = decode_png(tmp / "inv.png");
   CHECK(png.at(1, 0) == 65535);
   CHECK(png.at(3, 0) == 0);
   CHECK(png.at(2, 1) == 65535);  // NaN shows white when inverted
@@ -264,7 +274,7 @@ TEST_CASE("PNG: 16-bit grey, CRCs, window, clamping and inversion", "[image_io]"
   for (std::size_t i = 0; i < ramp.pixels.size(); ++i) ramp.pixels[i] = -3.f + 0.01f * static_cast<float>(i);
   ramp.pixels[7] = std::numeric_limits<float>::infinity();  // ignored by the window, clamped to white
   write_image(tmp / "auto.png", ramp);
-  png = decode_png(read_file(tmp / "auto.png"));
+  png = decode_png(tmp / "auto.png");
   CHECK(png.width == 64);
   CHECK(png.height == 40);
   CHECK(png.at(0, 0) == 0);
@@ -277,8 +287,44 @@ TEST_CASE("PNG: 16-bit grey, CRCs, window, clamping and inversion", "[image_io]"
   Image flat(4, 4);
   for (float& p : flat.pixels) p = 2.f;
   write_image(tmp / "flat.png", flat);
-  png = decode_png(read_file(tmp / "flat.png"));
+  png = decode_png(tmp / "flat.png");
   for (std::uint16_t s : png.samples) CHECK(s == 0);
+}
+
+TEST_CASE("PNG samples are bit-exact against the claimed window, 16-bit and 8-bit", "[image_io]") {
+  TempDir tmp("fwvr_image_io", "png_exact");
+  // Values over and beyond the window, with NaN and infinities among them.
+  Image img(97, 61);
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> value(-40.f, 140.f);
+  for (float& p : img.pixels) p = value(rng);
+  img.pixels[3] = std::nanf("");
+  img.pixels[4] = std::numeric_limits<float>::infinity();
+  img.pixels[5] = -std::numeric_limits<float>::infinity();
+  for (const int bits : {16, 8})
+    for (const bool invert : {false, true}) {
+      const PngWindow window{-12.5f, 103.25f, invert, bits};
+      const std::string path = tmp / ("w" + std::to_string(bits) + (invert ? "i" : "") + ".png");
+      write_image(path, img, window);
+      const DecodedPng png = decode_png(path);
+      INFO("bits " << bits << " invert " << invert);
+      CHECK(png.bit_depth == bits);
+      CHECK(png.colour_type == PNG_COLOR_TYPE_GRAY);
+      CHECK(png.width == 97);
+      CHECK(png.height == 61);
+      std::size_t wrong = 0;
+      for (std::size_t i = 0; i < img.pixels.size(); ++i) wrong += png.samples[i] != expected_sample(img.pixels[i], window);
+      CHECK(wrong == 0);
+      CHECK(png.samples[4] == (invert ? 0 : (1 << bits) - 1));
+    }
+  // 8 bits of display grey g / 255 through the window [0, 1] come back as g
+  // (the viewer's screenshot: the bytes as shown).
+  Image grey(256, 1);
+  for (int g = 0; g < 256; ++g) grey.pixels[static_cast<std::size_t>(g)] = static_cast<float>(g) / 255.f;
+  write_image(tmp / "grey.png", grey, PngWindow{0.f, 1.f, false, 8});
+  const DecodedPng png = decode_png(tmp / "grey.png");
+  REQUIRE(png.bit_depth == 8);
+  for (std::uint16_t g = 0; g < 256; ++g) CHECK(png.samples[g] == g);
 }
 
 TEST_CASE("image write and read errors name the file", "[image_io][errors]") {
@@ -296,6 +342,7 @@ TEST_CASE("image write and read errors name the file", "[image_io][errors]") {
   check(error_of([&] { read_image(tmp / "ok.png"); }), "ok.png", "not supported");
   check(error_of([&] { write_image(tmp / "w.exr", img, PngWindow{0, 1, false}); }), "w.exr", ".png");
   check(error_of([&] { write_image(tmp / "w.png", img, PngWindow{1, 1, false}); }), "w.png", "window");
+  check(error_of([&] { write_image(tmp / "d.png", img, PngWindow{0, 1, false, 12}); }), "d.png", "bit depth");
   check(error_of([&] { write_image(tmp / "empty.exr", Image()); }), "empty.exr", "empty");
   Image broken(4, 3);
   broken.pixels.resize(5);
