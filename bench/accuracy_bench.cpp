@@ -38,6 +38,7 @@
 #include <string>
 #include <vector>
 
+#include "bench/csv.h"
 #include "common/cli.h"
 #include "common/error.h"
 #include "common/fft.h"
@@ -45,6 +46,7 @@
 #include "render/image_metrics.h"
 #include "common/image_synthesis.h"
 #include "common/parallel.h"
+#include "common/timing.h"
 #include "server/phantom.h"
 #include "server/interpolation_kernel.h"
 #include "server/slice_extractor.h"
@@ -61,9 +63,6 @@ double median(std::vector<double> v) {
   return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
 }
 
-double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 struct Direction {
   const char* name;
@@ -89,29 +88,21 @@ struct Row {
 
 class CsvWriter {
  public:
-  explicit CsvWriter(const std::string& path) : file_(path.empty() ? stdout : std::fopen(path.c_str(), "w")) {
-    require(file_ != nullptr, path + ": cannot open for writing");
-    std::fprintf(file_,
-                 "section,N,M,direction,kernel,premultiplied,pad,storage,P,ms_view,ms_view_min,ms_slice,ms_ifft,"
-                 "ms_c2r,ratio_c2r,nrmse_obj,nrmse_all,nrmse_obj_smooth,nrmse_all_smooth,nrmse_obj_dtft,"
-                 "nrmse_all_dtft,bytes_held,pre_ms\n");
-  }
-  ~CsvWriter() {
-    if (file_ != stdout) std::fclose(file_);
-  }
+  explicit CsvWriter(const std::string& path)
+      : csv_(path,
+             "section,N,M,direction,kernel,premultiplied,pad,storage,P,ms_view,ms_view_min,ms_slice,ms_ifft,"
+             "ms_c2r,ratio_c2r,nrmse_obj,nrmse_all,nrmse_obj_smooth,nrmse_all_smooth,nrmse_obj_dtft,"
+             "nrmse_all_dtft,bytes_held,pre_ms") {}
   void write(const Row& r) {
-    std::fprintf(file_,
-                 "%s,%d,%d,%s,%s,%d,%.2f,%s,%d,%.4f,%.4f,%.4f,%.4f,%.4f,%.3f,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%zu,"
-                 "%.1f\n",
-                 r.section.c_str(), r.n, r.m, r.direction.c_str(), r.kernel.c_str(), r.premultiplied, r.pad,
-                 r.storage.c_str(), r.p, r.ms_view, r.ms_view_min, r.ms_slice, r.ms_ifft, r.ms_c2r,
-                 r.ms_c2r > 0 ? r.ms_view / r.ms_c2r : 0.0, r.nrmse_obj, r.nrmse_all, r.nrmse_obj_smooth,
-                 r.nrmse_all_smooth, r.nrmse_obj_dtft, r.nrmse_all_dtft, r.bytes_held, r.pre_ms);
-    std::fflush(file_);
+    csv_.row("%s,%d,%d,%s,%s,%d,%.2f,%s,%d,%.4f,%.4f,%.4f,%.4f,%.4f,%.3f,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%zu,%.1f",
+             r.section.c_str(), r.n, r.m, r.direction.c_str(), r.kernel.c_str(), r.premultiplied, r.pad,
+             r.storage.c_str(), r.p, r.ms_view, r.ms_view_min, r.ms_slice, r.ms_ifft, r.ms_c2r,
+             r.ms_c2r > 0 ? r.ms_view / r.ms_c2r : 0.0, r.nrmse_obj, r.nrmse_all, r.nrmse_obj_smooth,
+             r.nrmse_all_smooth, r.nrmse_obj_dtft, r.nrmse_all_dtft, r.bytes_held, r.pre_ms);
   }
 
  private:
-  std::FILE* file_;
+  CsvFile csv_;
 };
 
 // Bare FFTW c2r of an M x M image (FFTW_MEASURE, all threads): the unit every
@@ -236,9 +227,9 @@ void render_grid(const Plan& plan, CsvWriter& csv) {
                 const auto s1 = Clock::now();
                 synth.synthesise(a0, img);
                 const auto s2 = Clock::now();
-                t_slice.push_back(std::chrono::duration<double, std::milli>(s1 - s0).count());
-                t_ifft.push_back(std::chrono::duration<double, std::milli>(s2 - s1).count());
-                t_view.push_back(std::chrono::duration<double, std::milli>(s2 - s0).count());
+                t_slice.push_back(ms_between(s0, s1));
+                t_ifft.push_back(ms_between(s1, s2));
+                t_view.push_back(ms_between(s0, s2));
               }
               Row row;
               row.section = "render";
@@ -273,7 +264,7 @@ void render_grid(const Plan& plan, CsvWriter& csv) {
 }
 
 // Interpolation error alone: extract_slice against the direct DFT of the
-// zero-padded, centred volume (method.md, "exactness oracle").
+// zero-padded, centred volume (docs/method.md, "exactness oracle").
 void oracle_grid(const Plan& plan, CsvWriter& csv) {
   constexpr int kN = 32;
   const int m = kN;

@@ -74,6 +74,7 @@
 
 #include <zlib.h>
 
+#include "bench/csv.h"
 #include "bench/loopback_link.h"
 #include "client/stream_client.h"
 #include "common/cli.h"
@@ -84,6 +85,7 @@
 #include "common/wire.h"
 #include "render/offline_render.h"
 #include "common/image_synthesis.h"
+#include "common/timing.h"
 #include "server/quantiser.h"
 #include "server/slice_extractor.h"
 #include "server/stream_server.h"
@@ -95,37 +97,11 @@ using namespace fwvr;
 using Clock = std::chrono::steady_clock;
 namespace fs = std::filesystem;
 
-double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 
-// One CSV section: a file PREFIX<name>.csv, or stdout.
-class Csv {
- public:
-  Csv(const std::string& prefix, const std::string& name, const std::string& header) {
-    if (prefix.empty()) {
-      out_ = stdout;
-      std::printf("## %s\n", name.c_str());
-    } else {
-      path_ = prefix + name + ".csv";
-      out_ = std::fopen(path_.c_str(), "w");
-      require(out_ != nullptr, path_ + ": cannot write");
-    }
-    std::fprintf(out_, "%s\n", header.c_str());
-  }
-  ~Csv() {
-    if (out_ && out_ != stdout) std::fclose(out_);
-    if (!path_.empty()) std::fprintf(stderr, "wrote %s\n", path_.c_str());
-    std::fflush(stdout);
-  }
-  template <typename... A>
-  void row(const char* fmt, A... a) {
-    std::fprintf(out_, fmt, a...);
-    std::fputc('\n', out_);
-    std::fflush(out_);
-  }
-
- private:
-  FILE* out_ = nullptr;
-  std::string path_;
+// One CSV section: a file PREFIX<name>.csv, or stdout under "## name".
+struct Csv : CsvFile {
+  Csv(const std::string& prefix, const std::string& name, const std::string& header)
+      : CsvFile(prefix.empty() ? std::string() : prefix + name + ".csv", header, name) {}
 };
 
 // PSNR capped for CSV (a lossless match gives +inf).

@@ -23,6 +23,7 @@
 #include "client/stream_client.h"
 #include "common/cli.h"
 #include "common/fft.h"
+#include "common/timing.h"
 #include "server/memory.h"
 #include "server/phantom.h"
 #include "server/stream_server.h"
@@ -88,7 +89,7 @@ int run(int argc, char** argv) {
           p.direction = {n(rng), n(rng), n(rng) + 1e-3};
           const auto a = Clock::now();
           const ViewSummary v = c.render(p);
-          const double ms = std::chrono::duration<double, std::milli>(Clock::now() - a).count();
+          const double ms = ms_since(a);
           if (v.stages.empty()) failures++;
           done++;
           std::lock_guard lock(mutex);

@@ -45,6 +45,7 @@
 #include <openjpeg-2.5/openjpeg.h>  // by its versioned path: ITK ships an older, mangled openjpeg.h on the include path
 #endif
 
+#include "bench/csv.h"
 #include "client/band_decoder.h"
 #include "client/progressive_image.h"
 #include "common/cli.h"
@@ -205,8 +206,8 @@ double openjpeg_decode_ms(const std::string& path) {
 }
 
 struct Csvs {
-  FILE* rd = nullptr;
-  FILE* times = nullptr;
+  CsvFile rd;
+  CsvFile times;
 };
 
 struct ViewSpec {
@@ -244,8 +245,8 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
   const std::vector<double> ref = mapped(render, map);
   auto row = [&](const char* method, const std::string& wavelet, const std::string& config, double bytes,
                  double db) {
-    std::fprintf(out.rd, "%s,%d,%s,%s,%s,%s,%.0f,%.3f\n", v.dataset.c_str(), M, v.dir_name.c_str(), method,
-                 wavelet.c_str(), config.c_str(), bytes, db);
+    out.rd.row("%s,%d,%s,%s,%s,%s,%.0f,%.3f", v.dataset.c_str(), M, v.dir_name.c_str(), method, wavelet.c_str(),
+               config.c_str(), bytes, db);
   };
 
   // Image codecs on the 16-bit image.
@@ -369,13 +370,11 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
       const EncodedView cut = encode_view(bands, bank, small);
       encode_2k_ms = std::min(encode_2k_ms, cpu_ms() - t0);
     }
-    std::fprintf(out.times, "%s,%d,%s,%s,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%zu,%zu,%.2f,%ld,%ld,%.3f,%.3f\n",
-                 v.dataset.c_str(), M, v.dir_name.c_str(), wn.c_str(), slice_ms, c2r_ms, encode_ms, encode_2k_ms,
-                 full_decode_ms, refresh_sum / std::max<size_t>(1, e.packets.size()), refresh_max, e.packets.size(),
-                 e.stream.size(), final_db, lossless, header, opj_decode_r25, opj_decode_r6);
-    std::fflush(out.times);
+    out.times.row("%s,%d,%s,%s,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%zu,%zu,%.2f,%ld,%ld,%.3f,%.3f", v.dataset.c_str(),
+                  M, v.dir_name.c_str(), wn.c_str(), slice_ms, c2r_ms, encode_ms, encode_2k_ms, full_decode_ms,
+                  refresh_sum / std::max<size_t>(1, e.packets.size()), refresh_max, e.packets.size(),
+                  e.stream.size(), final_db, lossless, header, opj_decode_r25, opj_decode_r6);
   }
-  std::fflush(out.rd);
   std::fprintf(stderr, "%s %d %s done\n", v.dataset.c_str(), M, v.dir_name.c_str());
 }
 
@@ -391,15 +390,12 @@ int run(int argc, char** argv) {
   const bool quick = args.has("quick");
   args.reject_unknown();
 
-  Csvs out;
-  out.rd = prefix.empty() ? stdout : std::fopen((prefix + "coding_rd.csv").c_str(), "w");
-  out.times = prefix.empty() ? stdout : std::fopen((prefix + "coding_times.csv").c_str(), "w");
-  require(out.rd && out.times, "cannot write the CSV files at " + prefix);
-  std::fprintf(out.rd, "dataset,size,direction,method,wavelet,config,bytes,psnr_db\n");
-  std::fprintf(out.times,
-               "dataset,size,direction,wavelet,slice_ms,c2r_ms,encode_ms,encode_2k_ms,decode_full_ms,refresh_mean_ms,"
-               "refresh_max_ms,packets,stream_bytes,final_psnr_db,j2k_lossless_bytes,j2k_header_bytes,"
-               "opj_decode_r25_ms,opj_decode_r6_ms\n");
+  const auto path = [&](const char* name) { return prefix.empty() ? std::string() : prefix + name; };
+  Csvs out{{path("coding_rd.csv"), "dataset,size,direction,method,wavelet,config,bytes,psnr_db"},
+           {path("coding_times.csv"),
+            "dataset,size,direction,wavelet,slice_ms,c2r_ms,encode_ms,encode_2k_ms,decode_full_ms,refresh_mean_ms,"
+            "refresh_max_ms,packets,stream_bytes,final_psnr_db,j2k_lossless_bytes,j2k_header_bytes,"
+            "opj_decode_r25_ms,opj_decode_r6_ms"}};
 
   struct Source {
     std::string name, path;
@@ -428,12 +424,10 @@ int run(int argc, char** argv) {
     SpectrumOptions so;
     so.threads = 2;
     const Spectrum spectrum = Spectrum::build(vol, so);
-    const double fov = std::max({vol.dims[0], vol.dims[1], vol.dims[2]}) * vol.min_spacing();
+    const double fov = std::max({vol.dims[0], vol.dims[1], vol.dims[2]}) * finest_spacing(vol.spacing);
     for (int M : sizes)
       for (const auto& [dn, d] : directions) bench_view({s.name, &spectrum, fov, M, d, dn}, out, tmp);
   }
-  if (out.rd != stdout) std::fclose(out.rd);
-  if (out.times != stdout) std::fclose(out.times);
   return 0;
 }
 

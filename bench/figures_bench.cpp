@@ -32,6 +32,7 @@
 #include <string>
 #include <vector>
 
+#include "bench/csv.h"
 #include "common/cli.h"
 #include "common/error.h"
 #include "common/fft.h"
@@ -87,18 +88,14 @@ void fig3_and_4(const std::string& out, const std::string& tag, int n, int m) {
       profiles.push_back(img);
     }
   }
-  const std::string csv = out + "/figures_profile" + tag + ".csv";
-  std::FILE* f = std::fopen(csv.c_str(), "w");
-  require(f != nullptr, csv + ": cannot open for writing");
-  std::fprintf(f, "row,column,N,M");
-  for (const std::string& name : names) std::fprintf(f, ",%s", name.c_str());
-  std::fprintf(f, "\n");
+  std::string header = "row,column,N,M";
+  for (const std::string& name : names) header += "," + name;
+  CsvFile csv(out + "/figures_profile" + tag + ".csv", header);
   for (int r = 0; r < m; ++r) {
-    std::fprintf(f, "%d,%d,%d,%d", r, column, n, m);
-    for (const Image& img : profiles) std::fprintf(f, ",%.6g", img.at(column, r));
-    std::fprintf(f, "\n");
+    std::fprintf(csv.stream(), "%d,%d,%d,%d", r, column, n, m);
+    for (const Image& img : profiles) std::fprintf(csv.stream(), ",%.6g", img.at(column, r));
+    csv.row("");
   }
-  std::fclose(f);
 }
 
 int run(int argc, char** argv) {
@@ -115,9 +112,7 @@ int run(int argc, char** argv) {
   const Image analytic = project_phantom(head, {n, n, n}, make_view_basis({1, 0, 0}), m, 1.0);
 
   // ---- Figs. 8 / 9
-  std::FILE* f = std::fopen((out + "/figures_stages.csv").c_str(), "w");
-  require(f != nullptr, out + "/figures_stages.csv: cannot open for writing");
-  std::fprintf(f, "wavelet,M,J,stage,level,bytes,nrmse_vs_final,nrmse_vs_analytic\n");
+  CsvFile csv(out + "/figures_stages.csv", "wavelet,M,J,stage,level,bytes,nrmse_vs_final,nrmse_vs_analytic");
   for (const auto& [wname, fig] : {std::pair<std::string, std::string>{"haar", "fig8"}, {"spline2", "fig9"}}) {
     RenderOptions ro;
     ro.phantom_size = n;
@@ -133,11 +128,10 @@ int run(int argc, char** argv) {
     for (size_t s = 0; s < res.stages.size(); ++s) {
       const RenderStage& st = res.stages[s];
       write_image(out + "/" + fig + "_" + wname + "_stage" + std::to_string(s) + ".png", st.image, stage_window);
-      std::fprintf(f, "%s,%d,%d,%zu,%d,%zu,%.4e,%.4e\n", wname.c_str(), m, ro.levels, s, st.level, st.bytes,
-                   nrmse(st.image, res.image), nrmse(st.image, analytic));
+      csv.row("%s,%d,%d,%zu,%d,%zu,%.4e,%.4e", wname.c_str(), m, ro.levels, s, st.level, st.bytes,
+              nrmse(st.image, res.image), nrmse(st.image, analytic));
     }
   }
-  std::fclose(f);
   return 0;
 }
 

@@ -24,6 +24,7 @@
 #include "common/cli.h"
 #include "common/error.h"
 #include "common/image_synthesis.h"
+#include "common/timing.h"
 #include "server/memory.h"
 #include "server/phantom.h"
 #include "server/stream_server.h"
@@ -33,7 +34,6 @@ namespace {
 using namespace fwvr;
 using Clock = std::chrono::steady_clock;
 
-double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 
 double bare_c2r_ms(int size) {
   ImageSynthesiser synth(size);

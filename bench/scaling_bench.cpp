@@ -48,6 +48,7 @@
 #include <string>
 #include <vector>
 
+#include "bench/csv.h"
 #include "bench/baselines/ray_caster.h"
 #include "common/error.h"
 #include "common/fft.h"
@@ -55,6 +56,7 @@
 #include "render/image_metrics.h"
 #include "common/image_synthesis.h"
 #include "common/parallel.h"
+#include "common/timing.h"
 #include "server/phantom.h"
 #include "server/slice_extractor.h"
 #include "server/spectrum.h"
@@ -75,9 +77,6 @@ struct BenchOptions {
   int upsampled_n = 256;      // N at which a 2N x 2N image is rendered too
 };
 
-double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
@@ -116,24 +115,9 @@ struct Row {
 
 class CsvWriter {
  public:
-  explicit CsvWriter(const std::string& path) {
-    if (path.empty()) {
-      out_ = stdout;
-    } else {
-      out_ = std::fopen(path.c_str(), "w");
-      require(out_ != nullptr, path + ": cannot open for writing");
-      owned_ = true;
-    }
-    std::fprintf(out_,
-                 "method,N,threads,ms_per_view,ratio_to_ifft,nrmse_analytic,nrmse_smoothed,bytes_held,M,pixel,"
-                 "repeats\n");
-    std::fflush(out_);
-  }
-  ~CsvWriter() {
-    if (owned_) std::fclose(out_);
-  }
-  CsvWriter(const CsvWriter&) = delete;
-  CsvWriter& operator=(const CsvWriter&) = delete;
+  explicit CsvWriter(const std::string& path)
+      : csv_(path,
+             "method,N,threads,ms_per_view,ratio_to_ifft,nrmse_analytic,nrmse_smoothed,bytes_held,M,pixel,repeats") {}
 
   void write(const Row& r) {
     auto opt = [](double x) {
@@ -141,14 +125,12 @@ class CsvWriter {
       if (x >= 0) std::snprintf(buf, sizeof buf, "%.6g", x);
       return std::string(buf);
     };
-    std::fprintf(out_, "%s,%d,%d,%.4f,%.4f,%s,%s,%zu,%d,%g,%d\n", r.method.c_str(), r.n, r.threads, r.ms, r.ratio,
-                 opt(r.nrmse_analytic).c_str(), opt(r.nrmse_smoothed).c_str(), r.bytes, r.m, r.pixel, r.repeats);
-    std::fflush(out_);
+    csv_.row("%s,%d,%d,%.4f,%.4f,%s,%s,%zu,%d,%g,%d", r.method.c_str(), r.n, r.threads, r.ms, r.ratio,
+             opt(r.nrmse_analytic).c_str(), opt(r.nrmse_smoothed).c_str(), r.bytes, r.m, r.pixel, r.repeats);
   }
 
  private:
-  std::FILE* out_ = nullptr;
-  bool owned_ = false;
+  CsvFile csv_;
 };
 
 // Least-squares slope of log y against log x.

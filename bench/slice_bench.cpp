@@ -26,6 +26,7 @@
 #include "common/fft.h"
 #include "common/geometry.h"
 #include "common/parallel.h"
+#include "common/timing.h"
 #include "server/slice_extractor.h"
 #include "server/spectrum.h"
 
@@ -42,7 +43,7 @@ double median(std::vector<double> v) {
 double time_ms(const std::function<void()>& f) {
   const auto t0 = Clock::now();
   f();
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+  return ms_since(t0);
 }
 
 // Phantom-like smooth volume: 24 random ellipsoids with soft (Gaussian

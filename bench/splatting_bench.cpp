@@ -36,6 +36,7 @@
 #include "client/progressive_image.h"
 #include "common/error.h"
 #include "common/fft.h"
+#include "common/timing.h"
 #include "render/image_metrics.h"
 #include "server/phantom.h"
 #include "server/volume_io.h"
@@ -49,9 +50,6 @@ using namespace fwvr;
 namespace {
 
 using Clock = std::chrono::steady_clock;
-double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v.empty() ? 0 : v[v.size() / 2];
@@ -93,7 +91,7 @@ void row(const Dataset& ds, Wavelet w, int J, const char* method, const std::str
 void run_case(const Dataset& ds, const Spectrum& spectrum, Wavelet w, int J, const Options& opt) {
   const Volume& vol = ds.volume;
   const int M = default_image_size(vol.dims, J);
-  const double pixel = vol.min_spacing();
+  const double pixel = finest_spacing(vol.spacing);
   const std::vector<Vec3> directions = {{1.0, 0.6, 0.35}, {0.3, 1.0, 0.5}, {-0.5, 0.4, 1.0}};
   const int views = std::min<int>(opt.views, directions.size());
 

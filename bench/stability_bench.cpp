@@ -26,7 +26,7 @@
 //     model khat(t) w(t) (kernel_transfer times spatial_weight: 1 for the
 //     premultiplied kernels, the prefilter for the B-spline).
 //   stability_levels.csv    too many levels: FWD / FWR written out in this
-//     file with the formulas of method.md section 2 on full complex arrays
+//     file with the formulas of docs/method.md section 2 on full complex arrays
 //     in double, so depths the engine refuses can be measured. Per wavelet
 //     and J = 1 .. log2(M) - 1:
 //       wrap_nrmse   level-J approximation image of the M x M slice (periodic,
@@ -73,6 +73,7 @@
 #include <string>
 #include <vector>
 
+#include "bench/csv.h"
 #include "client/dequantiser.h"
 #include "common/cli.h"
 #include "common/error.h"
@@ -84,6 +85,7 @@
 #include "server/phantom.h"
 #include "server/volume_io.h"
 #include "common/wavelet_filters.h"
+#include "common/timing.h"
 #include "server/fourier_wavelet_decomposition.h"
 #include "server/interpolation_kernel.h"
 #include "render/offline_render.h"
@@ -96,23 +98,7 @@ namespace {
 
 using cdouble = std::complex<double>;
 
-class Csv {
- public:
-  Csv(const std::string& path, const char* header) : file_(std::fopen(path.c_str(), "w")) {
-    require(file_ != nullptr, path + ": cannot open for writing");
-    std::fprintf(file_, "%s\n", header);
-  }
-  ~Csv() { std::fclose(file_); }
-  template <class... T>
-  void row(const char* format, T... values) {
-    std::fprintf(file_, format, values...);
-    std::fputc('\n', file_);
-    std::fflush(file_);
-  }
-
- private:
-  std::FILE* file_;
-};
+using Csv = CsvFile;
 
 Spectrum build(const Volume& vol, const std::string& kernel, double pad,
                SpectrumStorage storage = SpectrumStorage::kFloat32) {
@@ -232,12 +218,12 @@ void default_method_study(const std::string& dir, bool quick) {
         std::copy(in.begin(), in.end(), scratch.begin());
         const auto t0 = Clock::now();
         c2r.execute_c2r(scratch.data(), out.data());
-        tc.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+        tc.push_back(ms_since(t0));
       }
       for (int r = 0; r < repeats; ++r) {
         const auto t0 = Clock::now();
         synth.synthesise(extract_slice(sp, rq, 1), img);
-        tv.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+        tv.push_back(ms_since(t0));
       }
       cost[k] = median_ms(tv) / median_ms(tc);
     }
@@ -611,7 +597,7 @@ void storage_study(const std::string& dir, const std::string& data_dir, bool qui
   const std::vector<Dir> dirs = {{"axis", {1, 0, 0}}, {"oblique", {1, 0.7, 0.4}}};
   for (const Input& in : inputs) {
     const int m = default_image_size(in.volume.dims, 0);
-    const double s = in.volume.min_spacing();
+    const double s = finest_spacing(in.volume.spacing);
     for (const std::string& kernel : {std::string("cubic"), std::string("kb6")})
       for (double pad : {0.2, 1.0}) {
         if (quick && pad > 0.5) continue;
@@ -675,7 +661,7 @@ void placement_study(const std::string& dir, bool quick) {
     for (float v : vol.data) voxel_sum += v;
     voxel_sum *= vol.voxel_volume();
     const int m = default_image_size(vol.dims, 0);
-    const double s = vol.min_spacing();
+    const double s = finest_spacing(vol.spacing);
     for (const Method& me : methods) {
       const Spectrum sp = build(vol, me.kernel, me.pad);
       for (const Dir& dr : dirs) {

@@ -1,5 +1,6 @@
 #include "client/dequantiser.h"
 
+#include <cassert>
 #include <cmath>
 #include <cstdint>
 
@@ -9,8 +10,8 @@ namespace fwvr {
 
 HalfSpectrum dequantise_band(const QuantisedBand& band) {
   require(band.level >= 1, "dequantiser: band level must be >= 1, got " + std::to_string(band.level));
-  const int kind = static_cast<int>(band.kind);
-  require(kind >= 0 && kind <= 3, "dequantiser: invalid band kind " + std::to_string(kind));
+  // The kind is an enum value: band_from_message (the wire edge) checks it.
+  assert(static_cast<int>(band.kind) >= 0 && static_cast<int>(band.kind) <= 3);
   require(band.size >= 2 && band.size % 2 == 0,
           "dequantiser: band size must be even and >= 2, got " + std::to_string(band.size));
   const uint64_t expected = 2ull * static_cast<uint64_t>(band.size) * (static_cast<uint64_t>(band.size) / 2 + 1);

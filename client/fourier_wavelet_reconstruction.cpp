@@ -1,16 +1,13 @@
 #include "client/fourier_wavelet_reconstruction.h"
 
 #include <algorithm>
+#include <cassert>
 #include <complex>
 
 #include "common/error.h"
 
 namespace fwvr {
 namespace {
-
-inline cfloat mul(cfloat a, cfloat b) {
-  return {a.real() * b.real() - a.imag() * b.imag(), a.real() * b.imag() + a.imag() * b.real()};
-}
 
 // Full row r of a half array (see HalfSpectrum::full): out[c] = X[c, r], c in [0, L).
 void full_row(const HalfSpectrum& x, int r, cfloat* out) {
@@ -112,8 +109,7 @@ const std::vector<cfloat>& NonpyramidalReconstructor::psi(int level) const {
 
 void NonpyramidalReconstructor::add(HalfSpectrum& acc, int level, BandKind kind, const HalfSpectrum& band) const {
   const int M = size_;
-  const int k = static_cast<int>(kind);
-  require(k >= 0 && k <= 3, "wavelet reconstruction: invalid band kind " + std::to_string(k));
+  assert(static_cast<int>(kind) >= 0 && static_cast<int>(kind) <= 3);  // an enum value (checked at the wire)
   require(acc.size() == M, "wavelet reconstruction: accumulator size " + std::to_string(acc.size()) +
                                " does not match M = " + std::to_string(M));
   if (kind == BandKind::kApproximation)

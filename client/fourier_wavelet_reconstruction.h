@@ -6,7 +6,7 @@
 // acts on the column frequency k1 (u), the second on the row frequency k2 (v);
 // D1 is high-pass along u (common/wavelet_bands.h), so its filter is G(k1) H(k2).
 //
-// Nonpyramidal (what the client does, method.md section 2): every band goes to
+// Nonpyramidal (what the client does, docs/method.md section 2): every band goes to
 // full resolution in one step with precomputed separable 1-D tables,
 //   Phi_J[k] = prod_{i<J} H_M[2^i k mod M],
 //   Psi_j[k] = G_M[2^{j-1} k mod M] prod_{i<j-1} H_M[2^i k mod M],

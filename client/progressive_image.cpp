@@ -1,5 +1,7 @@
 #include "client/progressive_image.h"
 
+#include <cassert>
+
 #include "client/dequantiser.h"
 #include "common/error.h"
 
@@ -39,7 +41,7 @@ void ProgressiveImage::add(int level, BandKind kind, const HalfSpectrum& band) {
 void ProgressiveImage::add_change(int level, BandKind kind, const HalfSpectrum& band) {
   const int J = levels(), M = size();
   const int k = static_cast<int>(kind);
-  require(k >= 0 && k <= 3, "progressive image: invalid band kind " + std::to_string(k));
+  assert(k >= 0 && k <= 3);  // an enum value: checked where it came from the wire
   if (kind == BandKind::kApproximation) {
     require(level == J, "progressive image: approximation of level " + std::to_string(level) +
                             ", this view has J = " + std::to_string(J));

@@ -10,8 +10,9 @@
 // of order) changes only what the intermediate pictures show, never the final
 // one. Refused with fwvr::Error, before anything is added: an approximation
 // whose level is not J, a detail level outside 1..J, a band whose size is not
-// M / 2^level, an invalid kind, and a band that has already arrived (adding
-// it twice would double its contribution).
+// M / 2^level, and a band that has already arrived (adding it twice would
+// double its contribution). The kind is an enum value (the wire checks it:
+// common/wire.h), asserted here.
 
 #include <vector>
 

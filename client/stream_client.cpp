@@ -7,6 +7,7 @@
 
 #include "common/coding/coded_layout.h"
 #include "common/error.h"
+#include "common/timing.h"
 #include "common/wavelet_filters.h"
 
 namespace fwvr {
@@ -15,16 +16,6 @@ namespace asio = boost::asio;
 using tcp = asio::ip::tcp;
 
 namespace {
-
-double ms_since(StreamClient::Clock::time_point t) {
-  return std::chrono::duration<double, std::milli>(StreamClient::Clock::now() - t).count();
-}
-
-void set_vec(v1::Vec3* out, const Vec3& v) {
-  out->set_x(v.x);
-  out->set_y(v.y);
-  out->set_z(v.z);
-}
 
 ProtocolError error_from(const v1::ErrorReply& e) {
   return ProtocolError(e.code(), "server: " + v1::ErrorCode_Name(e.code()) + ": " + e.message(), e.fatal(),
@@ -109,7 +100,6 @@ std::optional<v1::ServerMessage> StreamClient::read_message(std::chrono::millise
   for (;;) {
     size_t bytes = 0;
     if (decoder_.next(message, &bytes)) {
-      bytes_total_ += bytes;
       if (frame_bytes) *frame_bytes = bytes;
       return message;
     }
@@ -168,8 +158,8 @@ v1::DatasetInfo StreamClient::open_dataset(const std::string& name) {
 v1::ViewRequest make_view_request(const ViewParams& p, uint64_t request_id) {
   v1::ViewRequest r;
   r.set_request_id(request_id);
-  set_vec(r.mutable_direction(), p.direction);
-  set_vec(r.mutable_up(), p.up);
+  to_wire(p.direction, r.mutable_direction());
+  to_wire(p.up, r.mutable_up());
   r.set_size(static_cast<uint32_t>(std::max(0, p.size)));
   r.set_pixel_size(p.pixel);
   r.set_fit(p.fit);
@@ -255,7 +245,6 @@ void StreamClient::handle_header(const v1::ViewHeader& h) {
   require(h.quantisation() == v1::QUANTISATION_INT16_LE, "unknown quantisation format in view header");
   header_ = h;
   have_header_ = true;
-  band_seen_.assign(h.bands_size(), false);
   assembler_.reset(h);
   stage_ = -1;
   stage_work_ms_ = 0;
@@ -343,7 +332,7 @@ void StreamClient::handle_packet(const v1::CodedPacket& packet, const std::funct
       rate_bps_ = rate_bytes_ / rate_seconds_;
     }
   }
-  if (last || std::chrono::duration<double, std::milli>(now - last_refresh_).count() >= options_.refresh_ms) {
+  if (last || ms_between(last_refresh_, now) >= options_.refresh_ms) {
     refresh(last, on_stage);
   }
 }
@@ -363,7 +352,7 @@ void StreamClient::refresh(bool last, const std::function<void(const StageEvent&
   e.level = static_cast<int>(header_.finest_level());
   e.bytes_received = view_bytes_;
   e.ms_since_request = ms_since(sent_at_);
-  e.reconstruction_ms = std::chrono::duration<double, std::milli>(t1 - t0).count() + c2r_ms;
+  e.reconstruction_ms = ms_between(t0, t1) + c2r_ms;
   e.c2r_ms = c2r_ms;
   e.last = last;
   e.image = &image_;
@@ -385,14 +374,12 @@ void StreamClient::handle_chunk(const v1::Band& chunk, const std::function<void(
     close();  // the stream no longer matches the header: nothing after this can be trusted
     throw;
   }
-  if (band) handle_band(*band, chunk.index(), on_stage);
+  if (band) handle_band(*band, on_stage);
 }
 
-void StreamClient::handle_band(const QuantisedBand& band, uint32_t index,
-                               const std::function<void(const StageEvent&)>& on_stage) {
-  // The assembler checked the slot (index, level, kind, size) against the header.
-  require(index < band_seen_.size() && !band_seen_[index], "band index " + std::to_string(index) + " unknown or repeated");
-  band_seen_[index] = true;
+void StreamClient::handle_band(const QuantisedBand& band, const std::function<void(const StageEvent&)>& on_stage) {
+  // The assembler checked the band and its slot (index, level, kind, size;
+  // each slot once) against the header: the wire edge of the client.
   ++bands_received_;
   const double received_ms = ms_since(sent_at_);
 

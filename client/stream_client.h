@@ -177,13 +177,12 @@ class StreamClient {
   void send_raw(const std::string& bytes);
   void send(const v1::ClientMessage& message);
   std::optional<v1::ServerMessage> read_message(std::chrono::milliseconds timeout, size_t* frame_bytes = nullptr);
-  uint64_t bytes_received_total() const { return bytes_total_; }
 
  private:
   void run_for(std::chrono::milliseconds timeout, const bool& done);
   void handle_header(const v1::ViewHeader& header);
   void handle_chunk(const v1::Band& chunk, const std::function<void(const StageEvent&)>& on_stage);
-  void handle_band(const QuantisedBand& band, uint32_t index, const std::function<void(const StageEvent&)>& on_stage);
+  void handle_band(const QuantisedBand& band, const std::function<void(const StageEvent&)>& on_stage);
   void handle_coded_header(const v1::ViewHeader& header);
   void handle_packet(const v1::CodedPacket& packet, const std::function<void(const StageEvent&)>& on_stage);
   // Coded: refine the picture and report it (last: the view's final one).
@@ -197,7 +196,6 @@ class StreamClient {
   FrameDecoder decoder_;
   std::vector<char> read_buffer_;
   v1::ServerHello server_hello_;
-  uint64_t bytes_total_ = 0;
 
   // Current view.
   uint64_t next_id_ = 1;
@@ -206,8 +204,7 @@ class StreamClient {
   uint64_t view_bytes_ = 0;
   bool have_header_ = false;
   v1::ViewHeader header_;
-  std::vector<bool> band_seen_;
-  BandAssembler assembler_;         // chunks of the current view's band in progress
+  BandAssembler assembler_;         // checks and joins the current view's bands (each slot once)
   int stage_ = 0;
   double stage_work_ms_ = 0;
   size_t bands_received_ = 0;

@@ -29,6 +29,12 @@ namespace fwvr {
 
 using cfloat = std::complex<float>;
 
+// a * b without std::complex's NaN-recovery branch (C99 Annex G: operator*
+// calls __mulsc3 when the plain product is NaN), so loops over it vectorise.
+inline cfloat mul(cfloat a, cfloat b) {
+  return {a.real() * b.real() - a.imag() * b.imag(), a.real() * b.imag() + a.imag() * b.real()};
+}
+
 template <class T>
 struct FftwAllocator {
   using value_type = T;

@@ -65,4 +65,20 @@ Vec3 parse_vec3(const std::string& text, const std::string& what) {
   return {c[0], c[1], c[2]};
 }
 
+double volume_extent(const std::array<int, 3>& dims, const std::array<double, 3>& spacing) {
+  double e = 0;
+  for (int i = 0; i < 3; ++i) e = std::max(e, dims[i] * spacing[i]);
+  return e;
+}
+
+double finest_spacing(const std::array<double, 3>& spacing) {
+  return std::min({spacing[0], spacing[1], spacing[2]});
+}
+
+int default_image_size(const std::array<int, 3>& dims, int levels) {
+  const int n = std::max({dims[0], dims[1], dims[2]});
+  const int step = 1 << std::max(levels, 1);
+  return (n + step - 1) / step * step;
+}
+
 }  // namespace fwvr

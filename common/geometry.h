@@ -52,6 +52,15 @@ ViewBasis make_view_basis(Vec3 direction, Vec3 up = {0, 0, 1});
 // the volume frame, which the slice extractor takes as it is.
 ViewBasis to_volume_frame(const ViewBasis& patient, const std::array<double, 9>& direction);
 
+// Largest physical extent max_i N_i s_i and finest spacing min_i s_i of a
+// volume (world units): the fit is s = extent / M (server/field_of_view.h).
+double volume_extent(const std::array<int, 3>& dims, const std::array<double, 3>& spacing);
+double finest_spacing(const std::array<double, 3>& spacing);
+// The default image size of a view of a volume: M = its largest dimension
+// N_i rounded up to a multiple of 2^max(J, 1) (so every band L_j = M / 2^j is
+// even), the default of fwvr-render and of the server.
+int default_image_size(const std::array<int, 3>& dims, int levels);
+
 // Parses "x,y,z" (three finite numbers). Throws fwvr::Error naming `what`.
 Vec3 parse_vec3(const std::string& text, const std::string& what);
 

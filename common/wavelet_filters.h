@@ -58,6 +58,9 @@
 namespace fwvr {
 
 enum class Wavelet { kHaar, kSpline2, kCdf97 };
+// The wavelet of a view that names none (an empty ViewRequest.wavelet on the
+// wire, docs/protocol.md), the one default of the library, the client and the viewer.
+inline constexpr Wavelet kDefaultWavelet = Wavelet::kHaar;
 
 Wavelet parse_wavelet(const std::string& name);  // throws fwvr::Error listing names
 std::string wavelet_name(Wavelet wavelet);

@@ -154,40 +154,73 @@ size_t band_payload_bytes(int size) {
   return size_t{4} * static_cast<size_t>(size) * static_cast<size_t>(size / 2 + 1);
 }
 
+size_t band_frame_bytes_bound(int size) { return band_payload_bytes(size) + kBandFrameOverheadBytes; }
+
+size_t band_queue_bytes_bound(int size, size_t chunk_bytes) {
+  const size_t payload = band_payload_bytes(size);
+  return payload + kBandFrameOverheadBytes * chunk_count(payload, chunk_bytes);
+}
+
 v1::BandKind to_wire(BandKind kind) { return static_cast<v1::BandKind>(static_cast<int>(kind)); }
 
 BandKind from_wire(v1::BandKind kind) { return static_cast<BandKind>(static_cast<int>(kind)); }
 
-void band_to_message(const QuantisedBand& band, uint64_t request_id, uint32_t index, v1::Band& out) {
-  out.Clear();
+void to_wire(const Vec3& v, v1::Vec3* out) {
+  out->set_x(v.x);
+  out->set_y(v.y);
+  out->set_z(v.z);
+}
+
+Vec3 from_wire(const v1::Vec3& v) { return {v.x(), v.y(), v.z()}; }
+
+namespace {
+
+// The one place the fields of a Band message are written (whole band or chunk).
+void set_band_fields(const QuantisedBand& band, uint64_t request_id, uint32_t index, v1::Band& out) {
   out.set_request_id(request_id);
   out.set_level(static_cast<uint32_t>(band.level));
   out.set_kind(to_wire(band.kind));
   out.set_size(static_cast<uint32_t>(band.size));
   out.set_scale(band.scale);
   out.set_index(index);
+}
+
+// What is wrong with a received band's level, kind, size or scale ("" when
+// nothing): the one check of these fields on the client.
+std::string band_fields_error(const v1::Band& m, int max_size) {
+  if (m.size() < 2 || m.size() % 2 != 0 || m.size() > static_cast<uint32_t>(max_size)) {
+    return "size " + std::to_string(m.size());
+  }
+  if (m.kind() < v1::BAND_APPROXIMATION || m.kind() > v1::BAND_DETAIL3) return "kind " + std::to_string(m.kind());
+  if (m.level() > 30) return "level " + std::to_string(m.level());
+  if (!std::isfinite(m.scale()) || m.scale() < 0) return "scale";
+  return {};
+}
+
+// A band from checked fields, a scale and the whole payload (its length is
+// checked by unpack_int16_le).
+QuantisedBand band_of_fields(const v1::Band& m, float scale, std::string_view payload) {
+  QuantisedBand band;
+  band.level = static_cast<int>(m.level());
+  band.kind = from_wire(m.kind());
+  band.size = static_cast<int>(m.size());
+  band.scale = scale;
+  band.values = unpack_int16_le(payload, band_payload_bytes(band.size) / 2);
+  return band;
+}
+
+}  // namespace
+
+void band_to_message(const QuantisedBand& band, uint64_t request_id, uint32_t index, v1::Band& out) {
+  out.Clear();
+  set_band_fields(band, request_id, index, out);
   out.set_payload(pack_int16_le(band.values));
 }
 
 QuantisedBand band_from_message(const v1::Band& message, int max_size) {
-  const auto bad = [](const std::string& what) {
-    return ProtocolError(v1::ERROR_BAD_FRAME, "bad band: " + what, true, 0);
-  };
-  if (message.size() < 2 || message.size() % 2 != 0 || message.size() > static_cast<uint32_t>(max_size)) {
-    throw bad("size " + std::to_string(message.size()));
-  }
-  if (message.kind() < v1::BAND_APPROXIMATION || message.kind() > v1::BAND_DETAIL3) {
-    throw bad("kind " + std::to_string(message.kind()));
-  }
-  if (message.level() > 30) throw bad("level " + std::to_string(message.level()));
-  if (!std::isfinite(message.scale()) || message.scale() < 0) throw bad("scale");
-  QuantisedBand band;
-  band.level = static_cast<int>(message.level());
-  band.kind = from_wire(message.kind());
-  band.size = static_cast<int>(message.size());
-  band.scale = message.scale();
-  band.values = unpack_int16_le(message.payload(), band_payload_bytes(band.size) / 2);
-  return band;
+  const std::string error = band_fields_error(message, max_size);
+  if (!error.empty()) throw ProtocolError(v1::ERROR_BAD_FRAME, "bad band: " + error, true, 0);
+  return band_of_fields(message, message.scale(), message.payload());
 }
 
 size_t chunk_count(size_t payload_bytes, size_t chunk_bytes) {
@@ -203,12 +236,7 @@ std::vector<v1::Band> band_to_chunks(const QuantisedBand& band, uint64_t request
   std::vector<v1::Band> out(n);
   for (size_t i = 0; i < n; ++i) {
     v1::Band& m = out[i];
-    m.set_request_id(request_id);
-    m.set_level(static_cast<uint32_t>(band.level));
-    m.set_kind(to_wire(band.kind));
-    m.set_size(static_cast<uint32_t>(band.size));
-    m.set_scale(band.scale);
-    m.set_index(index);
+    set_band_fields(band, request_id, index, m);
     const size_t offset = i * step;
     m.set_chunk_offset(offset);
     m.set_band_bytes(payload.size());
@@ -243,9 +271,7 @@ std::optional<QuantisedBand> BandAssembler::add(const v1::Band& m) {
   if (slot.level() != m.level() || slot.kind() != m.kind() || slot.size() != m.size()) {
     throw bad("level, kind or size does not match the view header");
   }
-  if (m.size() < 2 || m.size() % 2 != 0 || m.size() > static_cast<uint32_t>(max_size_)) {
-    throw bad("size " + std::to_string(m.size()));
-  }
+  if (const std::string error = band_fields_error(m, max_size_); !error.empty()) throw bad(error);
   if (done_[index]) throw bad("repeated (the band is already complete)");
   const uint64_t expected = band_payload_bytes(static_cast<int>(m.size()));
   const uint64_t total = m.band_bytes() == 0 ? m.payload().size() : m.band_bytes();
@@ -271,7 +297,7 @@ std::optional<QuantisedBand> BandAssembler::add(const v1::Band& m) {
   if (m.payload().size() == total) {  // the whole band in one message
     have_partial_ = false;
     done_[index] = true;
-    return band_from_message(m, max_size_);
+    return band_of_fields(m, m.scale(), m.payload());
   }
   if (!have_partial_) {
     have_partial_ = true;
@@ -282,18 +308,11 @@ std::optional<QuantisedBand> BandAssembler::add(const v1::Band& m) {
   }
   payload_.append(m.payload());
   if (payload_.size() < total_) return std::nullopt;
-  v1::Band whole;
-  whole.set_request_id(m.request_id());
-  whole.set_level(m.level());
-  whole.set_kind(m.kind());
-  whole.set_size(m.size());
-  whole.set_scale(scale_);
-  whole.set_index(index);
-  whole.set_payload(std::move(payload_));
+  QuantisedBand band = band_of_fields(m, scale_, payload_);
   payload_ = std::string();
   have_partial_ = false;
   done_[index] = true;
-  return band_from_message(whole, max_size_);
+  return band;
 }
 
 }  // namespace fwvr

@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "common/error.h"
+#include "common/geometry.h"
 #include "common/quantised_band.h"
 #include "proto/fwvr.pb.h"
 
@@ -127,13 +128,27 @@ std::string pack_int16_le(const std::vector<int16_t>& values);
 // Throws ProtocolError(BAD_FRAME, fatal) unless bytes.size() == 2 * expected_count.
 std::vector<int16_t> unpack_int16_le(std::string_view bytes, size_t expected_count);
 
-// Band message <-> QuantisedBand. band_from_message checks the level, kind,
-// size (even, >= 2, <= max_size) and payload length against each other
-// (ProtocolError BAD_FRAME, fatal: a server that sends that is broken).
-void band_to_message(const QuantisedBand& band, uint64_t request_id, uint32_t index, v1::Band& out);
-QuantisedBand band_from_message(const v1::Band& message, int max_size);
+// Band sizes (the one owner of these facts; the session's queue accounting
+// and plan_view's budget check use them).
 // Bytes of the int16 payload of an L x L band: 2 components x L x (L/2 + 1) x 2 bytes.
 size_t band_payload_bytes(int size);
+// Upper bound of the bytes a Band frame adds to its payload: at most 40 bytes
+// of the other fields and tags (chunk_offset and band_bytes included, 17 of
+// them), the oneof tag and length in ServerMessage and the frame prefix.
+inline constexpr size_t kBandFrameOverheadBytes = 64;
+// Frame size of a whole L x L band in one Band message (upper bound, prefix included).
+size_t band_frame_bytes_bound(int size);
+// Send-queue bytes of an L x L band in frames of at most `chunk_bytes`
+// payload bytes (0: one frame): the payload plus kBandFrameOverheadBytes per
+// frame (upper bound).
+size_t band_queue_bytes_bound(int size, size_t chunk_bytes);
+
+// Band message <-> QuantisedBand. band_from_message checks the level, kind,
+// size (even, >= 2, <= max_size), scale and payload length against each
+// other (ProtocolError BAD_FRAME, fatal: a server that sends that is broken);
+// a band it returns needs no further check on the client.
+void band_to_message(const QuantisedBand& band, uint64_t request_id, uint32_t index, v1::Band& out);
+QuantisedBand band_from_message(const v1::Band& message, int max_size);
 
 // Protocol version 2: the Band messages of `band`, each with at most
 // `chunk_bytes` payload bytes (0 = one message), in order: chunk i carries
@@ -147,8 +162,10 @@ size_t chunk_count(size_t payload_bytes, size_t chunk_bytes);
 // Client side: assembles the Band messages of one view into whole bands.
 // The server sends the chunks of a band consecutively and in order, bands in
 // ViewHeader order (other messages may come between them). Everything is
-// checked against the header before it is stored: the band slot (index,
-// level, kind, size), band_bytes == 4 L (L/2 + 1), chunk_offset == bytes
+// checked against the header before it is stored, once (the wire edge of the
+// client; the layers behind it assert): the band's fields as
+// band_from_message checks them, the band slot (index, level, kind, size),
+// each slot at most once, band_bytes == 4 L (L/2 + 1), chunk_offset == bytes
 // assembled so far (so out-of-order, overlapping and missing chunks are
 // refused), offset + size <= band_bytes, the same scale in every chunk, no
 // empty chunk, no band started while another is incomplete. Memory grows
@@ -182,5 +199,7 @@ class BandAssembler {
 
 v1::BandKind to_wire(BandKind kind);
 BandKind from_wire(v1::BandKind kind);
+void to_wire(const Vec3& v, v1::Vec3* out);
+Vec3 from_wire(const v1::Vec3& v);
 
 }  // namespace fwvr

@@ -1,13 +1,13 @@
 #include "render/offline_render.h"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 
 #include "client/band_decoder.h"
 #include "client/progressive_image.h"
 #include "common/error.h"
 #include "common/image_synthesis.h"
+#include "common/timing.h"
 #include "server/band_encoder.h"
 #include "server/field_of_view.h"
 #include "server/fourier_wavelet_decomposition.h"
@@ -17,11 +17,7 @@
 namespace fwvr {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
-double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
+using Clock = SteadyClock;
 
 Volume load_input(const RenderOptions& o) {
   const bool file = !o.volume_path.empty();
@@ -77,12 +73,6 @@ void render_coded(const WaveletBands& bands, const FilterBank& bank, const Rende
 }
 
 }  // namespace
-
-int default_image_size(const std::array<int, 3>& dims, int levels) {
-  const int n = std::max(dims[0], std::max(dims[1], dims[2]));
-  const int step = 1 << std::max(levels, 1);
-  return (n + step - 1) / step * step;
-}
 
 RenderResult render_offline(const RenderOptions& o) {
   require(o.levels >= 0, "--levels must be >= 0");
@@ -141,15 +131,12 @@ RenderResult render_offline(const RenderOptions& o) {
     return result;
   }
 
-  // Quantise in streaming order: A_J, then D*_J, ..., D*_1.
-  std::vector<std::vector<QuantisedBand>> stream;  // one entry per stage
+  // Quantise in streaming order; stage 0 is A_J, stage s the details of level J + 1 - s.
+  std::vector<std::vector<QuantisedBand>> stream(o.levels + 1);  // one entry per stage
   t0 = Clock::now();
-  stream.push_back({quantise_band(bands.approximation, o.levels, BandKind::kApproximation)});
-  for (int j = o.levels; j >= 1; --j) {
-    std::vector<QuantisedBand> level;
-    for (int b = 0; b < 3; ++b)
-      level.push_back(quantise_band(bands.details[j - 1][b], j, static_cast<BandKind>(b + 1)));
-    stream.push_back(std::move(level));
+  for (const BandSlot& b : stream_order(result.size, o.levels, 1)) {
+    const size_t stage = b.kind == BandKind::kApproximation ? 0 : static_cast<size_t>(o.levels + 1 - b.level);
+    stream[stage].push_back(quantise_band(band_of(bands, b), b.level, b.kind));
   }
   result.timings.quantise_ms = ms_since(t0);
 

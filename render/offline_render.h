@@ -88,7 +88,4 @@ struct RenderResult {
 // Throws fwvr::Error for inconsistent options (see fwvr-render --help).
 RenderResult render_offline(const RenderOptions& options);
 
-// Resolves the default image size and pixel for a volume (see RenderOptions).
-int default_image_size(const std::array<int, 3>& dims, int levels);
-
 }  // namespace fwvr

@@ -11,6 +11,7 @@
 #include "common/coding/bitplane_coder.h"
 #include "common/error.h"
 #include "common/fft.h"
+#include "common/timing.h"
 
 namespace fwvr {
 namespace {
@@ -230,7 +231,7 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
     view.packets.push_back({pos, static_cast<uint32_t>(stop - pos), at.steps, static_cast<float>(at.psnr_db)});
     pos = stop;
   }
-  view.encode_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  view.encode_ms = ms_since(t0);
   return view;
 }
 

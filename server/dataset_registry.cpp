@@ -7,25 +7,14 @@
 #include <sstream>
 
 #include "common/error.h"
+#include "common/timing.h"
 #include "common/wire.h"
 #include "server/field_of_view.h"
 #include "server/interpolation_kernel.h"
 
 namespace fwvr {
 
-int Dataset::default_size(int levels) const {
-  const int n = std::max(dims[0], std::max(dims[1], dims[2]));
-  const int step = 1 << std::max(levels, 1);
-  return (n + step - 1) / step * step;
-}
-
 double Dataset::default_pixel(int size) const { return fit_pixel(dims, spacing, size); }
-
-double Dataset::max_extent() const {
-  double e = 0;
-  for (int i = 0; i < 3; ++i) e = std::max(e, dims[i] * spacing[i]);
-  return e;
-}
 
 void DatasetRegistry::add(std::string name, const Volume& volume, const SpectrumOptions& options,
                           const std::function<void(const std::string&)>& progress) {
@@ -44,7 +33,7 @@ void DatasetRegistry::add(std::string name, const Volume& volume, const Spectrum
   auto d = std::make_unique<Dataset>(Dataset{std::move(name), volume.dims, volume.spacing, *lo, *hi,
                                              Spectrum::build(volume, options), {}, 0});
   d->direction = volume.direction;
-  d->build_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  d->build_ms = ms_since(t0);
   d->kernels.push_back(kernel_name(options.kernel));
   for (const std::string& base : kernel_names()) {
     for (const std::string& variant : {base, base + "+pre", base + "-pre"}) {

@@ -35,12 +35,9 @@ struct Dataset {
   // mapped into the grid with to_volume_frame (common/geometry.h).
   std::array<double, 9> direction{1, 0, 0, 0, 1, 0, 0, 0, 1};
 
-  // Defaults for a view (as fwvr-render): M = largest dimension rounded up to
-  // a multiple of 2^max(J, 1), s = the fit of M (server/field_of_view.h).
-  int default_size(int levels) const;
+  // The default pixel of an M-pixel view: the fit (server/field_of_view.h);
+  // the default M is default_image_size(dims, J) (common/geometry.h).
   double default_pixel(int size) const;
-  // Largest physical extent max_i N_i s_i (world units): "fit" uses s = extent / M.
-  double max_extent() const;
 };
 
 class DatasetRegistry {

@@ -9,9 +9,7 @@
 namespace fwvr {
 
 double fit_pixel(const std::array<int, 3>& dims, const std::array<double, 3>& spacing, int size) {
-  double extent = 0;
-  for (int i = 0; i < 3; ++i) extent = std::max(extent, dims[i] * spacing[i]);
-  return extent / size;
+  return volume_extent(dims, spacing) / size;
 }
 
 bool suppresses_replicas(const KernelSpec& kernel, double sigma) {

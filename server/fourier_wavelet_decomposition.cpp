@@ -7,11 +7,6 @@
 namespace fwvr {
 namespace {
 
-// a * b without std::complex's NaN-recovery branch (keeps the loops vectorisable).
-inline cfloat mul(cfloat a, cfloat b) {
-  return {a.real() * b.real() - a.imag() * b.imag(), a.real() * b.imag() + a.imag() * b.real()};
-}
-
 // One level: A_j (size L) -> A_{j+1}, D1, D2, D3 (size L/2), with the level-j
 // analysis filters conj(H~_M[2^j k]), conj(G~_M[2^j k]) (step = 2^j).
 // Output (k1, k2), k1 in [0, L/4], k2 in [0, L/2), is

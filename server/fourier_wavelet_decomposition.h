@@ -1,6 +1,6 @@
 #pragma once
 // Fourier-wavelet decomposition (FWD) of a slice, entirely on Hermitian half
-// arrays (method.md section 2):
+// arrays (docs/method.md section 2):
 //   A_{j+1} = D(conj(H~H~) . A_j), D1 = D(conj(H~G~) . A_j), ...,
 //   D(Y)[k1, k2] = 1/4 sum_{a,b in {0,1}} Y[k1 + a L/2, k2 + b L/2],
 // with level-j filters H~_{L_j}[k] = H~_M[2^j k] read from the bank's M-length

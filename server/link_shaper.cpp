@@ -7,14 +7,18 @@
 
 namespace fwvr {
 
+void check_link_shape(const LinkShape& shape) {
+  require(std::isfinite(shape.kbps) && shape.kbps >= 0, "link rate must be >= 0 kbit/s");
+  require(std::isfinite(shape.latency_ms) && shape.latency_ms >= 0 && shape.latency_ms <= 60000,
+          "link latency must be in [0, 60000] ms");
+}
+
 LinkShaper::LinkShaper(const LinkShape& shape, Clock::time_point start)
     : rate_(shape.kbps * 1000.0 / 8.0),
       latency_(std::chrono::duration_cast<Clock::duration>(
           std::chrono::duration<double, std::milli>(shape.latency_ms))),
       last_(start) {
-  require(std::isfinite(shape.kbps) && shape.kbps >= 0, "link rate must be >= 0 kbit/s");
-  require(std::isfinite(shape.latency_ms) && shape.latency_ms >= 0 && shape.latency_ms <= 60000,
-          "link latency must be in [0, 60000] ms");
+  check_link_shape(shape);
   burst_ = shape.burst_bytes ? shape.burst_bytes
                              : std::max<size_t>(1500, static_cast<size_t>(rate_ * 0.002));
   if (rate_ == 0) burst_ = std::max<size_t>(burst_, 64 * 1024);

@@ -27,6 +27,10 @@ struct LinkShape {
   bool active() const { return kbps > 0 || latency_ms > 0; }
 };
 
+// Throws fwvr::Error unless the rate is finite and >= 0 and the latency in
+// [0, 60000] ms (what LinkShaper's constructor requires).
+void check_link_shape(const LinkShape& shape);
+
 class LinkShaper {
  public:
   using Clock = std::chrono::steady_clock;

@@ -1,6 +1,7 @@
 #include "server/quantiser.h"
 
 #include <algorithm>
+#include <cassert>
 #include <cmath>
 #include <limits>
 
@@ -11,8 +12,7 @@ namespace fwvr {
 QuantisedBand quantise_band(const HalfSpectrum& band, int level, BandKind kind) {
   require(!band.empty(), "quantiser: empty band");
   require(level >= 1, "quantiser: band level must be >= 1, got " + std::to_string(level));
-  const int k = static_cast<int>(kind);
-  require(k >= 0 && k <= 3, "quantiser: invalid band kind " + std::to_string(k));
+  assert(static_cast<int>(kind) >= 0 && static_cast<int>(kind) <= 3);  // BandKind values only
   const size_t n = 2 * band.count();
   const float* x = reinterpret_cast<const float*>(band.data());
   float max_abs = 0.f;

@@ -12,6 +12,7 @@
 #include <cinttypes>
 #include <cstdio>
 
+#include "common/timing.h"
 #include "common/wire.h"
 #include "server/coded_view.h"
 #include "server/packet_schedule.h"
@@ -67,10 +68,6 @@ namespace {
 
 using Clock = Session::Clock;
 
-double ms_between(Clock::time_point a, Clock::time_point b) {
-  return std::chrono::duration<double, std::milli>(b - a).count();
-}
-
 Clock::duration seconds(double s) {
   return std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s));
 }
@@ -80,21 +77,6 @@ bool constant_time_equal(const std::string& a, const std::string& b) {
   unsigned char diff = 0;
   for (size_t i = 0; i < a.size(); ++i) diff |= static_cast<unsigned char>(a[i] ^ b[i]);
   return diff == 0;
-}
-
-void set_vec(v1::Vec3* out, const Vec3& v) {
-  out->set_x(v.x);
-  out->set_y(v.y);
-  out->set_z(v.z);
-}
-
-// Queue bytes of one band in `chunk_bytes` chunks (0: one frame): the
-// payload plus, per frame, band_frame_bytes_bound's 64 bytes for the other
-// fields, tags and prefix (chunk_offset and band_bytes add at most 17 bytes,
-// still inside the 64).
-size_t band_queue_bytes_bound(int size, size_t chunk_bytes) {
-  const size_t payload = band_payload_bytes(size);
-  return payload + (band_frame_bytes_bound(size) - payload) * chunk_count(payload, chunk_bytes);
 }
 
 bool is_disconnect(const boost::system::error_code& ec) {
@@ -362,8 +344,8 @@ void Session::on_open(const v1::OpenDataset& open) {
   for (const auto& w : wavelet_names()) info->add_wavelets(w);
   info->set_max_levels(static_cast<uint32_t>(ctx_.options.max_levels));
   info->set_max_image_size(static_cast<uint32_t>(ctx_.options.max_image_size));
-  info->set_default_image_size(static_cast<uint32_t>(d->default_size(1)));
-  info->set_default_pixel_size(d->default_pixel(d->default_size(1)));
+  info->set_default_image_size(static_cast<uint32_t>(default_image_size(d->dims, 1)));
+  info->set_default_pixel_size(d->default_pixel(default_image_size(d->dims, 1)));
   enqueue(reply, 0);
 }
 
@@ -393,10 +375,6 @@ void Session::on_view(const v1::ViewRequest& request) {
   if (request.viewport_width() || request.viewport_height()) {
     viewport = static_cast<int>(std::min<uint32_t>(std::max(request.viewport_width(), request.viewport_height()), 1u << 20));
   }
-  ViewLimits limits;
-  limits.max_image_size = o.max_image_size;
-  limits.max_levels = o.max_levels;
-  limits.max_band_frame_bytes = band_budget_;
   check_rate_fields(request);
   if (!v1::Coding_IsValid(request.coding())) {
     throw ProtocolError(v1::ERROR_BAD_REQUEST, "unknown coding " + std::to_string(request.coding()), false, id);
@@ -411,20 +389,15 @@ void Session::on_view(const v1::ViewRequest& request) {
   // bands), so the settled request after a drag continues the same stream.
   v1::ViewRequest planned = request;
   if (coded) planned.set_interacting(false);
+  // A raw view queues each band in chunks of chunk_bytes_; a coded one
+  // queues packets, and its bands are held to one whole-band frame.
+  ViewLimits limits;
+  limits.max_image_size = o.max_image_size;
+  limits.max_levels = o.max_levels;
+  limits.max_band_queue_bytes = band_budget_;
+  limits.band_chunk_bytes = coded ? 0 : chunk_bytes_;
   ViewPlan plan = plan_view(planned, *dataset_, viewport, limits);
   plan.interacting = request.interacting();
-  for (const BandSlot& b : plan.bands) {
-    if (coded) break;  // packets, not bands, are queued
-    // Chunk headers add to the band's frame: it must still fit an empty queue.
-    if (band_queue_bytes_bound(b.size, chunk_bytes_) > band_budget_) {
-      throw ProtocolError(v1::ERROR_BAD_REQUEST,
-                          "a " + std::to_string(b.size) + "^2 band in chunks of " + std::to_string(chunk_bytes_) +
-                              " bytes needs " + std::to_string(band_queue_bytes_bound(b.size, chunk_bytes_)) +
-                              " bytes of the send queue, more than its " + std::to_string(band_budget_) +
-                              "; use more levels or a smaller size",
-                          false, id);
-    }
-  }
 
   // Memory budget: the compute buffers of this view, against everything the
   // server holds now (the view it supersedes is still computing, so counts).
@@ -482,9 +455,9 @@ v1::ServerMessage Session::view_header(const ViewJob& job) const {
   auto* h = header.mutable_view_header();
   h->set_request_id(id);
   h->set_dataset(dataset_->name);
-  set_vec(h->mutable_d(), p.basis.d);
-  set_vec(h->mutable_u(), p.basis.u);
-  set_vec(h->mutable_v(), p.basis.v);
+  to_wire(p.basis.d, h->mutable_d());
+  to_wire(p.basis.u, h->mutable_u());
+  to_wire(p.basis.v, h->mutable_v());
   h->set_size(static_cast<uint32_t>(p.size));
   h->set_pixel_size(p.pixel);
   h->set_levels(static_cast<uint32_t>(p.levels));

@@ -37,6 +37,7 @@
 #include <chrono>
 #include <deque>
 #include <exception>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -44,8 +45,9 @@
 
 #include "common/wire.h"
 #include "proto/fwvr.pb.h"
+#include "server/dataset_registry.h"
 #include "server/link_shaper.h"
-#include "server/stream_server.h"
+#include "server/server_options.h"
 #include "server/view_plan.h"
 
 namespace fwvr {

@@ -12,6 +12,7 @@
 
 #include "common/error.h"
 #include "common/parallel.h"
+#include "common/timing.h"
 
 namespace fwvr {
 
@@ -27,9 +28,6 @@ struct Spectrum::Impl {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 int wrap(long long n, int p) {
   const long long r = n % p;

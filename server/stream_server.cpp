@@ -94,8 +94,7 @@ StreamServer::StreamServer(std::shared_ptr<const DatasetRegistry> datasets, Stre
       std::fflush(stderr);
     };
   }
-  LinkShaper check(options.link);  // validates the shape
-  (void)check;
+  check_link_shape(options.link);
   impl_->context.datasets = std::move(datasets);
   impl_->context.log = options.log;
   impl_->context.options = std::move(options);

@@ -3,8 +3,8 @@
 // limits, with every default resolved and the list of bands to send, in
 // order; and the compute of one view (slice + FWD) for the worker pool.
 //
-// Band order (method.md section 3): A_J, then D1, D2, D3 of level J, of level
-// J - 1, ..., down to the finest level sent, j_f:
+// Band order (stream_order, common/wavelet_bands.h): A_J, then D1, D2, D3 of
+// level J, of level J - 1, ..., down to the finest level sent, j_f:
 //   * interacting: no details (j_f = J + 1);
 //   * viewport rule: with V = max(viewport width, height) > 0 pixels, the
 //     details of level j, which take the picture from the level-j grid
@@ -33,13 +33,10 @@ namespace fwvr {
 struct ViewLimits {
   int max_image_size = 2048;      // M
   int max_levels = 8;             // J
-  size_t max_band_frame_bytes = 0;  // largest band frame the session may queue
-};
-
-struct BandSlot {
-  int level = 0;
-  BandKind kind = BandKind::kApproximation;
-  int size = 0;  // L = M / 2^level
+  // Send-queue bytes a band may take (band_queue_bytes_bound, common/wire.h)
+  // in frames of band_chunk_bytes payload bytes (0: whole bands); 0: no limit.
+  size_t max_band_queue_bytes = 0;
+  size_t band_chunk_bytes = 0;
 };
 
 struct ViewPlan {
@@ -49,7 +46,7 @@ struct ViewPlan {
   int size = 0;         // M
   double pixel = 0;     // s
   int levels = 0;       // J
-  Wavelet wavelet = Wavelet::kHaar;
+  Wavelet wavelet = kDefaultWavelet;
   KernelSpec kernel;
   std::optional<SliceKernel> slice_kernel;  // `kernel` as the dataset's spectrum checked and resolved it
   bool interacting = false;
@@ -68,9 +65,6 @@ int finest_level_for_viewport(int image_size, int viewport_pixels);
 ViewPlan plan_view(const v1::ViewRequest& request, const Dataset& dataset, int viewport_pixels,
                    const ViewLimits& limits);
 
-// Frame size of a Band message of an L x L band (upper bound, prefix included).
-size_t band_frame_bytes_bound(int size);
-
 // Slice extraction and decomposition of a planned view. `threads` as
 // extract_slice. Times in milliseconds.
 struct ViewComputation {
@@ -79,8 +73,5 @@ struct ViewComputation {
   double fwd_ms = 0;
 };
 ViewComputation compute_view(const ViewPlan& plan, int threads);
-
-// The band of `bands` a slot names.
-const HalfSpectrum& band_of(const WaveletBands& bands, const BandSlot& slot);
 
 }  // namespace fwvr

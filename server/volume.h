@@ -42,7 +42,6 @@ struct Volume {
   float& at(int i, int j, int k) { return data[index(i, j, k)]; }
   double voxel_volume() const { return spacing[0] * spacing[1] * spacing[2]; }
   int max_dim() const { return std::max(dims[0], std::max(dims[1], dims[2])); }
-  double min_spacing() const { return std::min(spacing[0], std::min(spacing[1], spacing[2])); }
 };
 
 }  // namespace fwvr

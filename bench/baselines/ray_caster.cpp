@@ -250,7 +250,7 @@ Image ray_cast(const Volume& volume, const ViewBasis& basis, int size, double pi
     v.parallel[a] = std::abs(v.e[a]) < kParallelAxis;
     v.inv_e[a] = v.parallel[a] ? 0.0 : 1.0 / v.e[a];
   }
-  v.h = options.step * volume.min_spacing();
+  v.h = options.step * finest_spacing(volume.spacing);
   v.inv_h = 1.0 / v.h;
   for (int a = 0; a < 3; ++a) {
     v.de[a] = v.h * v.e[a];

@@ -10,6 +10,7 @@
 #include "common/error.h"
 #include "common/fft.h"
 #include "common/parallel.h"
+#include "common/timing.h"
 
 namespace fwvr {
 namespace {
@@ -17,9 +18,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using cdouble = std::complex<double>;
 
-double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 int floor_div(int a, int b) { return a >= 0 ? a / b : -((-a + b - 1) / b); }
 int ceil_div(int a, int b) { return -floor_div(-a, b); }

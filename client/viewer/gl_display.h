@@ -45,7 +45,6 @@ class GlDisplay {
 
   void set_image(const Image& image);
   void set_hud(const HudBitmap& hud);
-  bool has_image() const { return image_size_ > 0; }
   int image_size() const { return image_size_; }
 
   // Clears and draws image and status bar into the back buffer.

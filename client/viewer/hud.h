@@ -40,7 +40,7 @@ struct HudStatus {
   uint64_t request_id = 0;
   int stage = 0;                // 0 = approximation, J = all details
   int stages = 1;               // J + 1 stages of this request (interacting: 1)
-  int level = 0;                // level of the band group that completed the stage
+  int level = 0;                // finest detail level included (J + 1: the approximation alone)
   bool interacting = false;
   bool complete = false;        // the last stage of the request is shown
   uint64_t bytes = 0;           // received for this request so far

@@ -25,7 +25,6 @@ class RequestThrottle {
  public:
   explicit RequestThrottle(double min_interval_ms) : interval_(min_interval_ms) {}
 
-  double interval_ms() const { return interval_; }
   void set_interval_ms(double ms) { interval_ = ms; }
 
   // The view changed at `now_ms`.

@@ -113,16 +113,15 @@ struct StreamViewSource::Impl {
     s.stats.reconstruct_ms = e.reconstruction_ms;
     s.stats.coded = e.coded;
     s.stats.psnr_db = e.psnr_db;
+    s.stats.level = e.level;
     if (header && e.coded) {
       s.stats.stages = 0;  // open-ended: one per refresh
-      s.stats.level = static_cast<int>(header->finest_level());
       s.size = static_cast<int>(header->size());
       s.pixel_size = header->pixel_size();
       s.view.levels = static_cast<int>(header->levels());
     } else if (header) {
       const int levels = static_cast<int>(header->levels());
       s.stats.stages = stage_count(*header);
-      s.stats.level = e.stage == 0 ? levels : levels - e.stage + 1;
       s.size = static_cast<int>(header->size());
       s.pixel_size = header->pixel_size();
       s.view.levels = levels;

@@ -37,16 +37,6 @@ int display_size_for(int size, double pixel_size, int area_size, double fov) {
   return static_cast<int>(std::lround(size * pixel_size * area_size / fov));
 }
 
-double volume_extent(const std::array<int, 3>& dims, const std::array<double, 3>& spacing) {
-  double e = 0;
-  for (int i = 0; i < 3; ++i) e = std::max(e, dims[i] * spacing[i]);
-  return e;
-}
-
-double finest_spacing(const std::array<double, 3>& spacing) {
-  return std::min({spacing[0], spacing[1], spacing[2]});
-}
-
 int allowed_levels(int wanted, int wavelet_max_levels, int server_max) {
   int j = std::min(wanted, wavelet_max_levels);
   if (server_max > 0) j = std::min(j, server_max);

@@ -25,6 +25,7 @@
 #include <string>
 
 #include "client/viewer/arcball.h"
+#include "common/geometry.h"  // volume_extent, finest_spacing
 
 namespace fwvr {
 
@@ -63,11 +64,6 @@ ImagePlan plan_image(int area_width, int area_height, int multiple, int max_size
 // span `area_size` pixels (fov = extent / zoom): round(M s area_size / fov);
 // M when the field of view is unknown.
 int display_size_for(int size, double pixel_size, int area_size, double fov);
-
-// Largest extent max_i dims[i] spacing[i] and finest spacing min_i spacing[i]
-// (world units).
-double volume_extent(const std::array<int, 3>& dims, const std::array<double, 3>& spacing);
-double finest_spacing(const std::array<double, 3>& spacing);
 
 // J for a request: `wanted` limited by the wavelet's limit at this size
 // (wavelet_max_levels) and the server's (server_max; 0 = none), at least 0.

@@ -48,7 +48,7 @@ struct StageStats {
   uint64_t request_id = 0;
   int stage = 0;            // 0 = approximation, s = after the details of level J - s + 1
   int stages = 1;           // stages this request will deliver
-  int level = 0;            // level of the bands that completed the stage
+  int level = 0;            // finest detail level included (J + 1: the approximation alone), as StageEvent
   bool interacting = false;
   bool final = false;       // last stage of the request
   uint64_t bytes = 0;       // received for this request so far (frames, prefixes included)

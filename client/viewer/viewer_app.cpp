@@ -17,6 +17,7 @@
 #include "common/error.h"
 #include "common/image_io.h"
 #include "common/wavelet_filters.h"
+#include "common/timing.h"
 
 namespace fwvr {
 namespace {
@@ -117,7 +118,7 @@ class Viewer {
   }
 
   double now_ms() const {
-    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start_).count();
+    return ms_since(start_);
   }
 
   // Framebuffer geometry. Mouse positions come in screen coordinates; the

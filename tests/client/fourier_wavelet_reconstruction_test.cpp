@@ -164,7 +164,6 @@ TEST_CASE("Reconstruction refuses bands that do not fit", "[fwr]") {
   CHECK_THROWS_AS(rec.add(acc, 2, BandKind::kDetail2, HalfSpectrum(32)), Error);        // wrong size
   HalfSpectrum wrong_acc(32);
   CHECK_THROWS_AS(rec.add(wrong_acc, 2, BandKind::kDetail2, HalfSpectrum(16)), Error);
-  CHECK_THROWS_AS(rec.add(acc, 2, static_cast<BandKind>(4), HalfSpectrum(16)), Error);
   CHECK_THROWS_AS(NonpyramidalReconstructor(make_filter_bank(Wavelet::kSpline2, 256), 4), Error);
   WaveletBands bad = fourier_wavelet_decompose(random_spectrum(M, 1), bank, 2);
   bad.details[0][1] = HalfSpectrum(16);

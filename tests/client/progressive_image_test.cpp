@@ -155,7 +155,6 @@ TEST_CASE("Progressive image accepts any order and refuses bands that do not bel
   CHECK_THROWS_AS(view.add(3, BandKind::kDetail1, HalfSpectrum(8)), Error);           // level out of range
   CHECK_THROWS_AS(view.add(0, BandKind::kDetail1, HalfSpectrum(64)), Error);
   CHECK_THROWS_AS(view.add(2, BandKind::kDetail1, HalfSpectrum(32)), Error);          // wrong size for level 2
-  CHECK_THROWS_AS(view.add(2, static_cast<BandKind>(9), HalfSpectrum(16)), Error);
   QuantisedBand q = quantise_band(bands.details[1][0], 2, BandKind::kDetail1);
   q.values.resize(10);
   CHECK_THROWS_AS(view.add(q), Error);  // inconsistent network band

@@ -3,9 +3,6 @@
 
 #include <catch2/catch.hpp>
 
-#include <sys/wait.h>
-#include <unistd.h>
-
 #include <array>
 #include <cstdio>
 #include <filesystem>
@@ -13,33 +10,14 @@
 
 #include "common/image_io.h"
 #include "render/image_metrics.h"
+#include "tests/support/program_run.h"
 
 namespace {
 
-struct Run {
-  int status = -1;
-  std::string output;
-};
+using Run = fwvr::testing::ProgramRun;
+using fwvr::testing::run_render;
 
-Run run_render(const std::string& args) {
-  const std::string cmd = std::string(FWVR_BINARY_DIR) + "/render/fwvr-render " + args + " 2>&1";
-  Run r;
-  FILE* p = popen(cmd.c_str(), "r");
-  REQUIRE(p != nullptr);
-  std::array<char, 4096> buf{};
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.output.append(buf.data(), n);
-  const int st = pclose(p);
-  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
-
-std::string temp_path(const std::string& name) {
-  // One folder per process: clones on one machine run this test at once.
-  const auto dir = std::filesystem::temp_directory_path() / ("fwvr_render_test_" + std::to_string(::getpid()));
-  std::filesystem::create_directories(dir);
-  return (dir / name).string();
-}
+std::string temp_path(const std::string& name) { return fwvr::testing::temp_path("fwvr_render_test", name); }
 
 }  // namespace
 

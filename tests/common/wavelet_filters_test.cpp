@@ -51,7 +51,7 @@ cdouble dtft(const Filter1D& f, double t) {
 }
 
 // Level-J approximation P_J of a unit impulse at p on a periodic array of
-// length n, by direct convolution with the time-domain taps (method.md
+// length n, by direct convolution with the time-domain taps (docs/method.md
 // section 2 with real taps): analysis c_{j+1}[k] = sum_i h~[i] c_j[2k + i],
 // synthesis c_j[m] = sum_k h[m - 2k] c_{j+1}[k].
 std::vector<double> point_response(const FilterTaps& t, int levels, int p, int n) {

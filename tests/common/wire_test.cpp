@@ -3,6 +3,8 @@
 
 #include <catch2/catch.hpp>
 
+#include <limits>
+
 #include <google/protobuf/io/zero_copy_stream_impl_lite.h>
 #include <google/protobuf/util/delimited_message_util.h>
 
@@ -192,6 +194,22 @@ TEST_CASE("band payloads are int16 little-endian and checked on the way in", "[w
   odd_size.set_size(5);
   CHECK(code_of([&] { band_from_message(odd_size, 1024); }) == v1::ERROR_BAD_FRAME);
   CHECK(code_of([&] { band_from_message(message, 2); }) == v1::ERROR_BAD_FRAME);
+  // The wire is where a band's kind, level and scale are checked (the layers
+  // behind it assert): the kinds outside 0..3, a level above 30, a negative
+  // or non-finite scale.
+  for (int kind : {-1, 4, 7}) {
+    v1::Band bad_kind = message;
+    bad_kind.set_kind(static_cast<v1::BandKind>(kind));
+    CHECK(code_of([&] { band_from_message(bad_kind, 1024); }) == v1::ERROR_BAD_FRAME);
+  }
+  v1::Band bad_level = message;
+  bad_level.set_level(31);
+  CHECK(code_of([&] { band_from_message(bad_level, 1024); }) == v1::ERROR_BAD_FRAME);
+  for (float scale : {-1.f, std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity()}) {
+    v1::Band bad_scale = message;
+    bad_scale.set_scale(scale);
+    CHECK(code_of([&] { band_from_message(bad_scale, 1024); }) == v1::ERROR_BAD_FRAME);
+  }
 }
 
 namespace {

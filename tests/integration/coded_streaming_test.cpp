@@ -24,68 +24,17 @@
 #include "server/fourier_wavelet_decomposition.h"
 #include "server/slice_extractor.h"
 #include "server/stream_server.h"
+#include "tests/support/stream_fixture.h"
 
 using namespace fwvr;
 using namespace std::chrono_literals;
+using fwvr::testing::direct_image;
+using Server = fwvr::testing::TestServer;
 
 namespace {
 
-std::shared_ptr<const DatasetRegistry> registry() {
-  static const std::shared_ptr<const DatasetRegistry> r = [] {
-    init_fft();
-    auto reg = std::make_shared<DatasetRegistry>();
-    SpectrumOptions o;
-    o.threads = 1;
-    reg->add("phantom", voxelise_phantom({32, 32, 32}), o);
-    return reg;
-  }();
-  return r;
-}
-
-struct Server {
-  explicit Server(StreamServerOptions o = {}) {
-    o.port = 0;
-    o.workers = 2;
-    o.log_requests = false;
-    o.log = [](const std::string&) {};
-    server = std::make_unique<StreamServer>(registry(), o);
-    server->start();
-  }
-  ~Server() { server->stop(500); }
-  StreamClientOptions client(uint16_t port = 0) const {
-    StreamClientOptions c;
-    c.port = port ? port : server->port();
-    c.timeout = 10s;
-    return c;
-  }
-  std::unique_ptr<StreamServer> server;
-};
-
-Vec3 vec(const v1::Vec3& v) { return {v.x(), v.y(), v.z()}; }
-
-// The engine's direct picture of the view a header names (all bands, float).
-Image direct_image(const v1::ViewHeader& h) {
-  const Dataset& d = *registry()->find(h.dataset());
-  SliceRequest r;
-  r.basis = {vec(h.d()), vec(h.u()), vec(h.v())};
-  r.size = static_cast<int>(h.size());
-  r.pixel = h.pixel_size();
-  r.kernel = parse_kernel(h.kernel());
-  const HalfSpectrum a0 = extract_slice(d.spectrum, r, 1);
-  const FilterBank bank = make_filter_bank(parse_wavelet(h.wavelet()), r.size);
-  const WaveletBands bands = fourier_wavelet_decompose(a0, bank, static_cast<int>(h.levels()));
-  ImageSynthesiser synth(r.size);
-  return synth.synthesise(reconstruct_pyramidal(bands, bank));
-}
-
 ViewParams view(Vec3 d, int size, int levels, const std::string& wavelet = "haar") {
-  ViewParams p;
-  p.direction = d;
-  p.size = size;
-  p.levels = levels;
-  p.wavelet = wavelet;
-  p.fit = true;
-  return p;
+  return fwvr::testing::fit_view(d, size, levels, wavelet);
 }
 
 // Every message of one view, with the stage events.
@@ -401,7 +350,7 @@ TEST_CASE("a hostile coded payload ends that view with a clear error; the sessio
   for (const Case& t : cases) {
     INFO(t.name);
     TamperingProxy proxy(s.server->port(), t.tamper);
-    StreamClient c(s.client(proxy.port()));
+    StreamClient c(Server::client_at(proxy.port()));
     c.connect();
     c.open_dataset("phantom");
     std::string what;

@@ -21,58 +21,18 @@
 #include "server/quantiser.h"
 #include "server/stream_server.h"
 #include "server/view_plan.h"
+#include "tests/support/stream_fixture.h"
 
 using namespace fwvr;
 using namespace std::chrono_literals;
+using fwvr::testing::fit_view;
+using fwvr::testing::TestServer;
 
 namespace {
 
-std::shared_ptr<const DatasetRegistry> registry() {
-  static const std::shared_ptr<const DatasetRegistry> r = [] {
-    init_fft();
-    auto reg = std::make_shared<DatasetRegistry>();
-    SpectrumOptions o;
-    o.threads = 1;
-    reg->add("phantom", voxelise_phantom({32, 32, 32}), o);
-    return reg;
-  }();
-  return r;
-}
-
-struct TestServer {
-  explicit TestServer(StreamServerOptions o = {}) {
-    o.port = 0;
-    o.workers = o.workers ? o.workers : 2;
-    o.log = [this](const std::string& line) {
-      std::lock_guard lock(mutex);
-      log.push_back(line);
-    };
-    server = std::make_unique<StreamServer>(registry(), o);
-    server->start();
-  }
-  ~TestServer() { server->stop(500); }
-  StreamClientOptions client() const {
-    StreamClientOptions c;
-    c.port = server->port();
-    c.timeout = 10s;
-    return c;
-  }
-  std::unique_ptr<StreamServer> server;
-  std::mutex mutex;
-  std::vector<std::string> log;
-};
-
 // Raw int16 bands (the pool hook's "band" stage is theirs; v3 clients
 // default to the coded stream).
-ViewParams view(Vec3 d, int size, int levels) {
-  ViewParams p;
-  p.coding = "raw";
-  p.direction = d;
-  p.size = size;
-  p.levels = levels;
-  p.fit = true;
-  return p;
-}
+ViewParams view(Vec3 d, int size, int levels) { return fit_view(d, size, levels, "haar", "raw"); }
 
 void check_still_serving(const TestServer& s) {
   StreamClient ok(s.client());
@@ -252,7 +212,7 @@ Outcome run_full_queue_case(const std::string& stage) {
   if (stage == "finish") {
     // Leave room for the last band (its frames, computed here the same way),
     // but not for the ViewDone that follows it (> 30 bytes).
-    const Dataset& d = *registry()->find("phantom");
+    const Dataset& d = *fwvr::testing::phantom_registry()->find("phantom");
     const ViewPlan plan = plan_view(make_view_request(p, 1), d, 0, {});
     REQUIRE(plan.bands.size() == 4);
     const ViewComputation vc = compute_view(plan, 1);

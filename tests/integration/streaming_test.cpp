@@ -22,68 +22,15 @@
 #include "server/slice_extractor.h"
 #include "server/stream_server.h"
 #include "server/view_plan.h"
+#include "tests/support/stream_fixture.h"
 
 using namespace fwvr;
 using namespace std::chrono_literals;
+using fwvr::testing::direct_image;
+using fwvr::testing::fit_view;
+using fwvr::testing::TestServer;
 
 namespace {
-
-std::shared_ptr<const DatasetRegistry> registry() {
-  static const std::shared_ptr<const DatasetRegistry> r = [] {
-    init_fft();
-    auto reg = std::make_shared<DatasetRegistry>();
-    SpectrumOptions o;
-    o.threads = 1;
-    reg->add("phantom", voxelise_phantom({32, 32, 32}), o);
-    return reg;
-  }();
-  return r;
-}
-
-struct TestServer {
-  explicit TestServer(StreamServerOptions o = {}) {
-    o.port = 0;
-    o.workers = o.workers ? o.workers : 2;
-    o.log = [this](const std::string& line) {
-      std::lock_guard lock(mutex);
-      log.push_back(line);
-    };
-    server = std::make_unique<StreamServer>(registry(), o);
-    server->start();
-  }
-  ~TestServer() { server->stop(500); }
-  StreamClientOptions client(int viewport = 0) const {
-    StreamClientOptions c;
-    c.port = server->port();
-    c.viewport_width = c.viewport_height = viewport;
-    c.timeout = 10s;
-    return c;
-  }
-  std::unique_ptr<StreamServer> server;
-  std::mutex mutex;
-  std::vector<std::string> log;
-};
-
-Vec3 vec(const v1::Vec3& v) { return {v.x(), v.y(), v.z()}; }
-
-// The engine's direct path for the view a header describes: extract_slice,
-// FWD, pyramidal FWR (details of levels below `finest` zeroed), one c2r.
-Image direct_image(const v1::ViewHeader& h, int finest = 1) {
-  const Dataset& d = *registry()->find(h.dataset());
-  SliceRequest r;
-  r.basis = {vec(h.d()), vec(h.u()), vec(h.v())};
-  r.size = static_cast<int>(h.size());
-  r.pixel = h.pixel_size();
-  r.kernel = parse_kernel(h.kernel());
-  const HalfSpectrum a0 = extract_slice(d.spectrum, r, 1);
-  const FilterBank bank = make_filter_bank(parse_wavelet(h.wavelet()), r.size);
-  WaveletBands bands = fourier_wavelet_decompose(a0, bank, static_cast<int>(h.levels()));
-  for (int j = 1; j < finest; ++j) {
-    for (auto& b : bands.details[j - 1]) b.fill_zero();
-  }
-  ImageSynthesiser synth(r.size);
-  return synth.synthesise(reconstruct_pyramidal(bands, bank));
-}
 
 double max_abs(const Image& a) {
   double m = 0;
@@ -108,14 +55,7 @@ constexpr double kQuantTolerance = 1e-3;
 // The raw int16 bands (protocol v1/v2, CODING_RAW in v3): what this file
 // tests; the coded stream is tested in coded_streaming_test.cpp.
 ViewParams view(Vec3 d, int size, int levels, const std::string& wavelet = "haar") {
-  ViewParams p;
-  p.coding = "raw";
-  p.direction = d;
-  p.size = size;
-  p.levels = levels;
-  p.wavelet = wavelet;
-  p.fit = true;
-  return p;
+  return fit_view(d, size, levels, wavelet, "raw");
 }
 
 // Reads until an ErrorReply arrives (returned) or the server closes (nullopt).

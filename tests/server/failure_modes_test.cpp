@@ -88,7 +88,7 @@ double ghost_fraction(const Image& img, const Image& support) {
 TEST_CASE("dishing: linear interpolation at 20 % padding darkens the edges as khat predicts", "[failure][dishing]") {
   // Uniform cube N = 64 (side 51) seen along +x into M = 128, s = 1 (the
   // paper's geometry, field of view 2N). The image is the volume weighted by
-  // khat(y / P) w(y / P) (method.md), plus the replicas that fold into the
+  // khat(y / P) w(y / P) (docs/method.md), plus the replicas that fold into the
   // field: linear at pad 0.2 (P = 80) gives sinc^2(0.3) ~ 0.74 at the cube's
   // edge columns |t| in [0.27, 0.31]. Bounds: the ratio within 0.08 of the
   // model (aliasing adds a few %; values printed), and below 0.85 (the

@@ -129,7 +129,6 @@ TEST_CASE("Quantiser and dequantiser refuse bad input", "[quantiser]") {
   CHECK_THROWS_AS(dequantise_band(bad([](QuantisedBand& b) { b.scale = std::numeric_limits<float>::quiet_NaN(); })), Error);
   CHECK_THROWS_AS(dequantise_band(bad([](QuantisedBand& b) { b.scale = std::numeric_limits<float>::infinity(); })), Error);
   CHECK_THROWS_AS(dequantise_band(bad([](QuantisedBand& b) { b.level = 0; })), Error);
-  CHECK_THROWS_AS(dequantise_band(bad([](QuantisedBand& b) { b.kind = static_cast<BandKind>(7); })), Error);
   CHECK_THROWS_AS(dequantise_band(bad([](QuantisedBand& b) { b.values[3] = -32768; })), Error);
   CHECK_THROWS_AS(dequantise_band(bad([](QuantisedBand& b) { b.size = 1 << 30; })), Error);  // no allocation first
 }

@@ -196,7 +196,7 @@ TEST_CASE("slice samples against the direct DFT of the padded volume", "[slice][
   // (1 / s^2) (-1)^(m1+m2) F(kappa), F(kappa) = sum_n f[n] exp(-2 pi i kappa.n / P)
   // summed directly in double. Error measures: NRMSE over the slice and the
   // largest error relative to |F(0)|. Bounds: measured values (printed)
-  // times ~1.5, rounded up; they follow the reasoning of method.md: the
+  // times ~1.5, rounded up; they follow the reasoning of docs/method.md: the
   // error is the dishing 1 - khat(t) at the object's edge t = N / 2P (pad 0.2:
   // t = 0.4, pad 1: t = 0.25) plus aliasing khat(1 - t) / khat(t); KB/ES
   // have beta tuned to the padding (interpolation_kernel.h), so their main
