@@ -131,7 +131,7 @@ struct Setup {
     p.up = up;
     p.size = size;
     p.levels = levels;
-    p.wavelet = wavelet;
+    p.wavelet = parse_wavelet(wavelet);
     p.fit = true;
     p.coding = "raw";  // the int16 bands; the coded sections set "embedded"
     return p;

@@ -64,7 +64,7 @@ int run(int argc, char** argv) {
   p.direction = {1, 0.35, 0.2};
   p.size = size;
   p.levels = levels;
-  p.wavelet = wavelet;
+  p.wavelet = parse_wavelet(wavelet);
   p.fit = true;
 
   const double c2r = bare_c2r_ms(size);

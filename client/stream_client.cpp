@@ -164,7 +164,7 @@ v1::ViewRequest make_view_request(const ViewParams& p, uint64_t request_id) {
   r.set_pixel_size(p.pixel);
   r.set_fit(p.fit);
   r.set_levels(static_cast<uint32_t>(std::max(0, p.levels)));
-  r.set_wavelet(p.wavelet);
+  r.set_wavelet(wavelet_name(p.wavelet));
   r.set_kernel(p.kernel);
   r.set_finest_level(static_cast<uint32_t>(std::max(0, p.finest_level)));
   r.set_interacting(p.interacting);

@@ -52,6 +52,7 @@
 
 #include "client/band_decoder.h"
 #include "client/progressive_image.h"
+#include "client/view_params.h"
 #include "common/fft.h"
 #include "common/geometry.h"
 #include "common/image.h"
@@ -74,27 +75,6 @@ struct StreamClientOptions {
   FftEffort effort = FftEffort::kEstimate;
   int receive_buffer = 0;           // SO_RCVBUF before connecting; 0 = OS default
   double refresh_ms = 40;           // coded views: at most one picture per this many ms (25 Hz) while packets arrive
-};
-
-struct ViewParams {
-  Vec3 direction{1, 0, 0};
-  Vec3 up{0, 0, 1};
-  int size = 0;                     // 0: dataset default
-  double pixel = 0;                 // 0: dataset default
-  bool fit = false;                 // s = largest extent / M
-  int levels = 3;
-  std::string wavelet = "haar";
-  std::string kernel;               // "": the dataset's
-  int finest_level = 0;             // 0: as fine as the viewport allows
-  bool interacting = false;
-  int viewport_width = 0;           // 0: the hello's
-  int viewport_height = 0;
-  // Protocol v3 (coded views; ignored by version-1/2 servers).
-  std::string coding;               // "": the server's default (embedded on v3), "raw", "embedded"
-  uint64_t byte_budget = 0;         // payload bytes; 0 = none (interacting: the server's default)
-  double target_psnr_db = 0;        // 0 = none
-  double frame_interval_ms = 0;     // interacting: wanted time between pictures (sizes the budget)
-  bool resume = true;               // tell the server what the client holds of the same view
 };
 
 // The ViewRequest that carries `params` (negative sizes and levels sent as 0).

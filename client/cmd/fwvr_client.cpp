@@ -84,7 +84,7 @@ int run(int argc, char** argv) {
   p.pixel = args.number("pixel", 0, 0, 1e9);
   p.fit = args.has("fit");
   p.levels = args.integer("levels", 3, 0, 30);
-  p.wavelet = args.text("wavelet", "haar");
+  p.wavelet = parse_wavelet(args.text("wavelet", wavelet_name(kDefaultWavelet)));
   p.kernel = args.text("kernel", "");
   p.finest_level = args.integer("finest-level", 0, 0, 30);
   p.interacting = args.has("interacting");

@@ -73,7 +73,7 @@ int run(int argc, char** argv) {
   o.view.orientation = orthonormalise(o.view.orientation);
   o.view.home = o.view.orientation;
   o.view.levels = args.integer("levels", 3, 0, 12);
-  o.view.wavelet = args.text("wavelet", "haar");
+  o.view.wavelet = parse_wavelet(args.text("wavelet", wavelet_name(kDefaultWavelet)));
   o.view.kernel = args.text("kernel", "");
   o.view.zoom = args.number("zoom", 1, kMinZoom, kMaxZoom);
   o.window_width = args.integer("width", o.window_width, 64, 16384);

@@ -20,26 +20,6 @@ constexpr std::chrono::milliseconds kPollSlice{5};
 // at max_requests_per_second; one slot is 1/rate).
 constexpr double kMinResendMs = 50;
 
-ViewParams to_stream(const ViewerRequest& r) {
-  ViewParams p;
-  p.direction = r.orientation.direction;
-  p.up = r.orientation.up;
-  p.size = r.size;
-  p.pixel = r.pixel_size;
-  p.fit = !(r.pixel_size > 0);
-  p.levels = r.levels;
-  p.wavelet = r.wavelet.empty() ? "haar" : r.wavelet;
-  p.kernel = r.kernel;
-  p.interacting = r.interacting;
-  p.viewport_width = r.viewport_width;
-  p.viewport_height = r.viewport_height;
-  // Coded views: interacting requests are sized by the server from the
-  // client's measured rate and round trip for one picture per 100 ms (the
-  // drag's 10 Hz); the settled one resumes the same stream.
-  if (r.interacting) p.frame_interval_ms = 100;
-  return p;
-}
-
 // Stages a view will deliver: the approximation plus one per detail level
 // listed in its header.
 int stage_count(const v1::ViewHeader& h) {
@@ -64,14 +44,14 @@ struct StreamViewSource::Impl {
   uint64_t next_ticket = 1;
   uint64_t newest_ticket = 0;  // last ticket handed out
   uint64_t done_ticket = 0;    // newest ticket known to be finished (or failed)
-  std::optional<std::pair<uint64_t, ViewerRequest>> inbox;
+  std::optional<std::pair<uint64_t, ViewParams>> inbox;
   SourceUpdate outbox;
   std::string failure;  // set once; the link is dead
 
   // Network thread only.
   uint64_t ticket = 0;     // of the view in flight
   uint64_t request_id = 0;
-  ViewerRequest sent;
+  ViewParams sent;
   std::optional<v1::ViewHeader> header;
   std::optional<std::chrono::steady_clock::time_point> resend_at;
 
@@ -86,7 +66,7 @@ struct StreamViewSource::Impl {
   }
 
   void send_newest() {
-    std::optional<std::pair<uint64_t, ViewerRequest>> next;
+    std::optional<std::pair<uint64_t, ViewParams>> next;
     {
       std::lock_guard<std::mutex> lock(mutex);
       next.swap(inbox);
@@ -97,7 +77,7 @@ struct StreamViewSource::Impl {
     ticket = next->first;
     sent = next->second;
     header.reset();
-    request_id = client.request_view(to_stream(sent));
+    request_id = client.request_view(sent);
   }
 
   void on_stage(const StageEvent& e) {
@@ -209,7 +189,7 @@ StreamViewSource::~StreamViewSource() {
   if (impl_->thread.joinable()) impl_->thread.join();
 }
 
-uint64_t StreamViewSource::request(const ViewerRequest& request) {
+uint64_t StreamViewSource::request(const ViewParams& request) {
   std::lock_guard<std::mutex> lock(impl_->mutex);
   if (!impl_->failure.empty()) throw Error(impl_->failure);
   const uint64_t t = impl_->next_ticket++;

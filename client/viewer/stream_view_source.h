@@ -34,7 +34,7 @@ class StreamViewSource : public ViewSource {
   ~StreamViewSource() override;
 
   const SourceInfo& info() const override { return info_; }
-  uint64_t request(const ViewerRequest& request) override;
+  uint64_t request(const ViewParams& request) override;
   SourceUpdate poll() override;
   bool busy() const override;
 

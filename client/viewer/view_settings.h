@@ -26,6 +26,7 @@
 
 #include "client/viewer/arcball.h"
 #include "common/geometry.h"  // volume_extent, finest_spacing
+#include "common/wavelet_filters.h"
 
 namespace fwvr {
 
@@ -38,7 +39,7 @@ struct ViewSettings {
   ViewOrientation home;         // what reset returns to
   double zoom = 1;              // 1 = fit the volume's largest extent
   int levels = 3;               // J asked for (clamped per view by allowed_levels)
-  std::string wavelet = "haar";
+  Wavelet wavelet = kDefaultWavelet;
   std::string kernel;           // "" = the dataset's default
 };
 

@@ -2,7 +2,8 @@
 // ViewSource: what the viewer needs from the network, and nothing more. The
 // viewer asks for a view (each request supersedes the one in flight) and
 // polls for the stages that arrived since; it never blocks on the network.
-// The one implementation is StreamViewSource (stream_view_source.h), the
+// Requests are ViewParams (client/view_params.h), the stream client's own
+// type. The one implementation is StreamViewSource (stream_view_source.h), the
 // adapter over the stream client; keeping the GL loop behind this interface
 // keeps it free of protocol details.
 
@@ -11,24 +12,10 @@
 #include <string>
 #include <vector>
 
-#include "client/viewer/arcball.h"
+#include "client/view_params.h"
 #include "common/image.h"
 
 namespace fwvr {
-
-// One view request of the viewer (the stream client's own request type is
-// fwvr::ViewParams; the adapter converts).
-struct ViewerRequest {
-  ViewOrientation orientation;
-  int size = 0;            // M (even); 0 = the dataset's default
-  double pixel_size = 0;   // s, world units; 0 = fit the volume (server rule)
-  int levels = 0;          // J
-  std::string wavelet;     // "" = haar
-  std::string kernel;      // "" = the dataset's
-  bool interacting = false;  // true: approximation only
-  int viewport_width = 0;  // the display area the server is told about (pixels)
-  int viewport_height = 0;
-};
 
 // What the source learned at connection time.
 struct SourceInfo {
@@ -62,7 +49,7 @@ struct StageStats {
 struct StageImage {
   uint64_t ticket = 0;      // ViewSource::request's return value for this view
   StageStats stats;
-  ViewerRequest view;       // the request it answers, as sent
+  ViewParams view;          // the request it answers, as sent
   int size = 0;             // M the server used
   double pixel_size = 0;    // s the server used
   Image image;
@@ -84,7 +71,7 @@ class ViewSource {
   // Queues the request; it supersedes every earlier one (requests not yet
   // sent are dropped, the server stops the one in flight). Returns a ticket,
   // increasing from 1, that the stages of this view carry.
-  virtual uint64_t request(const ViewerRequest& request) = 0;
+  virtual uint64_t request(const ViewParams& request) = 0;
   // Never blocks. Throws fwvr::Error once the link has failed.
   virtual SourceUpdate poll() = 0;
   // True while the newest request has not delivered its final stage.

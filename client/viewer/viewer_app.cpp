@@ -154,23 +154,28 @@ class Viewer {
   }
 
   // The request for the current settings and window.
-  ViewerRequest params(bool interacting) const {
+  ViewParams params(bool interacting) const {
     const Frame f = frame();
     const SourceInfo& info = source_.info();
     const ImagePlan plan = plan_image(f.area_width(), f.area_height(), size_multiple(), max_size(),
                                       volume_extent(info.dims, info.spacing), finest_spacing(info.spacing),
                                       settings_.zoom);
-    const Wavelet wavelet = parse_wavelet(settings_.wavelet.empty() ? "haar" : settings_.wavelet);
-    ViewerRequest p;
-    p.orientation = settings_.orientation;
+    ViewParams p;
+    p.direction = settings_.orientation.direction;
+    p.up = settings_.orientation.up;
     p.size = plan.size;
-    p.pixel_size = plan.pixel_size;
-    p.levels = allowed_levels(settings_.levels, max_levels(wavelet, p.size), info.max_levels);
+    p.pixel = plan.pixel_size;
+    p.fit = !(plan.pixel_size > 0);  // extent unknown: the server's fit
+    p.levels = allowed_levels(settings_.levels, max_levels(settings_.wavelet, p.size), info.max_levels);
     p.wavelet = settings_.wavelet;
     p.kernel = settings_.kernel;
     p.interacting = interacting;
     p.viewport_width = f.area_width();
     p.viewport_height = f.area_height();
+    // Coded views: an interacting request is sized by the server from the
+    // client's measured rate and round trip for one picture per 100 ms (the
+    // drag's 10 Hz); the settled one resumes the same stream.
+    if (interacting) p.frame_interval_ms = 100;
     return p;
   }
 
@@ -183,12 +188,12 @@ class Viewer {
   void send(bool interacting, double now) {
     if (link_lost_) return;
     try {
-      const ViewerRequest p = params(interacting);
+      const ViewParams p = params(interacting);
       newest_request_ = source_.request(p);
       status_.waiting = true;
       status_.size = p.size;
       status_.levels = p.levels;
-      status_.wavelet = p.wavelet.empty() ? "haar" : p.wavelet;
+      status_.wavelet = wavelet_name(p.wavelet);
       throttle_.sent(now);
       last_sent_ms_ = now;
       last_sent_interacting_ = interacting;
@@ -298,7 +303,7 @@ class Viewer {
     else
       write_image(options_.screenshot, shot);
     // Everything the smoke test needs to ask the headless client for the same view.
-    const ViewOrientation& o = current_.view.orientation;
+    const ViewParams& o = current_.view;
     std::printf("screenshot %s %dx%d size %d pixel %.17g direction %.17g,%.17g,%.17g up %.17g,%.17g,%.17g "
                 "window %.17g level %.17g%s\n",
                 options_.screenshot.c_str(), w, h, current_.size, current_.pixel_size, o.direction.x,

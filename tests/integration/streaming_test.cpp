@@ -371,7 +371,6 @@ TEST_CASE("bad input gets an error or a clean close while others are served", "[
     bad.push_back(view({1, 0, 0}, 32, 50));
     bad.push_back(view({1, 0, 0}, 32, 0));  // J = 0: the stream is always a decomposition
     bad.push_back(view({1, 0, 0}, 32, 5));  // 32 / 2^5 = 1: too deep for the size
-    bad.push_back(view({1, 0, 0}, 32, 1, "db4"));
     ViewParams k = view({1, 0, 0}, 32, 1);
     k.kernel = "kb6";  // the spectrum was built for cubic
     bad.push_back(k);
@@ -388,6 +387,19 @@ TEST_CASE("bad input gets an error or a clean close while others are served", "[
       CHECK_FALSE(e->fatal());
     }
     CHECK(c->render(view({1, 0, 0}, 32, 1)).stages.size() == 2);
+    // A wavelet ViewParams cannot name (it holds a Wavelet): the request as
+    // a hostile client would put it on the wire.
+    auto d = fresh();
+    d->open_dataset("phantom");
+    v1::ClientMessage m;
+    *m.mutable_view_request() = make_view_request(view({1, 0, 0}, 32, 1), 1);
+    m.mutable_view_request()->set_wavelet("db4");
+    d->send(m);
+    auto e = wait_error(*d);
+    REQUIRE(e);
+    CHECK(e->code() == v1::ERROR_BAD_REQUEST);
+    CHECK(e->request_id() == 1);
+    CHECK_FALSE(e->fatal());
   }
   SECTION("disconnect in the middle of a stream") {
     StreamClient c(s.client());

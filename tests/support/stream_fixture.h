@@ -97,7 +97,7 @@ inline ViewParams fit_view(Vec3 d, int size, int levels, const std::string& wave
   p.direction = d;
   p.size = size;
   p.levels = levels;
-  p.wavelet = wavelet;
+  p.wavelet = parse_wavelet(wavelet);
   p.fit = true;
   return p;
 }
