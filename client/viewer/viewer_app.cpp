@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <optional>
 
 #include "client/viewer/bitmap_font.h"
 #include "client/viewer/gl_display.h"
@@ -86,13 +87,7 @@ class Viewer {
       receive();
       const double now = now_ms();
       send_requests(now);
-      if (unattended() && screenshot_due_) return finish_unattended();
-      if (unattended() && now > options_.timeout_s * 1000) {
-        std::fprintf(stderr, "fwvr-viewer: no stage %d of the first view after %.0f s\n",
-                     options_.exit_after_stage, options_.timeout_s);
-        return 1;
-      }
-      if (unattended() && link_lost_) return 1;
+      if (const std::optional<int> code = unattended_exit(now)) return *code;
       if (dirty_) draw();
       glfwWaitEventsTimeout(wait_seconds(now_ms()));
     }
@@ -109,6 +104,21 @@ class Viewer {
   }
 
   bool unattended() const { return !options_.screenshot.empty(); }
+
+  // The unattended mode (--screenshot, the smoke test): the exit code once it
+  // has taken its screenshot, timed out or lost the link; nothing while it
+  // waits (or when a user is at the window).
+  std::optional<int> unattended_exit(double now) {
+    if (!unattended()) return std::nullopt;
+    if (screenshot_due_) return finish_unattended();
+    if (now > options_.timeout_s * 1000) {
+      std::fprintf(stderr, "fwvr-viewer: no stage %d of the first view after %.0f s\n", options_.exit_after_stage,
+                   options_.timeout_s);
+      return 1;
+    }
+    if (link_lost_) return 1;
+    return std::nullopt;
+  }
 
   // Font scale of the status bar: the option, or 2 on windows wide enough for
   // the longest line at scale 2 (about 60 characters), else 1.
