@@ -39,19 +39,10 @@ void ProgressiveImage::add(int level, BandKind kind, const HalfSpectrum& band) {
 }
 
 void ProgressiveImage::add_change(int level, BandKind kind, const HalfSpectrum& band) {
-  const int J = levels(), M = size();
   const int k = static_cast<int>(kind);
   assert(k >= 0 && k <= 3);  // an enum value: checked where it came from the wire
-  if (kind == BandKind::kApproximation) {
-    require(level == J, "progressive image: approximation of level " + std::to_string(level) +
-                            ", this view has J = " + std::to_string(J));
-  } else {
-    require(level >= 1 && level <= J, "progressive image: detail band of level " + std::to_string(level) +
-                                          " outside 1.." + std::to_string(J));
-  }
-  require(band.size() == (M >> level), "progressive image: band of level " + std::to_string(level) +
-                                           " has size " + std::to_string(band.size()) + ", expected " +
-                                           std::to_string(M >> level));
+  // The reconstructor refuses a level or size that does not belong to this
+  // view before it adds anything (the one check of these).
   reconstructor_.add(acc_, level, kind, band);
   if (kind == BandKind::kApproximation) have_approx_ = true;
   else details_seen_[level] |= 1 << (k - 1);
