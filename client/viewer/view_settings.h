@@ -72,7 +72,7 @@ int allowed_levels(int wanted, int wavelet_max_levels, int server_max);
 
 // The level keys: L steps J by `step` (+1, or -1 with shift) through
 // 1..max_levels, wrapping. J = 0 (plain FVR, one band) is not offered: the
-// server streams Fourier-wavelet bands only (levels >= 1, protocol.md).
+// server streams Fourier-wavelet bands only (levels >= 1, docs/protocol.md).
 int cycle_levels(int levels, int step, int max_levels);
 
 }  // namespace fwvr
