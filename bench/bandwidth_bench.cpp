@@ -121,7 +121,7 @@ struct Setup {
   int phantom = 128;
   int size = 256;
   int levels = 3;
-  std::string wavelet = "haar";
+  Wavelet wavelet = kDefaultWavelet;
   Vec3 direction{1, 0.35, 0.2};
   Vec3 up{0, 0, 1};
   double pixel() const { return static_cast<double>(phantom) / size; }  // fit: extent N / M
@@ -131,7 +131,7 @@ struct Setup {
     p.up = up;
     p.size = size;
     p.levels = levels;
-    p.wavelet = parse_wavelet(wavelet);
+    p.wavelet = wavelet;
     p.fit = true;
     p.coding = "raw";  // the int16 bands; the coded sections set "embedded"
     return p;
@@ -986,7 +986,7 @@ int run(int argc, char** argv) {
   s.phantom = args.integer("phantom", quick ? 128 : 256, 8, 512);
   s.size = args.integer("size", quick ? 128 : 256, 16, 2048);
   s.levels = args.integer("levels", 3, 1, 8);
-  s.wavelet = args.text("wavelet", "haar");
+  s.wavelet = parse_wavelet(args.text("wavelet", wavelet_name(kDefaultWavelet)));
   const double drag_s = args.number("drag-s", quick ? 1.0 : 3.0, 0.1, 60);
   const std::string prefix = args.text("csv", "");
   const std::string tmp = args.text("tmp", "/tmp");
@@ -1000,7 +1000,7 @@ int run(int argc, char** argv) {
 
   init_fft();
   std::fprintf(stderr, "phantom %d^3, view %d^2, J = %d, %s%s\n", s.phantom, s.size, s.levels,
-               s.wavelet.c_str(), quick ? " (quick)" : "");
+               wavelet_name(s.wavelet).c_str(), quick ? " (quick)" : "");
   auto registry = std::make_shared<DatasetRegistry>();
   registry->add("phantom", voxelise_phantom({s.phantom, s.phantom, s.phantom}), SpectrumOptions{});
   const References ref = make_references(s);

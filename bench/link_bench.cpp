@@ -52,7 +52,7 @@ int run(int argc, char** argv) {
   const int phantom = args.integer("phantom", 128, 8, 512);
   const int size = args.integer("size", 256, 16, 2048);
   const int levels = args.integer("levels", 3, 1, 8);
-  const std::string wavelet = args.text("wavelet", "haar");
+  const Wavelet wavelet = parse_wavelet(args.text("wavelet", wavelet_name(kDefaultWavelet)));
   const int views = args.integer("views", 20, 1, 10000);
   args.reject_unknown();
 
@@ -64,12 +64,12 @@ int run(int argc, char** argv) {
   p.direction = {1, 0.35, 0.2};
   p.size = size;
   p.levels = levels;
-  p.wavelet = parse_wavelet(wavelet);
+  p.wavelet = wavelet;
   p.fit = true;
 
   const double c2r = bare_c2r_ms(size);
   std::printf("# phantom %d^3, view %dx%d, J = %d, %s; bare c2r %d^2 = %.3f ms\n", phantom, size, size, levels,
-              wavelet.c_str(), size, c2r);
+              wavelet_name(wavelet).c_str(), size, c2r);
   std::printf("# whole 16-bit image: %d bytes\n", size * size * 2);
   std::printf("kbps,latency_ms,stage,level,bytes,ms,model_ms,ms_over_model,reconstruction_ms,reconstruction_over_c2r\n");
   for (double kbps : {128.0, 1000.0}) {
