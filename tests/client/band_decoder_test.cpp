@@ -25,14 +25,6 @@ uint64_t steps_within(const EncodedView& e, uint64_t bytes) {
   return s;
 }
 
-Image exact_image(const testing::CodedTestView& v, const FilterBank& bank, int J) {
-  ProgressiveImage exact(bank, J);
-  exact.add(J, BandKind::kApproximation, v.bands.approximation);
-  for (int j = 1; j <= J; ++j)
-    for (int k = 0; k < 3; ++k) exact.add(j, static_cast<BandKind>(k + 1), v.bands.details[j - 1][k]);
-  return exact.image();
-}
-
 }  // namespace
 
 TEST_CASE("band decoder: every packet boundary decodes, and the error never grows from one to the next",
@@ -43,7 +35,7 @@ TEST_CASE("band decoder: every packet boundary decodes, and the error never grow
     const auto view = testing::coded_test_view(M, w, J);
     const FilterBank bank = make_filter_bank(w, M);
     const EncodedView e = encode_view(view.bands, bank, CodingOptions{});
-    const Image ref = exact_image(view, bank, J);
+    const Image ref = testing::exact_image(view, bank, J);
     BandDecoder d(e.layout);
     ProgressiveImage img(bank, J);
     double last = 1e300;

@@ -200,9 +200,7 @@ Outcome run_full_queue_case(const std::string& stage) {
     if (stage == "finish" && w == "band" && ++bands == 4) gate.wait_here();
   };
   TestServer s(o);
-  StreamClientOptions co = s.client();
-  co.receive_buffer = 4096;
-  StreamClient sleeper(co);
+  StreamClient sleeper(s.sleeper_client());
   sleeper.connect();
   sleeper.open_dataset("phantom");
   const ViewParams p = view({1, 0.3, 0.1}, 32, 1);
@@ -557,9 +555,7 @@ TEST_CASE("memory budget: compute buffers and send queues of all sessions count;
   CHECK_FALSE(refused_for_memory(c, view({1, 0, 0}, 256, 3)));
 
   // A client that does not read holds ~1.6 MB of queue: then 256^2 no longer fits.
-  StreamClientOptions co = s.client();
-  co.receive_buffer = 4096;
-  auto sleeper = std::make_unique<StreamClient>(co);
+  auto sleeper = std::make_unique<StreamClient>(s.sleeper_client());
   sleeper->connect();
   REQUIRE(fill_queue(s, *sleeper, o.queue_cap_bytes, 400 * 1024));
   CHECK(s.server->memory_in_use() >= 1500 * 1024);

@@ -446,9 +446,7 @@ TEST_CASE("a client that never reads: the send queue stays under its cap", "[str
   o.socket_send_buffer = 4096;
   o.max_image_size = 512;
   TestServer s(o);
-  StreamClientOptions co = s.client();
-  co.receive_buffer = 4096;
-  StreamClient sleeper(co);
+  StreamClient sleeper(s.sleeper_client());
   sleeper.connect();
   sleeper.open_dataset("phantom");
   // 512^2, J = 3, down to level 2: A_3 + 3 x 64^2 + 3 x 128^2 bands, ~133 kB,

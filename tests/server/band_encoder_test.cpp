@@ -113,11 +113,7 @@ TEST_CASE("band encoder: its PSNR estimate follows the measured one", "[coding]"
     const FilterBank bank = make_filter_bank(w, M);
     const EncodedView e = encode_view(view.bands, bank, CodingOptions{});
     // The reference: the unquantised bands through the same reconstruction.
-    ProgressiveImage exact(bank, J);
-    exact.add(J, BandKind::kApproximation, view.bands.approximation);
-    for (int j = 1; j <= J; ++j)
-      for (int k = 0; k < 3; ++k) exact.add(j, static_cast<BandKind>(k + 1), view.bands.details[j - 1][k]);
-    const Image ref = exact.image();
+    const Image ref = testing::exact_image(view, bank, J);
     BandDecoder d(e.layout);
     ProgressiveImage img(bank, J);
     for (size_t i = 0; i < e.packets.size(); i += 3) {
@@ -159,11 +155,7 @@ TEST_CASE("band encoder: a finest level above 1 codes only the coarser bands, an
   const int M = 128, J = 3;
   const auto view = testing::coded_test_view(M, Wavelet::kCdf97, J);
   const FilterBank bank = make_filter_bank(Wavelet::kCdf97, M);
-  ProgressiveImage exact(bank, J);
-  exact.add(J, BandKind::kApproximation, view.bands.approximation);
-  for (int j = 1; j <= J; ++j)
-    for (int k = 0; k < 3; ++k) exact.add(j, static_cast<BandKind>(k + 1), view.bands.details[j - 1][k]);
-  const Image ref = exact.image();
+  const Image ref = testing::exact_image(view, bank, J);
   for (int finest : {2, J + 1}) {
     CodingOptions o;
     o.finest_level = finest;

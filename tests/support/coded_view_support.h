@@ -35,4 +35,15 @@ inline CodedTestView coded_test_view(int M, Wavelet wavelet, int J, Vec3 directi
   return v;
 }
 
+// The picture of every band of `v`, unquantised, through the client's
+// reconstruction (ProgressiveImage: nonpyramidal FWR + one c2r): the
+// reference the coded stream is measured against.
+inline Image exact_image(const CodedTestView& v, const FilterBank& bank, int J) {
+  ProgressiveImage exact(bank, J);
+  exact.add(J, BandKind::kApproximation, v.bands.approximation);
+  for (int j = 1; j <= J; ++j)
+    for (int k = 0; k < 3; ++k) exact.add(j, static_cast<BandKind>(k + 1), v.bands.details[j - 1][k]);
+  return exact.image();
+}
+
 }  // namespace fwvr::testing

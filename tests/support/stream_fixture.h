@@ -55,6 +55,13 @@ struct TestServer {
   // Options of a client of this server (10 s timeouts), with a viewport of
   // `viewport` pixels square (0: none).
   StreamClientOptions client(int viewport = 0) const { return client_at(server->port(), viewport); }
+  // A client that will not read: a 4 kB receive buffer, so that the
+  // server's send queue fills (the slow-consumer tests).
+  StreamClientOptions sleeper_client() const {
+    StreamClientOptions c = client();
+    c.receive_buffer = 4096;
+    return c;
+  }
   // The same for another port (a proxy in front of this server).
   static StreamClientOptions client_at(uint16_t port, int viewport = 0) {
     StreamClientOptions c;
