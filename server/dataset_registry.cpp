@@ -11,13 +11,14 @@
 #include "common/wire.h"
 #include "server/field_of_view.h"
 #include "server/interpolation_kernel.h"
+#include "server/spectrum_file.h"
 
 namespace fwvr {
 
 double Dataset::default_pixel(int size) const { return fit_pixel(dims, spacing, size); }
 
 void DatasetRegistry::add(std::string name, const Volume& volume, const SpectrumOptions& options,
-                          const std::function<void(const std::string&)>& progress) {
+                          const std::function<void(const std::string&)>& progress, const std::string& cache_dir) {
   require(valid_dataset_name(name), "dataset name '" + name + "' breaks the rule [A-Za-z0-9_.-]{1,64} without '..'");
   require(find(name) == nullptr, "dataset '" + name + "' is given twice");
   require(volume.voxel_count() > 0 && volume.data.size() == volume.voxel_count(),
@@ -30,8 +31,16 @@ void DatasetRegistry::add(std::string name, const Volume& volume, const Spectrum
              storage_name(options.storage) + ")");
   }
   const auto [lo, hi] = std::minmax_element(volume.data.begin(), volume.data.end());
-  auto d = std::make_unique<Dataset>(Dataset{std::move(name), volume.dims, volume.spacing, *lo, *hi,
-                                             Spectrum::build(volume, options), {}, 0});
+  SpectrumSource source = SpectrumSource::kBuilt;
+  const std::string label = "dataset " + name + ": ";
+  Spectrum spectrum = cache_dir.empty() ? Spectrum::build(volume, options)
+                                        : cached_spectrum(volume, options, cache_dir,
+                                                          [&](const std::string& line) {
+                                                            if (progress) progress(label + line);
+                                                          },
+                                                          &source);
+  auto d = std::make_unique<Dataset>(
+      Dataset{std::move(name), volume.dims, volume.spacing, *lo, *hi, std::move(spectrum), {}, 0});
   d->direction = volume.direction;
   d->build_ms = ms_since(t0);
   d->kernels.push_back(kernel_name(options.kernel));
@@ -49,7 +58,10 @@ void DatasetRegistry::add(std::string name, const Volume& volume, const Spectrum
     const auto& p = d->spectrum.padded_dims();
     std::ostringstream line;
     line << "dataset " << d->name << ": spectrum " << p[0] << "x" << p[1] << "x" << p[2] << ", "
-         << d->spectrum.bytes_held() / (1024.0 * 1024.0) << " MiB, " << d->build_ms << " ms";
+         << d->spectrum.bytes_held() / (1024.0 * 1024.0) << " MiB, " << d->build_ms << " ms"
+         << (source == SpectrumSource::kMapped  ? " (mapped from the spectrum cache)"
+             : source == SpectrumSource::kSaved ? " (built, saved to the spectrum cache)"
+                                                : "");
     progress(line.str());
   }
   datasets_.push_back(std::move(d));

@@ -43,9 +43,11 @@ struct Dataset {
 class DatasetRegistry {
  public:
   // Builds the spectrum of `volume` under `name` (checked by the name rule;
-  // duplicates refused). `progress` gets one line per step. Throws fwvr::Error.
+  // duplicates refused), or maps it from the spectrum cache folder
+  // `cache_dir` when that holds it (server/spectrum_file.h; empty: no cache).
+  // `progress` gets one line per step. Throws fwvr::Error.
   void add(std::string name, const Volume& volume, const SpectrumOptions& options,
-           const std::function<void(const std::string&)>& progress = {});
+           const std::function<void(const std::string&)>& progress = {}, const std::string& cache_dir = {});
 
   const Dataset* find(std::string_view name) const;
   const std::vector<std::unique_ptr<Dataset>>& datasets() const { return datasets_; }

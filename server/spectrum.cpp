@@ -259,18 +259,43 @@ cfloat Spectrum::at(int kx, int ky, int kz) const {
   return std::conj(m.stored.decode(m.stored.element(px - kx, (py - ky) % py, (pz - kz) % pz)));
 }
 
-Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, SpectrumBuildStats* stats) {
-  check_input(volume, options);
-  auto m = std::make_unique<Impl>();
-  m->dims = volume.dims;
-  m->spacing = volume.spacing;
-  m->padded = padded_dims_for(volume.dims, options.pad);
+// Everything but the values: padded dims, sigma, the kernel resolved.
+std::unique_ptr<Spectrum::Impl> Spectrum::describe(const std::array<int, 3>& dims, const std::array<double, 3>& spacing,
+                                         const SpectrumOptions& options) {
+  auto m = std::make_unique<Spectrum::Impl>();
+  m->dims = dims;
+  m->spacing = spacing;
+  m->padded = padded_dims_for(dims, options.pad);
   check_memory(m->padded, options.storage);
-  check_voxel_count(volume);
   m->sigma = 1e300;
   for (int a = 0; a < 3; ++a) m->sigma = std::min(m->sigma, double(m->padded[a]) / m->dims[a]);
   m->options = options;
   if (m->options.kernel.oversampling <= 0) m->options.kernel.oversampling = m->sigma;
+  return m;
+}
+
+Spectrum Spectrum::from_stored(const std::array<int, 3>& volume_dims, const std::array<double, 3>& spacing,
+                               const SpectrumOptions& options, float scale, float offset,
+                               std::shared_ptr<const void> owner, const void* values, size_t value_bytes) {
+  Volume shape;  // the checks of build(), on the dims and spacing alone
+  shape.dims = volume_dims;
+  shape.spacing = spacing;
+  check_input(shape, options);
+  require(std::isfinite(scale) && std::isfinite(offset) && scale > 0, "spectrum: bad storage scale or offset");
+  auto m = describe(volume_dims, spacing, options);
+  const auto& P = m->padded;
+  const size_t row_len = P[0] / 2 + 1 + 2 * StoredSpectrum::kGhost;
+  const size_t want = row_len * P[1] * P[2] * StoredSpectrum::element_bytes(options.storage);
+  require(value_bytes == want, "spectrum: " + std::to_string(value_bytes) + " value bytes, the padded size " +
+                                   dims_text(P) + " needs " + std::to_string(want));
+  m->stored = StoredSpectrum(P, options.storage, scale, offset, std::move(owner), values);
+  return Spectrum(std::move(m));
+}
+
+Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, SpectrumBuildStats* stats) {
+  check_input(volume, options);
+  auto m = describe(volume.dims, volume.spacing, options);
+  check_voxel_count(volume);
 
   const auto& P = m->padded;
   const int hw = P[0] / 2 + 1;

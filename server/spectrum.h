@@ -89,6 +89,15 @@ class Spectrum {
   static Spectrum build(const Volume& volume, const SpectrumOptions& options,
                         SpectrumBuildStats* stats = nullptr);
 
+  // A spectrum over values someone else owns, as a spectrum file holds them
+  // (server/spectrum_file.h): the volume's dims and spacing, the build's
+  // options, the storage's decoding map and `value_bytes` raw values laid
+  // out for the padded dims those options give (StoredSpectrum's borrowing
+  // constructor). Throws fwvr::Error when the parts do not fit together.
+  static Spectrum from_stored(const std::array<int, 3>& volume_dims, const std::array<double, 3>& spacing,
+                              const SpectrumOptions& options, float scale, float offset,
+                              std::shared_ptr<const void> owner, const void* values, size_t value_bytes);
+
   Spectrum(Spectrum&&) noexcept;
   Spectrum& operator=(Spectrum&&) noexcept;
   ~Spectrum();
@@ -125,6 +134,8 @@ class Spectrum {
  private:
   struct Impl;
   explicit Spectrum(std::unique_ptr<Impl> impl);
+  static std::unique_ptr<Impl> describe(const std::array<int, 3>& dims, const std::array<double, 3>& spacing,
+                                        const SpectrumOptions& options);
   std::unique_ptr<Impl> impl_;
 };
 

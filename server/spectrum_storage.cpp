@@ -67,8 +67,7 @@ size_t StoredSpectrum::element_bytes(SpectrumStorage s) {
   return s == SpectrumStorage::kFloat32 ? sizeof(cfloat) : 2 * sizeof(int16_t);
 }
 
-StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float lo, float hi)
-    : storage_(storage) {
+void StoredSpectrum::set_layout(const std::array<int, 3>& padded) {
   const int px = padded[0], py = padded[1], pz = padded[2];
   constexpr int G = kGhost;
   row_len_ = px / 2 + 1 + 2 * G;
@@ -76,7 +75,23 @@ StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage
   z_offset_.resize(pz + 2 * G + 1);
   for (int n = -G; n <= py + G; ++n) y_offset_[n + G] = wrap(n, py) * row_len_;
   for (int n = -G; n <= pz + G; ++n) z_offset_[n + G] = wrap(n, pz) * py * row_len_;
-  const size_t count = static_cast<size_t>(row_len_) * py * pz;
+  count_ = static_cast<size_t>(row_len_) * py * pz;
+}
+
+size_t StoredSpectrum::value_bytes() const { return count_ * element_bytes(storage_); }
+
+StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float scale, float offset,
+                               std::shared_ptr<const void> owner, const void* values)
+    : storage_(storage), values_(values), owner_(std::move(owner)), scale_(scale), offset_(offset) {
+  assert(owner_ && values_);
+  set_layout(padded);
+  inv_scale_ = 1.0 / scale_;
+}
+
+StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float lo, float hi)
+    : storage_(storage) {
+  set_layout(padded);
+  const size_t count = count_;
   switch (storage) {
     case SpectrumStorage::kFloat32: f32_ = HugeArray<float>(2 * count); break;
     case SpectrumStorage::kInt16: {
@@ -110,14 +125,15 @@ StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage
     }
   }
   inv_scale_ = 1.0 / scale_;
+  values_ = storage == SpectrumStorage::kFloat32 ? static_cast<const void*>(f32_.data())
+            : storage == SpectrumStorage::kInt16 ? static_cast<const void*>(i16_.data())
+                                                 : static_cast<const void*>(f16_.data());
 }
 
-size_t StoredSpectrum::bytes_held() const {
-  return f32_.size() * sizeof(float) + i16_.size() * sizeof(int16_t) + f16_.size() * sizeof(uint16_t) +
-         (y_offset_.size() + z_offset_.size()) * sizeof(int);
-}
+size_t StoredSpectrum::bytes_held() const { return value_bytes() + (y_offset_.size() + z_offset_.size()) * sizeof(int); }
 
 void StoredSpectrum::encode(size_t e, cfloat c) {
+  assert(!owner_);
   switch (storage_) {
     case SpectrumStorage::kFloat32:
       f32_[2 * e] = c.real();
@@ -141,12 +157,19 @@ void StoredSpectrum::encode(size_t e, cfloat c) {
 
 cfloat StoredSpectrum::decode(size_t e) const {
   switch (storage_) {
-    case SpectrumStorage::kFloat32: return {f32_[2 * e], f32_[2 * e + 1]};
-    case SpectrumStorage::kInt16: return {i16_[2 * e] * scale_ + offset_, i16_[2 * e + 1] * scale_ + offset_};
+    case SpectrumStorage::kFloat32: {
+      const float* f = static_cast<const float*>(values_);
+      return {f[2 * e], f[2 * e + 1]};
+    }
+    case SpectrumStorage::kInt16: {
+      const int16_t* q = static_cast<const int16_t*>(values_);
+      return {q[2 * e] * scale_ + offset_, q[2 * e + 1] * scale_ + offset_};
+    }
     case SpectrumStorage::kHalf: {
+      const uint16_t* h = static_cast<const uint16_t*>(values_);
       Imath::half re, im;
-      re.setBits(f16_[2 * e]);
-      im.setBits(f16_[2 * e + 1]);
+      re.setBits(h[2 * e]);
+      im.setBits(h[2 * e + 1]);
       return {static_cast<float>(re) * scale_, static_cast<float>(im) * scale_};
     }
   }
@@ -156,9 +179,7 @@ cfloat StoredSpectrum::decode(size_t e) const {
 RawView StoredSpectrum::raw() const {
   RawView r;
   r.storage = storage_;
-  r.data = storage_ == SpectrumStorage::kFloat32 ? static_cast<const void*>(f32_.data())
-           : storage_ == SpectrumStorage::kInt16 ? static_cast<const void*>(i16_.data())
-                                                 : static_cast<const void*>(f16_.data());
+  r.data = values_;
   r.y_offset = y_offset_.data() + kGhost;
   r.z_offset = z_offset_.data() + kGhost;
   if (storage_ != SpectrumStorage::kFloat32) {

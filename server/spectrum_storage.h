@@ -86,6 +86,13 @@ class StoredSpectrum {
   // the component range [lo, hi] (ignored for float32); values unset until
   // encoded (the builder encodes every element once, in parallel).
   StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float lo, float hi);
+  // Rows for padded dims P whose values live in memory someone else owns
+  // (server/spectrum_file.h: a read-only file mapping): `values` holds the
+  // 2 row_len P_y P_z raw components, decoded by (scale, offset); `owner`
+  // keeps them valid for the object's life. Read only: encode() must not be
+  // called.
+  StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float scale, float offset,
+                 std::shared_ptr<const void> owner, const void* values);
 
   // Bytes of one element (two components) in `storage`.
   static size_t element_bytes(SpectrumStorage storage);
@@ -95,6 +102,12 @@ class StoredSpectrum {
   float scale() const { return scale_; }
   float offset() const { return offset_; }
   size_t bytes_held() const;
+  // The raw components (2 row_len P_y P_z of the storage's type) and their
+  // size in bytes: what a spectrum file holds.
+  const void* values() const { return values_; }
+  size_t value_bytes() const;
+  // True when the values are someone else's (a mapped file).
+  bool borrowed() const { return owner_ != nullptr; }
 
   // Element index of (kx, ky, kz), kx in [-G, P_x/2 + G], ky, kz in [-G, P + G].
   size_t element(int kx, int ky, int kz) const {
@@ -106,8 +119,13 @@ class StoredSpectrum {
   RawView raw() const;
 
  private:
+  void set_layout(const std::array<int, 3>& padded);
+
   SpectrumStorage storage_ = SpectrumStorage::kFloat32;
   int row_len_ = 0;
+  size_t count_ = 0;                    // elements: row_len P_y P_z
+  const void* values_ = nullptr;        // the array below that is in use, or the owner's
+  std::shared_ptr<const void> owner_;   // borrowed values only
   // Two components (re, im) per element, row_len P_y P_z elements.
   HugeArray<float> f32_;
   HugeArray<int16_t> i16_;

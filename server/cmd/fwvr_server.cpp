@@ -45,6 +45,9 @@ Spectrum (preprocessing, once per dataset):
   --storage S            spectrum storage (default float): )" << join_names(storage_names()) << R"(
   --measure              FFTW_MEASURE planning
   --fft-wisdom PATH      FFTW wisdom file, read before planning and rewritten after
+  --spectrum-cache DIR   keep each spectrum as a file in DIR and map it read-only
+                         (a restart or a second replica on the host maps it in
+                         seconds and shares its pages); created if missing
 Network:
   --bind ADDR            address to listen on (default 127.0.0.1)
   --port P               TCP port, 0 = ephemeral (default 7341); prints
@@ -124,6 +127,7 @@ int run(int argc, char** argv) {
   spectrum.storage = parse_storage(args.text("storage", "float"));
   spectrum.effort = args.has("measure") ? FftEffort::kMeasure : FftEffort::kEstimate;
   spectrum.fft_wisdom = args.text("fft-wisdom", "");
+  const std::string spectrum_cache = args.text("spectrum-cache", "");
 
   StreamServerOptions o;
   o.bind = args.text("bind", "127.0.0.1");
@@ -186,13 +190,13 @@ int run(int argc, char** argv) {
     Volume volume = read_volume(path);
     if (hounsfield_to_attenuation(volume, HuMode::kAuto))
       progress("dataset " + name + ": CT numbers converted to attenuation, mu = 0.02/mm (1 + HU/1000)");
-    registry->add(name, volume, spectrum, progress);
+    registry->add(name, volume, spectrum, progress, spectrum_cache);
   }
   for (const auto& [name, n] : phantoms) {
     require(n >= 4 && n <= 1024, "--phantom " + name + ": size must be in [4, 1024]");
     progress("dataset " + name + ": voxelising the head phantom at " + std::to_string(n) + "^3");
     Volume volume = voxelise_phantom({n, n, n});
-    registry->add(name, volume, spectrum, progress);
+    registry->add(name, volume, spectrum, progress, spectrum_cache);
   }
   progress("spectra hold " + std::to_string(registry->bytes_held() / (1024 * 1024)) + " MiB; process RSS " +
            std::to_string(current_rss_bytes() / (1024 * 1024)) + " MiB");

@@ -166,3 +166,32 @@ TEST_CASE("the Docker health check follows FWVR_PORT and FWVR_TOKEN", "[cmd][har
   CHECK(check(port, "") != 0);
   CHECK(check(std::to_string(server.port == 65535 ? 65534 : server.port + 1), "s3cret") != 0);
 }
+
+// Two servers on one spectrum cache (issue #11, scale-out): the second maps
+// what the first built and saved, and serves views from it.
+TEST_CASE("a second server on the same --spectrum-cache maps the first one's spectrum", "[cmd][spectrum_file]") {
+  const std::string cache = temp_path("spectrum_cache");
+  std::filesystem::remove_all(cache);
+  ServerProcess first("", "--port 0 --phantom-size 24 --spectrum-cache " + cache);
+  ServerProcess second("", "--port 0 --phantom-size 24 --spectrum-cache " + cache);
+  INFO(first.log());
+  INFO(second.log());
+  CHECK(first.log().find("built, saved to the spectrum cache") != std::string::npos);
+  CHECK(second.log().find("mapped from the spectrum cache") != std::string::npos);
+  for (const uint16_t port : {first.port, second.port}) {
+    StreamClientOptions co;
+    co.port = port;
+    co.timeout = 20s;
+    StreamClient c(co);
+    c.connect();
+    c.open_dataset("phantom");
+    ViewParams p;
+    p.size = 32;
+    p.levels = 1;
+    p.fit = true;
+    const ViewSummary v = c.render(p);
+    CHECK_FALSE(v.stages.empty());
+    CHECK_FALSE(v.done.cancelled());
+  }
+  std::filesystem::remove_all(cache);
+}
