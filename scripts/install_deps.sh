@@ -9,6 +9,7 @@ PACKAGES=(
   libboost-dev protobuf-compiler libprotobuf-dev
   libglfw3-dev libgl-dev libgl1-mesa-dri xvfb xauth
   catch2
+  haproxy  # the scale-out test (tests/cmd/haproxy_failover.cpp)
   libopenjp2-7-dev libopenjp2-tools openjph-tools libjxl-tools  # fwvr-coding-bench's codecs
 )
 

@@ -55,6 +55,15 @@ if(TARGET fwvr-viewer)
   set_tests_properties(viewer/smoke PROPERTIES LABELS gl SKIP_RETURN_CODE 77 TIMEOUT 180)
 endif()
 
+# Scale-out on HAProxy: three fwvr-server replicas behind haproxy on
+# loopback, 64 clients, one replica killed mid-run (tests/cmd/haproxy_failover.cpp).
+# Exit code 77 = skipped (no haproxy).
+add_executable(fwvr-haproxy-failover cmd/haproxy_failover.cpp)
+target_link_libraries(fwvr-haproxy-failover PRIVATE fwvr_client fwvr_common fwvr_warnings fwvr_optimise)
+add_test(NAME cmd/haproxy_failover
+         COMMAND fwvr-haproxy-failover $<TARGET_FILE:fwvr-server> ${CMAKE_CURRENT_BINARY_DIR}/haproxy_failover)
+set_tests_properties(cmd/haproxy_failover PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+
 # The band decoder's raw-buffer entry under AddressSanitizer + UBSan: random
 # and mutated coded payloads (tests/sanitize/coded_payload_loop.cpp). Its
 # sources are compiled again with the sanitizers (the libraries are not).

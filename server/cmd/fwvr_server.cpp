@@ -20,6 +20,7 @@
 #include "server/phantom.h"
 #include "server/volume_io.h"
 #include "server/dataset_registry.h"
+#include "server/health_endpoint.h"
 #include "server/stream_server.h"
 
 namespace {
@@ -57,6 +58,10 @@ Network:
   --max-sessions-per-address N
                          concurrent sessions from one client address (default 32;
                          0 = no limit); refused connections hold no slot
+  --health-port P        plain-HTTP readiness port for load balancers and probes
+                         (default -1 = none, 0 = ephemeral): "200 ready ..." once
+                         every spectrum is served; prints "health on ADDR:PORT"
+  --health-bind ADDR     address of the health port (default 127.0.0.1)
   --io-threads N         I/O threads (default 1)
   --workers N            compute threads (default: all cores)
   --job-threads N        threads per slice extraction (default 1)
@@ -128,6 +133,8 @@ int run(int argc, char** argv) {
   spectrum.effort = args.has("measure") ? FftEffort::kMeasure : FftEffort::kEstimate;
   spectrum.fft_wisdom = args.text("fft-wisdom", "");
   const std::string spectrum_cache = args.text("spectrum-cache", "");
+  const int health_port = args.integer("health-port", -1, -1, 65535);
+  const std::string health_bind = args.text("health-bind", "127.0.0.1");
 
   StreamServerOptions o;
   o.bind = args.text("bind", "127.0.0.1");
@@ -173,14 +180,25 @@ int run(int argc, char** argv) {
   // server as soon as it is ready.
   boost::asio::io_context signals_io;
   boost::asio::signal_set signals(signals_io, SIGINT, SIGTERM);
-  signals.async_wait([](const boost::system::error_code&, int signal) {
+  signals.async_wait([&signals_io](const boost::system::error_code&, int signal) {
     std::fprintf(stderr, "signal %d: shutting down\n", signal);
+    signals_io.stop();  // the health port (if any) stops answering first
   });
   auto registry = std::make_shared<DatasetRegistry>();
   // The port first: "address in use" comes before minutes of preprocessing.
   // Connections that arrive meanwhile wait in the listen backlog.
   StreamServer server(registry, o);
   server.listen();
+  // The health port is bound now too (its "address in use" comes at once)
+  // but answers only once signals_io runs, i.e. once every spectrum is
+  // served: probes that arrive meanwhile wait, and time out as "down".
+  std::unique_ptr<HealthEndpoint> health;
+  if (health_port >= 0) {
+    health = std::make_unique<HealthEndpoint>(signals_io, health_bind, static_cast<uint16_t>(health_port), [&] {
+      return std::to_string(registry->datasets().size()) + " datasets, " + std::to_string(server.session_count()) +
+             " sessions";
+    });
+  }
   const auto progress = [](const std::string& line) {
     std::fprintf(stderr, "%s\n", line.c_str());
     std::fflush(stderr);
@@ -203,9 +221,11 @@ int run(int argc, char** argv) {
 
   server.start();
   std::printf("listening on %s\n", server.address().c_str());
+  if (health) std::printf("health on %s:%u\n", health_bind.c_str(), static_cast<unsigned>(health->port()));
   std::fflush(stdout);
 
   signals_io.run();
+  if (health) health->close();
   server.stop();
   std::fprintf(stderr, "stopped\n");
   return 0;

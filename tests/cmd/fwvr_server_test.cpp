@@ -11,6 +11,7 @@
 #include <unistd.h>
 
 #include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/write.hpp>
 
 #include <array>
 #include <chrono>
@@ -194,4 +195,39 @@ TEST_CASE("a second server on the same --spectrum-cache maps the first one's spe
     CHECK_FALSE(v.done.cancelled());
   }
   std::filesystem::remove_all(cache);
+}
+
+// --health-port (issue #11, load balancers): a request gets "200 ready"
+// with the dataset count; a probe that never sends its request is closed.
+TEST_CASE("the health port answers 200 ready once the spectra are served", "[cmd][hardening]") {
+  ServerProcess server("", "--port 0 --phantom-size 16 --quiet --health-port 0");
+  char line[512];
+  uint16_t health = 0;
+  while (std::fgets(line, sizeof line, server.out)) {
+    const std::string l = line;
+    if (l.rfind("health on ", 0) == 0) {
+      health = static_cast<uint16_t>(std::stoi(l.substr(l.rfind(':') + 1)));
+      break;
+    }
+  }
+  REQUIRE(health != 0);
+  boost::asio::io_context io;
+  boost::asio::ip::tcp::socket s(io);
+  s.connect({boost::asio::ip::make_address("127.0.0.1"), health});
+  const std::string request = "GET /health HTTP/1.0\r\n\r\n";
+  boost::asio::write(s, boost::asio::buffer(request));
+  std::string reply;
+  boost::system::error_code ec;
+  std::array<char, 256> buf{};
+  for (size_t n; (n = s.read_some(boost::asio::buffer(buf), ec)) > 0 || !ec;) reply.append(buf.data(), n);
+  CHECK(reply.rfind("HTTP/1.0 200 OK\r\n", 0) == 0);
+  CHECK(reply.find("\r\n\r\nready 1 datasets") != std::string::npos);
+
+  boost::asio::ip::tcp::socket silent(io);  // connects, sends nothing: closed after the 2 s deadline
+  silent.connect({boost::asio::ip::make_address("127.0.0.1"), health});
+  const auto t0 = std::chrono::steady_clock::now();
+  const size_t n = silent.read_some(boost::asio::buffer(buf), ec);
+  CHECK(n == 0);
+  CHECK(ec == boost::asio::error::eof);
+  CHECK(std::chrono::steady_clock::now() - t0 < 10s);
 }
