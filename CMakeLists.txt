@@ -33,6 +33,9 @@ pkg_check_modules(FFTW3F REQUIRED IMPORTED_TARGET fftw3f)
 find_library(FFTW3F_THREADS_LIB fftw3f_threads REQUIRED HINTS ${FFTW3F_LIBRARY_DIRS})
 find_package(ZLIB REQUIRED)
 find_package(PNG 1.6 REQUIRED)  # libpng: the PNG writer (common/image_io)
+# spdlog 1.10 on Debian is a compiled shared library over the packaged fmt 9
+# (spdlog::spdlog defines SPDLOG_COMPILED_LIB, SPDLOG_FMT_EXTERNAL).
+find_package(spdlog 1.10 CONFIG REQUIRED)
 find_package(Imath 3.1 CONFIG REQUIRED)
 find_package(OpenEXR 3.1 CONFIG REQUIRED)
 find_package(ITK 5.2 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIONRRD ITKIONIFTI ITKIOMeta ITKIOGDCM)

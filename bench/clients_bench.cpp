@@ -54,8 +54,7 @@ int run(int argc, char** argv) {
   o.max_sessions_per_address = 0;  // every client is 127.0.0.1
   o.max_requests_per_second = 1000;
   o.request_burst = 1000;
-  o.log_requests = false;
-  o.log = [](const std::string&) {};
+  o.log_level = LogLevel::off;
   o.trim_interval_s = trim;
   StreamServer server(registry, o);
   server.start();

@@ -17,8 +17,7 @@ namespace fwvr::bench {
 
 inline StreamServerOptions quiet_server_options(double kbps = 0, double latency_ms = 0) {
   StreamServerOptions o;
-  o.log_requests = false;
-  o.log = [](const std::string&) {};
+  o.log_level = LogLevel::off;
   o.link.kbps = kbps;
   o.link.latency_ms = latency_ms;
   return o;

@@ -9,7 +9,7 @@
 FROM debian:bookworm AS build
 RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
       cmake ninja-build pkg-config g++ \
-      libfftw3-dev zlib1g-dev libpng-dev libopenexr-dev libimath-dev libinsighttoolkit5-dev \
+      libfftw3-dev zlib1g-dev libpng-dev libspdlog-dev libopenexr-dev libimath-dev libinsighttoolkit5-dev \
       libboost-dev protobuf-compiler libprotobuf-dev \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
@@ -20,7 +20,7 @@ RUN cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release \
 
 FROM debian:bookworm-slim
 RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
-      libfftw3-single3 libprotobuf32 libopenexr-3-1-30 libimath-3-1-29 libinsighttoolkit5.2 zlib1g libpng16-16 \
+      libfftw3-single3 libprotobuf32 libopenexr-3-1-30 libimath-3-1-29 libinsighttoolkit5.2 zlib1g libpng16-16 libspdlog1.10 libfmt9 \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --home-dir /nonexistent --shell /usr/sbin/nologin fwvr
 COPY --from=build /build/server/fwvr-server /build/render/fwvr-render /build/client/fwvr-client /usr/local/bin/

@@ -74,6 +74,13 @@ void render_coded(const WaveletBands& bands, const FilterBank& bank, const Rende
 
 }  // namespace
 
+std::vector<std::string> render_steps() {
+  std::vector<std::string> steps{"load"};
+  steps.insert(steps.end(), std::begin(kSpectrumBuildSteps), std::end(kSpectrumBuildSteps));
+  steps.emplace_back("view");
+  return steps;
+}
+
 RenderResult render_offline(const RenderOptions& o) {
   require(o.levels >= 0, "--levels must be >= 0");
   require(!o.analytic || o.phantom_size > 0, "--analytic needs --phantom N");
@@ -85,7 +92,11 @@ RenderResult render_offline(const RenderOptions& o) {
   RenderResult result;
   const ViewBasis basis = make_view_basis(o.direction, o.up);
 
+  const auto step = [&o](const char* name) {
+    if (o.progress) o.progress(name);
+  };
   auto t0 = Clock::now();
+  step("load");
   const Volume volume = load_input(o);
   result.timings.load_ms = ms_since(t0);
   result.volume_dims = volume.dims;
@@ -96,18 +107,22 @@ RenderResult render_offline(const RenderOptions& o) {
   const ViewBasis grid_basis = to_volume_frame(basis, volume.direction);
 
   if (o.analytic) {
+    step("analytic");
     result.image = project_phantom(head_phantom(o.densities), volume.dims, basis, result.size,
                                    result.pixel);
     return result;
   }
 
   t0 = Clock::now();
-  const Spectrum spectrum = Spectrum::build(volume, o.spectrum, &result.timings.spectrum_steps);
+  SpectrumOptions spectrum_options = o.spectrum;
+  if (!spectrum_options.progress) spectrum_options.progress = o.progress;
+  const Spectrum spectrum = Spectrum::build(volume, spectrum_options, &result.timings.spectrum_steps);
   result.timings.spectrum_ms = ms_since(t0);
   result.padded_dims = spectrum.padded_dims();
   result.spectrum_bytes = spectrum.bytes_held();
 
   check_field_of_view(spectrum, spectrum.resolve(o.spectrum.kernel), grid_basis, result.size, result.pixel);
+  step("view");
   SliceRequest request{grid_basis, result.size, result.pixel, o.spectrum.kernel};
   t0 = Clock::now();
   const HalfSpectrum a0 = extract_slice(spectrum, request, o.spectrum.threads);

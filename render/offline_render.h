@@ -16,6 +16,7 @@
 //           prefix (byte budget, target PSNR or the whole stream) last.
 
 #include <array>
+#include <functional>
 #include <ostream>
 #include <string>
 #include <vector>
@@ -59,7 +60,14 @@ struct RenderOptions {
   uint64_t byte_budget = 0;  // coded: stop after this many bytes (0: none)
   double target_psnr_db = 0; // coded: stop at this estimated PSNR (0: none)
   bool analytic = false;     // phantom only: the exact projection instead of FVR
+  // Called as each step starts: "load", the spectrum build's
+  // kSpectrumBuildSteps (unless spectrum.progress is set), then "view" (slice,
+  // wavelet stages, inverse FFTs) or "analytic". Null: nothing is reported.
+  std::function<void(const char* step)> progress;
 };
+
+// The steps `progress` names, in order (without "analytic").
+std::vector<std::string> render_steps();
 
 struct RenderStage {
   int level = 0;          // finest level whose details are included (J + 1: approximation only)

@@ -5,7 +5,7 @@ set -euo pipefail
 
 PACKAGES=(
   cmake ninja-build pkg-config g++
-  libfftw3-dev zlib1g-dev libpng-dev libopenexr-dev libimath-dev libinsighttoolkit5-dev
+  libfftw3-dev zlib1g-dev libpng-dev libspdlog-dev libopenexr-dev libimath-dev libinsighttoolkit5-dev
   libboost-dev protobuf-compiler libprotobuf-dev
   libglfw3-dev libgl-dev libgl1-mesa-dri xvfb xauth
   catch2

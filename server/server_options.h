@@ -8,6 +8,7 @@
 #include <functional>
 #include <string>
 
+#include "common/log.h"
 #include "server/link_shaper.h"
 
 namespace fwvr {
@@ -56,8 +57,17 @@ struct StreamServerOptions {
 
   LinkShape link;                  // per-connection shaping of the bytes sent
   int socket_send_buffer = 0;      // SO_SNDBUF of accepted sockets; 0: OS default
-  bool log_requests = true;        // one stderr line per view
-  std::function<void(const std::string&)> log;  // sink for log lines; default stderr
+  // Logging (common/log.h): the loggers "server" (accept failures) and
+  // "session" (info: one line per view; warning: errors sent to a client,
+  // read errors; error: internal failures) write to log_sink (null: stderr)
+  // at log_level and above. fwvr-server --quiet is LogLevel::warn.
+  LogLevel log_level = LogLevel::info;
+  spdlog::sink_ptr log_sink;
+  // Per session, at most session_log_lines warning/error lines per window of
+  // session_log_interval_s; the rest are counted and reported in one
+  // "suppressed K" line (with the next line let through, or at close).
+  int session_log_lines = 10;
+  double session_log_interval_s = 10;
   // Test seam (fault injection, never set by fwvr-server): called in the
   // worker pool at the start of each task of a view, with stage "compute" or
   // "band" and the request id. It may block; an exception it throws is that

@@ -92,6 +92,9 @@ Session::Session(tcp::socket socket, Strand strand, SessionContext& context, uin
       strand_(std::move(strand)),
       ctx_(context),
       id_(id),
+      log_limit_(context.options.session_log_lines,
+                 std::chrono::duration_cast<Clock::duration>(
+                     std::chrono::duration<double>(context.options.session_log_interval_s))),
       wake_(strand_),
       shape_timer_(strand_),
       watchdog_timer_(strand_),
@@ -206,9 +209,7 @@ asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
     // Half-close after hello: the client has sent all it will send; the
     // writer finishes what it asked for, then closes (docs/protocol.md).
     half_closed = e.code() == asio::error::eof && hello_done_ && !closing_ && !closed_;
-    if (!closing_ && !closed_ && !is_disconnect(e.code()) && ctx_.log) {
-      ctx_.log("session " + std::to_string(id_) + " " + peer_ + ": read error: " + e.code().message());
-    }
+    if (!closing_ && !closed_ && !is_disconnect(e.code())) log_problem(LogLevel::warn, "read error: " + e.code().message());
   } catch (const std::exception& e) {
     fail(v1::ERROR_INTERNAL, e.what());
   }
@@ -741,7 +742,7 @@ void Session::finish_view(ViewJob& job, bool cancelled) {
   }
   enqueue(m, job.plan.request_id);
   if (!cancelled) stat_views_++;
-  if (ctx_.options.log_requests && ctx_.log) {
+  if (ctx_.session_log->should_log(LogLevel::info)) {
     char line[512];
     std::snprintf(line, sizeof line,
                   "view session=%" PRIu64 " request=%" PRIu64
@@ -753,15 +754,13 @@ void Session::finish_view(ViewJob& job, bool cancelled) {
                   kernel_name(job.plan.kernel).c_str(), job.plan.interacting ? " interacting" : "",
                   job.bands_sent, job.bytes_sent, slice_ms, fwd_ms, job.quantise_ms, done->total_ms(),
                   cancelled ? " cancelled" : "");
-    ctx_.log(line);
+    ctx_.session_log->info("{}", line);
   }
 }
 
 void Session::log_view(const ViewJob& job, const char* outcome) {
-  if (!ctx_.options.log_requests || !ctx_.log) return;
-  ctx_.log("view session=" + std::to_string(id_) + " request=" + std::to_string(job.plan.request_id) +
-           " dataset=" + job.plan.dataset->name + " bands=" + std::to_string(job.bands_sent) +
-           " bytes=" + std::to_string(job.bytes_sent) + " " + outcome);
+  ctx_.session_log->info("view session={} request={} dataset={} bands={} bytes={} {}", id_, job.plan.request_id,
+                         job.plan.dataset->name, job.bands_sent, job.bytes_sent, outcome);
 }
 
 // ------------------------------------------------------------------ queue and writing
@@ -825,10 +824,10 @@ v1::ServerMessage Session::error_message(const ProtocolError& error) {
   e->set_message(error.what());
   e->set_request_id(error.request_id());
   e->set_fatal(error.fatal());
-  if (ctx_.log) {
-    ctx_.log("session " + std::to_string(id_) + " " + peer_ + ": error " + v1::ErrorCode_Name(error.code()) +
-             " (request " + std::to_string(error.request_id()) + "): " + error.what());
-  }
+  // The client's own mistakes are warnings; our failures are errors.
+  log_problem(error.code() == v1::ERROR_INTERNAL ? LogLevel::err : LogLevel::warn,
+              "error " + v1::ErrorCode_Name(error.code()) + " (request " + std::to_string(error.request_id()) +
+                  "): " + error.what());
   return m;
 }
 
@@ -862,7 +861,7 @@ void Session::on_handler_exception(std::exception_ptr e, const char* where) {
     what = x.what();
   } catch (...) {
   }
-  if (ctx_.log) ctx_.log("session " + std::to_string(id_) + " " + peer_ + ": " + where + " failed: " + what);
+  log_problem(LogLevel::err, std::string(where) + " failed: " + what);
   try {
     fail(v1::ERROR_INTERNAL, std::string("internal error in ") + where);
   } catch (...) {
@@ -870,9 +869,24 @@ void Session::on_handler_exception(std::exception_ptr e, const char* where) {
   }
 }
 
+void Session::log_problem(LogLevel level, const std::string& text) {
+  if (!ctx_.session_log->should_log(level)) return;  // a filtered line does not count against the limit
+  std::uint64_t suppressed = 0;
+  if (!log_limit_.admit(Clock::now(), suppressed)) return;
+  log_suppressed(suppressed);
+  ctx_.session_log->log(level, "session {} {}: {}", id_, peer_, text);
+}
+
+void Session::log_suppressed(std::uint64_t count) {
+  if (count == 0) return;
+  ctx_.session_log->warn("session {} {}: suppressed {} warning/error lines (at most {} per {} s)", id_, peer_, count,
+                         ctx_.options.session_log_lines, ctx_.options.session_log_interval_s);
+}
+
 void Session::close() {
   if (closed_) return;
   closed_ = true;
+  log_suppressed(log_limit_.take_suppressed());
   closing_ = true;
   if (job_) job_->cancelled = true;
   boost::system::error_code ec;

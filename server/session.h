@@ -43,6 +43,7 @@
 #include <string>
 #include <vector>
 
+#include "common/log.h"
 #include "common/wire.h"
 #include "proto/fwvr.pb.h"
 #include "server/dataset_registry.h"
@@ -60,7 +61,8 @@ struct SessionContext {
   std::shared_ptr<const DatasetRegistry> datasets;
   StreamServerOptions options;
   asio::thread_pool* pool = nullptr;
-  std::function<void(const std::string&)> log;
+  std::shared_ptr<spdlog::logger> server_log;   // "server"
+  std::shared_ptr<spdlog::logger> session_log;  // "session"
   std::atomic<bool> stopping{false};
   std::atomic<size_t> memory_used{0};       // queues + compute leases, all sessions
   std::atomic<uint64_t> views_finished{0};  // for the trim timer
@@ -149,12 +151,17 @@ class Session : public std::enable_shared_from_this<Session> {
   }
   void close();
   void log_view(const ViewJob& job, const char* outcome);
+  // A warning or error line of this session ("session ID PEER: text"),
+  // rate-limited by log_limit_ (what a client can provoke at will).
+  void log_problem(LogLevel level, const std::string& text);
+  void log_suppressed(std::uint64_t count);
 
   tcp::socket socket_;
   Strand strand_;
   SessionContext& ctx_;
   const uint64_t id_;
   std::string peer_;
+  LogRateLimit log_limit_;
   asio::steady_timer wake_;       // writer: queue became non-empty
   asio::steady_timer shape_timer_;
   asio::steady_timer watchdog_timer_;

@@ -270,6 +270,7 @@ std::unique_ptr<Spectrum::Impl> Spectrum::describe(const std::array<int, 3>& dim
   m->sigma = 1e300;
   for (int a = 0; a < 3; ++a) m->sigma = std::min(m->sigma, double(m->padded[a]) / m->dims[a]);
   m->options = options;
+  m->options.progress = nullptr;  // only the build reports; the caller's callback need not outlive it
   if (m->options.kernel.oversampling <= 0) m->options.kernel.oversampling = m->sigma;
   return m;
 }

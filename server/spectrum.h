@@ -44,10 +44,12 @@ struct SpectrumOptions {
   // FFTW wisdom file (empty: none): read before planning, rewritten after,
   // so a kMeasure plan is measured once per size and machine.
   std::string fft_wisdom;
-  // Called as each step of the build starts: "plan", "pad", "fft", "store"
-  // (for a 512^3 volume the steps take seconds each).
+  // Called as each step of the build starts, with a name of
+  // kSpectrumBuildSteps in order (for a 512^3 volume they take seconds each).
   std::function<void(const char* step)> progress;
 };
+
+inline constexpr const char* kSpectrumBuildSteps[] = {"plan", "pad", "fft", "store"};
 
 // Times of one build (ms), for the tool's report and the benchmarks. pad_ms
 // covers allocating the in-place FFT array and the one pass that pads,

@@ -88,15 +88,12 @@ StreamServer::StreamServer(std::shared_ptr<const DatasetRegistry> datasets, Stre
   require(options.hello_timeout_s > 0 && options.idle_timeout_s > 0 && options.read_timeout_s > 0 &&
               options.first_view_timeout_s > 0,
           "timeouts must be positive");
-  if (!options.log) {
-    options.log = [](const std::string& line) {
-      std::fprintf(stderr, "%s\n", line.c_str());
-      std::fflush(stderr);
-    };
-  }
+  require(options.session_log_lines >= 1 && options.session_log_interval_s > 0,
+          "the session log limit needs at least one line per positive interval");
   check_link_shape(options.link);
   impl_->context.datasets = std::move(datasets);
-  impl_->context.log = options.log;
+  impl_->context.server_log = make_logger("server", options.log_level, options.log_sink);
+  impl_->context.session_log = make_logger("session", options.log_level, options.log_sink);
   impl_->context.options = std::move(options);
 }
 
@@ -105,12 +102,12 @@ StreamServer::~StreamServer() { stop(0); }
 void StreamServer::Impl::on_accept_error(const boost::system::error_code& ec) {
   const auto now = std::chrono::steady_clock::now();
   ++accept_errors_unlogged;
-  if (context.log && now - accept_logged_at >= kAcceptLogInterval) {
-    context.log("accept failed: " + ec.message() +
-                (accept_errors_unlogged > 1
-                     ? " (" + std::to_string(accept_errors_unlogged) + " times since the last report)"
-                     : std::string()) +
-                "; retrying every " + std::to_string(kAcceptBackoff.count()) + " ms");
+  if (now - accept_logged_at >= kAcceptLogInterval) {
+    context.server_log->error("accept failed: {}{}; retrying every {} ms", ec.message(),
+                              accept_errors_unlogged > 1
+                                  ? " (" + std::to_string(accept_errors_unlogged) + " times since the last report)"
+                                  : std::string(),
+                              kAcceptBackoff.count());
     accept_logged_at = now;
     accept_errors_unlogged = 0;
   }

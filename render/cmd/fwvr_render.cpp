@@ -12,6 +12,7 @@
 #include "common/cli.h"
 #include "common/error.h"
 #include "common/image_io.h"
+#include "common/log.h"
 #include "server/memory.h"
 #include "common/parallel.h"
 #include "render/offline_render.h"
@@ -68,6 +69,8 @@ Output:
   --transmission         write exp(-p), the X-ray transmission, instead of the line
                          integral p (plastimatch drr -e)
   --window W --level L   PNG grey window: L - W/2 black, L + W/2 white (default: min..max)
+  --log-level L          progress on stderr: trace | debug | info | warn | error | off
+                         (default info: each preprocessing step as it starts)
   --help                 this text
 )";
 }
@@ -153,6 +156,7 @@ int run(int argc, char** argv) {
   o.analytic = args.has("analytic");
   const bool stages = args.has("stages");
   const auto output = args.text("output");
+  const LogLevel log_level = parse_log_level(args.text("log-level", "info"));
   args.reject_unknown();
   require(output.has_value(), "--output PATH is required (see --help)");
   require(!stages || o.levels >= 1, "--stages needs --levels J >= 1");
@@ -167,7 +171,14 @@ int run(int argc, char** argv) {
     require(!ec, parent.string() + ": cannot create the output folder: " + ec.message());
   }
 
+  const auto log = make_logger("render", log_level);
+  const std::string input = !o.volume_path.empty() ? o.volume_path
+                            : o.phantom_size > 0   ? "phantom " + std::to_string(o.phantom_size) + "^3"
+                                                   : "render";
+  StepProgress progress(log, input, render_steps());
+  o.progress = [&progress](const char* step) { progress.step(step); };
   RenderResult r = render_offline(o);
+  progress.done();
 
   const auto write = [&](const std::string& path, Image image) {
     if (transmission)

@@ -16,6 +16,7 @@
 #include "common/cli.h"
 #include "common/error.h"
 #include "common/fft.h"
+#include "common/log.h"
 #include "server/memory.h"
 #include "server/phantom.h"
 #include "server/volume_io.h"
@@ -85,7 +86,11 @@ Link shaping (per connection, for benchmarks and slow-link tests):
   --link-kbps R          token bucket rate in kbit/s (0 = off)
   --link-latency-ms L    added one-way delay
   --link-burst BYTES     bucket depth (default max(1500, 2 ms of rate))
-  --quiet                no per-view log lines
+Logging (stderr, docs/operations.md):
+  --log-level L          trace | debug | info | warn | error | off (default info:
+                         preprocessing steps and one line per view)
+  --quiet                warnings and errors only (--log-level warn); a given
+                         --log-level wins
   --help
 )";
 }
@@ -159,7 +164,8 @@ int run(int argc, char** argv) {
   o.link.kbps = args.number("link-kbps", 0, 0, 1e8);
   o.link.latency_ms = args.number("link-latency-ms", 0, 0, 60000);
   o.link.burst_bytes = static_cast<size_t>(args.integer("link-burst", 0, 0, 1 << 30));
-  o.log_requests = !args.has("quiet");
+  o.log_level = args.has("quiet") ? LogLevel::warn : LogLevel::info;
+  if (const auto level = args.text("log-level")) o.log_level = parse_log_level(*level);
 
   std::vector<std::pair<std::string, std::string>> volumes;
   for (const auto& v : args.all("volume")) volumes.push_back(parse_named_value(v, "--volume"));
@@ -178,10 +184,12 @@ int run(int argc, char** argv) {
   // connect they may take the rest, and a descriptor opened later would fail
   // with EMFILE. A signal during preprocessing waits in the set and ends the
   // server as soon as it is ready.
+  const auto log = make_logger("server", o.log_level);
+  const auto spectrum_log = make_logger("spectrum", o.log_level);
   boost::asio::io_context signals_io;
   boost::asio::signal_set signals(signals_io, SIGINT, SIGTERM);
-  signals.async_wait([&signals_io](const boost::system::error_code&, int signal) {
-    std::fprintf(stderr, "signal %d: shutting down\n", signal);
+  signals.async_wait([&signals_io, &log](const boost::system::error_code&, int signal) {
+    log->info("signal {}: shutting down", signal);
     signals_io.stop();  // the health port (if any) stops answering first
   });
   auto registry = std::make_shared<DatasetRegistry>();
@@ -199,25 +207,38 @@ int run(int argc, char** argv) {
              " sessions";
     });
   }
-  const auto progress = [](const std::string& line) {
-    std::fprintf(stderr, "%s\n", line.c_str());
-    std::fflush(stderr);
+  const auto progress = [&spectrum_log](const std::string& line) { spectrum_log->info("{}", line); };
+  // One dataset's preprocessing, its steps logged as they start: load (read
+  // or voxelise), then the spectrum build's (server/spectrum.h).
+  const auto add = [&](const std::string& name, const auto& load) {
+    std::vector<std::string> steps{"load"};
+    steps.insert(steps.end(), std::begin(kSpectrumBuildSteps), std::end(kSpectrumBuildSteps));
+    StepProgress step(spectrum_log, "dataset " + name, steps);
+    step.step("load");
+    const Volume volume = load();
+    SpectrumOptions options = spectrum;
+    options.progress = [&step](const char* s) { step.step(s); };
+    registry->add(name, volume, options, progress, spectrum_cache);
+    step.done();
   };
   for (const auto& [name, path] : volumes) {
-    progress("dataset " + name + ": reading " + path);
-    Volume volume = read_volume(path);
-    if (hounsfield_to_attenuation(volume, HuMode::kAuto))
-      progress("dataset " + name + ": CT numbers converted to attenuation, mu = 0.02/mm (1 + HU/1000)");
-    registry->add(name, volume, spectrum, progress, spectrum_cache);
+    add(name, [&, &name = name, &path = path] {
+      progress("dataset " + name + ": reading " + path);
+      Volume volume = read_volume(path);
+      if (hounsfield_to_attenuation(volume, HuMode::kAuto))
+        progress("dataset " + name + ": CT numbers converted to attenuation, mu = 0.02/mm (1 + HU/1000)");
+      return volume;
+    });
   }
   for (const auto& [name, n] : phantoms) {
     require(n >= 4 && n <= 1024, "--phantom " + name + ": size must be in [4, 1024]");
-    progress("dataset " + name + ": voxelising the head phantom at " + std::to_string(n) + "^3");
-    Volume volume = voxelise_phantom({n, n, n});
-    registry->add(name, volume, spectrum, progress, spectrum_cache);
+    add(name, [&, &name = name, n = n] {
+      progress("dataset " + name + ": voxelising the head phantom at " + std::to_string(n) + "^3");
+      return voxelise_phantom({n, n, n});
+    });
   }
-  progress("spectra hold " + std::to_string(registry->bytes_held() / (1024 * 1024)) + " MiB; process RSS " +
-           std::to_string(current_rss_bytes() / (1024 * 1024)) + " MiB");
+  log->info("spectra hold {} MiB; process RSS {} MiB", registry->bytes_held() / (1024 * 1024),
+            current_rss_bytes() / (1024 * 1024));
 
   server.start();
   std::printf("listening on %s\n", server.address().c_str());
@@ -227,7 +248,7 @@ int run(int argc, char** argv) {
   signals_io.run();
   if (health) health->close();
   server.stop();
-  std::fprintf(stderr, "stopped\n");
+  log->info("stopped");
   return 0;
 }
 

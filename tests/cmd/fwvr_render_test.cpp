@@ -42,6 +42,7 @@ TEST_CASE("fwvr-render rejects bad flags and values with a clear message", "[cmd
       {"--phantom 32 --wavelet spline2 --levels 3", "level"},  // 32 / 2^2 = 8 < 41 taps
       {"--phantom 16 --levels 40", "levels"},
       {"--phantom 16 --frobnicate 3", "unknown option"},
+      {"--phantom 16 --log-level loud", "trace|debug|info|warn|error|off"},
       {"--phantom 16 --stages", "--stages"},
       {"--volume /nonexistent/file.nrrd", "/nonexistent/file.nrrd"},
       {"--volume a.nrrd --phantom 16", "exactly one"},
@@ -156,4 +157,35 @@ TEST_CASE("fwvr-render creates the output folder", "[cmd]") {
   INFO(r.output);
   CHECK(r.status == 0);
   CHECK(std::filesystem::exists(dir / "x.png"));
+}
+
+TEST_CASE("fwvr-render logs each preprocessing step at info; --log-level filters it", "[cmd][log]") {
+  const std::string out = " -o " + temp_path("steps.exr");
+  const Run r = run_render("--phantom 16" + out);
+  INFO(r.output);
+  REQUIRE(r.status == 0);
+  const char* steps[] = {"step 1/6 load", "step 2/6 plan (load took", "step 3/6 pad (plan took",
+                         "step 4/6 fft (pad took", "step 5/6 store (fft took", "step 6/6 view (store took",
+                         "done (view took"};
+  size_t at = 0;
+  for (const char* s : steps) {  // each once, in this order, as info lines of the "render" logger
+    INFO(s);
+    const size_t p = r.output.find(std::string("info [render] phantom 16^3: ") + s);
+    CHECK(p != std::string::npos);
+    CHECK(p >= at);
+    if (p != std::string::npos) at = p;
+  }
+  for (const char* level : {"warn", "error", "off"}) {
+    INFO(level);
+    const Run q = run_render("--phantom 16 --log-level " + std::string(level) + out);
+    CHECK(q.status == 0);
+    CHECK(q.output.find("[render]") == std::string::npos);
+    CHECK(q.output.find("wrote") != std::string::npos);  // the report on stdout stays
+  }
+  for (const char* level : {"trace", "debug", "info"}) {
+    INFO(level);
+    const Run q = run_render("--phantom 16 --log-level " + std::string(level) + out);
+    CHECK(q.status == 0);
+    CHECK(q.output.find("step 6/6 view") != std::string::npos);
+  }
 }

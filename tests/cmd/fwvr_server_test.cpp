@@ -231,3 +231,85 @@ TEST_CASE("the health port answers 200 ready once the spectra are served", "[cmd
   CHECK(ec == boost::asio::error::eof);
   CHECK(std::chrono::steady_clock::now() - t0 < 10s);
 }
+
+namespace {
+
+// A client that asks for a dataset that does not exist (one warning line).
+void provoke_warning(uint16_t port) {
+  StreamClientOptions co;
+  co.port = port;
+  co.timeout = 10s;
+  StreamClient c(co);
+  c.connect();
+  v1::ClientMessage m;
+  m.mutable_open_dataset()->set_name("nonesuch");
+  c.send(m);
+  for (int i = 0; i < 100; ++i) {
+    const auto reply = c.read_message(100ms);
+    if (reply && reply->has_error()) break;
+  }
+  c.close();
+}
+
+// Waits up to 5 s for `text` in the server's stderr.
+bool log_shows(const ServerProcess& server, const std::string& text) {
+  for (int i = 0; i < 500; ++i) {
+    if (server.log().find(text) != std::string::npos) return true;
+    std::this_thread::sleep_for(10ms);
+  }
+  return false;
+}
+
+}  // namespace
+
+TEST_CASE("fwvr-server logs each preprocessing step at info, in order", "[cmd][log]") {
+  ServerProcess server("", "--port 0 --phantom-size 16");
+  const std::string log = server.log();  // startup lines are written before "listening on"
+  INFO(log);
+  const char* steps[] = {"step 1/5 load", "step 2/5 plan (load took", "step 3/5 pad (plan took",
+                         "step 4/5 fft (pad took", "step 5/5 store (fft took", "done (store took"};
+  size_t at = 0;
+  for (const char* s : steps) {
+    INFO(s);
+    const size_t p = log.find(std::string("info [spectrum] dataset phantom: ") + s);
+    CHECK(p != std::string::npos);
+    CHECK(p >= at);
+    if (p != std::string::npos) at = p;
+  }
+}
+
+TEST_CASE("fwvr-server --log-level and --quiet: what each level shows; a bad level exits 2", "[cmd][log]") {
+  struct Case {
+    const char* args;
+    bool info;     // startup step lines shown
+    bool warning;  // a client's bad request shown
+  };
+  const Case cases[] = {
+      {"--log-level trace", true, true}, {"--log-level debug", true, true}, {"--log-level info", true, true},
+      {"--log-level warn", false, true}, {"--quiet", false, true},          {"--log-level error", false, false},
+      {"--log-level off", false, false}, {"--quiet --log-level info", true, true},  // a given level wins
+  };
+  for (const Case& c : cases) {
+    INFO(c.args);
+    ServerProcess server("", std::string("--port 0 --phantom-size 16 ") + c.args);
+    CHECK((server.log().find("step 2/5 plan") != std::string::npos) == c.info);
+    CHECK((server.log().find(" info ") != std::string::npos) == c.info);
+    provoke_warning(server.port);
+    if (c.warning) {
+      CHECK(log_shows(server, "warning [session] session 1 "));
+      CHECK(log_shows(server, "no dataset named 'nonesuch'"));
+    } else {
+      std::this_thread::sleep_for(300ms);  // time for a line that must not come
+      CHECK(server.log().empty());
+    }
+  }
+  const std::string err = temp_path("bad_level");
+  for (const char* bad : {"loud", "INFO", "warning"}) {
+    INFO(bad);
+    const std::string cmd = server_binary() + " --port 0 --phantom-size 16 --log-level '" + bad + "' 2>" + err;
+    const int st = std::system(cmd.c_str());
+    REQUIRE(WIFEXITED(st));
+    CHECK(WEXITSTATUS(st) == 2);
+    CHECK(read_text(err).find("trace|debug|info|warn|error|off") != std::string::npos);
+  }
+}

@@ -126,8 +126,7 @@ TEST_CASE("approximation first, then details coarse to fine; stages match the di
     CHECK(v.bytes_received > v.done.bytes_sent());  // + the ViewDone frame itself
     CHECK(max_diff(v.final_image, direct_image(h)) <= kQuantTolerance * max_abs(direct_image(h)));
   }
-  std::lock_guard lock(s.mutex);
-  CHECK(std::any_of(s.log.begin(), s.log.end(), [](const std::string& l) { return l.rfind("view session=", 0) == 0; }));
+  CHECK(s.log->count("info [session] view session=") >= 1);
 }
 
 TEST_CASE("interacting requests get the approximation only", "[stream]") {

@@ -14,6 +14,7 @@
 #include "client/fourier_wavelet_reconstruction.h"
 #include "client/stream_client.h"
 #include "common/image_synthesis.h"
+#include "common/log.h"
 #include "common/wire.h"
 #include "server/fourier_wavelet_decomposition.h"
 #include "server/phantom.h"
@@ -36,15 +37,12 @@ inline std::shared_ptr<const DatasetRegistry> phantom_registry() {
 }
 
 // A started server on phantom_registry(): port 0, two workers unless `o`
-// names a number, log lines kept in `log`; stopped (500 ms grace) at the end.
+// names a number, log lines kept in `log` (as stderr would get them); stopped (500 ms grace) at the end.
 struct TestServer {
   explicit TestServer(StreamServerOptions o = {}) {
     o.port = 0;
     o.workers = o.workers ? o.workers : 2;
-    o.log = [this](const std::string& line) {
-      std::lock_guard lock(mutex);
-      log.push_back(line);
-    };
+    o.log_sink = log;
     server = std::make_unique<StreamServer>(phantom_registry(), o);
     server->start();
   }
@@ -71,9 +69,9 @@ struct TestServer {
     return c;
   }
 
+  // Before server: the sink outlives the server's loggers.
+  std::shared_ptr<LogCapture> log = std::make_shared<LogCapture>();
   std::unique_ptr<StreamServer> server;
-  std::mutex mutex;
-  std::vector<std::string> log;
 };
 
 // The engine's direct path for the view a header describes: extract_slice,
