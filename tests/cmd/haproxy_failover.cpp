@@ -110,7 +110,7 @@ int run(const std::string& server, const std::string& work) {
   for (int r = 0; r < kReplicas; ++r) {
     replicas.push_back(std::make_unique<Child>(
         std::vector<std::string>{server, "--port", "0", "--health-port", "0", "--phantom-size", "32",
-                                 "--spectrum-cache", cache, "--quiet", "--workers", "1"},
+                                 "--spectrum-cache", cache, "--log-level", "info", "--workers", "1"},
         work + "/replica" + std::to_string(r) + ".log"));
     ports.push_back(replicas.back()->port_after("listening on "));
     health.push_back(replicas.back()->port_after("health on "));
