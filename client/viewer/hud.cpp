@@ -74,7 +74,9 @@ std::vector<std::string> hud_lines(const HudStatus& s) {
                    s.latency_ms, s.reconstruct_ms, s.interacting ? "moving" : (s.complete ? "done" : "refining"));
     if (s.waiting) stage += " ...";
   } else {
-    stage = format("stage %d/%d  level %d  %s  %.0f ms  fwr %.1f ms  %s", s.stage + 1, s.stages, s.level,
+    // Stage k/K: k from 0 (the approximation) to K = J, as in fwvr-render,
+    // the client's JSON log and the saved file names (docs/method.md).
+    stage = format("stage %d/%d  level %d  %s  %.0f ms  fwr %.1f ms  %s", s.stage, s.stages - 1, s.level,
                    kilobytes(s.bytes).c_str(), s.latency_ms, s.reconstruct_ms,
                    s.interacting ? "moving" : (s.complete ? "done" : "refining"));
     if (s.waiting) stage += " ...";
@@ -91,12 +93,12 @@ std::vector<std::string> hud_lines(const HudStatus& s) {
 std::string stage_line(const HudStatus& s) {
   if (s.coded) {
     return format("coded req %llu refresh %d bytes %llu psnr %.1f dB latency %.1f ms fwr %.2f ms %s",
-                  static_cast<unsigned long long>(s.request_id), s.stage + 1, static_cast<unsigned long long>(s.bytes),
+                  static_cast<unsigned long long>(s.request_id), s.stage, static_cast<unsigned long long>(s.bytes),
                   s.psnr_db, s.latency_ms, s.reconstruct_ms,
                   s.interacting ? "interacting" : (s.complete ? "final" : "settled"));
   }
   return format("stage req %llu %d/%d level %d bytes %llu latency %.1f ms fwr %.2f ms %s",
-                static_cast<unsigned long long>(s.request_id), s.stage + 1, s.stages, s.level,
+                static_cast<unsigned long long>(s.request_id), s.stage, s.stages - 1, s.level,
                 static_cast<unsigned long long>(s.bytes), s.latency_ms, s.reconstruct_ms,
                 s.interacting ? "interacting" : (s.complete ? "final" : "settled"));
 }

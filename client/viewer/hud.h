@@ -39,7 +39,7 @@ struct HudStatus {
   bool have_stage = false;      // false until the first stage of any view arrived
   uint64_t request_id = 0;
   int stage = 0;                // 0 = approximation, J = all details
-  int stages = 1;               // J + 1 stages of this request (interacting: 1)
+  int stages = 1;               // J + 1 stages of this request (interacting: 1); shown as the last, J
   int level = 0;                // finest detail level included (J + 1: the approximation alone)
   bool interacting = false;
   bool complete = false;        // the last stage of the request is shown

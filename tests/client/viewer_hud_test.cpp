@@ -93,7 +93,7 @@ TEST_CASE("status text reports stage, bytes, latency and link", "[viewer]") {
   s.window_level = {10, 4, true};
   const auto lines = hud_lines(s);
   REQUIRE(lines.size() == static_cast<size_t>(kHudLines));
-  CHECK(lines[0] == "stage 2/4  level 3  20 kB  142 ms  fwr 1.2 ms  refining");
+  CHECK(lines[0] == "stage 1/3  level 3  20 kB  142 ms  fwr 1.2 ms  refining");  // 0-based, as the JSON log
   CHECK(lines[1] == "req 4  M 256  s 0.5  haar J 3  W 4 L 10 inv");
   CHECK(lines[2] == "127.0.0.1:7070 phantom  1.15 Mbit/s");
   s.note = "saved a.exr";
@@ -104,7 +104,8 @@ TEST_CASE("status text reports stage, bytes, latency and link", "[viewer]") {
   for (const auto& line : hud_lines(s)) CHECK(line.size() <= 60);
   s.complete = true;
   s.stage = 3;
-  CHECK(stage_line(s) == "stage req 4 4/4 level 3 bytes 20480 latency 142.4 ms fwr 1.25 ms final");
+  s.level = 1;
+  CHECK(stage_line(s) == "stage req 4 3/3 level 1 bytes 20480 latency 142.4 ms fwr 1.25 ms final");
   s.interacting = true;
   CHECK(stage_line(s).find("interacting") != std::string::npos);
 }
