@@ -41,6 +41,13 @@ foreach(side common server client render cmd integration bench)
   fwvr_add_tests(${side})
 endforeach()
 
+# The README's examples, run as written in a folder laid out like a fresh
+# clone (tests/cmd/readme_examples_test.sh).
+add_test(NAME cmd/readme_examples
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cmd/readme_examples_test.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}
+                 ${FWVR_DATA_DIR} ${CMAKE_CURRENT_BINARY_DIR}/readme_examples)
+set_tests_properties(cmd/readme_examples PROPERTIES TIMEOUT 600)
+
 # Smoke test of fwvr-viewer: server on an ephemeral port, the viewer on the
 # caller's display (ctest runs inside xvfb-run), its screenshot compared with
 # the headless client's image by fwvr-viewer-compare. Exit code 77 = skipped
