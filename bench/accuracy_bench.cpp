@@ -343,12 +343,17 @@ void oracle_grid(const Plan& plan, CsvWriter& csv) {
 }
 
 int run(int argc, char** argv) {
-  const ArgParser args(argc, argv, {"quick"});
-  const bool quick = args.has("quick");
-  const std::string csv_path = args.text("csv", "");
+  bool quick = false;
+  std::string csv_path;
   Plan plan;
-  plan.repeats = args.integer("repeats", quick ? 5 : 9, 1, 1000);
-  args.reject_unknown();
+  CLI::App app{"fwvr-accuracy-bench: error against time and memory of every kernel and storage.",
+               "fwvr-accuracy-bench"};
+  setup_app(app);
+  app.add_flag("--quick", quick, "Smoke run: fewer repeats");
+  app.add_option("--csv", csv_path, "CSV output (default: stdout)")->type_name("PATH");
+  app.add_option("--repeats", plan.repeats, "Timing repeats")->check(CLI::Range(1, 1000))->default_str("9, 5 with --quick");
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
+  if (!app.count("--repeats")) plan.repeats = quick ? 5 : 9;
 
   // Premultiplication "where it makes sense": every kernel except nearest
   // (whose khat = sinc makes 1 / khat a pure edge boost with no gain).

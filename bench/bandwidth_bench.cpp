@@ -980,23 +980,32 @@ void drag_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup&
 }
 
 int run(int argc, char** argv) {
-  const ArgParser args(argc, argv, {"quick"});
-  const bool quick = args.has("quick");
+  bool quick = false;
   Setup s;
-  s.phantom = args.integer("phantom", quick ? 128 : 256, 8, 512);
-  s.size = args.integer("size", quick ? 128 : 256, 16, 2048);
-  s.levels = args.integer("levels", 3, 1, 8);
-  s.wavelet = parse_wavelet(args.text("wavelet", wavelet_name(kDefaultWavelet)));
-  const double drag_s = args.number("drag-s", quick ? 1.0 : 3.0, 0.1, 60);
-  const std::string prefix = args.text("csv", "");
-  const std::string tmp = args.text("tmp", "/tmp");
-  const std::string dump = args.text("dump", "");
-  // "resume", "interaction", "rd", "ttq" or "drag": that section alone
-  const std::string only = args.text("only", "");
-  require(only.empty() || only == "resume" || only == "interaction" || only == "rd" || only == "ttq" ||
-              only == "drag" || only == "coded",
-          "--only must be resume, interaction, rd, ttq, drag or coded (ttq + drag)");
-  args.reject_unknown();
+  s.levels = 3;
+  std::string wavelet = wavelet_name(kDefaultWavelet);
+  double drag_s = 3.0;
+  std::string prefix, tmp = "/tmp", dump, only;
+  CLI::App app{"fwvr-bandwidth-bench: progressive streaming over simulated slow links.", "fwvr-bandwidth-bench"};
+  setup_app(app);
+  app.add_flag("--quick", quick, "Smoke run: 128^3 phantom, 128^2 views, 1 s drag");
+  app.add_option("--phantom", s.phantom, "Phantom size N^3")->check(CLI::Range(8, 512))->default_str("256, 128 with --quick");
+  app.add_option("--size", s.size, "View size M")->check(CLI::Range(16, 2048))->default_str("256, 128 with --quick");
+  app.add_option("--levels", s.levels, "Wavelet levels J")->check(CLI::Range(1, 8));
+  app.add_option("--wavelet", wavelet, "Wavelet: " + join_names(wavelet_names()))
+      ->check(checked_by([](const std::string& t) { parse_wavelet(t); }, ""));
+  app.add_option("--drag-s", drag_s, "Seconds of simulated drag")->check(kFinite)->check(CLI::Range(0.1, 60.0))
+      ->default_str("3, 1 with --quick");
+  app.add_option("--csv", prefix, "CSV file prefix (default: stdout)")->type_name("PREFIX");
+  app.add_option("--tmp", tmp, "Folder for temporary files")->type_name("DIR");
+  app.add_option("--dump", dump, "Write the stage images with this prefix")->type_name("PREFIX");
+  app.add_option("--only", only, "That section alone (coded = ttq + drag)")
+      ->check(CLI::IsMember({"resume", "interaction", "rd", "ttq", "drag", "coded"}));
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
+  if (!app.count("--phantom")) s.phantom = quick ? 128 : 256;
+  if (!app.count("--size")) s.size = quick ? 128 : 256;
+  if (!app.count("--drag-s")) drag_s = quick ? 1.0 : 3.0;
+  s.wavelet = parse_wavelet(wavelet);
 
   init_fft();
   std::fprintf(stderr, "phantom %d^3, view %d^2, J = %d, %s%s\n", s.phantom, s.size, s.levels,

@@ -34,13 +34,18 @@ using Clock = std::chrono::steady_clock;
 namespace {
 
 int run(int argc, char** argv) {
-  const ArgParser args(argc, argv, {});
-  const int clients = args.integer("clients", 64, 1, 1024);
-  const int views = args.integer("views", 5, 1, 100000);
-  const double soak = args.number("soak", 0, 0, 3600);
-  const double trim = args.number("trim", 2, 0, 3600);
-  const int phantom = args.integer("phantom-size", 64, 8, 256);
-  args.reject_unknown();
+  int clients = 64, views = 5, phantom = 64;
+  double soak = 0, trim = 2;
+  CLI::App app{"fwvr-clients-bench: many clients held at once (latency percentiles) and an RSS soak.",
+               "fwvr-clients-bench"};
+  setup_app(app);
+  app.add_option("--clients", clients, "Concurrent clients")->check(CLI::Range(1, 1024));
+  app.add_option("--views", views, "Views per client")->check(CLI::Range(1, 100000));
+  app.add_option("--soak", soak, "Seconds of RSS soak (0: none)")->check(kFinite)->check(CLI::Range(0.0, 3600.0));
+  app.add_option("--trim", trim, "Server malloc_trim interval in seconds (0: never)")
+      ->check(kFinite)->check(CLI::Range(0.0, 3600.0));
+  app.add_option("--phantom-size", phantom, "Phantom size N^3")->check(CLI::Range(8, 256));
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
 
   init_fft();
   auto registry = std::make_shared<DatasetRegistry>();

@@ -379,16 +379,16 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
 }
 
 int run(int argc, char** argv) {
-  ArgParser args(argc, argv, {"quick", "help"});
-  if (args.has("help")) {
-    std::printf("fwvr-coding-bench [--data DIR] [--out PREFIX] [--quick] [--tmp DIR]\n");
-    return 0;
-  }
-  const std::string data = args.text("data", "../shared/data");
-  const std::string prefix = args.text("out", "");
-  const std::string tmp = args.text("tmp", fs::temp_directory_path().string());
-  const bool quick = args.has("quick");
-  args.reject_unknown();
+  std::string data = "../shared/data", prefix, tmp = fs::temp_directory_path().string();
+  bool quick = false;
+  CLI::App app{"fwvr-coding-bench: coded stream rate-distortion against raw, JPEG 2000, HTJ2K and JPEG XL.",
+               "fwvr-coding-bench"};
+  setup_app(app);
+  app.add_option("--data", data, "Folder with the real volumes")->type_name("DIR");
+  app.add_option("--out", prefix, "CSV file prefix (default: stdout)")->type_name("PREFIX");
+  app.add_option("--tmp", tmp, "Folder for the codecs' files")->type_name("DIR");
+  app.add_flag("--quick", quick, "Smoke run");
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
 
   const auto path = [&](const char* name) { return prefix.empty() ? std::string() : prefix + name; };
   Csvs out{{path("coding_rd.csv"), "dataset,size,direction,method,wavelet,config,bytes,psnr_db"},

@@ -99,10 +99,13 @@ void fig3_and_4(const std::string& out, const std::string& tag, int n, int m) {
 }
 
 int run(int argc, char** argv) {
-  const ArgParser args(argc, argv, {"quick"});
-  const bool quick = args.has("quick");
-  const std::string out = args.text("out-dir", ".");
-  args.reject_unknown();
+  bool quick = false;
+  std::string out = ".";
+  CLI::App app{"fwvr-figures-bench: the paper's figures (stages, errors) as images and CSV.", "fwvr-figures-bench"};
+  setup_app(app);
+  app.add_flag("--quick", quick, "Smoke run: 128^2 instead of 256^2");
+  app.add_option("--out-dir", out, "Output folder")->type_name("DIR");
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
   init_fft();
   const int m = quick ? 128 : 256;
   fig3_and_4(out, "", m / 2, m);

@@ -48,13 +48,18 @@ double bare_c2r_ms(int size) {
 }
 
 int run(int argc, char** argv) {
-  const ArgParser args(argc, argv, {});
-  const int phantom = args.integer("phantom", 128, 8, 512);
-  const int size = args.integer("size", 256, 16, 2048);
-  const int levels = args.integer("levels", 3, 1, 8);
-  const Wavelet wavelet = parse_wavelet(args.text("wavelet", wavelet_name(kDefaultWavelet)));
-  const int views = args.integer("views", 20, 1, 10000);
-  args.reject_unknown();
+  int phantom = 128, size = 256, levels = 3, views = 20;
+  std::string wavelet_text = wavelet_name(kDefaultWavelet);
+  CLI::App app{"fwvr-link-bench: views streamed over shaped loopback links.", "fwvr-link-bench"};
+  setup_app(app);
+  app.add_option("--phantom", phantom, "Phantom size N^3")->check(CLI::Range(8, 512));
+  app.add_option("--size", size, "View size M")->check(CLI::Range(16, 2048));
+  app.add_option("--levels", levels, "Wavelet levels J")->check(CLI::Range(1, 8));
+  app.add_option("--wavelet", wavelet_text, "Wavelet: " + join_names(wavelet_names()))
+      ->check(checked_by([](const std::string& t) { parse_wavelet(t); }, ""));
+  app.add_option("--views", views, "Views per link")->check(CLI::Range(1, 10000));
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
+  const Wavelet wavelet = parse_wavelet(wavelet_text);
 
   init_fft();
   auto registry = std::make_shared<DatasetRegistry>();

@@ -41,21 +41,22 @@ void write_mha(const std::string& path, const Volume& v) {
 }
 
 int run(int argc, char** argv) {
-  const ArgParser args(argc, argv, {});
-  const int n = args.integer("phantom", 256, 8, 1024);
-  const int m = args.integer("size", 512, 16, 4096);
-  const Vec3 dir = parse_vec3(args.text("direction", "1,0.35,0.2"), "--direction");
-  const std::string out = args.text("out", "");
-  const int repeats = args.integer("repeats", 5, 1, 100);
-  std::vector<std::string> kernels;
-  {
-    std::string list = args.text("interp", "cubic,kb6"), item;
-    std::istringstream in(list);
-    while (std::getline(in, item, ',')) kernels.push_back(kernel_name(parse_kernel(item)));
-    require(!kernels.empty(), "--interp needs at least one kernel");
-  }
-  args.reject_unknown();
-  require(!out.empty(), "--out DIR is required");
+  int n = 256, m = 512, repeats = 5;
+  Vec3 dir{1, 0.35, 0.2};
+  std::string out;
+  std::vector<std::string> kernels{"cubic", "kb6"};
+  CLI::App app{"fwvr-peers-bench: fwvr's images and times for the comparison with plastimatch and VTK.",
+               "fwvr-peers-bench"};
+  setup_app(app);
+  app.add_option("--phantom", n, "Phantom size N^3")->check(CLI::Range(8, 1024));
+  app.add_option("--size", m, "Image size M")->check(CLI::Range(16, 4096));
+  add_vec3_option(app, "--direction", dir, "Viewing direction");
+  app.add_option("--out", out, "Output folder")->type_name("DIR")->required();
+  app.add_option("--repeats", repeats, "Timing repeats")->check(CLI::Range(1, 100));
+  app.add_option("--interp", kernels, "Kernels, comma-separated")
+      ->delimiter(',')->check(checked_by([](const std::string& t) { parse_kernel(t); }, ""));
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
+  for (auto& k : kernels) k = kernel_name(parse_kernel(k));
 
   const double pixel = static_cast<double>(n) / m;
   const ViewBasis b = make_view_basis(dir);

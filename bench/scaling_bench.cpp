@@ -49,6 +49,7 @@
 #include <vector>
 
 #include "bench/csv.h"
+#include "common/cli.h"
 #include "bench/baselines/ray_caster.h"
 #include "common/error.h"
 #include "common/fft.h"
@@ -289,55 +290,23 @@ void run(const BenchOptions& o) {
   }
 }
 
-int parse_int(const char* text, const char* flag, int lo, int hi) {
-  char* end = nullptr;
-  const long v = std::strtol(text, &end, 10);
-  require(end != text && *end == '\0' && v >= lo && v <= hi,
-          std::string(flag) + ": expected an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) +
-              "], got '" + text + "'");
-  return static_cast<int>(v);
-}
-
-BenchOptions parse_args(int argc, char** argv) {
-  BenchOptions o;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto value = [&]() -> const char* {
-      require(i + 1 < argc, a + " needs a value");
-      return argv[++i];
-    };
-    if (a == "--max-n") {
-      o.max_n = parse_int(value(), "--max-n", 64, 512);
-    } else if (a == "--repeats") {
-      o.repeats = parse_int(value(), "--repeats", 1, 1000);
-    } else if (a == "--csv") {
-      o.csv_path = value();
-    } else if (a == "--smoothed-max-n") {
-      o.smoothed_max_n = parse_int(value(), "--smoothed-max-n", 0, 512);
-    } else if (a == "--upsampled-n") {
-      o.upsampled_n = parse_int(value(), "--upsampled-n", 0, 512);
-    } else if (a == "--help" || a == "-h") {
-      std::printf(
-          "usage: fwvr-scaling-bench [--max-n N (512)] [--repeats R (5)] [--csv PATH (stdout)]\n"
-          "                          [--smoothed-max-n N (256)] [--upsampled-n N (256, 0: none)]\n"
-          "Per-view cost and NRMSE of FVR (cubic, pad 0.2) and trilinear ray casting for the\n"
-          "head phantom at N = 64 .. 512; CSV columns documented in bench/scaling_bench.cpp.\n");
-      std::exit(0);
-    } else {
-      throw Error("unknown argument '" + a + "' (see --help)");
-    }
-  }
-  return o;
-}
-
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    run(parse_args(argc, argv));
-    return 0;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fwvr-scaling-bench: %s\n", e.what());
-    return 1;
-  }
+int run_bench(int argc, char** argv) {
+  BenchOptions o;
+  CLI::App app{"fwvr-scaling-bench: per-view cost and NRMSE of FVR (cubic, pad 0.2) and trilinear ray casting "
+               "for the head phantom at N = 64 .. 512; CSV columns documented in bench/scaling_bench.cpp.",
+               "fwvr-scaling-bench"};
+  setup_app(app);
+  app.add_option("--max-n", o.max_n, "Largest phantom size N")->check(CLI::Range(64, 512));
+  app.add_option("--repeats", o.repeats, "Timing repeats")->check(CLI::Range(1, 1000));
+  app.add_option("--csv", o.csv_path, "CSV output (default: stdout)")->type_name("PATH");
+  app.add_option("--smoothed-max-n", o.smoothed_max_n, "Largest N of the smoothed-phantom rows")
+      ->check(CLI::Range(0, 512));
+  app.add_option("--upsampled-n", o.upsampled_n, "N of the upsampled reference (0: none)")->check(CLI::Range(0, 512));
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
+  run(o);
+  return 0;
 }
+
+int main(int argc, char** argv) { return run_program("fwvr-scaling-bench", run_bench, argc, argv); }

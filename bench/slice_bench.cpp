@@ -22,6 +22,7 @@
 #include <string>
 #include <vector>
 
+#include "common/cli.h"
 #include "common/error.h"
 #include "common/fft.h"
 #include "common/geometry.h"
@@ -220,16 +221,15 @@ void run(int repeats, int max_n) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    const int repeats = argc > 1 ? std::atoi(argv[1]) : 7;
-    const int max_n = argc > 2 ? std::atoi(argv[2]) : 256;
-    fwvr::require(repeats >= 1 && repeats <= 1000, "repeats must be 1..1000");
-    fwvr::require(max_n == 128 || max_n == 256, "max_n must be 128 or 256");
-    run(repeats, max_n);
-    return 0;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fwvr-slice-bench: %s\n", e.what());
-    return 1;
-  }
+int run_bench(int argc, char** argv) {
+  int repeats = 7, max_n = 256;
+  CLI::App app{"fwvr-slice-bench: preprocessing and slice extraction timings as CSV on stdout.", "fwvr-slice-bench"};
+  fwvr::setup_app(app);
+  app.add_option("repeats", repeats, "Timed runs per row (median)")->check(CLI::Range(1, 1000));
+  app.add_option("max_n", max_n, "Largest volume N")->check(CLI::IsMember({128, 256}));
+  if (const auto code = fwvr::parse_command_line(app, argc, argv)) return *code;
+  run(repeats, max_n);
+  return 0;
 }
+
+int main(int argc, char** argv) { return fwvr::run_program("fwvr-slice-bench", run_bench, argc, argv); }

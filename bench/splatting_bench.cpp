@@ -32,6 +32,7 @@
 #include <string>
 #include <vector>
 
+#include "common/cli.h"
 #include "bench/baselines/wavelet_splatting.h"
 #include "client/progressive_image.h"
 #include "common/error.h"
@@ -183,31 +184,21 @@ void run_case(const Dataset& ds, const Spectrum& spectrum, Wavelet w, int J, con
   row(ds, w, J, "ws", "total", sp_total, static_cast<long long>(ws.nonzero_count()), ratio(sp_total, fw_total), sp.nrmse[J]);
 }
 
-Options parse(int argc, char** argv) {
-  Options o;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    const auto value = [&]() -> std::string {
-      require(i + 1 < argc, a + " needs a value");
-      return argv[++i];
-    };
-    if (a == "--data") o.data_dir = value();
-    else if (a == "--quick") o.quick = true;
-    else if (a == "--views") o.views = std::atoi(value().c_str());
-    else if (a == "--threads") o.threads = std::atoi(value().c_str());
-    else if (a == "--zero-tolerance") o.zero_tolerance = std::atof(value().c_str());
-    else throw Error("unknown flag " + a + " (see bench/splatting_bench.cpp)");
-  }
-  require(o.views >= 1 && o.threads >= 1 && o.zero_tolerance >= 0, "bad --views, --threads or --zero-tolerance");
-  if (o.quick) o.views = 1;
-  return o;
-}
-
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    const Options opt = parse(argc, argv);
+int run_bench(int argc, char** argv) {
+    Options opt;
+    CLI::App app{"fwvr-splatting-bench: wavelet splatting against Fourier-wavelet volume rendering, CSV on stdout.",
+                 "fwvr-splatting-bench"};
+    setup_app(app);
+    app.add_option("--data", opt.data_dir, "Folder with the real volumes")->type_name("DIR");
+    app.add_flag("--quick", opt.quick, "Smoke run: 64^3 and 128^3 phantoms, J = 2, one view");
+    app.add_option("--views", opt.views, "Views per case")->check(CLI::Range(1, 10000));
+    app.add_option("--threads", opt.threads, "Threads")->check(CLI::Range(1, 256));
+    app.add_option("--zero-tolerance", opt.zero_tolerance, "Splat coefficients at most this large are dropped")
+        ->check(kFinite)->check(CLI::Range(0.0, 1e30));
+    if (const auto code = parse_command_line(app, argc, argv)) return *code;
+    if (opt.quick) opt.views = 1;
     init_fft();
     std::vector<Dataset> datasets;
     for (int n : opt.quick ? std::vector<int>{64, 128} : std::vector<int>{64, 128, 256})
@@ -237,8 +228,6 @@ int main(int argc, char** argv) {
         for (int J : opt.quick ? std::vector<int>{2} : std::vector<int>{2, 3}) run_case(ds, spectrum, w, J, opt);
     }
     return 0;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fwvr-splatting-bench: %s\n", e.what());
-    return 1;
-  }
 }
+
+int main(int argc, char** argv) { return run_program("fwvr-splatting-bench", run_bench, argc, argv); }

@@ -687,12 +687,17 @@ void placement_study(const std::string& dir, bool quick) {
 }
 
 int run(int argc, char** argv) {
-  const ArgParser args(argc, argv, {"quick"});
-  const bool quick = args.has("quick");
-  const std::string out = args.text("out-dir", ".");
-  const std::string data = args.text("data-dir", "");
-  const std::string only = args.text("only", "");
-  args.reject_unknown();
+  bool quick = false;
+  std::string out = ".", data, only;
+  CLI::App app{"fwvr-stability-bench: failure modes, edge cases and the default-method study.",
+               "fwvr-stability-bench"};
+  setup_app(app);
+  app.add_flag("--quick", quick, "Smoke run");
+  app.add_option("--out-dir", out, "Output folder")->type_name("DIR");
+  app.add_option("--data-dir", data, "Folder with the real volumes (default: none)")->type_name("DIR");
+  app.add_option("--only", only, "Run that step alone")
+      ->check(CLI::IsMember({"levels", "quant_bands", "dishing", "aliasing", "default_method", "storage", "placement"}));
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
   init_fft();
   auto step = [&](const char* name, auto fn) {
     if (!only.empty() && only != name) return;

@@ -66,16 +66,15 @@ void measure(FILE* out, const std::string& name, const Volume& v, const Spectrum
 }
 
 int run(int argc, char** argv) {
-  const ArgParser args(argc, argv, {"help"});
-  if (args.has("help")) {
-    std::printf("fwvr-startup-bench [--sizes 128,256] [--data DIR] [--out FILE] [--tmp DIR]\n");
-    return 0;
-  }
-  const std::string sizes = args.text("sizes", "128,256");
-  const std::string data = args.text("data", "../shared/data");
-  const std::string out_path = args.text("out", "");
-  const std::string tmp_root = args.text("tmp", std::filesystem::temp_directory_path().string());
-  args.reject_unknown();
+  std::vector<int> sizes{128, 256};
+  std::string data = "../shared/data", out_path, tmp_root = std::filesystem::temp_directory_path().string();
+  CLI::App app{"fwvr-startup-bench: spectrum build against key + map from the spectrum cache.", "fwvr-startup-bench"};
+  setup_app(app);
+  app.add_option("--sizes", sizes, "Phantom sizes N, comma-separated")->delimiter(',')->check(CLI::Range(8, 1024));
+  app.add_option("--data", data, "Folder with the real volumes")->type_name("DIR");
+  app.add_option("--out", out_path, "CSV output (default: stdout)")->type_name("FILE");
+  app.add_option("--tmp", tmp_root, "Folder for the cache files")->type_name("DIR");
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
   FILE* out = out_path.empty() ? stdout : std::fopen(out_path.c_str(), "w");
   require(out != nullptr, "--out: cannot write " + out_path);
   const std::string dir = tmp_root + "/fwvr_startup_" + std::to_string(::getpid());
@@ -83,18 +82,12 @@ int run(int argc, char** argv) {
   init_fft();
   std::fprintf(out, "dataset,nx,ny,nz,storage,spectrum_mib,key_ms,build_ms,save_ms,map_ms,ratio,view_equal\n");
   SpectrumOptions o;  // the server's defaults (es6, 20 % padding)
-  for (size_t at = 0; at < sizes.size();) {
-    const size_t comma = sizes.find(',', at);
-    const std::string item = sizes.substr(at, comma == std::string::npos ? std::string::npos : comma - at);
-    const int n = parse_int(item, "--sizes");
-    require(n >= 8 && n <= 1024, "--sizes: each size must be in [8, 1024]");
+  for (const int n : sizes) {
     const Volume v = voxelise_phantom({n, n, n});
     for (SpectrumStorage s : {SpectrumStorage::kFloat32, SpectrumStorage::kHalf}) {
       o.storage = s;
       measure(out, "phantom" + std::to_string(n), v, o, dir);
     }
-    if (comma == std::string::npos) break;
-    at = comma + 1;
   }
   const std::string ct = data + "/cthead_stanford/CThead.nhdr";
   if (std::filesystem::exists(ct)) {

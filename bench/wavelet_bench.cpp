@@ -2,7 +2,7 @@
 // quantise and dequantise of all bands, at M = 256 and 512 with J = 3, for
 // every wavelet, each as a ratio to the bare FFTW c2r of the same M (planned
 // with FFTW_MEASURE, measured in the same run). Single thread. Median of
-// `repeats` runs (argv[1], default 31). CSV on stdout:
+// `repeats` runs (the first argument, default 31). CSV on stdout:
 //   op,wavelet,M,J,median_s,c2r_median_s,ratio
 
 #include <algorithm>
@@ -13,6 +13,7 @@
 #include <random>
 #include <vector>
 
+#include "common/cli.h"
 #include "client/dequantiser.h"
 #include "client/fourier_wavelet_reconstruction.h"
 #include "common/fft.h"
@@ -50,8 +51,13 @@ HalfSpectrum random_spectrum(int M) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  const int repeats = argc > 1 ? std::max(1, std::atoi(argv[1])) : 31;
+int run_bench(int argc, char** argv) {
+  int repeats = 31;
+  CLI::App app{"fwvr-wavelet-bench: FWD, FWR, quantise and dequantise against the bare c2r, CSV on stdout.",
+               "fwvr-wavelet-bench"};
+  setup_app(app);
+  app.add_option("repeats", repeats, "Timed runs per row (median)")->check(CLI::Range(1, 100000));
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
   const int J = 3;
   std::printf("op,wavelet,M,J,median_s,c2r_median_s,ratio\n");
   for (int M : {256, 512}) {
@@ -94,3 +100,5 @@ int main(int argc, char** argv) {
   }
   return 0;
 }
+
+int main(int argc, char** argv) { return run_program("fwvr-wavelet-bench", run_bench, argc, argv); }

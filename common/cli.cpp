@@ -1,91 +1,115 @@
 #include "common/cli.h"
 
 #include <algorithm>
-#include <cerrno>
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <exception>
-#include <limits>
+#include <iostream>
+#include <map>
+#include <sstream>
 
 #include "common/error.h"
 
+#ifndef FWVR_VERSION
+#error "FWVR_VERSION is set by common/CMakeLists.txt from project(VERSION ...)"
+#endif
+
 namespace fwvr {
 
-ArgParser::ArgParser(int argc, const char* const* argv, std::vector<std::string> switches)
-    : switches_(std::move(switches)) {
-  for (int i = 1; i < argc; ++i) {
-    std::string arg = argv[i];
-    if (arg.rfind("--", 0) != 0 || arg.size() == 2) {
-      positional_.push_back(arg);
-      continue;
-    }
-    std::string name = arg.substr(2), value;
-    const auto eq = name.find('=');
-    const bool is_switch = std::find(switches_.begin(), switches_.end(), name) != switches_.end();
-    if (eq != std::string::npos) {
-      value = name.substr(eq + 1);
-      name = name.substr(0, eq);
-    } else if (!is_switch) {
-      require(i + 1 < argc, "option --" + name + " needs a value");
-      value = argv[++i];
-    }
-    values_.emplace(name, value);
-    used_.emplace(name, false);
+const char* version() { return FWVR_VERSION; }
+
+void setup_app(CLI::App& app) {
+  app.set_version_flag("--version", app.get_name() + " " + version(), "Print the version and exit");
+  app.set_help_flag("-h,--help", "Print this help and exit");
+  app.option_defaults()->always_capture_default();
+  app.get_formatter()->column_width(34);
+  app.failure_message([](const CLI::App* a, const CLI::Error& e) {
+    return a->get_name() + ": " + e.what() + "\nRun with --help for more information.\n";
+  });
+}
+
+std::optional<int> parse_command_line(CLI::App& app, int argc, char** argv) {
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // An unknown option is reported as such even when CLI11 first found a
+    // missing --required or a --needs: a typo in a flag's name otherwise
+    // shows up as "--output is required".
+    // They are listed in command-line order (CLI11 2.1.2 itself prints
+    // "--szie 3" as "3 --szie").
+    std::vector<std::string> extras = app.remaining(), ordered;
+    for (int i = 1; i < argc; ++i)
+      if (const auto it = std::find(extras.begin(), extras.end(), argv[i]); it != extras.end()) {
+        ordered.push_back(*it);
+        extras.erase(it);
+      }
+    ordered.insert(ordered.end(), extras.begin(), extras.end());
+    std::reverse(ordered.begin(), ordered.end());  // ExtrasError joins its list back to front (rjoin)
+    const bool stop = e.get_exit_code() == 0;  // --help, --version
+    const int code = !stop && !ordered.empty() ? app.exit(CLI::ExtrasError(ordered))
+                                               : app.exit(e);  // help/version on stdout, errors on stderr
+    return code == 0 ? 0 : 2;
   }
+  return std::nullopt;
 }
 
-bool ArgParser::has(const std::string& name) const {
-  const bool present = values_.count(name) > 0;
-  if (present) used_[name] = true;
-  return present;
-}
-
-std::optional<std::string> ArgParser::text(const std::string& name) const {
-  const auto range = values_.equal_range(name);
-  if (range.first == range.second) return std::nullopt;
-  used_[name] = true;
-  auto last = range.second;
-  --last;
-  return last->second;
-}
-
-std::string ArgParser::text(const std::string& name, const std::string& fallback) const {
-  return text(name).value_or(fallback);
-}
-
-std::vector<std::string> ArgParser::all(const std::string& name) const {
-  std::vector<std::string> out;
-  const auto range = values_.equal_range(name);
-  for (auto it = range.first; it != range.second; ++it) out.push_back(it->second);
-  if (!out.empty()) used_[name] = true;
+std::vector<CLI::ConfigItem> ConfigFile::from_config(std::istream& input) const {
+  std::vector<CLI::ConfigItem> items = CLI::ConfigTOML::from_config(input);
+  // Gather each key's inputs into its first occurrence. Section markers
+  // ("++"/"--" names) are never merged: they delimit subcommand sections.
+  std::vector<CLI::ConfigItem> out;
+  std::map<std::string, size_t> first;
+  for (auto& item : items) {
+    const bool marker = item.name == "++" || item.name == "--";
+    const std::string key = item.fullname();
+    if (!marker) {
+      if (const auto it = first.find(key); it != first.end()) {
+        auto& inputs = out[it->second].inputs;
+        inputs.insert(inputs.end(), item.inputs.begin(), item.inputs.end());
+        continue;
+      }
+      first.emplace(key, out.size());
+    }
+    out.push_back(std::move(item));
+  }
   return out;
 }
 
-int ArgParser::integer(const std::string& name, int fallback, int min, int max) const {
-  const auto t = text(name);
-  if (!t) return fallback;
-  const int v = parse_int(*t, "--" + name);
-  require(v >= min && v <= max, "--" + name + " must be in [" + std::to_string(min) + ", " +
-                                    std::to_string(max) + "], got " + *t);
-  return v;
+const CLI::Validator kFinite(
+    [](std::string& text) -> std::string {
+      double v = 0;
+      if (!CLI::detail::lexical_cast(text, v) || !std::isfinite(v))
+        return "expected a finite number, got '" + text + "'";
+      return {};
+    },
+    "");
+
+CLI::Validator checked_by(std::function<void(const std::string&)> parse, std::string description) {
+  return CLI::Validator(
+      [parse = std::move(parse)](std::string& text) -> std::string {
+        try {
+          parse(text);
+        } catch (const Error& e) {
+          return e.what();
+        }
+        return {};
+      },
+      std::move(description));
 }
 
-double ArgParser::number(const std::string& name, double fallback, double min, double max) const {
-  const auto t = text(name);
-  if (!t) return fallback;
-  const double v = parse_double(*t, "--" + name);
-  require(v >= min && v <= max, "--" + name + " must be in [" + std::to_string(min) + ", " +
-                                    std::to_string(max) + "], got " + *t);
-  return v;
+std::string vec3_text(const Vec3& v) {
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "%g,%g,%g", v.x, v.y, v.z);
+  return buf;
 }
 
-void ArgParser::reject_unknown(size_t positionals) const {
-  for (const auto& [name, used] : used_)
-    require(used, "unknown option --" + name + " (see --help)");
-  require(positional_.size() <= positionals,
-          "unexpected argument '" + (positional_.size() > positionals ? positional_[positionals] : "") +
-              "' (see --help)");
+CLI::Option* add_vec3_option(CLI::App& app, const std::string& name, Vec3& target, const std::string& help) {
+  const std::string flag = name.substr(name.rfind(',') == std::string::npos ? 0 : name.rfind(',') + 1);
+  return app
+      .add_option_function<std::string>(
+          name, [&target, flag](const std::string& text) { target = parse_vec3(text, flag); }, help)
+      ->check(checked_by([flag](const std::string& text) { parse_vec3(text, flag); }, "X,Y,Z"))
+      ->default_str(vec3_text(target));
 }
 
 int run_program(const char* program, int (*body)(int, char**), int argc, char** argv) {
@@ -104,24 +128,6 @@ std::string join_names(const std::vector<std::string>& names) {
   std::string out;
   for (const auto& n : names) out += (out.empty() ? "" : ", ") + n;
   return out;
-}
-
-int parse_int(const std::string& text, const std::string& what) {
-  char* end = nullptr;
-  errno = 0;
-  const long v = std::strtol(text.c_str(), &end, 10);
-  require(!text.empty() && *end == '\0' && errno == 0 && v >= std::numeric_limits<int>::min() &&
-              v <= std::numeric_limits<int>::max(),
-          what + ": expected an integer, got '" + text + "'");
-  return static_cast<int>(v);
-}
-
-double parse_double(const std::string& text, const std::string& what) {
-  char* end = nullptr;
-  const double v = std::strtod(text.c_str(), &end);
-  require(!text.empty() && *end == '\0' && std::isfinite(v),
-          what + ": expected a finite number, got '" + text + "'");
-  return v;
 }
 
 }  // namespace fwvr

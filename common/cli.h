@@ -1,42 +1,69 @@
 #pragma once
-// Command-line parsing shared by the fwvr programs. Options are "--name value"
-// or "--name=value"; switches are "--name". Every value is checked here, at the
-// edge: a malformed number, a value out of range or an unknown option raises
-// fwvr::Error naming the option, and main() turns it into exit code 2.
+// Command lines of the fwvr programs: a thin layer over CLI11 (libcli11-dev).
+// Every program builds a CLI::App, binds its options straight to the fields
+// of its options struct (so --help shows the real defaults), and calls
+// parse_command_line(). What this adds to CLI11:
+//   * the same -h/--help, --version (the CMake project version) and error
+//     text everywhere: "<program>: <CLI11's message>" and "Run with --help";
+//   * exit codes: --help and --version exit 0, any parse error exits 2 (the
+//     code docs/operations.md gives for bad input);
+//   * validators for the values CLI11 does not know: finite numbers, and
+//     checked_by(parse) for anything a fwvr parse function accepts (kernel
+//     names, X,Y,Z vectors, NAME=VALUE) with that function's message;
+//   * a config-file reader (ConfigFile) that keeps repeated keys that are not
+//     adjacent (CLI11 merges only adjacent repeats and drops later ones).
+// Parsing itself is CLI11's.
 
-#include <cstddef>
-#include <map>
+#include <CLI/CLI.hpp>
+
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
 
+#include "common/geometry.h"
+
 namespace fwvr {
 
-class ArgParser {
+// The project version from CMake's project(VERSION ...), e.g. "0.1.0".
+const char* version();
+
+// Sets up `app` as every fwvr program's: -h/--help, --version printing
+// "<name> <version>", defaults shown in --help, help columns wide enough for
+// the option names, the failure message above.
+void setup_app(CLI::App& app);
+
+// Parses argv into the options bound to `app`. Returns std::nullopt when the
+// program should go on, or the exit code when it must stop now (0 after
+// --help/--version, which CLI11 printed on stdout; 2 after a parse error,
+// printed on stderr).
+std::optional<int> parse_command_line(CLI::App& app, int argc, char** argv);
+
+// Reads the config file as CLI11's TOML/INI reader does ("key = value",
+// "[section]", '#' and ';' comments, quoted strings, [a, b] arrays), then
+// gathers repeated keys of one section into one item, in file order, so
+//   volume = a=/x
+//   phantom = p=64
+//   volume = b=/y
+// gives --volume both values. (CLI11 itself takes only the first run of a key.)
+class ConfigFile : public CLI::ConfigTOML {
  public:
-  // `switches` are the options that take no value (e.g. "help", "stages").
-  ArgParser(int argc, const char* const* argv, std::vector<std::string> switches);
-
-  bool has(const std::string& name) const;
-  std::optional<std::string> text(const std::string& name) const;
-  std::string text(const std::string& name, const std::string& fallback) const;
-  // All values of a repeatable option, in order.
-  std::vector<std::string> all(const std::string& name) const;
-  int integer(const std::string& name, int fallback, int min, int max) const;
-  double number(const std::string& name, double fallback, double min, double max) const;
-
-  // Throws fwvr::Error for any option that no accessor asked for (a typo),
-  // and for a positional argument beyond the first `positionals` (the ones
-  // the program takes; none for most).
-  void reject_unknown(size_t positionals = 0) const;
-  const std::vector<std::string>& positional() const { return positional_; }
-
- private:
-  std::multimap<std::string, std::string> values_;
-  std::vector<std::string> positional_;
-  std::vector<std::string> switches_;
-  mutable std::map<std::string, bool> used_;
+  std::vector<CLI::ConfigItem> from_config(std::istream& input) const override;
 };
+
+// Number validator: the text converts to a finite double (CLI::Range alone
+// lets NaN through, since every comparison with NaN is false).
+extern const CLI::Validator kFinite;
+
+// A validator that runs `parse(text)` and reports the fwvr::Error it throws as
+// the option's error (CLI11 prefixes the option name). `description` is shown
+// in --help in place of the type name (e.g. "X,Y,Z").
+CLI::Validator checked_by(std::function<void(const std::string&)> parse, std::string description);
+
+// "--name X,Y,Z" into `target` (parse_vec3: three finite numbers; whether
+// zero is allowed is the caller's business); --help shows the current value
+// as its default.
+CLI::Option* add_vec3_option(CLI::App& app, const std::string& name, Vec3& target, const std::string& help);
 
 // The error edge of every fwvr program: runs body(argc, argv) and returns its
 // exit code; fwvr::Error (bad input) prints "<program>: message" and gives 2,
@@ -46,8 +73,7 @@ int run_program(const char* program, int (*body)(int, char**), int argc, char** 
 // "a, b, c" (for --help texts listing kernel, wavelet and storage names).
 std::string join_names(const std::vector<std::string>& names);
 
-// Strict conversions (whole string, finite), throwing fwvr::Error naming `what`.
-int parse_int(const std::string& text, const std::string& what);
-double parse_double(const std::string& text, const std::string& what);
+// "x,y,z" with %g (for a Vec3 default in --help).
+std::string vec3_text(const Vec3& v);
 
 }  // namespace fwvr

@@ -10,6 +10,7 @@ PACKAGES=(
   libglfw3-dev libgl-dev libgl1-mesa-dri xvfb xauth
   catch2
   haproxy  # the scale-out test (tests/cmd/haproxy_failover.cpp)
+  libcli11-dev nlohmann-json3-dev  # command lines and config files; JSON output
   libopenjp2-7-dev libopenjp2-tools openjph-tools libjxl-tools  # fwvr-coding-bench's codecs
 )
 

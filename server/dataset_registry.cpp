@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <fstream>
 #include <sstream>
 
 #include "common/error.h"
@@ -85,41 +84,6 @@ std::pair<std::string, std::string> parse_named_value(const std::string& text, c
   require(eq != std::string::npos && eq > 0 && eq + 1 < text.size(),
           what + ": expected NAME=VALUE, got '" + text + "'");
   return {text.substr(0, eq), text.substr(eq + 1)};
-}
-
-namespace {
-
-std::string trim(const std::string& s) {
-  const size_t b = s.find_first_not_of(" \t\r");
-  if (b == std::string::npos) return {};
-  const size_t e = s.find_last_not_of(" \t\r");
-  return s.substr(b, e - b + 1);
-}
-
-}  // namespace
-
-std::vector<std::pair<std::string, std::string>> read_config_file(const std::string& path) {
-  std::ifstream in(path);
-  require(static_cast<bool>(in), path + ": cannot open configuration file");
-  std::vector<std::pair<std::string, std::string>> out;
-  std::string line;
-  int number = 0;
-  while (std::getline(in, line)) {
-    ++number;
-    const size_t hash = line.find('#');
-    if (hash != std::string::npos) line.resize(hash);
-    line = trim(line);
-    if (line.empty()) continue;
-    const size_t eq = line.find('=');
-    require(eq != std::string::npos && eq > 0,
-            path + ":" + std::to_string(number) + ": expected 'key = value', got '" + line + "'");
-    const std::string key = trim(line.substr(0, eq));
-    const std::string value = trim(line.substr(eq + 1));
-    require(!key.empty() && !value.empty(),
-            path + ":" + std::to_string(number) + ": empty key or value");
-    out.emplace_back(key, value);
-  }
-  return out;
 }
 
 }  // namespace fwvr

@@ -3,12 +3,8 @@
 // its padded spectrum (built once at start-up) plus the metadata a client
 // needs. Datasets are addressed by name (common/wire.h name rule), never by
 // path; paths appear only in the server's own configuration.
-//
-// Configuration file (--config FILE), one setting per line, '#' comments:
-//   volume = NAME=PATH        repeatable; PATH as read_volume() accepts
-//   phantom = NAME=N          a built-in phantom voxelised at N^3 (repeatable)
-//   any other key = value     the same as the long option --key value
-// Blank lines are ignored; keys and values are trimmed.
+// The server's configuration file is read by CLI11 (server/cmd/fwvr_server.cpp,
+// docs/operations.md).
 
 #include <array>
 #include <functional>
@@ -59,9 +55,5 @@ class DatasetRegistry {
 
 // "NAME=VALUE" -> {NAME, VALUE}; throws fwvr::Error naming `what`.
 std::pair<std::string, std::string> parse_named_value(const std::string& text, const std::string& what);
-
-// Reads a configuration file into (key, value) pairs in file order. Throws
-// fwvr::Error with the file name and line number for a malformed line.
-std::vector<std::pair<std::string, std::string>> read_config_file(const std::string& path);
 
 }  // namespace fwvr

@@ -8,7 +8,10 @@
 #include <fstream>
 #include <iostream>
 #include <string>
+#include <tuple>
+#include <utility>
 
+#include "client/stage_log.h"
 #include "client/stream_client.h"
 #include "common/cli.h"
 #include "common/error.h"
@@ -19,38 +22,6 @@ namespace {
 
 using namespace fwvr;
 
-void print_help() {
-  std::cout <<
-R"(fwvr-client --headless: stream views from fwvr-server and write every stage.
-
-  --headless             required (the interactive viewer is a separate program)
-  --host H               server address (default 127.0.0.1)
-  --port P               server port (default 7341)
-  --token T              access token
-  --dataset NAME         dataset to open (default: the first one listed)
-  --list                 print the server's datasets and exit
-  --direction X,Y,Z      viewing direction, patient LPS (default 0,1,0: from the front)
-  --up X,Y,Z             up vector (default 0,0,1)
-  --orbit N              N views, rotated about the up axis by 360/N degrees each
-  --size M               image size (default: the dataset's)
-  --pixel S | --fit      pixel size in world units, or fit the volume in the image
-  --levels J             wavelet levels (default 3)
-  --wavelet W            haar, spline2, cdf97 (default haar)
-  --kernel K             interpolation kernel (default: the dataset's)
-  --viewport WxH         viewport announced in the hello (default: no limit)
-  --finest-level J       finest detail level wanted (default: all)
-  --interacting          approximation only (raw) / a small budget (coded)
-  --coding C             embedded (the v3 default: the coded stream) or raw (int16 bands)
-  --budget BYTES         coded: payload bytes to send (default: all)
-  --target-psnr DB       coded: stop at this estimated PSNR (default: none)
-  --refresh-ms T         coded: at most one picture per T ms (default 40)
-  --out-prefix PATH      stage images PATH_v<view>_s<stage>.<format> (default: none written)
-  --format F             exr | pfm | png (default exr)
-  --log FILE             JSON lines: one per stage (default: stdout)
-  --timeout-ms T         per exchange (default 30000)
-)";
-}
-
 Vec3 rotate_about(const Vec3& v, const Vec3& axis, double angle) {
   // Rodrigues: v cos + (k x v) sin + k (k.v)(1 - cos), k = unit axis.
   const Vec3 k = (1.0 / norm(axis)) * axis;
@@ -58,49 +29,95 @@ Vec3 rotate_about(const Vec3& v, const Vec3& axis, double angle) {
   return c * v + s * cross(k, v) + (dot(k, v) * (1 - c)) * k;
 }
 
+// What fwvr-client takes besides StreamClientOptions and ViewParams.
+struct CommandLine {
+  bool headless = false, list = false;
+  std::string viewport;  // WxH
+  int timeout_ms = 30000;
+  int orbit = 1;
+  std::string prefix, format = "exr", log_path, dataset;
+  std::string wavelet = wavelet_name(kDefaultWavelet);
+};
+
+std::pair<int, int> parse_viewport(const std::string& text) {
+  const size_t x = text.find('x');
+  int w = -1, h = -1;
+  require(x != std::string::npos && CLI::detail::lexical_cast(text.substr(0, x), w) &&
+              CLI::detail::lexical_cast(text.substr(x + 1), h) && w >= 0 && h >= 0,
+          "expected WxH (non-negative integers), got '" + text + "'");
+  return {w, h};
+}
+
+void add_options(CLI::App& app, CommandLine& c, StreamClientOptions& co, ViewParams& p) {
+  app.add_flag("--headless", c.headless, "Required (the interactive viewer is a separate program)")->required();
+  const std::string conn = "Connection";
+  app.add_option("--host", co.host, "Server address")->group(conn);
+  app.add_option("--port", co.port, "Server port")->check(CLI::Range(1, 65535))->group(conn);
+  app.add_option("--token", co.token, "Access token")->group(conn);
+  app.add_option("--dataset", c.dataset, "Dataset to open (default: the first one listed)")
+      ->type_name("NAME")->group(conn);
+  app.add_flag("--list", c.list, "Print the server's datasets and exit")->group(conn);
+  app.add_option("--viewport", c.viewport, "Viewport announced in the hello (default: no limit)")
+      ->type_name("WxH")->check(checked_by([](const std::string& t) { parse_viewport(t); }, ""))
+      ->group(conn);
+  app.add_option("--timeout-ms", c.timeout_ms, "Per exchange")->check(CLI::Range(1, 3600000))->group(conn);
+
+  const std::string view = "View";
+  add_vec3_option(app, "--direction", p.direction, "Viewing direction, patient LPS (0,1,0: from the front)")
+      ->group(view);
+  add_vec3_option(app, "--up", p.up, "Up vector")->group(view);
+  app.add_option("--orbit", c.orbit, "N views, rotated about the up axis by 360/N degrees each")
+      ->type_name("N")->check(CLI::Range(1, 100000))->group(view);
+  app.add_option("--size", p.size, "Image size (0: the dataset's)")->type_name("M")
+      ->check(CLI::Range(0, 65536))->group(view);
+  auto* pixel = app.add_option("--pixel", p.pixel, "Pixel size in world units (0: the dataset's)")
+                    ->type_name("S")->check(kFinite)->check(CLI::Range(0.0, 1e9))->group(view);
+  app.add_flag("--fit", p.fit, "Fit the volume in the image")->excludes(pixel)->group(view);
+  app.add_option("--levels", p.levels, "Wavelet levels J")->check(CLI::Range(0, 30))->group(view);
+  app.add_option("--wavelet", c.wavelet, "Wavelet: " + join_names(wavelet_names()))
+      ->check(checked_by([](const std::string& t) { parse_wavelet(t); }, ""))->group(view);
+  app.add_option("--kernel", p.kernel, "Interpolation kernel (default: the dataset's)")->group(view);
+  app.add_option("--finest-level", p.finest_level, "Finest detail level wanted (0: all)")
+      ->check(CLI::Range(0, 30))->group(view);
+  app.add_flag("--interacting", p.interacting, "Approximation only (raw) / a small budget (coded)")->group(view);
+
+  const std::string coded = "Coded stream (protocol v3)";
+  app.add_option("--coding", p.coding, "embedded (the v3 default: the coded stream) or raw (int16 bands)")
+      ->check(CLI::IsMember({"", "raw", "embedded"}))->default_str("embedded")->group(coded);
+  app.add_option("--budget", p.byte_budget, "Payload bytes to send (0: all)")->type_name("BYTES")
+      ->check(CLI::Range(uint64_t{0}, uint64_t{1000000000000}))->group(coded);
+  app.add_option("--target-psnr", p.target_psnr_db, "Stop at this estimated PSNR in dB (0: none)")
+      ->type_name("DB")->check(kFinite)->check(CLI::Range(0.0, 200.0))->group(coded);
+  app.add_option("--refresh-ms", co.refresh_ms, "At most one picture per T ms")->type_name("T")
+      ->check(kFinite)->check(CLI::Range(0.0, 60000.0))->group(coded);
+
+  const std::string out = "Output";
+  app.add_option("--out-prefix", c.prefix,
+                 "Stage images PATH_v<view>_s<stage>.<format>, stage 0 = the approximation (default: none)")
+      ->type_name("PATH")->group(out);
+  app.add_option("--format", c.format, "Stage image format")->check(CLI::IsMember({"exr", "pfm", "png"}))
+      ->group(out);
+  app.add_option("--log", c.log_path, "JSON lines, one per stage (default: stdout)")->type_name("FILE")
+      ->group(out);
+}
+
 int run(int argc, char** argv) {
-  const ArgParser args(argc, argv, {"help", "headless", "list", "fit", "interacting"});
-  if (args.has("help")) {
-    print_help();
-    return 0;
-  }
-  require(args.has("headless"), "only --headless mode is available in fwvr-client (see --help)");
+  CommandLine c;
   StreamClientOptions co;
-  co.host = args.text("host", "127.0.0.1");
-  co.port = static_cast<uint16_t>(args.integer("port", 7341, 1, 65535));
-  co.token = args.text("token", "");
-  co.timeout = std::chrono::milliseconds(args.integer("timeout-ms", 30000, 1, 3600000));
-  if (auto vp = args.text("viewport")) {
-    const size_t x = vp->find('x');
-    require(x != std::string::npos, "--viewport: expected WxH, got '" + *vp + "'");
-    co.viewport_width = parse_int(vp->substr(0, x), "--viewport width");
-    co.viewport_height = parse_int(vp->substr(x + 1), "--viewport height");
-    require(co.viewport_width >= 0 && co.viewport_height >= 0, "--viewport must be non-negative");
-  }
+  co.port = 7341;
   ViewParams p;
-  p.direction = parse_vec3(args.text("direction", "0,1,0"), "--direction");
-  p.up = parse_vec3(args.text("up", "0,0,1"), "--up");
-  p.size = args.integer("size", 0, 0, 65536);
-  p.pixel = args.number("pixel", 0, 0, 1e9);
-  p.fit = args.has("fit");
-  p.levels = args.integer("levels", 3, 0, 30);
-  p.wavelet = parse_wavelet(args.text("wavelet", wavelet_name(kDefaultWavelet)));
-  p.kernel = args.text("kernel", "");
-  p.finest_level = args.integer("finest-level", 0, 0, 30);
-  p.interacting = args.has("interacting");
-  p.coding = args.text("coding", "");
-  require(p.coding.empty() || p.coding == "raw" || p.coding == "embedded", "--coding must be raw or embedded");
-  p.byte_budget = static_cast<uint64_t>(args.number("budget", 0, 0, 1e12));
-  p.target_psnr_db = args.number("target-psnr", 0, 0, 200);
-  co.refresh_ms = args.number("refresh-ms", 40, 0, 60000);
-  const int orbit = args.integer("orbit", 1, 1, 100000);
-  const std::string prefix = args.text("out-prefix", "");
-  const std::string format = args.text("format", "exr");
-  require(format == "exr" || format == "pfm" || format == "png", "--format must be exr, pfm or png");
-  const std::string log_path = args.text("log", "");
-  std::string dataset = args.text("dataset", "");
-  const bool list = args.has("list");
-  args.reject_unknown();
+  p.direction = {0, 1, 0};
+  CLI::App app{"fwvr-client --headless: stream views from fwvr-server and write every stage.", "fwvr-client"};
+  setup_app(app);
+  add_options(app, c, co, p);
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
+  co.timeout = std::chrono::milliseconds(c.timeout_ms);
+  p.wavelet = parse_wavelet(c.wavelet);
+  if (!c.viewport.empty()) std::tie(co.viewport_width, co.viewport_height) = parse_viewport(c.viewport);
+  const int orbit = c.orbit;
+  const std::string prefix = c.prefix, format = c.format, log_path = c.log_path;
+  std::string dataset = c.dataset;
+  const bool list = c.list;
 
   init_fft();
   StreamClient client(co);
@@ -135,16 +152,7 @@ int run(int argc, char** argv) {
         path = prefix + "_v" + std::to_string(view) + "_s" + std::to_string(e.stage) + "." + format;
         write_image(path, *e.image);
       }
-      char line[512];
-      std::snprintf(line, sizeof line,
-                    "{\"view\":%d,\"request_id\":%llu,\"stage\":%d,\"level\":%d,\"bytes\":%llu,"
-                    "\"ms_since_request\":%.3f,\"reconstruction_ms\":%.3f,\"c2r_ms\":%.3f,\"last\":%s,"
-                    "\"coded\":%s,\"stream_bytes\":%llu,\"psnr_db\":%.2f,\"packets\":%d,\"image\":\"%s\"}",
-                    view, static_cast<unsigned long long>(e.request_id), e.stage, e.level,
-                    static_cast<unsigned long long>(e.bytes_received), e.ms_since_request, e.reconstruction_ms,
-                    e.c2r_ms, e.last ? "true" : "false", e.coded ? "true" : "false",
-                    static_cast<unsigned long long>(e.stream_bytes), e.psnr_db, e.packets, path.c_str());
-      log << line << "\n" << std::flush;
+      log << stage_log_line(view, e, path) << "\n" << std::flush;
     };
     const ViewSummary s = client.render(vp, on_stage);
     std::fprintf(stderr,

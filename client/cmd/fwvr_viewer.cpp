@@ -18,83 +18,80 @@ namespace {
 
 using namespace fwvr;
 
-void print_help() {
-  std::cout <<
-R"(fwvr-viewer: interactive, progressive X-ray views from an fwvr-server.
+void add_options(CLI::App& app, StreamSourceOptions& link, ViewerOptions& o, Vec3& direction, Vec3& up,
+                 double& window, double& level, std::string& wavelet) {
+  const std::string conn = "Connection";
+  app.add_option("--host", link.host, "Server address")->group(conn);
+  app.add_option("--port", link.port, "Server port")->check(CLI::Range(1, 65535))->required()->group(conn);
+  app.add_option("--dataset", link.dataset, "Dataset to open")->type_name("NAME")->group(conn);
+  app.add_option("--token", link.token, "Access token, if the server wants one")->group(conn);
 
-Connection:
-  --host H               server address (default 127.0.0.1)
-  --port P               server port (required)
-  --dataset NAME         dataset to open (default phantom)
-  --token T              access token, if the server wants one
-View:
-  --direction X,Y,Z      start (and reset) viewing direction, patient LPS (default 0,1,0)
-  --up X,Y,Z             start up vector (default 0,0,1)
-  --levels J             Fourier-wavelet levels 0..12 (default 3; keys 0-4, L)
-  --wavelet W            haar | spline2 | cdf97 (default haar)
-  --kernel K             interpolation kernel (default: the dataset's)
-  --zoom Z               start zoom, 1 = the volume fits the image (default 1)
-Display:
-  --width W, --height H  window size in screen pixels (default 800 x 840)
-  --max-size M           largest image size requested (default 1024)
-  --rate R               interacting requests per second while dragging (default 20)
-  --invert               inverted grey (the paper's figures)
-  --window W --level L   fixed start window/level (default: automatic)
-  --hud-scale N          status bar font scale (default: 2 on wide windows, else 1)
-  --save-prefix P        S saves <P>_r<request>_s<stage>.exr (default fwvr_view)
-Unattended (smoke test):
-  --screenshot PATH      after the exit stage of the first view, write the image
-                         area as shown (grey 0..1; .exr, .pfm or .png) and exit
-  --screenshot-window    capture the whole window, status bar included
-  --exit-after-stage K   stage to wait for (default: the final stage)
-  --timeout S            give up after S seconds, exit 1 (default 60)
-  --help                 this text
-Keys: drag left = rotate, drag right = window/level, wheel or +/- = zoom,
-  [ ] window, ; ' level, A auto window, I invert, 0-4/L levels, arrows = turn 15
-  degrees, R reset, S save stage, Q/Esc quit. See docs/viewer.md.
-)";
+  const std::string view = "View";
+  add_vec3_option(app, "--direction", direction, "Start (and reset) viewing direction, patient LPS")->group(view);
+  add_vec3_option(app, "--up", up, "Start up vector")->group(view);
+  app.add_option("--levels", o.view.levels, "Fourier-wavelet levels J (keys 1-4, L)")
+      ->check(CLI::Range(0, 12))->group(view);
+  app.add_option("--wavelet", wavelet, "Wavelet: " + join_names(wavelet_names()))
+      ->check(checked_by([](const std::string& t) { parse_wavelet(t); }, ""))->group(view);
+  app.add_option("--kernel", o.view.kernel, "Interpolation kernel (default: the dataset's)")->group(view);
+  app.add_option("--zoom", o.view.zoom, "Start zoom, 1 = the volume fits the image")
+      ->check(kFinite)->check(CLI::Range(kMinZoom, kMaxZoom))->group(view);
+
+  const std::string display = "Display";
+  app.add_option("--width", o.window_width, "Window width in screen pixels")
+      ->check(CLI::Range(64, 16384))->group(display);
+  app.add_option("--height", o.window_height, "Window height in screen pixels")
+      ->check(CLI::Range(64, 16384))->group(display);
+  app.add_option("--max-size", o.max_image_size, "Largest image size requested")
+      ->check(CLI::Range(16, 16384))->group(display);
+  app.add_option("--rate", o.max_requests_per_second, "Interacting requests per second while dragging")
+      ->check(kFinite)->check(CLI::Range(0.1, 1000.0))->group(display);
+  app.add_flag("--invert", o.invert, "Inverted grey (the paper's figures)")->group(display);
+  auto* w = app.add_option("--window", window, "Fixed start window (with --level; default: automatic)")
+                ->type_name("W")->check(kFinite)->check(CLI::Range(kMinWindow, kMaxWindow))->default_str("")
+                ->group(display);
+  auto* l = app.add_option("--level", level, "Fixed start level (with --window)")
+                ->type_name("L")->check(kFinite)->default_str("")->group(display);
+  w->needs(l);
+  l->needs(w);
+  app.add_option("--hud-scale", o.hud_scale, "Status bar font scale (0: 2 on wide windows, else 1)")
+      ->check(CLI::Range(0, 8))->group(display);
+  app.add_option("--save-prefix", o.save_prefix, "S saves <P>_r<request>_s<stage>.exr, stage 0 = the approximation")
+      ->type_name("P")->group(display);
+
+  const std::string unattended = "Unattended (smoke test)";
+  auto* shot = app.add_option("--screenshot", o.screenshot,
+                              "After the exit stage of the first view, write the image area as shown (grey "
+                              "0..1; .exr, .pfm or .png) and exit")
+                   ->type_name("PATH")->group(unattended);
+  app.add_flag("--screenshot-window", o.screenshot_window, "Capture the whole window, status bar included")
+      ->needs(shot)->group(unattended);
+  app.add_option("--exit-after-stage", o.exit_after_stage, "Stage to wait for (-1: the final stage)")
+      ->type_name("K")->check(CLI::Range(-1, 64))->group(unattended);
+  app.add_option("--timeout", o.timeout_s, "Give up after S seconds, exit 1")
+      ->type_name("S")->check(kFinite)->check(CLI::Range(0.1, 86400.0))->group(unattended);
+  app.footer(
+      "Keys: drag left = rotate, drag right = window/level, wheel or +/- = zoom,\n"
+      "  [ ] window, ; ' level, A auto window, I invert, 1-4/L levels, arrows = turn 15\n"
+      "  degrees, R reset, S save stage, Q/Esc quit. See docs/viewer.md.\n");
 }
 
 int run(int argc, char** argv) {
-  ArgParser args(argc, argv, {"help", "invert", "screenshot-window"});
-  if (args.has("help")) {
-    print_help();
-    return 0;
-  }
   StreamSourceOptions link;
-  link.host = args.text("host", "127.0.0.1");
-  link.port = args.integer("port", 0, 1, 65535);
-  link.dataset = args.text("dataset", "phantom");
-  link.token = args.text("token", "");
-
   ViewerOptions o;
-  if (auto d = args.text("direction")) o.view.orientation.direction = parse_vec3(*d, "--direction");
-  if (auto u = args.text("up")) o.view.orientation.up = parse_vec3(*u, "--up");
+  Vec3 direction = o.view.orientation.direction, up = o.view.orientation.up;
+  double window = 1, level = 0;
+  std::string wavelet = wavelet_name(kDefaultWavelet);
+  CLI::App app{"fwvr-viewer: interactive, progressive X-ray views from an fwvr-server.", "fwvr-viewer"};
+  setup_app(app);
+  add_options(app, link, o, direction, up, window, level, wavelet);
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
+  o.view.wavelet = parse_wavelet(wavelet);
+  o.view.orientation.direction = direction;
+  o.view.orientation.up = up;
   o.view.orientation = orthonormalise(o.view.orientation);
   o.view.home = o.view.orientation;
-  o.view.levels = args.integer("levels", 3, 0, 12);
-  o.view.wavelet = parse_wavelet(args.text("wavelet", wavelet_name(kDefaultWavelet)));
-  o.view.kernel = args.text("kernel", "");
-  o.view.zoom = args.number("zoom", 1, kMinZoom, kMaxZoom);
-  o.window_width = args.integer("width", o.window_width, 64, 16384);
-  o.window_height = args.integer("height", o.window_height, 64, 16384);
-  o.max_image_size = args.integer("max-size", o.max_image_size, 16, 16384);
-  o.max_requests_per_second = args.number("rate", o.max_requests_per_second, 0.1, 1000);
-  o.invert = args.has("invert");
-  const bool has_window = args.has("window"), has_level = args.has("level");
-  require(has_window == has_level, "--window and --level go together");
-  if (has_window)
-    o.window_level = WindowLevel{args.number("level", 0, -1e30, 1e30),
-                                 args.number("window", 1, kMinWindow, kMaxWindow), o.invert};
-  o.hud_scale = args.integer("hud-scale", o.hud_scale, 0, 8);
-  o.save_prefix = args.text("save-prefix", o.save_prefix);
-  o.screenshot = args.text("screenshot", "");
-  o.screenshot_window = args.has("screenshot-window");
-  o.exit_after_stage = args.integer("exit-after-stage", -1, -1, 64);
-  o.timeout_s = args.number("timeout", o.timeout_s, 0.1, 86400);
-  args.reject_unknown();
-  require(link.port > 0, "--port P is required (see --help)");
-  require(!o.screenshot_window || !o.screenshot.empty(), "--screenshot-window needs --screenshot PATH");
+  if (app.count("--window")) o.window_level = WindowLevel{level, window, o.invert};
 
   // The first viewport is the window's image area; the viewer updates it with
   // every request.

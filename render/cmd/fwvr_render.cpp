@@ -2,7 +2,9 @@
 // render_offline (render/offline_render.h) and writes the images. Exit codes:
 // 0 success, 2 bad input (flags, files), 1 anything else.
 
+#include <array>
 #include <cmath>
+#include <optional>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -21,80 +23,124 @@ namespace {
 
 using namespace fwvr;
 
-void print_help() {
-  std::cout <<
-R"(fwvr-render: X-ray image of a volume by Fourier(-wavelet) volume rendering.
+// What fwvr-render takes besides RenderOptions, and the option texts that
+// RenderOptions holds parsed (kernel, storage, wavelet, HU mode).
+struct CommandLine {
+  std::string raw_dims, raw_endian = "little";
+  Vec3 raw_spacing{1, 1, 1};
+  std::string hu = "auto", kernel = kDefaultKernelName, storage = "float", wavelet, coding = "coded";
+  bool kak_slaney = false, fit = false, measure = false, stages = false, transmission = false;
+  double window = 1, level = 0;
+  std::string output, log_level = "info";
+};
 
-Input (exactly one):
-  --volume PATH          .nrrd .nhdr .nii .nii.gz .mha .mhd, a folder with one DICOM
-                         series, or raw with --raw-dims
-  --raw-dims NXxNYxNZ    headerless file: dimensions, e.g. 256x256x113
-  --raw-type T           uint8 | int16 | uint16 | float32 (default uint8)
-  --raw-endian E         little | big (default little)
-  --raw-spacing SX,SY,SZ voxel spacing (default 1,1,1)
-  --raw-header BYTES     bytes to skip before the data (default 0)
-  --phantom N            built-in Kak-Slaney head phantom voxelised at N^3
-  --hu MODE              CT numbers to attenuation mu = 0.02/mm (1 + HU/1000), air
-                         clamped to 0: auto (default: a DICOM CT series), on, off
-  --kak-slaney           phantom with the original Kak-Slaney densities
-                         (default: the high-contrast set)
-View:
-  --direction X,Y,Z      viewing direction in patient coordinates (LPS: +x left,
-                         +y posterior, +z superior; default 0,1,0: from the front)
-  --up X,Y,Z             up vector (default 0,0,1: superior up)
-  --size M               image size in pixels, even (default: largest volume
-                         dimension, rounded up to a multiple of 2^max(J,1))
-  --pixel S              pixel size in world units (default: fit)
-  --fit                  fit the volume's largest extent in the image (default))
-Method:
-  --pad F                zero padding fraction per axis, >= 0 (default 0.2)
-  --interp K             interpolation kernel (default )" << kDefaultKernelName << R"(, the paper's: cubic): )" << join_names(kernel_names()) << R"(
-                         append +pre / -pre to switch spatial premultiplication
-  --storage S            spectrum storage (default float): )" << join_names(storage_names()) << R"(
-  --wavelet W            wavelet (default cdf97 coded, haar raw): )" << join_names(wavelet_names()) << R"(
-  --levels J             Fourier-wavelet levels, 0 = plain FVR (default 0)
-  --coding C             J >= 1: coded (default; embedded bit-plane stream,
-                         docs/coding.md) or raw (int16 bands, the paper's)
-  --budget BYTES         coded: stop the stream after BYTES bytes
-  --target-psnr DB       coded: stop at this estimated PSNR (dB)
-  --final-psnr DB        coded: finest quantisation, as a PSNR (default 80)
-  --stages               also write the level-J approximation and every refined
-                         stage, as <stem>_stage<k><ext> (coded: the first packet,
-                         then doubling byte prefixes)
-  --analytic             phantom only: write the exact analytic projection
-  --threads T            worker threads (default: all cores)
-  --measure              FFTW_MEASURE planning (slower start, faster FFT)
-Output:
-  --output PATH, -o PATH .exr (float), .pfm (float, bottom row first), .png (16-bit, auto window)
-  --transmission         write exp(-p), the X-ray transmission, instead of the line
-                         integral p (plastimatch drr -e)
-  --window W --level L   PNG grey window: L - W/2 black, L + W/2 white (default: min..max)
-  --log-level L          progress on stderr: trace | debug | info | warn | error | off
-                         (default info: each preprocessing step as it starts)
-  --help                 this text
-)";
-}
-
-RawVolumeSpec parse_raw(const ArgParser& args) {
-  RawVolumeSpec spec;
-  const std::string dims = *args.text("raw-dims");
+void check_raw_dims(const std::string& dims) {
   int d[3];
   char x1 = 0, x2 = 0;
   std::istringstream in(dims);
   require(static_cast<bool>(in >> d[0] >> x1 >> d[1] >> x2 >> d[2]) && x1 == 'x' && x2 == 'x' &&
               in.peek() == EOF,
-          "--raw-dims: expected NXxNYxNZ, got '" + dims + "'");
-  spec.dims = {d[0], d[1], d[2]};
-  spec.type = args.text("raw-type", "uint8");
-  const std::string endian = args.text("raw-endian", "little");
-  require(endian == "little" || endian == "big", "--raw-endian must be little or big");
-  spec.big_endian = endian == "big";
-  if (auto s = args.text("raw-spacing")) {
-    const Vec3 v = parse_vec3(*s, "--raw-spacing");
-    spec.spacing = {v.x, v.y, v.z};
-  }
-  spec.header_bytes = static_cast<size_t>(args.integer("raw-header", 0, 0, 1 << 30));
-  return spec;
+          "expected NXxNYxNZ, got '" + dims + "'");
+}
+
+std::array<int, 3> parse_raw_dims(const std::string& dims) {
+  std::array<int, 3> d{};
+  char x = 0;
+  std::istringstream in(dims);
+  in >> d[0] >> x >> d[1] >> x >> d[2];  // checked by check_raw_dims
+  return d;
+}
+
+void add_options(CLI::App& app, CommandLine& c, RenderOptions& o) {
+  const std::string in = "Input (exactly one of --volume and --phantom)";
+  app.add_option("--volume", o.volume_path,
+                 ".nrrd .nhdr .nii .nii.gz .mha .mhd, a folder with one DICOM series, or raw with --raw-dims")
+      ->type_name("PATH")->group(in);
+  auto* raw = app.add_option("--raw-dims", c.raw_dims, "Headerless file: dimensions, e.g. 256x256x113")
+                  ->type_name("NXxNYxNZ")->check(checked_by(check_raw_dims, ""))->group(in);
+  app.add_option("--raw-type", o.raw_spec.type, "Voxel type")
+      ->default_str("uint8")->check(CLI::IsMember({"uint8", "int16", "uint16", "float32"}))
+      ->needs(raw)->group(in);
+  app.add_option("--raw-endian", c.raw_endian, "Byte order")
+      ->check(CLI::IsMember({"little", "big"}))->needs(raw)->group(in);
+  add_vec3_option(app, "--raw-spacing", c.raw_spacing, "Voxel spacing")->needs(raw)->group(in);
+  app.add_option("--raw-header", o.raw_spec.header_bytes, "Bytes to skip before the data")
+      ->check(CLI::Range(size_t{0}, size_t{1} << 30))->needs(raw)->group(in);
+  app.add_option("--phantom", o.phantom_size, "Built-in Kak-Slaney head phantom voxelised at N^3")
+      ->type_name("N")->check(CLI::Range(8, 1024))->default_str("")->group(in);
+  app.add_option("--hu", c.hu,
+                 "CT numbers to attenuation mu = 0.02/mm (1 + HU/1000), air clamped to 0: auto (a DICOM CT "
+                 "series), on, off")
+      ->check(CLI::IsMember({"auto", "on", "off"}))->group(in);
+  app.add_flag("--kak-slaney", c.kak_slaney,
+               "Phantom with the original Kak-Slaney densities (default: the high-contrast set)")
+      ->group(in);
+
+  const std::string view = "View";
+  add_vec3_option(app, "--direction", o.direction,
+                  "Viewing direction in patient coordinates (LPS: +x left, +y posterior, +z superior; "
+                  "0,1,0: from the front)")
+      ->group(view);
+  add_vec3_option(app, "--up", o.up, "Up vector (0,0,1: superior up)")->group(view);
+  app.add_option("--size", o.size,
+                 "Image size in pixels, even (default: largest volume dimension, rounded up to a multiple "
+                 "of 2^max(J,1))")
+      ->type_name("M")->check(CLI::Range(2, 8192))->default_str("")->group(view);
+  auto* pixel = app.add_option("--pixel", o.pixel, "Pixel size in world units (default: fit)")
+                    ->type_name("S")->check(kFinite)->check(CLI::Range(1e-9, 1e9))->default_str("")
+                    ->group(view);
+  app.add_flag("--fit", c.fit, "Fit the volume's largest extent in the image (the default)")
+      ->excludes(pixel)->group(view);
+
+  const std::string method = "Method";
+  app.add_option("--pad", o.spectrum.pad, "Zero padding fraction per axis")
+      ->check(kFinite)->check(CLI::Range(0.0, 4.0))->group(method);
+  app.add_option("--interp", c.kernel,
+                 "Interpolation kernel (the paper's: cubic): " + join_names(kernel_names()) +
+                     "; append +pre / -pre to switch spatial premultiplication")
+      ->check(checked_by([](const std::string& t) { parse_kernel(t); }, ""))->group(method);
+  app.add_option("--storage", c.storage, "Spectrum storage: " + join_names(storage_names()))
+      ->check(checked_by([](const std::string& t) { parse_storage(t); }, ""))->group(method);
+  app.add_option("--wavelet", c.wavelet, "Wavelet: " + join_names(wavelet_names()))
+      ->default_str("cdf97 coded, haar raw")
+      ->check(checked_by([](const std::string& t) { parse_wavelet(t); }, ""))->group(method);
+  app.add_option("--levels", o.levels, "Fourier-wavelet levels J, 0 = plain FVR")
+      ->check(CLI::Range(0, 12))->group(method);
+  app.add_option("--coding", c.coding,
+                 "J >= 1: coded (embedded bit-plane stream, docs/coding.md) or raw (int16 bands, the paper's)")
+      ->check(CLI::IsMember({"coded", "raw"}))->group(method);
+  app.add_option("--budget", o.byte_budget, "Coded: stop the stream after BYTES bytes (0: none)")
+      ->type_name("BYTES")->check(CLI::Range(uint64_t{0}, uint64_t{1} << 30))->group(method);
+  app.add_option("--target-psnr", o.target_psnr_db, "Coded: stop at this estimated PSNR in dB (0: none)")
+      ->type_name("DB")->check(kFinite)->check(CLI::Range(0.0, 200.0))->group(method);
+  app.add_option("--final-psnr", o.final_psnr_db, "Coded: finest quantisation, as a PSNR in dB")
+      ->type_name("DB")->check(kFinite)->check(CLI::Range(1.0, 200.0))->group(method);
+  app.add_flag("--stages", c.stages,
+               "Also write stage k = 0 (the level-J approximation), 1, ... (each refinement) as "
+               "<stem>_stage<k><ext> (coded: the first packet, then doubling byte prefixes)")
+      ->group(method);
+  app.add_flag("--analytic", o.analytic, "Phantom only: write the exact analytic projection")->group(method);
+  app.add_option("--threads", o.spectrum.threads, "Worker threads (0: all cores)")
+      ->check(CLI::Range(0, 256))->group(method);
+  app.add_flag("--measure", c.measure, "FFTW_MEASURE planning (slower start, faster FFT)")->group(method);
+
+  const std::string out = "Output";
+  app.add_option("-o,--output", c.output,
+                          ".exr (float), .pfm (float, bottom row first), .png (16-bit, auto window)")
+               ->type_name("PATH")->required()->group(out);
+  app.add_flag("--transmission", c.transmission,
+               "Write exp(-p), the X-ray transmission, instead of the line integral p (plastimatch drr -e)")
+      ->group(out);
+  auto* window = app.add_option("--window", c.window, "PNG grey window: L - W/2 black, L + W/2 white "
+                                                      "(default: min..max)")
+                     ->type_name("W")->check(kFinite)->check(CLI::Range(1e-30, 1e30))->default_str("")
+                     ->group(out);
+  auto* level = app.add_option("--level", c.level, "PNG grey level L (with --window)")
+                    ->type_name("L")->check(kFinite)->default_str("")->group(out);
+  window->needs(level);
+  level->needs(window);
+  app.add_option("--log-level", c.log_level, "Progress on stderr: trace | debug | info | warn | error | off")
+      ->type_name("L")->check(checked_by([](const std::string& t) { parse_log_level(t); }, ""))->group(out);
 }
 
 std::string stage_path(const std::string& out, size_t stage) {
@@ -107,58 +153,32 @@ std::string stage_path(const std::string& out, size_t stage) {
 
 int run(int argc, char** argv) {
   std::setvbuf(stdout, nullptr, _IOLBF, 0);  // progress lines appear as they happen, also in a pipe
-  // "-o" is the one short option: rewrite it before parsing.
-  std::vector<std::string> storage(argv, argv + argc);
-  for (auto& a : storage)
-    if (a == "-o") a = "--output";
-  std::vector<const char*> av;
-  for (auto& a : storage) av.push_back(a.c_str());
-  ArgParser args(static_cast<int>(av.size()), av.data(),
-                 {"help", "stages", "analytic", "kak-slaney", "measure", "fit", "transmission"});
-  if (args.has("help")) {
-    print_help();
-    return 0;
-  }
-
+  CommandLine c;
   RenderOptions o;
-  o.volume_path = args.text("volume", "");
-  o.raw = args.has("raw-dims");
-  if (o.raw) o.raw_spec = parse_raw(args);
-  require(o.raw || (!args.has("raw-type") && !args.has("raw-endian") && !args.has("raw-spacing") &&
-                    !args.has("raw-header")),
-          "--raw-type/--raw-endian/--raw-spacing/--raw-header need --raw-dims");
-  o.phantom_size = args.integer("phantom", 0, 8, 1024);
-  o.hu = parse_hu_mode(args.text("hu", "auto"));
-  const bool transmission = args.has("transmission");
-  const bool windowed = args.has("window") || args.has("level");
-  const double window = args.number("window", 1, 1e-30, 1e30);
-  const double level = args.number("level", 0, -1e30, 1e30);
-  require(args.has("window") == args.has("level"), "--window and --level go together");
-  if (args.has("kak-slaney")) o.densities = PhantomDensities::kKakSlaney;
-  if (auto d = args.text("direction")) o.direction = parse_vec3(*d, "--direction");
-  if (auto u = args.text("up")) o.up = parse_vec3(*u, "--up");
-  o.size = args.integer("size", 0, 2, 8192);
-  o.pixel = args.number("pixel", 0, 1e-9, 1e9);
-  require(!(args.has("fit") && o.pixel > 0), "--fit and --pixel exclude each other");
-  o.spectrum.pad = args.number("pad", 0.2, 0.0, 4.0);
-  o.spectrum.kernel = parse_kernel(args.text("interp", kDefaultKernelName));
-  o.spectrum.storage = parse_storage(args.text("storage", "float"));
-  o.spectrum.threads = args.integer("threads", 0, 0, 256);
-  o.spectrum.effort = args.has("measure") ? FftEffort::kMeasure : FftEffort::kEstimate;
-  const std::string coding = args.text("coding", "coded");
-  require(coding == "coded" || coding == "raw", "--coding must be coded or raw, got '" + coding + "'");
-  o.coded = coding == "coded";
-  o.wavelet = parse_wavelet(args.text("wavelet", o.coded ? "cdf97" : "haar"));
-  o.levels = args.integer("levels", 0, 0, 12);
-  o.byte_budget = static_cast<uint64_t>(args.integer("budget", 0, 0, 1 << 30));
-  o.target_psnr_db = args.number("target-psnr", 0, 0, 200);
-  o.final_psnr_db = args.number("final-psnr", 80, 1, 200);
-  o.analytic = args.has("analytic");
-  const bool stages = args.has("stages");
-  const auto output = args.text("output");
-  const LogLevel log_level = parse_log_level(args.text("log-level", "info"));
-  args.reject_unknown();
-  require(output.has_value(), "--output PATH is required (see --help)");
+  o.raw_spec.type = "uint8";
+  CLI::App app{"fwvr-render: X-ray image of a volume by Fourier(-wavelet) volume rendering.", "fwvr-render"};
+  setup_app(app);
+  add_options(app, c, o);
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
+
+  o.raw = !c.raw_dims.empty();
+  if (o.raw) {
+    o.raw_spec.dims = parse_raw_dims(c.raw_dims);
+    o.raw_spec.big_endian = c.raw_endian == "big";
+    o.raw_spec.spacing = {c.raw_spacing.x, c.raw_spacing.y, c.raw_spacing.z};
+  }
+  o.hu = parse_hu_mode(c.hu);
+  if (c.kak_slaney) o.densities = PhantomDensities::kKakSlaney;
+  o.spectrum.kernel = parse_kernel(c.kernel);
+  o.spectrum.storage = parse_storage(c.storage);
+  o.spectrum.effort = c.measure ? FftEffort::kMeasure : FftEffort::kEstimate;
+  o.coded = c.coding == "coded";
+  o.wavelet = parse_wavelet(!c.wavelet.empty() ? c.wavelet : o.coded ? "cdf97" : "haar");
+  const bool transmission = c.transmission, stages = c.stages;
+  const bool windowed = app.count("--window") > 0;
+  const double window = c.window, level = c.level;
+  const std::optional<std::string> output = c.output;
+  const LogLevel log_level = parse_log_level(c.log_level);
   require(!stages || o.levels >= 1, "--stages needs --levels J >= 1");
   require(!(o.analytic && o.levels > 0), "--analytic writes the exact projection; drop --levels");
   if (o.size) require(o.size % 2 == 0, "--size must be even, got " + std::to_string(o.size));

@@ -28,155 +28,166 @@ namespace {
 
 using namespace fwvr;
 
-void print_help() {
-  std::cout <<
-R"(fwvr-server: streams Fourier-wavelet X-ray renderings progressively (docs/protocol.md).
+// Options not held by the library structs as they are typed there: dataset
+// lists, kernel and storage names (parsed into SpectrumOptions afterwards),
+// byte counts given as numbers (1e9 works, as before CLI11).
+struct DatasetOptions {
+  std::vector<std::string> volumes;   // NAME=PATH
+  std::vector<std::string> phantoms;  // NAME=N
+  int phantom_size = 128;
+  std::string kernel = kDefaultKernelName;
+  std::string storage = "float";
+  double memory_budget = 0, queue_cap = double(size_t{8} << 20);
+  bool measure = false, quiet = false;
+  std::string log_level;                // "": info, or warn with --quiet
+  std::string spectrum_cache;           // "": none
+  int health_port = -1;                 // -1: none
+  std::string health_bind = "127.0.0.1";
+};
 
-Datasets (default: the built-in phantom, name "phantom"):
-  --volume NAME=PATH     serve the volume at PATH as NAME (repeatable); NAME is
-                         [A-Za-z0-9_.-]{1,64}; clients only ever see NAME
-  --phantom NAME=N       serve a phantom voxelised at N^3 as NAME (repeatable)
-  --phantom-size N       size of the default phantom (default 128)
-  --config FILE          key = value lines: volume = NAME=PATH, phantom = NAME=N,
-                         or any long option below without "--" (e.g. port = 7000);
-                         '#' starts a comment; command-line options win
-Spectrum (preprocessing, once per dataset):
-  --pad F                zero padding fraction (default 0.2)
-  --kernel K             interpolation kernel the spectrum is built for (default )" << kDefaultKernelName << R"(): )"
-            << join_names(kernel_names()) << R"(
-  --storage S            spectrum storage (default float): )" << join_names(storage_names()) << R"(
-  --measure              FFTW_MEASURE planning
-  --fft-wisdom PATH      FFTW wisdom file, read before planning and rewritten after
-  --spectrum-cache DIR   keep each spectrum as a file in DIR and map it read-only
-                         (a restart or a second replica on the host maps it in
-                         seconds and shares its pages); created if missing
-Network:
-  --bind ADDR            address to listen on (default 127.0.0.1)
-  --port P               TCP port, 0 = ephemeral (default 7341); prints
-                         "listening on ADDR:PORT" on stdout
-  --token T              clients must send this token in their hello
-  --max-sessions N       concurrent sessions (default 64)
-  --max-sessions-per-address N
-                         concurrent sessions from one client address (default 32;
-                         0 = no limit); refused connections hold no slot
-  --health-port P        plain-HTTP readiness port for load balancers and probes
-                         (default -1 = none, 0 = ephemeral): "200 ready ..." once
-                         every spectrum is served; prints "health on ADDR:PORT"
-  --health-bind ADDR     address of the health port (default 127.0.0.1)
-  --io-threads N         I/O threads (default 1)
-  --workers N            compute threads (default: all cores)
-  --job-threads N        threads per slice extraction (default 1)
-Limits:
-  --max-image-size M     largest image size (default 2048)
-  --memory-budget BYTES  all sessions' send queues and views' compute buffers
-                         together (default 0 = none); a view that would pass
-                         it is refused with RATE_LIMITED "server memory budget"
-  --max-levels J         largest J (default 8)
-  --queue-cap BYTES      per-session send queue (default 8388608)
-  --chunk-bytes N        band payload bytes per frame, protocol v2 (default 4096:
-                         a superseding request waits <= 0.26 s at 128 kbit/s);
-                         0 = whole bands
-  --max-rate R           view requests per second per session (default 100)
-  --burst B              request burst (default 50)
-  --hello-timeout S      seconds from connect to hello (default 10)
-  --idle-timeout S       seconds without reading or writing (default 300)
-  --read-timeout S       seconds for one frame once it has begun (default 10)
-  --first-view-timeout S seconds from hello to the first view request (default 30)
-Link shaping (per connection, for benchmarks and slow-link tests):
-  --link-kbps R          token bucket rate in kbit/s (0 = off)
-  --link-latency-ms L    added one-way delay
-  --link-burst BYTES     bucket depth (default max(1500, 2 ms of rate))
-Logging (stderr, docs/operations.md):
-  --log-level L          trace | debug | info | warn | error | off (default info:
-                         preprocessing steps and one line per view)
-  --quiet                warnings and errors only (--log-level warn); a given
-                         --log-level wins
-  --help
-)";
+void check_phantom(const std::string& text) {
+  const auto [name, n] = parse_named_value(text, "--phantom");
+  int size = 0;
+  require(CLI::detail::lexical_cast(n, size) && size >= 4 && size <= 1024,
+          "--phantom " + name + ": size must be an integer in [4, 1024], got '" + n + "'");
 }
 
-std::vector<std::string> merged_arguments(int argc, char** argv) {
-  // Configuration file values go first: ArgParser keeps the last value of an
-  // option, so the command line overrides the file.
-  std::vector<std::string> args{argv[0]};
-  std::string config;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--config" && i + 1 < argc) config = argv[i + 1];
-    if (a.rfind("--config=", 0) == 0) config = a.substr(9);
-  }
-  if (!config.empty()) {
-    for (const auto& [key, value] : read_config_file(config)) {
-      require(key != "config", config + ": a configuration file cannot include another");
-      if (value == "true" || value == "on") {
-        args.push_back("--" + key);
-      } else {
-        args.push_back("--" + key);
-        args.push_back(value);
-      }
-    }
-  }
-  for (int i = 1; i < argc; ++i) args.emplace_back(argv[i]);
-  return args;
+void add_options(CLI::App& app, DatasetOptions& d, SpectrumOptions& spectrum, StreamServerOptions& o) {
+  const std::string datasets = "Datasets (default: the built-in phantom, name \"phantom\")";
+  app.add_option("--volume", d.volumes,
+                 "Serve the volume at PATH as NAME (repeatable); NAME is [A-Za-z0-9_.-]{1,64}; clients "
+                 "only ever see NAME")
+      ->type_name("NAME=PATH")
+      ->default_str("")
+      ->check(checked_by([](const std::string& t) { parse_named_value(t, "--volume"); }, ""))
+      ->group(datasets);
+  app.add_option("--phantom", d.phantoms, "Serve a phantom voxelised at N^3 as NAME (repeatable)")
+      ->type_name("NAME=N")
+      ->default_str("")
+      ->check(checked_by(check_phantom, ""))
+      ->group(datasets);
+  app.add_option("--phantom-size", d.phantom_size, "Size of the default phantom")
+      ->check(CLI::Range(4, 1024))
+      ->group(datasets);
+  app.set_config("--config", "",
+                 "Read options from FILE (TOML/INI: key = value; every long option by its name without "
+                 "\"--\", repeatable ones such as volume on several lines); options on the command line win")
+      ->type_name("FILE")
+      ->group(datasets);
+  app.config_formatter(std::make_shared<ConfigFile>());
+  app.allow_config_extras(CLI::config_extras_mode::error);  // a misspelt key is an error, as on the command line
+
+  const std::string sp = "Spectrum (preprocessing, once per dataset)";
+  app.add_option("--pad", spectrum.pad, "Zero padding fraction")
+      ->check(kFinite)->check(CLI::Range(0.0, 4.0))->group(sp);
+  app.add_option("--kernel", d.kernel,
+                 "Interpolation kernel the spectrum is built for: " + join_names(kernel_names()))
+      ->check(checked_by([](const std::string& t) { parse_kernel(t); }, ""))
+      ->group(sp);
+  app.add_option("--storage", d.storage, "Spectrum storage: " + join_names(storage_names()))
+      ->check(checked_by([](const std::string& t) { parse_storage(t); }, ""))
+      ->group(sp);
+  app.add_flag("--measure", d.measure, "FFTW_MEASURE planning")->group(sp);
+  app.add_option("--fft-wisdom", spectrum.fft_wisdom,
+                 "FFTW wisdom file, read before planning and rewritten after")
+      ->type_name("PATH")->group(sp);
+  app.add_option("--spectrum-cache", d.spectrum_cache,
+                 "Keep each spectrum as a file in DIR and map it read-only (a restart or a second replica on the "
+                 "host maps it in seconds and shares its pages); created if missing")
+      ->type_name("DIR")->group(sp);
+
+  const std::string net = "Network";
+  app.add_option("--bind", o.bind, "Address or host name to listen on")->type_name("ADDR")->group(net);
+  app.add_option("--port", o.port, "TCP port, 0 = ephemeral; prints \"listening on ADDR:PORT\" on stdout")
+      ->check(CLI::Range(0, 65535))->group(net);
+  app.add_option("--token", o.token, "Clients must send this token in their hello")->group(net);
+  app.add_option("--max-sessions", o.max_sessions, "Concurrent sessions")
+      ->check(CLI::Range(1, 100000))->group(net);
+  app.add_option("--max-sessions-per-address", o.max_sessions_per_address,
+                 "Concurrent sessions from one client address (0 = no limit); refused connections hold no slot")
+      ->check(CLI::Range(0, 100000))->group(net);
+  app.add_option("--health-port", d.health_port,
+                 "Plain-HTTP readiness port for load balancers and probes (-1 = none, 0 = ephemeral): \"200 ready "
+                 "...\" once every spectrum is served; prints \"health on ADDR:PORT\"")
+      ->check(CLI::Range(-1, 65535))->group(net);
+  app.add_option("--health-bind", d.health_bind, "Address of the health port")->type_name("ADDR")->group(net);
+  app.add_option("--io-threads", o.io_threads, "I/O threads")->check(CLI::Range(1, 64))->group(net);
+  app.add_option("--workers", o.workers, "Compute threads (0: all cores)")
+      ->check(CLI::Range(0, 256))->group(net);
+  app.add_option("--job-threads", o.job_threads, "Threads per slice extraction")
+      ->check(CLI::Range(0, 256))->group(net);
+
+  const std::string lim = "Limits";
+  app.add_option("--max-image-size", o.max_image_size, "Largest image size M")
+      ->check(CLI::Range(2, 8192))->group(lim);
+  app.add_option("--memory-budget", d.memory_budget,
+                 "All sessions' send queues and views' compute buffers together (0 = none); a view that "
+                 "would pass it is refused with RATE_LIMITED \"server memory budget\"")
+      ->type_name("BYTES")->check(kFinite)->check(CLI::Range(0.0, 1e15))->group(lim);
+  app.add_option("--max-levels", o.max_levels, "Largest J")->check(CLI::Range(0, 16))->group(lim);
+  app.add_option("--queue-cap", d.queue_cap, "Per-session send queue")
+      ->type_name("BYTES")->check(kFinite)->check(CLI::Range(64.0 * 1024, 2147483648.0))
+      ->default_str(std::to_string(size_t{8} << 20))->group(lim);
+  app.add_option("--chunk-bytes", o.chunk_bytes,
+                 "Band payload bytes per frame, protocol v2 (4096: a superseding request waits <= 0.26 s "
+                 "at 128 kbit/s); 0 = whole bands")
+      ->check(CLI::Range(size_t{0}, size_t{1} << 30))->group(lim);
+  app.add_option("--max-rate", o.max_requests_per_second, "View requests per second per session")
+      ->check(kFinite)->check(CLI::Range(0.01, 1e6))->group(lim);
+  app.add_option("--burst", o.request_burst, "Request burst")
+      ->check(kFinite)->check(CLI::Range(1.0, 1e6))->group(lim);
+  app.add_option("--hello-timeout", o.hello_timeout_s, "Seconds from connect to hello")
+      ->check(kFinite)->check(CLI::Range(0.01, 86400.0))->group(lim);
+  app.add_option("--idle-timeout", o.idle_timeout_s, "Seconds without reading or writing")
+      ->check(kFinite)->check(CLI::Range(0.01, 86400.0 * 7))->group(lim);
+  app.add_option("--read-timeout", o.read_timeout_s, "Seconds for one frame once it has begun")
+      ->check(kFinite)->check(CLI::Range(0.01, 86400.0))->group(lim);
+  app.add_option("--first-view-timeout", o.first_view_timeout_s, "Seconds from hello to the first view request")
+      ->check(kFinite)->check(CLI::Range(0.01, 86400.0))->group(lim);
+
+  const std::string link = "Link shaping (per connection, for benchmarks and slow-link tests)";
+  app.add_option("--link-kbps", o.link.kbps, "Token bucket rate in kbit/s (0 = off)")
+      ->check(kFinite)->check(CLI::Range(0.0, 1e8))->group(link);
+  app.add_option("--link-latency-ms", o.link.latency_ms, "Added one-way delay")
+      ->check(kFinite)->check(CLI::Range(0.0, 60000.0))->group(link);
+  app.add_option("--link-burst", o.link.burst_bytes, "Bucket depth in bytes (0: max(1500, 2 ms of rate))")
+      ->check(CLI::Range(size_t{0}, size_t{1} << 30))->group(link);
+  const std::string logging = "Logging (stderr, docs/operations.md)";
+  app.add_option("--log-level", d.log_level, "trace | debug | info | warn | error | off (default info)")
+      ->type_name("L")->check(checked_by([](const std::string& t) { parse_log_level(t); }, ""))->group(logging);
+  app.add_flag("--quiet", d.quiet, "Warnings and errors only (--log-level warn); a given --log-level wins")
+      ->group(logging);
 }
 
 int run(int argc, char** argv) {
-  const std::vector<std::string> merged = merged_arguments(argc, argv);
-  std::vector<const char*> cargs;
-  for (const auto& a : merged) cargs.push_back(a.c_str());
-  const ArgParser args(static_cast<int>(cargs.size()), cargs.data(), {"help", "measure", "quiet"});
-  if (args.has("help")) {
-    print_help();
-    return 0;
-  }
-  (void)args.text("config");
-
+  DatasetOptions d;
   SpectrumOptions spectrum;
-  spectrum.pad = args.number("pad", 0.2, 0.0, 4.0);
-  spectrum.kernel = parse_kernel(args.text("kernel", kDefaultKernelName));
-  spectrum.storage = parse_storage(args.text("storage", "float"));
-  spectrum.effort = args.has("measure") ? FftEffort::kMeasure : FftEffort::kEstimate;
-  spectrum.fft_wisdom = args.text("fft-wisdom", "");
-  const std::string spectrum_cache = args.text("spectrum-cache", "");
-  const int health_port = args.integer("health-port", -1, -1, 65535);
-  const std::string health_bind = args.text("health-bind", "127.0.0.1");
-
   StreamServerOptions o;
-  o.bind = args.text("bind", "127.0.0.1");
-  o.port = static_cast<uint16_t>(args.integer("port", 7341, 0, 65535));
-  o.token = args.text("token", "");
-  o.max_sessions = args.integer("max-sessions", 64, 1, 100000);
-  o.max_sessions_per_address = args.integer("max-sessions-per-address", 32, 0, 100000);
-  o.io_threads = args.integer("io-threads", 1, 1, 64);
-  o.workers = args.integer("workers", 0, 0, 256);
-  o.job_threads = args.integer("job-threads", 1, 0, 256);
-  o.max_image_size = args.integer("max-image-size", 2048, 2, 8192);
-  o.memory_budget_bytes = static_cast<size_t>(args.number("memory-budget", 0, 0, 1e15));
-  o.max_levels = args.integer("max-levels", 8, 0, 16);
-  o.queue_cap_bytes = static_cast<size_t>(args.number("queue-cap", 8 << 20, 64 * 1024, 2147483648.0));
-  o.chunk_bytes = static_cast<size_t>(args.integer("chunk-bytes", 4096, 0, 1 << 30));
-  o.max_requests_per_second = args.number("max-rate", 100, 0.01, 1e6);
-  o.request_burst = args.number("burst", 50, 1, 1e6);
-  o.hello_timeout_s = args.number("hello-timeout", 10, 0.01, 86400);
-  o.idle_timeout_s = args.number("idle-timeout", 300, 0.01, 86400 * 7);
-  o.read_timeout_s = args.number("read-timeout", 10, 0.01, 86400);
-  o.first_view_timeout_s = args.number("first-view-timeout", 30, 0.01, 86400);
-  o.link.kbps = args.number("link-kbps", 0, 0, 1e8);
-  o.link.latency_ms = args.number("link-latency-ms", 0, 0, 60000);
-  o.link.burst_bytes = static_cast<size_t>(args.integer("link-burst", 0, 0, 1 << 30));
-  o.log_level = args.has("quiet") ? LogLevel::warn : LogLevel::info;
-  if (const auto level = args.text("log-level")) o.log_level = parse_log_level(*level);
+  o.port = 7341;
+  CLI::App app{"fwvr-server: streams Fourier-wavelet X-ray renderings progressively (docs/protocol.md).",
+               "fwvr-server"};
+  setup_app(app);
+  add_options(app, d, spectrum, o);
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
+
+  spectrum.kernel = parse_kernel(d.kernel);
+  spectrum.storage = parse_storage(d.storage);
+  spectrum.effort = d.measure ? FftEffort::kMeasure : FftEffort::kEstimate;
+  o.memory_budget_bytes = static_cast<size_t>(d.memory_budget);
+  o.queue_cap_bytes = static_cast<size_t>(d.queue_cap);
+  o.log_level = d.quiet ? LogLevel::warn : LogLevel::info;
+  if (!d.log_level.empty()) o.log_level = parse_log_level(d.log_level);
 
   std::vector<std::pair<std::string, std::string>> volumes;
-  for (const auto& v : args.all("volume")) volumes.push_back(parse_named_value(v, "--volume"));
+  for (const auto& v : d.volumes) volumes.push_back(parse_named_value(v, "--volume"));
   std::vector<std::pair<std::string, int>> phantoms;
-  for (const auto& p : args.all("phantom")) {
+  for (const auto& p : d.phantoms) {
     const auto [name, n] = parse_named_value(p, "--phantom");
-    phantoms.emplace_back(name, parse_int(n, "--phantom " + name));
+    phantoms.emplace_back(name, std::stoi(n));  // checked by check_phantom
   }
-  const int phantom_size = args.integer("phantom-size", 128, 4, 1024);
-  args.reject_unknown();
-  if (volumes.empty() && phantoms.empty()) phantoms.emplace_back("phantom", phantom_size);
+  if (volumes.empty() && phantoms.empty()) phantoms.emplace_back("phantom", d.phantom_size);
+  const std::string spectrum_cache = d.spectrum_cache, health_bind = d.health_bind;
+  const int health_port = d.health_port;
 
   init_fft();
   // Every descriptor the process needs for itself (the signal pipe, the
@@ -231,7 +242,6 @@ int run(int argc, char** argv) {
     });
   }
   for (const auto& [name, n] : phantoms) {
-    require(n >= 4 && n <= 1024, "--phantom " + name + ": size must be in [4, 1024]");
     add(name, [&, &name = name, n = n] {
       progress("dataset " + name + ": voxelising the head phantom at " + std::to_string(n) + "^3");
       return voxelise_phantom({n, n, n});

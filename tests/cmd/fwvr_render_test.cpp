@@ -41,7 +41,7 @@ TEST_CASE("fwvr-render rejects bad flags and values with a clear message", "[cmd
       {"--phantom 16 --wavelet db4", "wavelet"},
       {"--phantom 32 --wavelet spline2 --levels 3", "level"},  // 32 / 2^2 = 8 < 41 taps
       {"--phantom 16 --levels 40", "levels"},
-      {"--phantom 16 --frobnicate 3", "unknown option"},
+      {"--phantom 16 --frobnicate 3", "not expected: --frobnicate 3"},  // CLI11: an unknown option
       {"--phantom 16 --log-level loud", "trace|debug|info|warn|error|off"},
       {"--phantom 16 --stages", "--stages"},
       {"--volume /nonexistent/file.nrrd", "/nonexistent/file.nrrd"},

@@ -27,24 +27,28 @@ namespace {
 using namespace fwvr;
 
 int run(int argc, char** argv) {
-  ArgParser args(argc, argv, {"invert", "help"});
-  if (args.has("help")) {
-    std::puts("fwvr-viewer-compare SCREENSHOT REFERENCE [--window W --level L] [--invert]\n"
-              "    [--max-levels N (default 1)] [--max-fraction F (default 0.01)]");
-    return 0;
-  }
-  const bool has_window = args.has("window"), has_level = args.has("level");
-  const double window = args.number("window", 1, 1e-30, 1e30);
-  const double level = args.number("level", 0, -1e30, 1e30);
-  const bool invert = args.has("invert");
-  const int max_levels = args.integer("max-levels", 1, 0, 255);
-  const double max_fraction = args.number("max-fraction", 0.01, 0, 1);
-  args.reject_unknown(2);
-  require(args.positional().size() == 2, "expected SCREENSHOT and REFERENCE (see --help)");
-  require(has_window == has_level, "--window and --level go together");
+  std::string shot_path, ref_path;
+  double window = 1, level = 0, max_fraction = 0.01;
+  bool invert = false;
+  int max_levels = 1;
+  CLI::App app{"fwvr-viewer-compare: the viewer's screenshot against the headless client's image.",
+               "fwvr-viewer-compare"};
+  setup_app(app);
+  app.add_option("screenshot", shot_path, "fwvr-viewer --screenshot output")->required();
+  app.add_option("reference", ref_path, "The headless client's float image")->required();
+  auto* w = app.add_option("--window", window, "Window")->check(kFinite)->check(CLI::Range(1e-30, 1e30));
+  auto* l = app.add_option("--level", level, "Level")->check(kFinite);
+  w->needs(l);
+  l->needs(w);
+  app.add_flag("--invert", invert, "Inverted grey");
+  app.add_option("--max-levels", max_levels, "Largest difference in display levels")->check(CLI::Range(0, 255));
+  app.add_option("--max-fraction", max_fraction, "Largest fraction of pixels that differ")
+      ->check(kFinite)->check(CLI::Range(0.0, 1.0));
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
+  const bool has_window = app.count("--window") > 0;
 
-  const Image shot = read_image(args.positional()[0]);
-  const Image ref = read_image(args.positional()[1]);
+  const Image shot = read_image(shot_path);
+  const Image ref = read_image(ref_path);
   require(shot.width == ref.width && shot.height == ref.height,
           "screenshot is " + std::to_string(shot.width) + "x" + std::to_string(shot.height) +
               ", reference " + std::to_string(ref.width) + "x" + std::to_string(ref.height));
@@ -70,11 +74,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const fwvr::Error& e) {
-    std::fprintf(stderr, "fwvr-viewer-compare: %s\n", e.what());
-    return 2;
-  }
-}
+int main(int argc, char** argv) { return fwvr::run_program("fwvr-viewer-compare", run, argc, argv); }
