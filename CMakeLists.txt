@@ -5,6 +5,14 @@ project(fwvr VERSION 0.1.0 LANGUAGES C CXX)  # C: ITK's FindHDF5 try_compiles C
 option(FWVR_BUILD_TESTS "Build the Catch2 tests" ON)
 option(FWVR_BUILD_BENCH "Build the benchmark programs (never run by ctest)" ON)
 option(FWVR_BUILD_VIEWER "Build the GLFW viewer" ON)
+# libFuzzer harnesses (tests/fuzz/, docs/testing.md): clang only, in a build
+# folder of their own (scripts/fuzz.sh uses build-fuzz/ with FWVR_BUILD_TESTS,
+# FWVR_BUILD_BENCH and FWVR_BUILD_VIEWER off). Every target is compiled with
+# coverage for the fuzzer plus ASan and UBSan.
+option(FWVR_FUZZ "Build the libFuzzer harnesses (clang)" OFF)
+# The whole build under AddressSanitizer + UBSan (gcc or clang), for the
+# suite's sanitizer pass (scripts/test.sh: build-asan/, docs/testing.md).
+option(FWVR_SANITIZE "Build everything with -fsanitize=address,undefined" OFF)
 set(FWVR_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH
     "Folder with the real CT/MR volumes used by tests and benchmarks")
 
@@ -16,6 +24,26 @@ set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+if(FWVR_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "FWVR_FUZZ needs clang (libFuzzer): -DCMAKE_CXX_COMPILER=clang++-14 -DCMAKE_C_COMPILER=clang-14")
+  endif()
+  # -O1 with assertions (a Debug build type adds only -g). -fno-sanitize=function:
+  # clang 14 cannot emit its prologue data in coroutine frames ("Cannot
+  # represent a difference across sections" in session.cpp). Boost 1.74 Asio
+  # looks for co_await support in clang only through <experimental/coroutine>,
+  # which libstdc++ 12 does not have; clang 14 has C++20 coroutines.
+  add_compile_options(-O1 -g -fno-omit-frame-pointer -fsanitize=fuzzer-no-link,address,undefined
+                      -fno-sanitize=function -fno-sanitize-recover=undefined)
+  add_compile_definitions(BOOST_ASIO_HAS_CO_AWAIT=1)
+  add_link_options(-fsanitize=address,undefined)
+elseif(FWVR_SANITIZE)
+  # -O1 with assertions, as for the fuzzers; any UBSan report aborts (the
+  # default would print and go on, and the test would pass).
+  add_compile_options(-O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 # Flags as INTERFACE targets ---------------------------------------------------
 add_library(fwvr_warnings INTERFACE)
@@ -71,4 +99,6 @@ endif()
 
 if(FWVR_BUILD_TESTS)
   add_subdirectory(tests)
+elseif(FWVR_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()

@@ -12,6 +12,7 @@ PACKAGES=(
   haproxy  # the scale-out test (tests/cmd/haproxy_failover.cpp)
   libcli11-dev nlohmann-json3-dev  # command lines and config files; JSON output
   libopenjp2-7-dev libopenjp2-tools openjph-tools libjxl-tools  # fwvr-coding-bench's codecs
+  clang-14 libfuzzer-14-dev libclang-rt-14-dev  # scripts/fuzz.sh: libFuzzer harnesses, ASan, UBSan
 )
 
 missing=()

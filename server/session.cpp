@@ -536,6 +536,7 @@ void Session::pump() {
       }
       asio::post(self->strand_, self->guarded([self, job] {
         self->producing_ = false;
+        self->wake_.cancel();  // the writer re-checks: a half-closed session may be done
         self->on_computed(job);
         self->pump();
       }));
@@ -581,6 +582,7 @@ void Session::pump() {
       }
       asio::post(self->strand_, self->guarded([self, job, frames = std::move(frames), ms]() mutable {
         self->producing_ = false;
+        self->wake_.cancel();  // the writer re-checks: a half-closed session may be done
         self->on_band_encoded(job, std::move(frames), ms);
         self->pump();
       }));
@@ -618,7 +620,11 @@ void Session::pump_coded(const std::shared_ptr<ViewJob>& job) {
         }
         asio::post(self->strand_, self->guarded([self, job, stream] {
           self->producing_ = false;
-          if (job != self->job_ || job->cancelled || self->closed_ || self->closing_) return;
+          self->wake_.cancel();  // the writer re-checks: a half-closed session may be done
+          if (job != self->job_ || job->cancelled || self->closed_ || self->closing_) {
+            job->result.reset();  // as in on_band_encoded
+            return;
+          }
           if (!job->error.empty()) {
             job->finished = true;
             self->send_error(ProtocolError(v1::ERROR_INTERNAL, "view computation failed: " + job->error, false,
@@ -686,7 +692,10 @@ void Session::on_computed(const std::shared_ptr<ViewJob>& job) {
 }
 
 void Session::on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<std::string> frames, double ms) {
-  if (job != job_ || job->cancelled || closed_ || closing_) return;
+  if (job != job_ || job->cancelled || closed_ || closing_) {
+    job->result.reset();  // the task has ended: the result is the strand's again (finish_view left it)
+    return;
+  }
   if (!job->error.empty()) {
     job->finished = true;
     job->result.reset();
@@ -718,9 +727,14 @@ void Session::on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<s
 void Session::finish_view(ViewJob& job, bool cancelled) {
   job.finished = true;
   ctx_.views_finished++;
-  const double slice_ms = job.result ? job.result->slice_ms : 0;
-  const double fwd_ms = job.result ? job.result->fwd_ms : 0;
-  job.result.reset();
+  // A cancel can arrive while this view's pool task runs (computing, or
+  // encoding a band from job.result): the task owns job.result until its
+  // completion handler, which drops it. Touching it here raced with the
+  // task (a double free, found by tests/fuzz session).
+  const bool task_owns_result = producing_;
+  const double slice_ms = !task_owns_result && job.result ? job.result->slice_ms : 0;
+  const double fwd_ms = !task_owns_result && job.result ? job.result->fwd_ms : 0;
+  if (!task_owns_result) job.result.reset();
   job.lease.release();
   v1::ServerMessage m;
   auto* done = m.mutable_view_done();

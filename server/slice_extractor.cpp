@@ -1,6 +1,7 @@
 #include "server/slice_extractor.h"
 
 #include <immintrin.h>
+#include <cpuid.h>
 
 #include <algorithm>
 #include <atomic>
@@ -371,7 +372,11 @@ using SampleFn = cfloat (*)(const Context&, const double*);
 bool cpu_has_avx2() {
   static const bool has = [] {
     __builtin_cpu_init();
-    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && __builtin_cpu_supports("f16c");
+    // F16C from CPUID leaf 1 (ECX bit 29): clang 14's __builtin_cpu_supports
+    // does not know "f16c" (the fuzz build, tests/fuzz/).
+    unsigned a = 0, b = 0, c = 0, d = 0;
+    const bool f16c = __get_cpuid(1, &a, &b, &c, &d) && (c & bit_F16C);
+    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && f16c;
   }();
   return has;
 }

@@ -89,3 +89,6 @@ if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
            COMMAND sanitize_coded_payload_loop 3000)
   set_tests_properties("sanitize/coded payloads through the band decoder under ASan and UBSan" PROPERTIES TIMEOUT 600)
 endif()
+
+# Fuzz harnesses: in this build, their corpus replayed (tests/fuzz/CMakeLists.txt).
+add_subdirectory(fuzz)

@@ -356,6 +356,88 @@ TEST_CASE("a client that half-closes after its request gets the whole stream", "
   check_still_serving(s);
 }
 
+// Found by tests/fuzz session (seed supersede_cancel): the pool task of a
+// cancelled view returned without waking the writer, so a client that had
+// half-closed held its session until the idle timeout.
+TEST_CASE("a client that cancels a view still computing and half-closes is closed at once", "[stream][hardening]") {
+  Gate gate;
+  StreamServerOptions o;
+  o.idle_timeout_s = 3;  // before the fix the session ended here, with ERROR_TIMEOUT
+  o.pool_hook = [&](const char* what, uint64_t) {
+    if (std::string(what) == "compute") gate.wait_here();
+  };
+  TestServer s(o);
+  for (const char* coding : {"embedded", "raw"}) {
+    INFO(coding);
+    {
+      std::lock_guard lock(gate.m);
+      gate.entered = gate.open = false;
+    }
+    RawClient r(s.server->port());
+    r.send(hello_message());
+    v1::ClientMessage open;
+    open.mutable_open_dataset()->set_name("phantom");
+    r.send(open);
+    ViewParams p = view({1, 0.2, 0}, 32, 2);
+    p.coding = coding;
+    v1::ClientMessage request;
+    *request.mutable_view_request() = make_view_request(p, 1);
+    r.send(request);
+    gate.wait_entered();  // the view is on the pool
+    v1::ClientMessage cancel;
+    cancel.mutable_cancel()->set_request_id(1);
+    r.send(cancel);
+    r.socket.shutdown(boost::asio::ip::tcp::socket::shutdown_send);
+    std::this_thread::sleep_for(200ms);  // the cancel and the half-close are read before the task returns
+    gate.release();
+    bool cancelled = false;
+    for (const auto& m : r.read_to_eof()) {
+      if (m.has_error()) FAIL_CHECK(m.error().message());
+      if (m.has_view_done()) cancelled = m.view_done().cancelled();
+    }
+    CHECK(cancelled);
+  }
+  gate.release();
+  check_still_serving(s);
+}
+
+// Found by tests/fuzz session (ASan: double free): a cancel while a pool
+// task worked on the view made finish_view drop job.result under the task
+// (computing into it, or encoding a band from it). Here the cancel arrives
+// while the first band's task waits at the hook, just before it reads
+// job.result; before the fix the ASan pass of scripts/test.sh reports a
+// heap-use-after-free in that task.
+TEST_CASE("a cancel while a band is being encoded leaves the task its result", "[stream][hardening]") {
+  Gate gate;
+  StreamServerOptions o;
+  o.pool_hook = [&](const char* what, uint64_t) {
+    if (std::string(what) == "band") gate.wait_here();
+  };
+  TestServer s(o);
+  RawClient r(s.server->port());
+  r.send(hello_message());
+  v1::ClientMessage open;
+  open.mutable_open_dataset()->set_name("phantom");
+  r.send(open);
+  v1::ClientMessage request;
+  *request.mutable_view_request() = make_view_request(view({1, 0.2, 0}, 32, 2), 1);
+  r.send(request);
+  gate.wait_entered();
+  v1::ClientMessage cancel;
+  cancel.mutable_cancel()->set_request_id(1);
+  r.send(cancel);
+  std::this_thread::sleep_for(200ms);  // the cancel is handled while the task waits
+  gate.release();
+  r.socket.shutdown(boost::asio::ip::tcp::socket::shutdown_send);
+  bool cancelled = false;
+  for (const auto& m : r.read_to_eof()) {
+    if (m.has_error()) FAIL_CHECK(m.error().message());
+    if (m.has_view_done()) cancelled = m.view_done().cancelled();
+  }
+  CHECK(cancelled);
+  check_still_serving(s);
+}
+
 TEST_CASE("cancel of a finished view, an empty frame before hello", "[stream][hardening][invalid]") {
   TestServer s;
   SECTION("cancel of a finished view answers UNKNOWN_REQUEST, a second cancel too") {
