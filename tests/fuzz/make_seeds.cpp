@@ -222,7 +222,7 @@ void client_seeds() {
 void server_seeds(const DatasetRegistry& registry) {
   v1::ViewRequest request = view(1, 16, 1, "haar", v1::CODING_RAW).view_request();
   ViewLimits limits;
-  limits.max_band_frame_bytes = size_t{1} << 20;
+  limits.max_band_queue_bytes = size_t{1} << 20;
   const ViewPlan plan = plan_view(request, *registry.find("phantom"), 0, limits);
   const ViewComputation computed = compute_view(plan, 1);
   std::string s;
@@ -262,7 +262,7 @@ void coded_seeds(const DatasetRegistry& registry) {
       if (J < 1) continue;  // the wavelet's reach does not fit this M
       v1::ViewRequest request = view(1, M, J, wavelet, v1::CODING_EMBEDDED).view_request();
       ViewLimits limits;
-      limits.max_band_frame_bytes = size_t{1} << 20;
+      limits.max_band_queue_bytes = size_t{1} << 20;
       const ViewPlan plan = plan_view(request, *registry.find("phantom"), 0, limits);
       const ViewComputation computed = compute_view(plan, 1);
       const auto coded = encode_coded_view(plan, computed);
