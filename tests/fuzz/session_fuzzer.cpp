@@ -35,6 +35,9 @@
 #include <boost/asio/write.hpp>
 #include <boost/asio/thread_pool.hpp>
 
+#include <spdlog/sinks/null_sink.h>
+
+#include "common/log.h"
 #include "server/dataset_registry.h"
 #include "server/phantom.h"
 #include "server/session.h"
@@ -65,10 +68,11 @@ struct World {
     o.control_reserve_bytes = 4 * 1024;
     o.chunk_bytes = 512;
     o.memory_budget_bytes = 8 << 20;
-    o.log_requests = true;
     context.pool = &pool;
-    // Log lines are built (escaping, truncation) and dropped.
-    context.log = [](const std::string& line) { (void)line; };
+    // Every log line is built (formatting, escaping, truncation) and dropped.
+    const auto sink = std::make_shared<spdlog::sinks::null_sink_mt>();
+    context.server_log = fwvr::make_logger("server", spdlog::level::trace, sink);
+    context.session_log = fwvr::make_logger("session", spdlog::level::trace, sink);
   }
 };
 
