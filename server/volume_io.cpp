@@ -137,6 +137,55 @@ std::uint64_t file_size_or_throw(const std::string& path, const std::string& wha
   return size;
 }
 
+// The raw NIfTI-1 header (348 bytes; .nii.gz decompressed) and whether its
+// byte order is the other one (sizeof_hdr = 348 in the file's order).
+struct NiftiHeader {
+  unsigned char bytes[348];
+  bool swap = false;
+  template <class T>
+  T field(std::size_t offset) const {
+    T value;
+    std::memcpy(&value, bytes + offset, sizeof value);
+    if (swap) {
+      unsigned char* p = reinterpret_cast<unsigned char*>(&value);
+      std::reverse(p, p + sizeof value);
+    }
+    return value;
+  }
+};
+
+NiftiHeader read_nifti_header(const std::string& path) {
+  gzFile gz = gzopen(path.c_str(), "rb");  // reads uncompressed files transparently
+  require(gz != nullptr, path + ": cannot open");
+  NiftiHeader h;
+  const int got = gzread(gz, h.bytes, sizeof h.bytes);
+  gzclose(gz);
+  require(got == static_cast<int>(sizeof h.bytes), path + ": NIfTI header shorter than 348 bytes");
+  std::int32_t sizeof_hdr;
+  std::memcpy(&sizeof_hdr, h.bytes, 4);
+  h.swap = sizeof_hdr != 348;
+  return h;
+}
+
+// Before ITK reads the header: ITK 5.2 builds the orientation from the
+// quaternion and srow fields through vnl_svd, which calls abort() on a
+// non-finite element (found by tests/fuzz volume_nifti), so one hostile file
+// would end the server. nifti1.h offsets: pixdim[8] 76, quatern_b..qoffset_z
+// 256..276, srow_x/y/z 280..324 (all float).
+void check_nifti_orientation_fields(const std::string& path) {
+  const NiftiHeader h = read_nifti_header(path);
+  auto finite_run = [&](std::size_t offset, int count, const char* name) {
+    for (int i = 0; i < count; ++i) {
+      const float v = h.field<float>(offset + 4 * static_cast<std::size_t>(i));
+      require(std::isfinite(v), path + ": non-finite NIfTI " + name + "[" + std::to_string(i) + "] (" +
+                                    std::to_string(v) + ")");
+    }
+  };
+  finite_run(76, 8, "pixdim");
+  finite_run(256, 6, "quatern_b..qoffset_z");
+  finite_run(280, 12, "srow_x..srow_z");
+}
+
 // Two NIfTI quirks ITK does not report, so we read the raw header and count
 // the payload ourselves:
 // * niftilib zero-fills whatever a file lacks and ITK raises no error, so a
@@ -559,6 +608,7 @@ Volume read_volume(const std::string& path) {
   require(io->CanReadFile(path.c_str()),
           path + ": not a readable " + format_name(format) + " file (bad or missing header)");
   io->SetFileName(path);
+  if (format == Format::kNifti) check_nifti_orientation_fields(path);
   try {
     io->ReadImageInformation();
   } catch (const itk::ExceptionObject& e) {
