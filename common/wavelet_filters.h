@@ -61,6 +61,9 @@ enum class Wavelet { kHaar, kSpline2, kCdf97 };
 // The wavelet of a view that names none (an empty ViewRequest.wavelet on the
 // wire, docs/protocol.md), the one default of the library, the client and the viewer.
 inline constexpr Wavelet kDefaultWavelet = Wavelet::kHaar;
+// fwvr-render's wavelet for a coded (embedded) stream when --wavelet is not
+// given: the one whose stream needs the fewest bytes (docs/results.md).
+inline constexpr Wavelet kDefaultCodedWavelet = Wavelet::kCdf97;
 
 Wavelet parse_wavelet(const std::string& name);  // throws fwvr::Error listing names
 std::string wavelet_name(Wavelet wavelet);

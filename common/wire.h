@@ -37,6 +37,8 @@ namespace fwvr {
 // 1: one Band message per band. 2: bands may be split into chunks
 // (Band.chunk_offset / band_bytes, see BandAssembler). 3: the embedded coded
 // stream (CodedPacket), budgets, target PSNR and resume (CacheState).
+// fwvr-server's TCP port, and the clients', unless --port says otherwise.
+inline constexpr uint16_t kDefaultPort = 7341;
 inline constexpr uint32_t kProtocolVersion = 3;
 inline constexpr uint32_t kMinProtocolVersion = 1;
 inline constexpr uint32_t kFirstChunkedVersion = 2;

@@ -17,6 +17,7 @@
 #include "common/error.h"
 #include "common/fft.h"
 #include "common/image_io.h"
+#include "common/wire.h"
 
 namespace {
 
@@ -104,7 +105,7 @@ void add_options(CLI::App& app, CommandLine& c, StreamClientOptions& co, ViewPar
 int run(int argc, char** argv) {
   CommandLine c;
   StreamClientOptions co;
-  co.port = 7341;
+  co.port = kDefaultPort;
   ViewParams p;
   p.direction = {0, 1, 0};
   CLI::App app{"fwvr-client --headless: stream views from fwvr-server and write every stage.", "fwvr-client"};

@@ -173,7 +173,7 @@ int run(int argc, char** argv) {
   o.spectrum.storage = parse_storage(c.storage);
   o.spectrum.effort = c.measure ? FftEffort::kMeasure : FftEffort::kEstimate;
   o.coded = c.coding == "coded";
-  o.wavelet = parse_wavelet(!c.wavelet.empty() ? c.wavelet : o.coded ? "cdf97" : "haar");
+  o.wavelet = !c.wavelet.empty() ? parse_wavelet(c.wavelet) : o.coded ? kDefaultCodedWavelet : kDefaultWavelet;
   const bool transmission = c.transmission, stages = c.stages;
   const bool windowed = app.count("--window") > 0;
   const double window = c.window, level = c.level;

@@ -17,6 +17,7 @@
 #include "common/error.h"
 #include "common/fft.h"
 #include "common/log.h"
+#include "common/wire.h"
 #include "server/memory.h"
 #include "server/phantom.h"
 #include "server/volume_io.h"
@@ -163,7 +164,7 @@ int run(int argc, char** argv) {
   DatasetOptions d;
   SpectrumOptions spectrum;
   StreamServerOptions o;
-  o.port = 7341;
+  o.port = kDefaultPort;
   CLI::App app{"fwvr-server: streams Fourier-wavelet X-ray renderings progressively (docs/protocol.md).",
                "fwvr-server"};
   setup_app(app);
