@@ -113,6 +113,9 @@ RenderResult render_offline(const RenderOptions& o) {
     return result;
   }
 
+  // Before the build: a refused view costs no FFT.
+  check_field_of_view(planned_period(volume.dims, volume.spacing, o.spectrum.pad), o.spectrum.kernel, grid_basis,
+                      result.size, result.pixel);
   t0 = Clock::now();
   SpectrumOptions spectrum_options = o.spectrum;
   if (!spectrum_options.progress) spectrum_options.progress = o.progress;
@@ -121,7 +124,6 @@ RenderResult render_offline(const RenderOptions& o) {
   result.padded_dims = spectrum.padded_dims();
   result.spectrum_bytes = spectrum.bytes_held();
 
-  check_field_of_view(spectrum, spectrum.resolve(o.spectrum.kernel), grid_basis, result.size, result.pixel);
   step("view");
   SliceRequest request{grid_basis, result.size, result.pixel, o.spectrum.kernel};
   t0 = Clock::now();

@@ -18,12 +18,26 @@ bool suppresses_replicas(const KernelSpec& kernel, double sigma) {
   return gridding && kernel.premultiply && kernel.width >= 6 && sigma >= 1.2 - 1e-9;
 }
 
-void check_field_of_view(const Spectrum& spectrum, const KernelSpec& kernel, const ViewBasis& b, int size,
+double Period::oversampling() const {
+  double sigma = 1e300;
+  for (int a = 0; a < 3; ++a) sigma = std::min(sigma, double(padded[a]) / dims[a]);
+  return sigma;
+}
+
+Period period_of(const Spectrum& spectrum) {
+  return {spectrum.volume_dims(), spectrum.padded_dims(), spectrum.spacing(), spectrum.options().pad};
+}
+
+Period planned_period(const std::array<int, 3>& dims, const std::array<double, 3>& spacing, double pad) {
+  return {dims, padded_dims_for(dims, pad), spacing, pad};
+}
+
+void check_field_of_view(const Period& period, const KernelSpec& kernel, const ViewBasis& b, int size,
                          double pixel) {
-  if (suppresses_replicas(kernel, spectrum.oversampling())) return;
-  const auto& n = spectrum.volume_dims();
-  const auto& p = spectrum.padded_dims();
-  const auto& s = spectrum.spacing();
+  if (suppresses_replicas(kernel, period.oversampling())) return;
+  const auto& n = period.dims;
+  const auto& p = period.padded;
+  const auto& s = period.spacing;
   const double fov = size * pixel;
   for (int i = 0; i < 3; ++i) {
     const double reach = 0.5 * fov * (std::abs(b.u[i]) + std::abs(b.v[i]));
@@ -36,7 +50,7 @@ void check_field_of_view(const Spectrum& spectrum, const KernelSpec& kernel, con
                     "suppress copies: use --fit or a smaller --size/--pixel, a larger --pad (now %.2f), or "
                     "kernel es6 / kb6",
                     size, pixel, fov, "xyz"[i], p[i] * s[i], first_copy, kernel_name(kernel).c_str(),
-                    spectrum.options().pad);
+                    period.pad);
       throw Error(text);
     }
   }

@@ -40,11 +40,29 @@ double fit_pixel(const std::array<int, 3>& dims, const std::array<double, 3>& sp
 // keeps the copies below 1e-3 of the object's maximum (rule above).
 bool suppresses_replicas(const KernelSpec& kernel, double sigma);
 
+// What the replica check needs of a spectrum: N, P, s and the padding it
+// was asked for. Known before the spectrum is built (planned_period), so
+// fwvr-render refuses a ghosted view before it spends the FFT on it.
+struct Period {
+  std::array<int, 3> dims{};     // N
+  std::array<int, 3> padded{};   // P
+  std::array<double, 3> spacing{};
+  double pad = 0;
+  double oversampling() const;   // sigma = min_i P_i / N_i, as Spectrum::oversampling
+};
+Period period_of(const Spectrum& spectrum);
+// P as Spectrum::build will choose it for this volume and pad.
+Period planned_period(const std::array<int, 3>& dims, const std::array<double, 3>& spacing, double pad);
+
 // Throws fwvr::Error when the view (basis in the volume frame, M, s) shows a
 // copy of the volume with `kernel` (rule above); the message names the
 // axis, the field of view and the period, and the ways out: --fit or a
 // smaller field of view, a larger --pad, or es6/kb6.
-void check_field_of_view(const Spectrum& spectrum, const KernelSpec& kernel, const ViewBasis& volume_basis,
-                         int size, double pixel);
+void check_field_of_view(const Period& period, const KernelSpec& kernel, const ViewBasis& volume_basis, int size,
+                         double pixel);
+inline void check_field_of_view(const Spectrum& spectrum, const KernelSpec& kernel, const ViewBasis& volume_basis,
+                                int size, double pixel) {
+  check_field_of_view(period_of(spectrum), kernel, volume_basis, size, pixel);
+}
 
 }  // namespace fwvr

@@ -64,20 +64,6 @@ void check_voxel_count(const Volume& volume) {
               " values, its dimensions need " + std::to_string(volume.voxel_count()));
 }
 
-// P_i = next_fast_size(ceil((1 + pad) N_i)); the 1e-9 keeps 1.2 * 20 at 24
-// despite binary rounding of 1.2.
-std::array<int, 3> padded_dims_for(const std::array<int, 3>& N, double pad) {
-  constexpr double kMaxLength = 1 << 16;
-  std::array<int, 3> P{};
-  for (int a = 0; a < 3; ++a) {
-    const double want = std::ceil((1 + pad) * N[a] - 1e-9);
-    require(want <= kMaxLength, "spectrum: padded length " + std::to_string(want) + " along axis " +
-                                    std::to_string(a) + " exceeds " + std::to_string(int(kMaxLength)));
-    P[a] = next_fast_size(static_cast<int>(want));
-  }
-  return P;
-}
-
 // Size checks before any allocation: element indices are int (the gather's
 // offset tables), and the peak (the in-place FFT array + the stored copy)
 // must fit in 3/4 of physical memory.
@@ -205,6 +191,20 @@ void store_with_ghosts(const cfloat* out, const std::array<int, 3>& P, StoredSpe
 }
 
 }  // namespace
+
+// P_i = next_fast_size(ceil((1 + pad) N_i)); the 1e-9 keeps 1.2 * 20 at 24
+// despite binary rounding of 1.2.
+std::array<int, 3> padded_dims_for(const std::array<int, 3>& N, double pad) {
+  constexpr double kMaxLength = 1 << 16;
+  std::array<int, 3> P{};
+  for (int a = 0; a < 3; ++a) {
+    const double want = std::ceil((1 + pad) * N[a] - 1e-9);
+    require(want <= kMaxLength, "spectrum: padded length " + std::to_string(want) + " along axis " +
+                                    std::to_string(a) + " exceeds " + std::to_string(int(kMaxLength)));
+    P[a] = next_fast_size(static_cast<int>(want));
+  }
+  return P;
+}
 
 Spectrum::Spectrum(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 Spectrum::Spectrum(Spectrum&&) noexcept = default;

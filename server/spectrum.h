@@ -63,6 +63,10 @@ struct SpectrumBuildStats {
 
 class Spectrum;
 
+// P_i = next_fast_size(ceil((1 + pad) N_i)), the padded dims a build with
+// this pad gives. Throws fwvr::Error past the longest supported axis.
+std::array<int, 3> padded_dims_for(const std::array<int, 3>& N, double pad);
+
 // A kernel checked against one spectrum (its spatial weight and width match
 // what the spectrum was built for) and resolved (oversampling 0 replaced by
 // the spectrum's), with its tap polynomials: what slice extraction takes, so

@@ -239,6 +239,12 @@ class Viewer {
       dirty_ = true;
     }
     for (StageImage& s : update.stages) show(std::move(s));
+    // A refused view delivers no final stage: the HUD stops waiting once
+    // the source has nothing open, and the next request goes out as usual.
+    if (status_.waiting && !source_.busy()) {
+      status_.waiting = false;
+      dirty_ = true;
+    }
   }
 
   void show(StageImage&& s) {

@@ -146,6 +146,7 @@ TEST_CASE("fwvr-render refuses a ghosted field of view, naming --pad and --fit",
   CHECK(r.status == 2);
   CHECK(r.output.find("--pad") != std::string::npos);
   CHECK(r.output.find("--fit") != std::string::npos);
+  CHECK(r.output.find(" pad (") == std::string::npos);  // refused before the spectrum build's steps
   CHECK(run_render("--phantom 64 --size 128 --pixel 1 -o " + temp_path("wide.exr")).status == 0);
   CHECK(run_render("--phantom 64 --fit --pixel 1 -o " + temp_path("wide.exr")).status == 2);
 }
