@@ -73,6 +73,8 @@ include(${ITK_USE_FILE})   # registers the IO factories named above
 # mode); Boost.Asio 1.74 is header-only (Boost::headers, no Boost::system).
 find_package(Protobuf 3.21 REQUIRED)
 find_package(Boost 1.74 REQUIRED)
+# TLS of the stream (common/tls.h): Asio's SSL stream over Debian 12's OpenSSL 3.0.
+find_package(OpenSSL 3.0 REQUIRED)
 if(FWVR_BUILD_VIEWER)
   find_package(glfw3 3.3 REQUIRED)
   find_package(OpenGL REQUIRED)

@@ -4,6 +4,7 @@
 #include <thread>
 
 #include "common/error.h"
+#include "common/tls.h"
 #include "common/wire.h"
 
 namespace fwvr {
@@ -22,6 +23,7 @@ bool retryable(const std::exception& e) {
         return false;  // the request itself (or our token, or our version) is wrong
     }
   }
+  if (dynamic_cast<const TlsVerifyError*>(&e)) return false;  // the certificate will not change by asking again
   return dynamic_cast<const Error*>(&e) != nullptr;  // connect, send, receive, timeouts
 }
 

@@ -4,8 +4,9 @@
 // connection fails (reset, closed, timed out) or the server says it is
 // stopping or full, it connects again after a back-off, opens the same
 // dataset and asks for the view again from the start; any other error reply
-// (a bad request, an unknown dataset, an unauthorised token) is the caller's
-// and is thrown at once, since asking again cannot change it.
+// (a bad request, an unknown dataset, an unauthorised token) or a failed TLS
+// certificate check (TlsVerifyError) is the caller's and is thrown at once,
+// since asking again cannot change it.
 //
 // Back-off: attempt a (0-based) waits min(max_delay, initial_delay 2^a)
 // scaled by a uniform factor in [0.5, 1) (jitter, so that the clients of a

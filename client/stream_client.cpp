@@ -25,17 +25,22 @@ ProtocolError error_from(const v1::ErrorReply& e) {
 }  // namespace
 
 StreamClient::StreamClient(StreamClientOptions options)
-    : options_(std::move(options)), socket_(io_), decoder_(options_.max_frame_bytes), read_buffer_(64 * 1024) {}
+    : options_(std::move(options)),
+      tls_context_(options_.tls.enabled ? make_client_tls_context(options_.tls.ca_file) : nullptr),
+      transport_(io_.get_executor()),
+      decoder_(options_.max_frame_bytes),
+      read_buffer_(64 * 1024) {}
 
 StreamClient::~StreamClient() { close(); }
 
-bool StreamClient::connected() const { return socket_.is_open(); }
+bool StreamClient::connected() const { return transport_.socket().is_open(); }
 
 void StreamClient::close() {
   boost::system::error_code ec;
-  if (socket_.is_open()) {
-    socket_.shutdown(tcp::socket::shutdown_both, ec);
-    socket_.close(ec);
+  tcp::socket& socket = transport_.socket();
+  if (socket.is_open()) {
+    socket.shutdown(tcp::socket::shutdown_both, ec);
+    socket.close(ec);
   }
 }
 
@@ -45,7 +50,7 @@ void StreamClient::run_for(std::chrono::milliseconds timeout, const bool& done) 
   if (!done) {
     // Timed out: cancel the operation and let its handler run.
     boost::system::error_code ec;
-    socket_.cancel(ec);
+    transport_.socket().cancel(ec);
     io_.restart();
     io_.run();
   }
@@ -58,20 +63,44 @@ void StreamClient::connect(bool send_hello) {
   require(!ec, "cannot resolve " + options_.host + ": " + ec.message());
   bool done = false;
   boost::system::error_code connect_ec = asio::error::would_block;
-  socket_.close(ec);
-  socket_.open(endpoints.begin()->endpoint().protocol(), ec);
+  close();
+  tcp::socket socket(io_);
+  socket.open(endpoints.begin()->endpoint().protocol(), ec);
   require(!ec, "socket: " + ec.message());
   if (options_.receive_buffer > 0) {
-    socket_.set_option(asio::socket_base::receive_buffer_size(options_.receive_buffer), ec);
+    socket.set_option(asio::socket_base::receive_buffer_size(options_.receive_buffer), ec);
   }
-  socket_.async_connect(endpoints.begin()->endpoint(), [&](const boost::system::error_code& e) {
+  transport_ = Transport(std::move(socket));
+  received_any_ = false;
+  decoder_ = FrameDecoder(options_.max_frame_bytes);
+  const std::string where = options_.host + ":" + std::to_string(options_.port);
+  transport_.socket().async_connect(endpoints.begin()->endpoint(), [&](const boost::system::error_code& e) {
     connect_ec = e;
     done = true;
   });
   run_for(options_.timeout, done);
-  require(done && !connect_ec, "cannot connect to " + options_.host + ":" + std::to_string(options_.port) + ": " +
-                                   (done ? connect_ec.message() : std::string("timeout")));
-  socket_.set_option(tcp::no_delay(true), ec);
+  require(done && !connect_ec, "cannot connect to " + where + ": " + (done ? connect_ec.message() : std::string("timeout")));
+  transport_.socket().set_option(tcp::no_delay(true), ec);
+  if (tls_context_) {
+    transport_ = Transport(std::move(transport_.socket()), *tls_context_);
+    transport_.expect_server_name(options_.tls.server_name.empty() ? options_.host : options_.tls.server_name);
+    done = false;
+    boost::system::error_code handshake_ec = asio::error::would_block;
+    transport_.async_handshake(asio::ssl::stream_base::client, [&](const boost::system::error_code& e) {
+      handshake_ec = e;
+      done = true;
+    });
+    run_for(options_.timeout, done);
+    if (!done || handshake_ec) {
+      const long verify = SSL_get_verify_result(transport_.ssl_stream()->native_handle());
+      const std::string why = done ? describe_tls_failure(handshake_ec, transport_.ssl_stream()->native_handle())
+                                   : std::string("timeout");
+      close();
+      const std::string message = "TLS handshake with " + where + " failed: " + why;
+      if (done && verify != X509_V_OK) throw TlsVerifyError(message);
+      throw Error(message);
+    }
+  }
   if (!send_hello) return;
 
   v1::ClientMessage hello;
@@ -88,7 +117,7 @@ void StreamClient::connect(bool send_hello) {
 
 void StreamClient::send_raw(const std::string& bytes) {
   boost::system::error_code ec;
-  asio::write(socket_, asio::buffer(bytes), ec);
+  asio::write(transport_, asio::buffer(bytes), ec);
   if (ec) throw Error("send failed: " + ec.message());
 }
 
@@ -105,22 +134,33 @@ std::optional<v1::ServerMessage> StreamClient::read_message(std::chrono::millise
     }
     const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
     if (left.count() <= 0) return std::nullopt;
-    require(socket_.is_open(), "connection closed");
+    require(transport_.socket().is_open(), "connection closed");
     bool done = false;
     boost::system::error_code read_ec;
     size_t got = 0;
-    socket_.async_read_some(asio::buffer(read_buffer_), [&](const boost::system::error_code& e, size_t n) {
+    transport_.async_read_some(asio::buffer(read_buffer_), [&](const boost::system::error_code& e, size_t n) {
       read_ec = e;
       got = n;
       done = true;
     });
     run_for(left, done);
+    if (got && !received_any_ && !transport_.tls() && got >= 2 && (read_buffer_[0] == 0x15 || read_buffer_[0] == 0x16) &&
+        read_buffer_[1] == 0x03) {
+      // A TLS record (alert 0x15 or handshake 0x16, version 3.x): no fwvr
+      // frame starts so (its body would begin with tag byte 0x03, field 0).
+      close();
+      throw Error("the server at " + options_.host + ":" + std::to_string(options_.port) +
+                  " answered with TLS: connect with --tls");
+    }
+    if (got) received_any_ = true;
     if (got) decoder_.feed(read_buffer_.data(), got);
     if (read_ec == asio::error::operation_aborted) continue;  // timeout: loop ends on the deadline
     if (read_ec) {
       close();
-      if (read_ec == asio::error::eof) {
-        throw Error(decoder_.mid_frame() ? "connection closed in the middle of a frame" : "connection closed by the server");
+      if (tls_peer_closed(read_ec)) {
+        throw Error(decoder_.mid_frame() ? "connection closed in the middle of a frame"
+                    : received_any_     ? "connection closed by the server"
+                                        : "connection closed by the server without a reply (a TLS port? then --tls)");
       }
       throw Error("receive failed: " + read_ec.message());
     }

@@ -36,6 +36,12 @@
 // measures the link (downlink bytes per second over each coded view's
 // packets, and request -> first frame) and sends both with interacting
 // requests that give a frame interval, so the server sizes their budget.
+//
+// TLS (options.tls, common/tls.h): after the TCP connect, a handshake under
+// the same timeout, verifying the server's certificate against the CA file
+// (or the system store) and its name against options.tls.server_name or the
+// host; a failed check throws TlsVerifyError. A plaintext client that gets
+// TLS bytes back (a TLS server's alert) throws an Error saying so, at once.
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
@@ -56,6 +62,7 @@
 #include "common/fft.h"
 #include "common/geometry.h"
 #include "common/image.h"
+#include "common/tls.h"
 #include "common/wire.h"
 #include "proto/fwvr.pb.h"
 
@@ -67,6 +74,7 @@ struct StreamClientOptions {
   int viewport_width = 0;           // pixels of the display area; 0 = unknown (no limit)
   int viewport_height = 0;
   std::string token;
+  TlsClientOptions tls;             // off: plaintext
   std::string client_name = "fwvr-client";
   uint32_t max_version = kProtocolVersion;
   uint32_t min_version = kMinProtocolVersion;
@@ -172,7 +180,9 @@ class StreamClient {
 
   StreamClientOptions options_;
   boost::asio::io_context io_;
-  boost::asio::ip::tcp::socket socket_;
+  std::shared_ptr<boost::asio::ssl::context> tls_context_;  // options_.tls.enabled
+  Transport transport_;
+  bool received_any_ = false;       // a byte has arrived on this connection
   FrameDecoder decoder_;
   std::vector<char> read_buffer_;
   v1::ServerHello server_hello_;

@@ -14,6 +14,8 @@ target_link_libraries(fwvr_common
 find_package(CLI11 2.1 CONFIG REQUIRED)
 find_package(nlohmann_json 3.11 CONFIG REQUIRED)
 target_link_libraries(fwvr_common PUBLIC CLI11::CLI11 nlohmann_json::nlohmann_json)
+# common/tls.h: the transport of both sides (Asio's SSL stream, OpenSSL).
+target_link_libraries(fwvr_common PUBLIC Boost::headers OpenSSL::SSL OpenSSL::Crypto)
 # The version for --version, on cli.cpp alone (a PUBLIC definition would
 # rebuild every file when the version changes).
 set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/cli.cpp PROPERTIES

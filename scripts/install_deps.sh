@@ -7,6 +7,7 @@ PACKAGES=(
   cmake ninja-build pkg-config g++
   libfftw3-dev zlib1g-dev libpng-dev libspdlog-dev libopenexr-dev libimath-dev libinsighttoolkit5-dev
   libboost-dev protobuf-compiler libprotobuf-dev
+  libssl-dev openssl ca-certificates  # TLS (common/tls.h); openssl makes the TLS tests' certificates
   libglfw3-dev libgl-dev libgl1-mesa-dri xvfb xauth
   catch2
   haproxy  # the scale-out test (tests/cmd/haproxy_failover.cpp)

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "common/log.h"
+#include "server/hello_throttle.h"
 #include "server/link_shaper.h"
 
 namespace fwvr {
@@ -22,6 +23,15 @@ struct StreamServerOptions {
   int max_sessions = 64;
   int max_sessions_per_address = 32;  // sessions from one client IP address (refused ones never count)
   std::string token;               // required in Hello when not empty
+  // TLS (common/tls.h, docs/protocol.md): PEM certificate chain and private
+  // key, both or neither (plaintext).
+  std::string tls_cert_file;
+  std::string tls_key_file;
+  // Without TLS a token travels in clear text: a server with a token and no
+  // TLS refuses to start (fwvr::Error) unless this is set.
+  bool allow_plaintext_token = false;
+  // Failed hellos (wrong token) slow down per client address.
+  HelloThrottleOptions hello_throttle;
   std::string server_name = "fwvr-server";
 
   // Limits (untrusted input).

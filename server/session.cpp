@@ -80,7 +80,7 @@ bool constant_time_equal(const std::string& a, const std::string& b) {
 }
 
 bool is_disconnect(const boost::system::error_code& ec) {
-  return ec == asio::error::eof || ec == asio::error::connection_reset ||
+  return tls_peer_closed(ec) || ec == asio::error::connection_reset ||
          ec == asio::error::operation_aborted || ec == asio::error::broken_pipe ||
          ec == asio::error::bad_descriptor;
 }
@@ -88,7 +88,7 @@ bool is_disconnect(const boost::system::error_code& ec) {
 }  // namespace
 
 Session::Session(tcp::socket socket, Strand strand, SessionContext& context, uint64_t id)
-    : socket_(std::move(socket)),
+    : transport_(context.tls ? Transport(std::move(socket), *context.tls) : Transport(std::move(socket))),
       strand_(std::move(strand)),
       ctx_(context),
       id_(id),
@@ -98,14 +98,17 @@ Session::Session(tcp::socket socket, Strand strand, SessionContext& context, uin
       wake_(strand_),
       shape_timer_(strand_),
       watchdog_timer_(strand_),
-      uplink_timer_(strand_) {
+      uplink_timer_(strand_),
+      hello_timer_(strand_) {
+  transport_ready_ = !transport_.tls();
+  tcp::socket& sock = transport_.socket();
   boost::system::error_code ec;
-  const auto ep = socket_.remote_endpoint(ec);
+  const auto ep = sock.remote_endpoint(ec);
   address_ = ec ? std::string("?") : ep.address().to_string();
   peer_ = ec ? std::string("?") : address_ + ":" + std::to_string(ep.port());
-  socket_.set_option(tcp::no_delay(true), ec);
+  sock.set_option(tcp::no_delay(true), ec);
   if (ctx_.options.socket_send_buffer > 0) {
-    socket_.set_option(asio::socket_base::send_buffer_size(ctx_.options.socket_send_buffer), ec);
+    sock.set_option(asio::socket_base::send_buffer_size(ctx_.options.socket_send_buffer), ec);
   }
   if (ctx_.options.link.active()) {
     shaper_.emplace(ctx_.options.link);
@@ -124,7 +127,8 @@ void Session::start(std::optional<v1::ErrorCode> reject, const std::string& why)
   auto self = shared_from_this();
   if (reject) stat_refused_ = true;
   asio::dispatch(strand_, guarded([self, reject, why] {
-    if (reject) self->fail(*reject, why);
+    if (reject && self->transport_ready_) self->fail(*reject, why);
+    if (reject && !self->transport_ready_) self->pending_reject_.emplace(*reject, why);
     // A coroutine's escaping exception arrives here, on the strand.
     const auto ended = [self](std::exception_ptr e) {
       if (e) self->on_handler_exception(e, "coroutine");
@@ -163,7 +167,7 @@ asio::awaitable<size_t> Session::read_message(v1::ClientMessage& message) {
   uint8_t byte = 0;
   bool first = true;
   do {
-    co_await asio::async_read(socket_, asio::buffer(&byte, 1), asio::use_awaitable);
+    co_await asio::async_read(transport_, asio::buffer(&byte, 1), asio::use_awaitable);
     if (first && hello_done_) {
       frame_deadline_ = Clock::now() + seconds(ctx_.options.read_timeout_s);
       watchdog_timer_.cancel();  // re-arm at the (earlier) frame deadline
@@ -171,7 +175,7 @@ asio::awaitable<size_t> Session::read_message(v1::ClientMessage& message) {
     first = false;
   } while (!prefix.feed(byte));
   body_.resize(prefix.length());
-  if (!body_.empty()) co_await asio::async_read(socket_, asio::buffer(body_), asio::use_awaitable);
+  if (!body_.empty()) co_await asio::async_read(transport_, asio::buffer(body_), asio::use_awaitable);
   if (hello_done_) frame_deadline_ = Clock::time_point::max();
   parse_frame_body(body_.data(), body_.size(), message);
   co_return frame_size(body_.size());
@@ -179,6 +183,23 @@ asio::awaitable<size_t> Session::read_message(v1::ClientMessage& message) {
 
 asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
   (void)self;
+  if (transport_.tls()) {
+    // Under the hello deadline (frame_deadline_): the watchdog closes the
+    // socket, which ends the handshake with an error.
+    boost::system::error_code ec;
+    co_await transport_.async_handshake(asio::ssl::stream_base::server, asio::redirect_error(asio::use_awaitable, ec));
+    if (ec || closed_) {
+      if (!closed_) {
+        log_problem(LogLevel::warn, "TLS handshake failed: " + describe_tls_failure(ec, nullptr));
+        if (peer_not_tls(ec)) co_await answer_plaintext_peer();
+      }
+      close();
+      co_return;
+    }
+    transport_ready_ = true;
+    wake_.cancel();  // the writer may start
+    if (pending_reject_) fail(pending_reject_->first, pending_reject_->second);
+  }
   bool peer_gone = false;
   bool half_closed = false;
   try {
@@ -187,6 +208,17 @@ asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
       const size_t frame_bytes = co_await read_message(message);
       if (closing_ || closed_) break;
       last_activity_ = Clock::now();
+      if (message.has_hello() && !hello_done_) {
+        const auto delay = hello_delay();
+        if (delay > Clock::duration::zero()) {
+          frame_deadline_ = Clock::time_point::max();  // the hello has arrived; the wait is bounded by the throttle's cap
+          watchdog_timer_.cancel();
+          hello_timer_.expires_after(delay);
+          boost::system::error_code ec;
+          co_await hello_timer_.async_wait(asio::redirect_error(asio::use_awaitable, ec));
+          if (closing_ || closed_) break;
+        }
+      }
       if (!uplink_shaper_) {
         handle(message);
         continue;
@@ -208,7 +240,7 @@ asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
     peer_gone = true;
     // Half-close after hello: the client has sent all it will send; the
     // writer finishes what it asked for, then closes (docs/protocol.md).
-    half_closed = e.code() == asio::error::eof && hello_done_ && !closing_ && !closed_;
+    half_closed = e.code() == asio::error::eof && hello_done_ && !closing_ && !closed_;  // TLS: close_notify
     if (!closing_ && !closed_ && !is_disconnect(e.code())) log_problem(LogLevel::warn, "read error: " + e.code().message());
   } catch (const std::exception& e) {
     fail(v1::ERROR_INTERNAL, e.what());
@@ -226,11 +258,35 @@ asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
     char sink[2048];
     while (!closed_) {
       boost::system::error_code ec;
-      co_await socket_.async_read_some(asio::buffer(sink), asio::redirect_error(asio::use_awaitable, ec));
+      co_await transport_.async_read_some(asio::buffer(sink), asio::redirect_error(asio::use_awaitable, ec));
       if (ec) break;
     }
   }
   close();
+}
+
+asio::awaitable<void> Session::answer_plaintext_peer() {
+  // A plaintext fwvr client reads this as a fatal ErrorReply; anything else
+  // just gets a few bytes before the close. The drain after the half-close
+  // keeps the kernel from resetting the connection (and destroying the
+  // reply) while the peer's bytes are unread; the watchdog ends it at the
+  // goodbye deadline.
+  v1::ServerMessage m;
+  auto* e = m.mutable_error();
+  e->set_code(v1::ERROR_PROTOCOL_STATE);
+  e->set_message("this port speaks TLS: connect with TLS (fwvr-client --tls)");
+  e->set_fatal(true);
+  const std::string frame = encode_frame(m, kMaxClientFrameBytes);
+  closing_ = true;
+  goodbye_deadline_ = Clock::now() + std::chrono::seconds(2);
+  watchdog_timer_.cancel();
+  tcp::socket& sock = transport_.socket();
+  boost::system::error_code ec;
+  co_await asio::async_write(sock, asio::buffer(frame), asio::redirect_error(asio::use_awaitable, ec));
+  if (ec || closed_) co_return;
+  sock.shutdown(tcp::socket::shutdown_send, ec);
+  char sink[512];
+  while (!closed_ && !ec) co_await sock.async_read_some(asio::buffer(sink), asio::redirect_error(asio::use_awaitable, ec));
 }
 
 asio::awaitable<void> Session::uplink(std::shared_ptr<Session> self) {
@@ -281,6 +337,11 @@ void Session::handle(const v1::ClientMessage& message) {
   }
 }
 
+Session::Clock::duration Session::hello_delay() const {
+  if (!ctx_.hello_throttle || ctx_.options.token.empty()) return Clock::duration::zero();
+  return ctx_.hello_throttle->delay(address_, Clock::now());
+}
+
 void Session::on_hello(const v1::Hello& hello) {
   if (hello_done_) throw ProtocolError(v1::ERROR_PROTOCOL_STATE, "hello sent twice", true);
   const uint32_t max = hello.max_version();
@@ -293,8 +354,12 @@ void Session::on_hello(const v1::Hello& hello) {
                             std::to_string(kProtocolVersion),
                         true);
   }
-  if (!ctx_.options.token.empty() && !constant_time_equal(hello.token(), ctx_.options.token)) {
-    throw ProtocolError(v1::ERROR_UNAUTHORISED, "missing or wrong token", true);
+  if (!ctx_.options.token.empty()) {
+    if (!constant_time_equal(hello.token(), ctx_.options.token)) {
+      if (ctx_.hello_throttle) ctx_.hello_throttle->failed(address_, Clock::now());
+      throw ProtocolError(v1::ERROR_UNAUTHORISED, "missing or wrong token", true);
+    }
+    if (ctx_.hello_throttle) ctx_.hello_throttle->succeeded(address_);
   }
   hello_done_ = true;
   version_ = chosen;
@@ -849,6 +914,12 @@ void Session::send_error(const ProtocolError& error) { enqueue(error_message(err
 
 void Session::fail(v1::ErrorCode code, const std::string& message, uint64_t request_id) {
   if (closing_ || closed_) return;
+  if (!transport_ready_) {
+    // TLS handshake not completed: nothing can be sent.
+    log_problem(LogLevel::warn, "closed before the TLS handshake completed: " + message);
+    close();
+    return;
+  }
   closing_ = true;
   if (job_) job_->cancelled = true;
   // The goodbye replaces everything not yet being written, so it may pass the
@@ -904,9 +975,10 @@ void Session::close() {
   closing_ = true;
   if (job_) job_->cancelled = true;
   boost::system::error_code ec;
-  socket_.shutdown(tcp::socket::shutdown_both, ec);
-  socket_.close(ec);
+  transport_.socket().shutdown(tcp::socket::shutdown_both, ec);
+  transport_.socket().close(ec);
   wake_.cancel();
+  hello_timer_.cancel();
   shape_timer_.cancel();
   uplink_timer_.cancel();
   watchdog_timer_.cancel();
@@ -919,7 +991,7 @@ void Session::close() {
 
 asio::awaitable<void> Session::write_shaped(const std::string& bytes, Clock::time_point queued) {
   if (!shaper_) {
-    co_await asio::async_write(socket_, asio::buffer(bytes), asio::use_awaitable);
+    co_await asio::async_write(transport_, asio::buffer(bytes), asio::use_awaitable);
     stat_written_ += bytes.size();
     last_activity_ = Clock::now();
     co_return;
@@ -932,7 +1004,7 @@ asio::awaitable<void> Session::write_shaped(const std::string& bytes, Clock::tim
       shape_timer_.expires_at(when);
       co_await shape_timer_.async_wait(asio::use_awaitable);
     }
-    co_await asio::async_write(socket_, asio::buffer(bytes.data() + pos, n), asio::use_awaitable);
+    co_await asio::async_write(transport_, asio::buffer(bytes.data() + pos, n), asio::use_awaitable);
     pos += n;
     stat_written_ += n;
     last_activity_ = Clock::now();
@@ -942,12 +1014,18 @@ asio::awaitable<void> Session::write_shaped(const std::string& bytes, Clock::tim
 asio::awaitable<void> Session::writer(std::shared_ptr<Session> self) {
   (void)self;
   try {
+    while (!transport_ready_ && !closed_) {  // TLS: the reader's handshake first
+      wake_.expires_at(Clock::time_point::max());
+      boost::system::error_code ec;
+      co_await wake_.async_wait(asio::redirect_error(asio::use_awaitable, ec));
+    }
     while (!closed_) {
       if (queue_.empty()) {
         if (closing_) {
           // Goodbye written: half-close; the reader drains until the peer closes.
+          // TLS: a TCP half-close without close_notify (common/tls.h).
           boost::system::error_code ec;
-          socket_.shutdown(tcp::socket::shutdown_send, ec);
+          transport_.socket().shutdown(tcp::socket::shutdown_send, ec);
           break;
         }
         if (read_closed_ && !producing_ && (!job_ || job_->finished) && inbox_.empty()) {

@@ -24,6 +24,14 @@
 // posted back to the strand, ends in fail(): a fatal ErrorReply when the
 // socket still works, then close. No exception leaves a handler, so a
 // session's failure never reaches io_context::run() (the process).
+//
+// TLS (common/tls.h): with a server certificate the reader first runs the
+// handshake, asynchronously on the strand (other sessions go on), under the
+// hello deadline: a client that never completes it is closed at that
+// deadline and holds its slot until then, like a client that never sends
+// hello. Nothing is written before the handshake has completed (the writer
+// waits for it); a refused connection (server busy) gets its error once the
+// handshake is done, and an error before that closes the connection.
 
 #include <utility>  // before awaitable.hpp: Boost 1.74 uses std::exchange without it
 
@@ -44,9 +52,11 @@
 #include <vector>
 
 #include "common/log.h"
+#include "common/tls.h"
 #include "common/wire.h"
 #include "proto/fwvr.pb.h"
 #include "server/dataset_registry.h"
+#include "server/hello_throttle.h"
 #include "server/link_shaper.h"
 #include "server/server_options.h"
 #include "server/view_plan.h"
@@ -66,6 +76,9 @@ struct SessionContext {
   std::atomic<bool> stopping{false};
   std::atomic<size_t> memory_used{0};       // queues + compute leases, all sessions
   std::atomic<uint64_t> views_finished{0};  // for the trim timer
+  std::shared_ptr<asio::ssl::context> tls;  // null: plaintext
+  // Failed hellos per client address (null: no slowdown, e.g. the fuzzer).
+  HelloThrottle* hello_throttle = nullptr;
 };
 
 struct ViewJob;
@@ -101,12 +114,15 @@ class Session : public std::enable_shared_from_this<Session> {
   asio::awaitable<void> uplink(std::shared_ptr<Session> self);
   // Reads one frame; returns its size on the wire (prefix included).
   asio::awaitable<size_t> read_message(v1::ClientMessage& message);
+  // TLS port, plaintext peer: a plaintext ErrorReply saying so, then close.
+  asio::awaitable<void> answer_plaintext_peer();
   // handle() with the reader's error path (a fatal error ends the session).
   void handle_delayed(const v1::ClientMessage& message);
   asio::awaitable<void> write_shaped(const std::string& bytes, Clock::time_point queued);
 
   void handle(const v1::ClientMessage& message);
   void on_hello(const v1::Hello& hello);
+  Clock::duration hello_delay() const;  // HelloThrottle's wait for this address (0: none)
   void on_list();
   void on_open(const v1::OpenDataset& open);
   void on_view(const v1::ViewRequest& request);
@@ -156,7 +172,7 @@ class Session : public std::enable_shared_from_this<Session> {
   void log_problem(LogLevel level, const std::string& text);
   void log_suppressed(std::uint64_t count);
 
-  tcp::socket socket_;
+  Transport transport_;
   Strand strand_;
   SessionContext& ctx_;
   const uint64_t id_;
@@ -171,6 +187,15 @@ class Session : public std::enable_shared_from_this<Session> {
   std::optional<LinkShaper> uplink_shaper_;
   std::deque<std::pair<v1::ClientMessage, Clock::time_point>> inbox_;
   asio::steady_timer uplink_timer_;
+
+  // TLS: false until the handshake has completed (true at once without TLS).
+  bool transport_ready_ = true;
+  std::optional<std::pair<v1::ErrorCode, std::string>> pending_reject_;  // sent after the handshake
+  // A hello from an address with failed hellos behind it is handled after
+  // the throttle's delay, whatever its token (else a guesser would learn
+  // from a fast answer that it guessed right); the reader waits on this
+  // timer meanwhile, reading nothing more.
+  asio::steady_timer hello_timer_;
 
   // Reader state.
   std::string body_;

@@ -29,6 +29,7 @@ struct StreamServer::Impl {
   std::optional<tcp::acceptor> acceptor;
   std::vector<std::thread> threads;
   SessionContext context;
+  std::unique_ptr<HelloThrottle> hello_throttle;
   mutable std::mutex mutex;
   std::vector<std::weak_ptr<Session>> sessions;
   asio::ip::address bound;
@@ -91,6 +92,15 @@ StreamServer::StreamServer(std::shared_ptr<const DatasetRegistry> datasets, Stre
   require(options.session_log_lines >= 1 && options.session_log_interval_s > 0,
           "the session log limit needs at least one line per positive interval");
   check_link_shape(options.link);
+  require(options.tls_cert_file.empty() == options.tls_key_file.empty(),
+          "TLS needs both --tls-cert and --tls-key (one was given without the other)");
+  const bool tls = !options.tls_cert_file.empty();
+  require(options.token.empty() || tls || options.allow_plaintext_token,
+          "--token without TLS would send the token in clear text: give --tls-cert and --tls-key, or "
+          "--allow-plaintext-token on a trusted network");
+  if (tls) impl_->context.tls = make_server_tls_context(options.tls_cert_file, options.tls_key_file);
+  impl_->hello_throttle = std::make_unique<HelloThrottle>(options.hello_throttle);
+  impl_->context.hello_throttle = impl_->hello_throttle.get();
   impl_->context.datasets = std::move(datasets);
   impl_->context.server_log = make_logger("server", options.log_level, options.log_sink);
   impl_->context.session_log = make_logger("session", options.log_level, options.log_sink);

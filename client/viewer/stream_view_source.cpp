@@ -162,6 +162,7 @@ StreamViewSource::StreamViewSource(const StreamSourceOptions& options) {
   c.viewport_width = options.viewport_width;
   c.viewport_height = options.viewport_height;
   c.token = options.token;
+  c.tls = options.tls;
   c.client_name = options.client_name;
   impl_ = std::make_unique<Impl>(c);
   impl_->client.connect();

@@ -13,6 +13,7 @@
 #include <string>
 
 #include "client/viewer/view_source.h"
+#include "common/tls.h"
 
 namespace fwvr {
 
@@ -21,6 +22,7 @@ struct StreamSourceOptions {
   int port = 0;
   std::string dataset = "phantom";
   std::string token;            // "" = none
+  TlsClientOptions tls;         // off: plaintext
   std::string client_name = "fwvr-viewer";
   int viewport_width = 0;       // first viewport, told in the hello
   int viewport_height = 0;

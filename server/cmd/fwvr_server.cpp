@@ -101,7 +101,15 @@ void add_options(CLI::App& app, DatasetOptions& d, SpectrumOptions& spectrum, St
   app.add_option("--bind", o.bind, "Address or host name to listen on")->type_name("ADDR")->group(net);
   app.add_option("--port", o.port, "TCP port, 0 = ephemeral; prints \"listening on ADDR:PORT\" on stdout")
       ->check(CLI::Range(0, 65535))->group(net);
-  app.add_option("--token", o.token, "Clients must send this token in their hello")->group(net);
+  app.add_option("--token", o.token,
+                 "Clients must send this token in their hello (needs TLS, or --allow-plaintext-token)")
+      ->group(net);
+  app.add_option("--tls-cert", o.tls_cert_file, "TLS: PEM certificate chain of the server (with --tls-key)")
+      ->type_name("FILE")->group(net);
+  app.add_option("--tls-key", o.tls_key_file, "TLS: PEM private key of --tls-cert")->type_name("FILE")->group(net);
+  app.add_flag("--allow-plaintext-token", o.allow_plaintext_token,
+               "Accept --token without TLS (the token then travels in clear text: trusted networks only)")
+      ->group(net);
   app.add_option("--max-sessions", o.max_sessions, "Concurrent sessions")
       ->check(CLI::Range(1, 100000))->group(net);
   app.add_option("--max-sessions-per-address", o.max_sessions_per_address,

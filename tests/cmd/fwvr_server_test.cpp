@@ -152,7 +152,7 @@ TEST_CASE("the Docker health check follows FWVR_PORT and FWVR_TOKEN", "[cmd][har
   for (size_t p; (p = script.find("\\\"")) != std::string::npos;) script.replace(p, 2, "\"");  // JSON \" -> "
   REQUIRE(script.find("$FWVR_PORT") != std::string::npos);
 
-  ServerProcess server("", "--port 0 --phantom-size 16 --quiet --token s3cret");
+  ServerProcess server("", "--port 0 --phantom-size 16 --quiet --token s3cret --allow-plaintext-token");
   const auto check = [&](const std::string& port, const std::string& token) {
     const std::string file = temp_path("health.sh");
     std::ofstream(file) << script << "\n";

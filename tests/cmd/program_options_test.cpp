@@ -245,11 +245,12 @@ TEST_CASE("the server from a config file serves what the same command line serve
                          "queue-cap = 1048576\n"
                          "max-rate = 12.5\n"
                          "token = s3cret\n"
+                         "allow-plaintext-token = true\n"
                          "measure = true\n"
                          "quiet = true\n";
   const std::string same_flags = "--phantom small=16 --phantom tiny=8 --volume ramp=" + vol + " --volume ramp2=" + vol +
                                  " --storage half --max-image-size 96 --pad 0.5 --max-levels 3 --queue-cap 1048576"
-                                 " --max-rate 12.5 --token s3cret --measure --quiet";
+                                 " --max-rate 12.5 --token s3cret --allow-plaintext-token --measure --quiet";
   std::string from_file, from_flags;
   {
     ServerProcess s("--port 0 --config " + conf);

@@ -417,6 +417,7 @@ TEST_CASE("rate limit and token", "[stream][invalid]") {
   o.max_requests_per_second = 1;
   o.request_burst = 3;
   o.token = "s3cret";
+  o.allow_plaintext_token = true;  // a token without TLS (tests/integration/tls_test.cpp: over TLS)
   TestServer s(o);
   StreamClient wrong(s.client());
   try {
