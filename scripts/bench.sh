@@ -130,6 +130,11 @@ else
 fi
 other fwvr-splatting-bench splatting.csv "${q[@]}"
 other fwvr-bandwidth-bench - "${q[@]}" --csv "$out/bandwidth_"
+if [ "$quick" = 1 ]; then
+  other fwvr-tls-bench - --reps 5 --sizes 64,256 --out "$out/tls.csv"
+else
+  other fwvr-tls-bench - --reps 41 --sizes 64,256,1024 --out "$out/tls.csv"
+fi
 
 # ---- charts
 run_step plots "$python" scripts/plot_results.py "$out"
