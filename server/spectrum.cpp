@@ -6,6 +6,7 @@
 #include <cassert>
 #include <chrono>
 #include <cmath>
+#include <complex>
 #include <cstring>
 #include <limits>
 #include <mutex>
@@ -23,6 +24,7 @@ struct Spectrum::Impl {
   SpectrumOptions options;       // kernel resolved
   double sigma = 1;              // min_i P_i / N_i
   StoredSpectrum stored;
+  double storage_error = 0;      // measured by store_with_ghosts
 };
 
 namespace {
@@ -34,11 +36,15 @@ int wrap(long long n, int p) {
   return static_cast<int>(r < 0 ? r + p : r);
 }
 
+}  // namespace
+
 size_t physical_memory_bytes() {
   const long pages = sysconf(_SC_PHYS_PAGES), page = sysconf(_SC_PAGE_SIZE);
   if (pages <= 0 || page <= 0) return static_cast<size_t>(1) << 40;
   return static_cast<size_t>(pages) * static_cast<size_t>(page);
 }
+
+namespace {
 
 std::string dims_text(const std::array<int, 3>& d) {
   return std::to_string(d[0]) + " x " + std::to_string(d[1]) + " x " + std::to_string(d[2]);
@@ -166,7 +172,10 @@ std::pair<float, float> component_range(const cfloat* out, size_t count, int thr
 
 // Step 5: the r2c half (FFTW layout, P_z x P_y x (P_x/2 + 1)) into `stored`
 // with its ghost columns, F(-g) and F(P_x/2 + g) from Hermitian symmetry.
-void store_with_ghosts(const cfloat* out, const std::array<int, 3>& P, StoredSpectrum& stored, int threads) {
+// For two-byte storage it also measures what the encoding lost: returns
+// sqrt(sum |decode(encode(F)) - F|^2 / sum |F|^2) over the full spectrum
+// (interior kx counted twice: they stand for F(k) and F(-k)); 0 for float32.
+double store_with_ghosts(const cfloat* out, const std::array<int, 3>& P, StoredSpectrum& stored, int threads) {
   const int px = P[0], py = P[1], pz = P[2];
   const int hw = px / 2 + 1;
   auto full = [&](int kx, int ky, int kz) -> cfloat {  // F at any index, from the r2c half
@@ -176,18 +185,32 @@ void store_with_ghosts(const cfloat* out, const std::array<int, 3>& P, StoredSpe
     if (kx <= px / 2) return out[(static_cast<size_t>(kz) * py + ky) * hw + kx];
     return std::conj(out[(static_cast<size_t>((pz - kz) % pz) * py + (py - ky) % py) * hw + (px - kx)]);
   };
+  const bool measure = stored.storage() != SpectrumStorage::kFloat32;
+  std::mutex mu;
+  double lost = 0, held = 0;
   parallel_for(0, pz, [&](int lo, int hi) {
+    double l = 0, h = 0;
     for (int kz = lo; kz < hi; ++kz)
       for (int ky = 0; ky < py; ++ky) {
         const size_t row = stored.element(0, ky, kz);
         const cfloat* src = out + (static_cast<size_t>(kz) * py + ky) * hw;
         for (int kx = 0; kx < hw; ++kx) stored.encode(row + kx, src[kx]);
+        if (measure)
+          for (int kx = 0; kx < hw; ++kx) {
+            const double twice = (kx == 0 || 2 * kx == px) ? 1.0 : 2.0;
+            l += twice * std::norm(std::complex<double>(stored.decode(row + kx)) - std::complex<double>(src[kx]));
+            h += twice * std::norm(std::complex<double>(src[kx]));
+          }
         for (int g = 1; g <= StoredSpectrum::kGhost; ++g) {
           stored.encode(row - g, full(-g, ky, kz));
           stored.encode(row + px / 2 + g, full(px / 2 + g, ky, kz));
         }
       }
+    std::lock_guard<std::mutex> lock(mu);
+    lost += l;
+    held += h;
   }, threads);
+  return held > 0 ? std::sqrt(lost / held) : 0.0;
 }
 
 }  // namespace
@@ -206,6 +229,11 @@ std::array<int, 3> padded_dims_for(const std::array<int, 3>& N, double pad) {
   return P;
 }
 
+size_t spectrum_stored_bytes(const std::array<int, 3>& P, SpectrumStorage storage) {
+  return static_cast<size_t>(P[0] / 2 + 1 + 2 * StoredSpectrum::kGhost) * P[1] * P[2] *
+         StoredSpectrum::element_bytes(storage);
+}
+
 Spectrum::Spectrum(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 Spectrum::Spectrum(Spectrum&&) noexcept = default;
 Spectrum& Spectrum::operator=(Spectrum&&) noexcept = default;
@@ -218,6 +246,7 @@ double Spectrum::voxel_volume() const { return impl_->spacing[0] * impl_->spacin
 const SpectrumOptions& Spectrum::options() const { return impl_->options; }
 const StoredSpectrum& Spectrum::stored() const { return impl_->stored; }
 double Spectrum::oversampling() const { return impl_->sigma; }
+double Spectrum::storage_error() const { return impl_->storage_error; }
 
 bool Spectrum::supports(const KernelSpec& kernel) const {
   try {
@@ -335,7 +364,7 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   std::pair<float, float> range{0.f, 0.f};
   if (options.storage != SpectrumStorage::kFloat32) range = component_range(out, complex_count, threads);
   m->stored = StoredSpectrum(P, options.storage, range.first, range.second);
-  store_with_ghosts(out, P, m->stored, threads);
+  m->storage_error = store_with_ghosts(out, P, m->stored, threads);
   st.store_ms = ms_since(t0);
   if (stats) *stats = st;
   return Spectrum(std::move(m));

@@ -61,6 +61,13 @@ struct SpectrumBuildStats {
   double pad_ms = 0, weight_ms = 0, fft_ms = 0, store_ms = 0;
 };
 
+// Sizes known before a build (the method choice, server/method_choice.h,
+// compares them with a memory limit; padded_dims_for below gives the dims):
+// the bytes the stored spectrum of padded dims P holds in `storage` (ghost
+// columns included, offset tables not), and the machine's physical memory.
+size_t spectrum_stored_bytes(const std::array<int, 3>& padded, SpectrumStorage storage);
+size_t physical_memory_bytes();
+
 class Spectrum;
 
 // P_i = next_fast_size(ceil((1 + pad) N_i)), the padded dims a build with
@@ -128,6 +135,10 @@ class Spectrum {
   // `kernel` with oversampling 0 replaced by oversampling().
   KernelSpec resolve(KernelSpec kernel) const;
   size_t bytes_held() const;                          // the stored spectrum, all ghosts included
+  // What two-byte storage lost, measured while storing: the relative rms
+  // error sqrt(sum |stored - F|^2 / sum |F|^2) over the whole spectrum
+  // (by Parseval also over the padded, weighted volume); 0 for float32.
+  double storage_error() const;
 
   // F at an integer index (any integer: wraps periodically, uses Hermitian
   // symmetry for kx outside [0, P_x/2]). For tests and the direct paths.
