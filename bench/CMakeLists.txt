@@ -29,3 +29,7 @@ if(TARGET fwvr-coding-bench)
     target_compile_definitions(fwvr-coding-bench PRIVATE FWVR_HAVE_OPENJP2=1)
   endif()
 endif()
+if(TARGET fwvr-tolerance-bench)
+  # The real volumes through the project's data option (overridden by --data).
+  target_compile_definitions(fwvr-tolerance-bench PRIVATE FWVR_DATA_DIR="${FWVR_DATA_DIR}")
+endif()

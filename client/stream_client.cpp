@@ -206,6 +206,7 @@ v1::ViewRequest make_view_request(const ViewParams& p, uint64_t request_id) {
   r.set_levels(static_cast<uint32_t>(std::max(0, p.levels)));
   r.set_wavelet(wavelet_name(p.wavelet));
   r.set_kernel(p.kernel);
+  r.set_tolerance(p.tolerance);
   r.set_finest_level(static_cast<uint32_t>(std::max(0, p.finest_level)));
   r.set_interacting(p.interacting);
   r.set_viewport_width(static_cast<uint32_t>(std::max(0, p.viewport_width)));

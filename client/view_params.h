@@ -21,6 +21,7 @@ struct ViewParams {
   int levels = 3;
   Wavelet wavelet = kDefaultWavelet;
   std::string kernel;               // "": the dataset's
+  double tolerance = 0;             // NRMSE the view must meet (docs/method.md section 6); 0 = none
   int finest_level = 0;             // 0: as fine as the viewport allows
   bool interacting = false;
   int viewport_width = 0;           // 0: the hello's

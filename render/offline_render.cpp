@@ -113,19 +113,21 @@ RenderResult render_offline(const RenderOptions& o) {
     return result;
   }
 
-  // Before the build: a refused view costs no FFT.
-  check_field_of_view(planned_period(volume.dims, volume.spacing, o.spectrum.pad), o.spectrum.kernel, grid_basis,
-                      result.size, result.pixel);
-  t0 = Clock::now();
   SpectrumOptions spectrum_options = o.spectrum;
+  result.method = resolve_method(volume, o.method, spectrum_options);
+  // Before the build, with the chosen pad and kernel: a refused view costs no FFT.
+  check_field_of_view(planned_period(volume.dims, volume.spacing, spectrum_options.pad), spectrum_options.kernel,
+                      grid_basis, result.size, result.pixel);
+  t0 = Clock::now();
   if (!spectrum_options.progress) spectrum_options.progress = o.progress;
   const Spectrum spectrum = Spectrum::build(volume, spectrum_options, &result.timings.spectrum_steps);
   result.timings.spectrum_ms = ms_since(t0);
   result.padded_dims = spectrum.padded_dims();
   result.spectrum_bytes = spectrum.bytes_held();
+  check_measured_storage(result.method, spectrum.storage_error(), o.method.tolerance);
 
   step("view");
-  SliceRequest request{grid_basis, result.size, result.pixel, o.spectrum.kernel};
+  SliceRequest request{grid_basis, result.size, result.pixel, spectrum_options.kernel};
   t0 = Clock::now();
   const HalfSpectrum a0 = extract_slice(spectrum, request, o.spectrum.threads);
   result.timings.slice_ms = ms_since(t0);

@@ -28,6 +28,7 @@
 #include "server/volume_io.h"
 #include "common/wavelet_filters.h"
 #include "server/interpolation_kernel.h"
+#include "server/method_choice.h"
 #include "server/spectrum.h"
 
 namespace fwvr {
@@ -53,6 +54,10 @@ struct RenderOptions {
   double pixel = 0;
 
   SpectrumOptions spectrum;  // pad, storage, kernel (the interpolation kernel), threads, effort
+  // The method choice (server/method_choice.h): with method.tolerance > 0 the
+  // rule picks spectrum.kernel, pad and storage (the parts marked fixed are
+  // kept); either way RenderResult::method is the method with its predicted error.
+  MethodOptions method;
   Wavelet wavelet = Wavelet::kHaar;
   int levels = 0;            // J
   bool coded = true;         // coded stream (false: the raw int16 bands)
@@ -90,6 +95,7 @@ struct RenderResult {
   std::array<int, 3> volume_dims{0, 0, 0};
   std::array<int, 3> padded_dims{0, 0, 0};
   size_t spectrum_bytes = 0;
+  MethodChoice method;               // not set for --analytic
   RenderTimings timings;
 };
 

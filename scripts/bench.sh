@@ -100,6 +100,9 @@ fi
 if has fwvr-stability-bench; then
   run_step stability "$bin/fwvr-stability-bench" "${q[@]}" --out-dir "$out" --data-dir "$data"
 fi
+if has fwvr-tolerance-bench; then
+  run_step tolerance "$bin/fwvr-tolerance-bench" "${q[@]}" --data "$data" --csv "$out/tolerance.csv"
+fi
 if has fwvr-figures-bench; then
   run_step figures "$bin/fwvr-figures-bench" "${q[@]}" --out-dir "$out"
 fi

@@ -822,10 +822,68 @@ def chart_splatting():
     note()
 
 
+def chart_tolerance():
+    """fwvr-tolerance-bench (tolerance.csv): the tolerance rule of
+    server/method_choice.h, predicted against achieved NRMSE for every
+    tolerance and volume, and the chosen method's per-view time against the
+    cheapest measured grid point that meets the tolerance (same run)."""
+    rows = read_csv("tolerance.csv")
+    if not rows:
+        return
+    tol = [r for r in rows if r["section"] == "tolerance"]
+    chosen = [r for r in tol if not str(r["note"]).startswith("refused")]
+    volumes = sorted({r["volume"] for r in tol})
+    markers = dict(zip(volumes, "osD^vP*X"))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.4))
+    for v in volumes:
+        pts = [r for r in chosen if r["volume"] == v]
+        ax1.scatter([r["tolerance"] for r in pts], [r["achieved"] for r in pts], marker=markers[v], s=28,
+                    label=f"{v}: achieved", zorder=3)
+        ax1.scatter([r["tolerance"] for r in pts], [r["predicted"] for r in pts], marker=markers[v], s=28,
+                    facecolors="none", edgecolors="k", linewidths=0.6, zorder=2)
+        ax2.scatter([r["tolerance"] for r in pts if r["cost_ratio"] > 0],
+                    [r["cost_ratio"] for r in pts if r["cost_ratio"] > 0], marker=markers[v], s=28, label=v)
+    lo = min(r["tolerance"] for r in tol) / 3
+    hi = max(r["tolerance"] for r in tol) * 3
+    ax1.plot([lo, hi], [lo, hi], "k--", lw=0.8, label="= tolerance")
+    ax1.set_xscale("log")
+    ax1.set_yscale("log")
+    ax1.set_xlabel("tolerance eps")
+    ax1.set_ylabel("NRMSE over the object (filled: achieved, open: predicted)")
+    ax1.legend(fontsize=7)
+    ax1.set_title("predicted and achieved error of the chosen method", fontsize=9)
+    ax2.axhline(1.5, color="r", ls="--", lw=0.8, label="1.5x")
+    ax2.axhline(1.0, color="k", lw=0.5)
+    ax2.set_xscale("log")
+    ax2.set_xlabel("tolerance eps")
+    ax2.set_ylabel("ms per view: chosen / cheapest measured meeting eps")
+    ax2.legend(fontsize=7)
+    ax2.set_title("cost of the choice against the measured frontier", fontsize=9)
+    save(fig, "tolerance")
+    note("== tolerance rule (tolerance.csv): eps, method, predicted, achieved, ms/view, frontier, ratio")
+    for r in tol:
+        if str(r["note"]).startswith("refused"):
+            note(f"{r['volume']} eps {r['tolerance']:.0e}: {r['note']}")
+        else:
+            note(f"{r['volume']} eps {r['tolerance']:.0e}: {r['kernel']} @ {r['pad']:.2f} {r['storage']} "
+                 f"predicted {r['predicted']:.2e} achieved {r['achieved']:.2e} {r['ms_view']:.3f} ms "
+                 f"(c2r {r['ms_c2r']:.3f}); frontier {r['frontier']} {r['frontier_ms']:.3f} ms, "
+                 f"ratio {r['cost_ratio']:.2f}")
+    for r in rows:
+        if r["section"] == "calibration":
+            note(f"calibration {r['family']}: largest achieved / model {r['predicted']:.4f} ({r['note']})")
+        if r["section"] == "cost_fit":
+            note(f"cost fit: {r['note']}")
+        if r["section"] == "default":
+            note(f"default {r['volume']}: {r['kernel']} @ {r['pad']:.2f} {r['storage']} predicted "
+                 f"{r['predicted']:.2e} achieved {r['achieved']:.2e}")
+    note()
+
+
 CHARTS = [chart_error_vs_time, chart_error_vs_memory, chart_oracle, summarise_accuracy, chart_fig3_grid,
           chart_fig4_profiles, chart_fig89_stages, chart_aliasing, chart_default_method, chart_dishing, chart_levels,
           chart_quantisation, chart_placement, chart_scaling, chart_slice_taps, chart_scaling_baselines,
-          chart_splatting]
+          chart_splatting, chart_tolerance]
 
 
 def main():

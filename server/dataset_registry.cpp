@@ -18,6 +18,14 @@ double Dataset::default_pixel(int size) const { return fit_pixel(dims, spacing, 
 
 void DatasetRegistry::add(std::string name, const Volume& volume, const SpectrumOptions& options,
                           const std::function<void(const std::string&)>& progress, const std::string& cache_dir) {
+  add(std::move(name), volume, options, MethodOptions{}, progress, cache_dir);
+}
+
+void DatasetRegistry::add(std::string name, const Volume& volume, const SpectrumOptions& given,
+                          const MethodOptions& method, const std::function<void(const std::string&)>& progress,
+                          const std::string& cache_dir) {
+  SpectrumOptions options = given;
+  MethodChoice choice = resolve_method(volume, method, options);
   require(valid_dataset_name(name), "dataset name '" + name + "' breaks the rule [A-Za-z0-9_.-]{1,64} without '..'");
   require(find(name) == nullptr, "dataset '" + name + "' is given twice");
   require(volume.voxel_count() > 0 && volume.data.size() == volume.voxel_count(),
@@ -41,6 +49,13 @@ void DatasetRegistry::add(std::string name, const Volume& volume, const Spectrum
   auto d = std::make_unique<Dataset>(
       Dataset{std::move(name), volume.dims, volume.spacing, *lo, *hi, std::move(spectrum), {}, 0});
   d->direction = volume.direction;
+  check_measured_storage(choice, d->spectrum.storage_error(), method.tolerance);
+  d->method = choice;
+  d->profile = volume_profile(volume);
+  d->tolerance = method.tolerance;
+  if (progress)
+    progress("dataset " + d->name + ": method " + describe(choice) +
+             (method.tolerance > 0 ? " (tolerance " + std::to_string(method.tolerance) + ")" : " (as given)"));
   d->build_ms = ms_since(t0);
   d->kernels.push_back(kernel_name(options.kernel));
   for (const std::string& base : kernel_names()) {

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "server/volume.h"
+#include "server/method_choice.h"
 #include "server/spectrum.h"
 
 namespace fwvr {
@@ -30,6 +31,13 @@ struct Dataset {
   // Volume::direction: views arrive in patient coordinates (LPS) and are
   // mapped into the grid with to_volume_frame (common/geometry.h).
   std::array<double, 9> direction{1, 0, 0, 0, 1, 0, 0, 0, 1};
+  // The method the spectrum was built with (server/method_choice.h) and its
+  // predicted error: what a request's tolerance is checked against; the
+  // volume's energy profile, to predict the error of another kernel the
+  // spectrum supports; the tolerance the server was given for it (0: none).
+  MethodChoice method{};
+  VolumeProfile profile{};
+  double tolerance = 0;
 
   // The default pixel of an M-pixel view: the fit (server/field_of_view.h);
   // the default M is default_image_size(dims, J) (common/geometry.h).
@@ -43,6 +51,10 @@ class DatasetRegistry {
   // `cache_dir` when that holds it (server/spectrum_file.h; empty: no cache).
   // `progress` gets one line per step. Throws fwvr::Error.
   void add(std::string name, const Volume& volume, const SpectrumOptions& options,
+           const std::function<void(const std::string&)>& progress = {}, const std::string& cache_dir = {});
+  // The same with the method chosen by resolve_method (a tolerance, or the
+  // options' method evaluated); progress also names the method.
+  void add(std::string name, const Volume& volume, const SpectrumOptions& options, const MethodOptions& method,
            const std::function<void(const std::string&)>& progress = {}, const std::string& cache_dir = {});
 
   const Dataset* find(std::string_view name) const;

@@ -412,6 +412,8 @@ void Session::on_open(const v1::OpenDataset& open) {
   info->set_max_image_size(static_cast<uint32_t>(ctx_.options.max_image_size));
   info->set_default_image_size(static_cast<uint32_t>(default_image_size(d->dims, 1)));
   info->set_default_pixel_size(d->default_pixel(default_image_size(d->dims, 1)));
+  info->set_predicted_error(d->method.predicted_error);
+  info->set_tolerance(d->tolerance);
   enqueue(reply, 0);
 }
 
@@ -529,6 +531,7 @@ v1::ServerMessage Session::view_header(const ViewJob& job) const {
   h->set_levels(static_cast<uint32_t>(p.levels));
   h->set_wavelet(wavelet_name(p.wavelet));
   h->set_kernel(kernel_name(p.kernel));
+  h->set_predicted_error(p.predicted_error);
   for (const BandSlot& b : p.bands) {
     auto* r = h->add_bands();
     r->set_level(static_cast<uint32_t>(b.level));

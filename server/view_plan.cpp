@@ -3,11 +3,13 @@
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <cstdio>
 
 #include "common/timing.h"
 #include "common/wire.h"
 #include "server/field_of_view.h"
 #include "server/fourier_wavelet_decomposition.h"
+#include "server/method_choice.h"
 #include "server/slice_extractor.h"
 
 namespace fwvr {
@@ -21,6 +23,15 @@ int finest_level_for_viewport(int image_size, int viewport_pixels) {
 }
 
 namespace {
+
+// Predicted error of a kernel other than the one the spectrum was built for
+// (one with the same spatial weight): the model on the dataset's padding and
+// energy profile, plus the storage error its build measured.
+double predicted_error_on(const Dataset& d, const KernelSpec& kernel) {
+  const SpectrumOptions& o = d.spectrum.options();
+  const MethodChoice c = evaluate_method(d.dims, d.spectrum.resolve(kernel), o.pad, o.storage, &d.profile);
+  return c.interpolation_error + std::max(0.0, d.method.storage_error);
+}
 
 // plan_view's checks; every failure is an fwvr::Error (its own and those of
 // the parsers and checks it calls), translated once by plan_view.
@@ -47,6 +58,22 @@ ViewPlan checked_plan(const v1::ViewRequest& request, const Dataset& dataset, in
   require(plan.slice_kernel.has_value(), "kernel " + kernel_name(plan.kernel) + " is not available on dataset " +
                                              dataset.name + " (its spectrum was built for " +
                                              dataset.kernels.front() + ")");
+
+  // Tolerance: the spectrum the dataset holds either meets it or the view is
+  // refused with what it reaches (docs/protocol.md, ViewRequest.tolerance).
+  plan.predicted_error = kernel_name(plan.kernel) == kernel_name(dataset.method.kernel)
+                             ? dataset.method.predicted_error
+                             : predicted_error_on(dataset, plan.kernel);
+  if (request.tolerance() != 0) {
+    const double eps = request.tolerance();
+    require(std::isfinite(eps) && eps > 0 && eps < 1, "tolerance must be in (0, 1)");
+    char text[512];
+    std::snprintf(text, sizeof text,
+                  "tolerance %.3g cannot be met on dataset %s: its spectrum (%s) reaches %.3g with kernel %s", eps,
+                  dataset.name.c_str(), describe(dataset.method).c_str(), plan.predicted_error,
+                  kernel_name(plan.kernel).c_str());
+    require(plan.predicted_error <= eps, text);
+  }
 
   if (request.size() == 0) {
     plan.size = default_image_size(dataset.dims, plan.levels);

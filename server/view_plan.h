@@ -49,6 +49,7 @@ struct ViewPlan {
   Wavelet wavelet = kDefaultWavelet;
   KernelSpec kernel;
   std::optional<SliceKernel> slice_kernel;  // `kernel` as the dataset's spectrum checked and resolved it
+  double predicted_error = 0;  // of `kernel` on the dataset's spectrum (server/method_choice.h)
   bool interacting = false;
   int finest_level = 1; // finest detail level sent; J + 1 = none
   std::vector<BandSlot> bands;

@@ -83,6 +83,10 @@ void add_options(CLI::App& app, CommandLine& c, StreamClientOptions& co, ViewPar
   app.add_option("--wavelet", c.wavelet, "Wavelet: " + join_names(wavelet_names()))
       ->check(checked_by([](const std::string& t) { parse_wavelet(t); }, ""))->group(view);
   app.add_option("--kernel", p.kernel, "Interpolation kernel (default: the dataset's)")->group(view);
+  app.add_option("--tolerance", p.tolerance,
+                 "NRMSE of the interpolation the view must meet, in (0, 1); the server refuses it, naming what the "
+                 "dataset reaches, when its spectrum cannot (docs/method.md section 6)")
+      ->type_name("EPS")->check(kFinite)->check(CLI::Range(1e-12, 0.999999))->default_str("none")->group(view);
   app.add_option("--finest-level", p.finest_level, "Finest detail level wanted (0: all)")
       ->check(CLI::Range(0, 30))->group(view);
   app.add_flag("--interacting", p.interacting, "Approximation only (raw) / a small budget (coded)")->group(view);
@@ -163,9 +167,10 @@ int run(int argc, char** argv) {
     };
     const ViewSummary s = client.render(vp, on_stage);
     std::fprintf(stderr,
-                 "view %d: %s M=%u J=%u %zu stages, %llu bytes, %.1f ms (server: slice %.1f, fwd %.1f, "
-                 "quantise %.1f, total %.1f ms)\n",
-                 view, info.name().c_str(), s.header.size(), s.header.levels(), s.stages.size(),
+                 "view %d: %s M=%u J=%u kernel %s (predicted error %.2g) %zu stages, %llu bytes, %.1f ms "
+                 "(server: slice %.1f, fwd %.1f, quantise %.1f, total %.1f ms)\n",
+                 view, info.name().c_str(), s.header.size(), s.header.levels(), s.header.kernel().c_str(),
+                 s.header.predicted_error(), s.stages.size(),
                  static_cast<unsigned long long>(s.bytes_received), s.ms_total, s.done.slice_ms(), s.done.fwd_ms(),
                  s.done.quantise_ms(), s.done.total_ms());
   }

@@ -39,6 +39,10 @@ void add_options(CLI::App& app, StreamSourceOptions& link, ViewerOptions& o, Vec
   app.add_option("--wavelet", wavelet, "Wavelet: " + join_names(wavelet_names()))
       ->check(checked_by([](const std::string& t) { parse_wavelet(t); }, ""))->group(view);
   app.add_option("--kernel", o.view.kernel, "Interpolation kernel (default: the dataset's)")->group(view);
+  app.add_option("--tolerance", o.view.tolerance,
+                 "NRMSE of the interpolation every view must meet, in (0, 1); the server refuses it, naming what the "
+                 "dataset reaches, when its spectrum cannot (docs/method.md section 6)")
+      ->type_name("EPS")->check(kFinite)->check(CLI::Range(1e-12, 0.999999))->default_str("none")->group(view);
   app.add_option("--zoom", o.view.zoom, "Start zoom, 1 = the volume fits the image")
       ->check(kFinite)->check(CLI::Range(kMinZoom, kMaxZoom))->group(view);
 

@@ -41,6 +41,7 @@ struct ViewSettings {
   int levels = 3;               // J asked for (clamped per view by allowed_levels)
   Wavelet wavelet = kDefaultWavelet;
   std::string kernel;           // "" = the dataset's default
+  double tolerance = 0;         // NRMSE each view must meet (--tolerance); 0 = none
 };
 
 // Zoom after `steps` presses of + (negative: -), within [kMinZoom, kMaxZoom].

@@ -179,6 +179,7 @@ class Viewer {
     p.levels = allowed_levels(settings_.levels, max_levels(settings_.wavelet, p.size), info.max_levels);
     p.wavelet = settings_.wavelet;
     p.kernel = settings_.kernel;
+    p.tolerance = settings_.tolerance;
     p.interacting = interacting;
     p.viewport_width = f.area_width();
     p.viewport_height = f.area_height();

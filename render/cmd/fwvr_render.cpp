@@ -32,7 +32,18 @@ struct CommandLine {
   bool kak_slaney = false, fit = false, measure = false, stages = false, transmission = false;
   double window = 1, level = 0;
   std::string output, log_level = "info";
+  // --tolerance: applies when given, or by default (kDefaultTolerance) when
+  // none of --interp, --pad, --storage is given (run() decides).
+  double tolerance = kDefaultTolerance;
+  double spectrum_memory = 0;  // bytes as a number (1e9 works)
 };
+
+// %g of a number, for --help defaults.
+std::string g_text(double x) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%g", x);
+  return b;
+}
 
 void check_raw_dims(const std::string& dims) {
   int d[3];
@@ -93,6 +104,18 @@ void add_options(CLI::App& app, CommandLine& c, RenderOptions& o) {
       ->excludes(pixel)->group(view);
 
   const std::string method = "Method";
+  app.add_option("--tolerance", c.tolerance,
+                 "Accuracy wanted, the NRMSE of the interpolation in (0, 1): picks kernel, width, padding and "
+                 "storage, the cheapest that meets it (docs/method.md section 6); --interp/--pad/--storage fix "
+                 "their part, and without --tolerance they switch the rule off")
+      ->type_name("EPS")->check(kFinite)->check(CLI::Range(1e-12, 0.999999))
+      ->default_str(g_text(kDefaultTolerance) + " unless --interp/--pad/--storage are given")->group(method);
+  app.add_option("--max-pad", o.method.max_pad, "Largest padding the tolerance rule may choose")
+      ->type_name("F")->check(kFinite)->check(CLI::Range(0.2, 4.0))->group(method);
+  app.add_option("--spectrum-memory", c.spectrum_memory,
+                 "Bytes the spectrum may hold under the tolerance rule (0: what float storage holds at pad "
+                 "0.2); a tolerance it cannot meet is refused with the best reachable")
+      ->type_name("BYTES")->check(kFinite)->check(CLI::Range(0.0, 1e15))->group(method);
   app.add_option("--pad", o.spectrum.pad, "Zero padding fraction per axis")
       ->check(kFinite)->check(CLI::Range(0.0, 4.0))->group(method);
   app.add_option("--interp", c.kernel,
@@ -171,6 +194,12 @@ int run(int argc, char** argv) {
   if (c.kak_slaney) o.densities = PhantomDensities::kKakSlaney;
   o.spectrum.kernel = parse_kernel(c.kernel);
   o.spectrum.storage = parse_storage(c.storage);
+  o.method.kernel_fixed = app.count("--interp") > 0;
+  o.method.pad_fixed = app.count("--pad") > 0;
+  o.method.storage_fixed = app.count("--storage") > 0;
+  const bool method_given = o.method.kernel_fixed || o.method.pad_fixed || o.method.storage_fixed;
+  o.method.tolerance = app.count("--tolerance") > 0 ? c.tolerance : method_given ? 0 : kDefaultTolerance;
+  o.method.memory_limit = static_cast<size_t>(c.spectrum_memory);
   o.spectrum.effort = c.measure ? FftEffort::kMeasure : FftEffort::kEstimate;
   o.coded = c.coding == "coded";
   o.wavelet = !c.wavelet.empty() ? parse_wavelet(c.wavelet) : o.coded ? kDefaultCodedWavelet : kDefaultWavelet;
@@ -224,8 +253,12 @@ int run(int argc, char** argv) {
                 "%s %s, %.1f MiB held\n",
                 t.spectrum_ms, t.spectrum_steps.pad_ms, t.spectrum_steps.weight_ms,
                 t.spectrum_steps.fft_ms, t.spectrum_steps.store_ms, r.padded_dims[0],
-                r.padded_dims[1], r.padded_dims[2], kernel_name(o.spectrum.kernel).c_str(),
-                storage_name(o.spectrum.storage).c_str(), r.spectrum_bytes / 1048576.0);
+                r.padded_dims[1], r.padded_dims[2], kernel_name(r.method.kernel).c_str(),
+                storage_name(r.method.storage).c_str(), r.spectrum_bytes / 1048576.0);
+    if (o.method.tolerance > 0)
+      std::printf("method     %s (tolerance %g)\n", describe(r.method).c_str(), o.method.tolerance);
+    else
+      std::printf("method     %s (as given)\n", describe(r.method).c_str());
     std::printf("slice      %9.2f ms\n", t.slice_ms);
     if (o.levels > 0) {
       std::printf("fwd        %9.2f ms (%s, J = %d)\n", t.fwd_ms, wavelet_name(o.wavelet).c_str(), o.levels);

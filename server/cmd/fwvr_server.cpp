@@ -7,8 +7,10 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/signal_set.hpp>
 
+#include <cmath>
 #include <cstdio>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -23,6 +25,7 @@
 #include "server/volume_io.h"
 #include "server/dataset_registry.h"
 #include "server/health_endpoint.h"
+#include "server/method_choice.h"
 #include "server/stream_server.h"
 
 namespace {
@@ -44,7 +47,32 @@ struct DatasetOptions {
   std::string spectrum_cache;           // "": none
   int health_port = -1;                 // -1: none
   std::string health_bind = "127.0.0.1";
+  // --tolerance: EPS (every dataset) or NAME=EPS (one), repeatable; with none,
+  // kDefaultTolerance unless --kernel/--pad/--storage are given.
+  std::vector<std::string> tolerances;
+  double max_pad = 1.0;
+  double spectrum_memory = 0;           // bytes as a number (1e9 works)
 };
+
+// A --tolerance value: EPS in (0, 1) (relative NRMSE).
+double parse_tolerance(const std::string& text, const std::string& what) {
+  double eps = 0;
+  require(CLI::detail::lexical_cast(text, eps) && std::isfinite(eps) && eps > 0 && eps < 1, what + ": the tolerance must be in (0, 1), got '" + text + "'");
+  return eps;
+}
+
+// "EPS" or "NAME=EPS": the dataset's name ("" for every dataset) and EPS.
+std::pair<std::string, double> parse_tolerance_arg(const std::string& text) {
+  if (text.find('=') == std::string::npos) return {"", parse_tolerance(text, "--tolerance")};
+  const auto [name, eps] = parse_named_value(text, "--tolerance");
+  return {name, parse_tolerance(eps, "--tolerance " + name)};
+}
+
+std::string g_text(double x) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%g", x);
+  return b;
+}
 
 void check_phantom(const std::string& text) {
   const auto [name, n] = parse_named_value(text, "--phantom");
@@ -88,6 +116,21 @@ void add_options(CLI::App& app, DatasetOptions& d, SpectrumOptions& spectrum, St
   app.add_option("--storage", d.storage, "Spectrum storage: " + join_names(storage_names()))
       ->check(checked_by([](const std::string& t) { parse_storage(t); }, ""))
       ->group(sp);
+  app.add_option("--tolerance", d.tolerances,
+                 "Accuracy per dataset, the NRMSE of the interpolation in (0, 1): the cheapest kernel, padding "
+                 "and storage that meet it (docs/method.md section 6), logged per dataset; NAME=EPS for one "
+                 "dataset (repeatable); --kernel/--pad/--storage fix their part, and without --tolerance "
+                 "they switch the rule off")
+      ->type_name("[NAME=]EPS")
+      ->default_str(g_text(kDefaultTolerance) + " unless --kernel/--pad/--storage are given")
+      ->check(checked_by([](const std::string& t) { parse_tolerance_arg(t); }, ""))
+      ->group(sp);
+  app.add_option("--max-pad", d.max_pad, "Largest padding the tolerance rule may choose")
+      ->type_name("F")->check(kFinite)->check(CLI::Range(0.2, 4.0))->group(sp);
+  app.add_option("--spectrum-memory", d.spectrum_memory,
+                 "Bytes one dataset's spectrum may hold under the tolerance rule (0: what float storage holds at "
+                 "pad 0.2); a tolerance it cannot meet is refused with the best reachable")
+      ->type_name("BYTES")->check(kFinite)->check(CLI::Range(0.0, 1e15))->group(sp);
   app.add_flag("--measure", d.measure, "FFTW_MEASURE planning")->group(sp);
   app.add_option("--fft-wisdom", spectrum.fft_wisdom,
                  "FFTW wisdom file, read before planning and rewritten after")
@@ -187,6 +230,27 @@ int run(int argc, char** argv) {
   o.log_level = d.quiet ? LogLevel::warn : LogLevel::info;
   if (!d.log_level.empty()) o.log_level = parse_log_level(d.log_level);
 
+  MethodOptions method;
+  method.kernel_fixed = app.count("--kernel") > 0;
+  method.pad_fixed = app.count("--pad") > 0;
+  method.storage_fixed = app.count("--storage") > 0;
+  method.max_pad = d.max_pad;
+  method.memory_limit = static_cast<size_t>(d.spectrum_memory);
+  const bool method_given = method.kernel_fixed || method.pad_fixed || method.storage_fixed;
+  double tolerance_all = method_given ? 0 : kDefaultTolerance;
+  std::map<std::string, double> tolerance_of;  // NAME=EPS; the last one given wins, as for EPS
+  for (const auto& t : d.tolerances) {
+    const auto [name, eps] = parse_tolerance_arg(t);
+    if (name.empty()) tolerance_all = eps;
+    else tolerance_of[name] = eps;
+  }
+  const auto method_for = [&](const std::string& name) {
+    MethodOptions m = method;
+    const auto it = tolerance_of.find(name);
+    m.tolerance = it != tolerance_of.end() ? it->second : tolerance_all;
+    return m;
+  };
+
   std::vector<std::pair<std::string, std::string>> volumes;
   for (const auto& v : d.volumes) volumes.push_back(parse_named_value(v, "--volume"));
   std::vector<std::pair<std::string, int>> phantoms;
@@ -195,6 +259,12 @@ int run(int argc, char** argv) {
     phantoms.emplace_back(name, std::stoi(n));  // checked by check_phantom
   }
   if (volumes.empty() && phantoms.empty()) phantoms.emplace_back("phantom", d.phantom_size);
+  for (const auto& [name, eps] : tolerance_of) {
+    bool known = false;
+    for (const auto& v : volumes) known = known || v.first == name;
+    for (const auto& p : phantoms) known = known || p.first == name;
+    require(known, "--tolerance " + name + "=" + g_text(eps) + ": no dataset is called '" + name + "'");
+  }
   const std::string spectrum_cache = d.spectrum_cache, health_bind = d.health_bind;
   const int health_port = d.health_port;
 
@@ -238,7 +308,7 @@ int run(int argc, char** argv) {
     const Volume volume = load();
     SpectrumOptions options = spectrum;
     options.progress = [&step](const char* s) { step.step(s); };
-    registry->add(name, volume, options, progress, spectrum_cache);
+    registry->add(name, volume, options, method_for(name), progress, spectrum_cache);
     step.done();
   };
   for (const auto& [name, path] : volumes) {

@@ -190,3 +190,44 @@ TEST_CASE("fwvr-render logs each preprocessing step at info; --log-level filters
     CHECK(q.output.find("step 6/6 view") != std::string::npos);
   }
 }
+
+TEST_CASE("fwvr-render --tolerance prints the method it chose and refuses what the memory cannot reach", "[cmd]") {
+  const Run d = run_render("--phantom 32 -o " + temp_path("tol_default.exr"));
+  INFO(d.output);
+  REQUIRE(d.status == 0);
+  CHECK(d.output.find("method     es6") != std::string::npos);  // the default tolerance's choice
+  CHECK(d.output.find("(tolerance 0.0001)") != std::string::npos);
+  const Run loose = run_render("--phantom 32 --tolerance 0.05 -o " + temp_path("tol_loose.exr"));
+  INFO(loose.output);
+  REQUIRE(loose.status == 0);
+  CHECK(loose.output.find("predicted error") != std::string::npos);
+  CHECK(loose.output.find("method     es6") == std::string::npos);  // a cheaper one
+  // --interp/--pad override: the method as given, still with its prediction.
+  const Run given = run_render("--phantom 32 --interp cubic -o " + temp_path("tol_cubic.exr"));
+  INFO(given.output);
+  REQUIRE(given.status == 0);
+  CHECK(given.output.find("method     cubic @ pad 0.20 float") != std::string::npos);
+  CHECK(given.output.find("(as given)") != std::string::npos);
+  // Beyond what the default memory (float at pad 0.2) reaches.
+  const Run refused = run_render("--phantom 32 --tolerance 1e-7 -o " + temp_path("tol_refused.exr"));
+  INFO(refused.output);
+  CHECK(refused.status == 2);
+  CHECK(refused.output.find("best reachable") != std::string::npos);
+  CHECK(refused.output.find("--spectrum-memory") != std::string::npos);
+  CHECK(run_render("--phantom 32 --tolerance 1e-6 --spectrum-memory 1e9 -o " + temp_path("tol_tight.exr")).status == 0);
+  // Bad values stop at the command line (exit 2, the option named, no render).
+  for (const std::string bad : {"0", "1", "-1e-3", "nan", "inf", "abc", "1e-3x"}) {
+    const Run r = run_render("--phantom 32 --tolerance " + bad + " -o " + temp_path("tol_bad.exr"));
+    INFO(bad << ": " << r.output);
+    CHECK(r.status == 2);
+    CHECK(r.output.find("--tolerance") != std::string::npos);
+    CHECK(r.output.find("method ") == std::string::npos);
+  }
+  CHECK(run_render("--phantom 32 --max-pad 0.1 -o " + temp_path("tol_bad.exr")).status == 2);
+  CHECK(run_render("--phantom 32 --spectrum-memory -5 -o " + temp_path("tol_bad.exr")).status == 2);
+  const Run help = run_render("--help");
+  CHECK(help.status == 0);
+  CHECK(help.output.find("--tolerance") != std::string::npos);
+  CHECK(help.output.find("--max-pad") != std::string::npos);
+  CHECK(help.output.find("--spectrum-memory") != std::string::npos);
+}

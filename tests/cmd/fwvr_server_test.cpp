@@ -232,6 +232,46 @@ TEST_CASE("the health port answers 200 ready once the spectra are served", "[cmd
   CHECK(std::chrono::steady_clock::now() - t0 < 10s);
 }
 
+// --tolerance per dataset (docs/operations.md): the method is logged per
+// dataset, a config file line sets one dataset's tolerance, and one that the
+// memory cannot reach stops the server with exit code 2 naming the best.
+TEST_CASE("fwvr-server --tolerance: method logged per dataset, unreachable ones refused", "[cmd][tolerance]") {
+  const std::string config = temp_path("tolerance.conf");
+  {
+    std::ofstream c(config);
+    c << "phantom = loose=24\nphantom = tight=24\ntolerance = loose=0.05\n";
+  }
+  {
+    ServerProcess s("", "--port 0 --config " + config + " --tolerance tight=1e-5 --spectrum-memory 1e8");
+    StreamClientOptions co;
+    co.port = s.port;
+    co.timeout = 10s;
+    StreamClient client(co);
+    client.connect();
+    const v1::DatasetInfo loose = client.open_dataset("loose");
+    const v1::DatasetInfo tight = client.open_dataset("tight");
+    CHECK(loose.tolerance() == 0.05);
+    CHECK(tight.tolerance() == 1e-5);
+    CHECK(loose.predicted_error() <= 0.05);
+    CHECK(tight.predicted_error() <= 1e-5);
+    CHECK(tight.predicted_error() < loose.predicted_error());
+    CHECK(loose.kernels(0) != tight.kernels(0));
+    const std::string log = read_text(s.err_path);
+    INFO(log);
+    CHECK(log.find("dataset loose: method ") != std::string::npos);
+    CHECK(log.find("dataset tight: method ") != std::string::npos);
+    CHECK(log.find("predicted error") != std::string::npos);
+  }
+  const std::string err = temp_path("tolerance_refused");
+  const std::string cmd = server_binary() + " --port 0 --phantom-size 24 --tolerance 1e-8 2>" + err;
+  const int st = std::system(cmd.c_str());
+  REQUIRE(WIFEXITED(st));
+  CHECK(WEXITSTATUS(st) == 2);
+  const std::string log = read_text(err);
+  INFO(log);
+  CHECK(log.find("best reachable") != std::string::npos);
+}
+
 namespace {
 
 // A client that asks for a dataset that does not exist (one warning line).

@@ -152,6 +152,17 @@ TEST_CASE("missing values, ranges and help sections", "[cmd][cli]") {
       {b + "/client/fwvr-client", "--list", "--headless"},  // required
       {b + "/client/fwvr-client", "--headless --format tiff", "--format"},
       {b + "/client/fwvr-client", "--headless --viewport 10", "WxH"},
+      // --tolerance EPS is in (0, 1) everywhere (docs/method.md section 6).
+      {b + "/server/fwvr-server", "--tolerance 0", "--tolerance"},
+      {b + "/server/fwvr-server", "--tolerance 1", "in (0, 1)"},
+      {b + "/server/fwvr-server", "--tolerance phantom=nan", "--tolerance phantom"},
+      {b + "/server/fwvr-server", "--tolerance =1e-3", "--tolerance"},
+      {b + "/server/fwvr-server", "--max-pad 0.1", "--max-pad"},
+      {b + "/server/fwvr-server", "--spectrum-memory -1", "--spectrum-memory"},
+      {b + "/render/fwvr-render", "--phantom 16 --tolerance 2 -o x.exr", "--tolerance"},
+      {b + "/render/fwvr-render", "--phantom 16 --tolerance abc -o x.exr", "--tolerance"},
+      {b + "/client/fwvr-client", "--headless --tolerance 0", "--tolerance"},
+      {b + "/client/fwvr-client", "--headless --tolerance inf", "--tolerance"},
   };
   for (const Case& c : cases) {
     INFO(c.binary << " " << c.args);
@@ -168,6 +179,22 @@ TEST_CASE("missing values, ranges and help sections", "[cmd][cli]") {
   const Run r = run(b + "/render/fwvr-render", "--help");
   for (const char* text : {"Input", "View", "Method", "Output", "-o,--output", "0,1,0", "es6"})
     CHECK(r.out.find(text) != std::string::npos);
+  for (const Run& h : {s, r})
+    for (const char* text : {"--tolerance", "--max-pad", "--spectrum-memory", "0.0001 unless"})
+      CHECK(h.out.find(text) != std::string::npos);
+  CHECK(run(b + "/client/fwvr-client", "--help").out.find("--tolerance") != std::string::npos);
+  if (fs::exists(b + "/client/viewer")) {
+    const std::string viewer = b + "/client/viewer/fwvr-viewer";
+    CHECK(run(viewer, "--help").out.find("--tolerance") != std::string::npos);
+    const Run bad = run(viewer, "--port 7341 --tolerance 0");
+    INFO(bad.err);
+    CHECK(bad.status == 2);
+    CHECK(bad.err.find("--tolerance") != std::string::npos);
+  }
+  // A tolerance for a dataset the server does not have: exit 2, before any build.
+  const Run unknown = run(b + "/server/fwvr-server", "--port 0 --phantom-size 16 --tolerance nosuch=1e-3");
+  CHECK(unknown.status == 2);
+  CHECK(unknown.err.find("no dataset is called 'nosuch'") != std::string::npos);
 }
 
 namespace {
