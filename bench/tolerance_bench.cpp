@@ -367,7 +367,7 @@ int run(int argc, char** argv) {
       r.tolerance = eps;
       const GridRow* frontier = nullptr;
       for (const GridRow& g : grid)
-        if (g.m.achieved <= eps && g.m.bytes <= r.memory_limit && (!frontier || g.m.ms_view < frontier->m.ms_view))
+        if (g.m.achieved <= eps && g.model.bytes <= r.memory_limit && (!frontier || g.m.ms_view < frontier->m.ms_view))
           frontier = &g;
       const std::string fname =
           frontier ? kernel_name(frontier->kernel) + "@" + std::to_string(frontier->pad).substr(0, 4) + ":" +

@@ -23,10 +23,10 @@ const double kCleanSigma = 0.5 + 1 / std::sqrt(2.0);
 
 // c_f (header): the largest achieved / model ratio of the calibration rows
 // of fwvr-tolerance-bench, rounded up (docs/results.md, "Tolerance").
-constexpr double kPlainConstant = 0.16;
-constexpr double kBsplineConstant = 0.15;
-constexpr double kKaiserBesselConstant = 0.17;
-constexpr double kExpSemicircleConstant = 0.15;
+constexpr double kPlainConstant = 0.18;
+constexpr double kBsplineConstant = 0.21;
+constexpr double kKaiserBesselConstant = 0.19;
+constexpr double kExpSemicircleConstant = 0.20;
 // Cost model (header): fixed per-sample work in units of one gathered row,
 // and the exponent of the padding's effect; fitted by the same bench.
 constexpr double kCostFixedRows = 7;

@@ -18,7 +18,7 @@
 // FINUFFT's aliasing estimate made exact for fwvr's kernels; for ES it falls
 // like exp(-pi W sqrt(1 - 1/sigma)), docs/method.md compares the two). E
 // peaks at the box's edge, where objects rarely have mass, so the bound is
-// 20-150x above the measured errors. The model weights E^2 by where the
+// 8-300x above the measured errors. The model weights E^2 by where the
 // volume's energy is instead (axis_error_model):
 //   e_i = sqrt( sum_n m_i[n] E((n - N_i/2) / P_i)^2 / sum_n m_i[n] ),
 //   m_i[n] = sum of f^2 over the voxels with index n on axis i
