@@ -232,21 +232,32 @@ std::vector<TestVolume> make_volumes(const std::string& data, bool quick, const 
 }
 
 int run(int argc, char** argv) {
-  ArgParser args(argc, argv, {"quick"});
-  const std::string csv_path = args.text("csv", "");
-  const bool quick = args.has("quick");
-  const int repeats = args.integer("repeats", quick ? 2 : 3, 1, 100);
-  const int nviews = args.integer("views", quick ? 2 : 3, 1, 50);
-  const std::string data = args.text("data", FWVR_DATA_DIR);
-  std::vector<std::string> only;
-  if (auto o = args.text("only")) {
-    std::stringstream ss(*o);
-    for (std::string item; std::getline(ss, item, ',');) only.push_back(item);
-  }
-  const auto pad_list = args.text("pads");
-  const auto kernel_list = args.text("kernels");
-  const auto tolerance_list = args.text("tolerances");
-  args.reject_unknown();
+  std::string csv_path, data = FWVR_DATA_DIR;
+  bool quick = false;
+  int repeats = 0, nviews = 0;  // 0: 2 with --quick, else 3
+  std::vector<std::string> only, kernel_names_given;
+  std::vector<double> pad_list, tolerance_list;
+  CLI::App app{"fwvr-tolerance-bench: the tolerance rule (server/method_choice.h) against measurement.",
+               "fwvr-tolerance-bench"};
+  setup_app(app);
+  app.add_option("--csv", csv_path, "CSV output (default: stdout)")->type_name("PATH");
+  app.add_flag("--quick", quick, "Fewer pads, views and repeats; the phantom at 64^3");
+  app.add_option("--repeats", repeats, "Timings per view (default 3, 2 with --quick)")->check(CLI::Range(1, 100));
+  app.add_option("--views", nviews, "Random directions per volume (default 3, 2 with --quick)")
+      ->check(CLI::Range(1, 50));
+  app.add_option("--data", data, "Folder with the real volumes")->type_name("DIR");
+  app.add_option("--only", only, "Volumes to run, comma-separated")->delimiter(',')->type_name("NAME[,NAME...]");
+  app.add_option("--pads", pad_list,
+                 "Grid pads, comma-separated; the largest bounds the rule (memory of float at it, pads up to it)")
+      ->delimiter(',')->type_name("P[,P...]")->check(kFinite)->check(CLI::Range(0.0, 4.0));
+  app.add_option("--kernels", kernel_names_given, "Grid kernels, comma-separated")
+      ->delimiter(',')->type_name("K[,K...]")
+      ->check(checked_by([](const std::string& t) { parse_kernel(t); }, ""));
+  app.add_option("--tolerances", tolerance_list, "Tolerances of the tolerance section, comma-separated")
+      ->delimiter(',')->type_name("E[,E...]")->check(kFinite)->check(CLI::Range(1e-12, 0.999999));
+  if (const auto code = parse_command_line(app, argc, argv)) return *code;
+  if (repeats == 0) repeats = quick ? 2 : 3;
+  if (nviews == 0) nviews = quick ? 2 : 3;
   init_fft();
 
   std::FILE* csv = csv_path.empty() ? stdout : std::fopen(csv_path.c_str(), "w");
@@ -266,26 +277,16 @@ int run(int argc, char** argv) {
   };
 
   std::vector<double> pads = quick ? std::vector<double>{0.2, 1.0} : std::vector<double>{0.2, 0.5, 1.0};
-  if (pad_list) {
-    pads.clear();
-    std::stringstream ss(*pad_list);
-    for (std::string item; std::getline(ss, item, ',');) pads.push_back(parse_double(item, "--pads"));
-    require(!pads.empty(), "--pads: give at least one pad");
-  }
+  if (!pad_list.empty()) pads = pad_list;
   const double max_pad = *std::max_element(pads.begin(), pads.end());
   std::vector<std::string> kernels = {"nearest", "linear", "cubic", "bspline", "kb4", "kb5", "kb6", "kb7",
                                       "kb8",     "es4",    "es5",   "es6",     "es7", "es8"};
   std::vector<double> tolerances = {1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1e-6};
-  if (kernel_list) {
+  if (!kernel_names_given.empty()) {
     kernels.clear();
-    std::stringstream ss(*kernel_list);
-    for (std::string item; std::getline(ss, item, ',');) kernels.push_back(kernel_name(parse_kernel(item)));
+    for (const std::string& k : kernel_names_given) kernels.push_back(kernel_name(parse_kernel(k)));
   }
-  if (tolerance_list) {
-    tolerances.clear();
-    std::stringstream ss(*tolerance_list);
-    for (std::string item; std::getline(ss, item, ',');) tolerances.push_back(parse_double(item, "--tolerances"));
-  }
+  if (!tolerance_list.empty()) tolerances = tolerance_list;
   std::map<std::string, double> calibration;  // family -> max achieved / raw model
   struct CostPoint {
     std::string volume;

@@ -24,6 +24,7 @@
 #include <thread>
 
 #include "client/stream_client.h"
+#include "server/method_choice.h"
 
 using namespace fwvr;
 using namespace std::chrono_literals;
@@ -239,10 +240,10 @@ TEST_CASE("fwvr-server --tolerance: method logged per dataset, unreachable ones 
   const std::string config = temp_path("tolerance.conf");
   {
     std::ofstream c(config);
-    c << "phantom = loose=24\nphantom = tight=24\ntolerance = loose=0.05\n";
+    c << "phantom = loose=24\ntolerance = loose=0.05\nphantom = tight=24\ntolerance = tight=1e-5\n";
   }
   {
-    ServerProcess s("", "--port 0 --config " + config + " --tolerance tight=1e-5 --spectrum-memory 1e8");
+    ServerProcess s("", "--port 0 --config " + config + " --spectrum-memory 1e8");
     StreamClientOptions co;
     co.port = s.port;
     co.timeout = 10s;
@@ -261,6 +262,18 @@ TEST_CASE("fwvr-server --tolerance: method logged per dataset, unreachable ones 
     CHECK(log.find("dataset loose: method ") != std::string::npos);
     CHECK(log.find("dataset tight: method ") != std::string::npos);
     CHECK(log.find("predicted error") != std::string::npos);
+  }
+  {
+    // --tolerance on the command line replaces the file's lines (as for every
+    // option): tight falls back to the default tolerance.
+    ServerProcess s("", "--port 0 --config " + config + " --tolerance loose=0.2");
+    StreamClientOptions co;
+    co.port = s.port;
+    co.timeout = 10s;
+    StreamClient client(co);
+    client.connect();
+    CHECK(client.open_dataset("loose").tolerance() == 0.2);
+    CHECK(client.open_dataset("tight").tolerance() == kDefaultTolerance);
   }
   const std::string err = temp_path("tolerance_refused");
   const std::string cmd = server_binary() + " --port 0 --phantom-size 24 --tolerance 1e-8 2>" + err;

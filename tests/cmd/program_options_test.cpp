@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -228,8 +229,12 @@ struct ServerProcess {
 };
 
 // What a client can see of a server: its hello (limits) and every dataset's
-// info (sizes, padding, storage, kernels, per-dataset limits), in order.
-std::string served(uint16_t port, const std::string& token) {
+// info (sizes, padding, storage, kernels, per-dataset limits), in order. The
+// predicted error is left out of the text and appended to `predicted` when
+// given: for two-byte storage it holds the encoding error the build measured,
+// and FFTW_MEASURE may plan another FFT on each start, so it differs in the
+// 5th digit between two equal servers (measured: 2.11136e-4 and 2.11143e-4).
+std::string served(uint16_t port, const std::string& token, std::vector<double>* predicted = nullptr) {
   StreamClientOptions o;
   o.port = port;
   o.token = token;
@@ -237,7 +242,12 @@ std::string served(uint16_t port, const std::string& token) {
   client.connect();
   v1::ServerHello hello = client.server_hello();
   std::string text = hello.DebugString();
-  for (const auto& d : client.list_datasets()) text += client.open_dataset(d.name()).DebugString();
+  for (const auto& d : client.list_datasets()) {
+    v1::DatasetInfo info = client.open_dataset(d.name());
+    if (predicted) predicted->push_back(info.predicted_error());
+    info.clear_predicted_error();
+    text += info.DebugString();
+  }
   return text;
 }
 
@@ -279,9 +289,10 @@ TEST_CASE("the server from a config file serves what the same command line serve
                                  " --storage half --max-image-size 96 --pad 0.5 --max-levels 3 --queue-cap 1048576"
                                  " --max-rate 12.5 --token s3cret --allow-plaintext-token --measure --quiet";
   std::string from_file, from_flags;
+  std::vector<double> predicted_file, predicted_flags;
   {
     ServerProcess s("--port 0 --config " + conf);
-    from_file = served(s.port, "s3cret");
+    from_file = served(s.port, "s3cret", &predicted_file);
     StreamClientOptions no_token;
     no_token.port = s.port;
     StreamClient c(no_token);
@@ -289,10 +300,17 @@ TEST_CASE("the server from a config file serves what the same command line serve
   }
   {
     ServerProcess s("--port 0 " + same_flags);
-    from_flags = served(s.port, "s3cret");
+    from_flags = served(s.port, "s3cret", &predicted_flags);
   }
   INFO(from_file);
   CHECK(from_file == from_flags);
+  REQUIRE(predicted_file.size() == 4);
+  REQUIRE(predicted_flags.size() == 4);
+  for (size_t i = 0; i < 4; ++i) {
+    CHECK(predicted_file[i] > 0);
+    // 1e-3 relative: 30x the run-to-run spread above, far below a changed method.
+    CHECK(std::abs(predicted_file[i] - predicted_flags[i]) <= 1e-3 * predicted_flags[i]);
+  }
   // Not vacuous: what the file asked for is there.
   CHECK(from_file.find("max_image_size: 96") != std::string::npos);
   CHECK(from_file.find("max_levels: 3") != std::string::npos);

@@ -9,6 +9,7 @@
 #include <regex>
 
 #include "client/stream_client.h"
+#include "common/log.h"
 #include "common/wire.h"
 #include "server/method_choice.h"
 #include "server/phantom.h"
@@ -50,7 +51,7 @@ TEST_CASE("a view's tolerance: served when the spectrum meets it, refused with w
   StreamServerOptions so;
   so.port = 0;
   so.workers = 1;
-  so.log = [](const std::string&) {};
+  so.log_level = LogLevel::off;  // the refused views would log warnings
   StreamServer server(registry(), so);
   server.start();
   StreamClientOptions co;
