@@ -307,6 +307,10 @@ MethodChoice choose_method(const std::array<int, 3>& dims, const MethodRequest& 
 }
 
 void check_measured_storage(MethodChoice& c, double measured, double tolerance) {
+  // Two-byte storage only: float32's rounding is the prediction's floor and
+  // is not measured. A spectrum mapped from the cache carries the error its
+  // build measured (server/spectrum_file.h, version 2), so it is checked as a
+  // built one is.
   if (c.storage == SpectrumStorage::kFloat32) return;
   c.storage_error = measured;
   c.predicted_error = c.interpolation_error + measured;

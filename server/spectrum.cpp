@@ -306,7 +306,8 @@ std::unique_ptr<Spectrum::Impl> Spectrum::describe(const std::array<int, 3>& dim
 
 Spectrum Spectrum::from_stored(const std::array<int, 3>& volume_dims, const std::array<double, 3>& spacing,
                                const SpectrumOptions& options, float scale, float offset,
-                               std::shared_ptr<const void> owner, const void* values, size_t value_bytes) {
+                               std::shared_ptr<const void> owner, const void* values, size_t value_bytes,
+                               double storage_error) {
   Volume shape;  // the checks of build(), on the dims and spacing alone
   shape.dims = volume_dims;
   shape.spacing = spacing;
@@ -318,7 +319,9 @@ Spectrum Spectrum::from_stored(const std::array<int, 3>& volume_dims, const std:
   const size_t want = row_len * P[1] * P[2] * StoredSpectrum::element_bytes(options.storage);
   require(value_bytes == want, "spectrum: " + std::to_string(value_bytes) + " value bytes, the padded size " +
                                    dims_text(P) + " needs " + std::to_string(want));
+  require(std::isfinite(storage_error) && storage_error >= 0, "spectrum: bad storage error");
   m->stored = StoredSpectrum(P, options.storage, scale, offset, std::move(owner), values);
+  m->storage_error = storage_error;
   return Spectrum(std::move(m));
 }
 

@@ -106,10 +106,12 @@ class Spectrum {
   // (server/spectrum_file.h): the volume's dims and spacing, the build's
   // options, the storage's decoding map and `value_bytes` raw values laid
   // out for the padded dims those options give (StoredSpectrum's borrowing
-  // constructor). Throws fwvr::Error when the parts do not fit together.
+  // constructor), and the storage error the build measured (storage_error()).
+  // Throws fwvr::Error when the parts do not fit together.
   static Spectrum from_stored(const std::array<int, 3>& volume_dims, const std::array<double, 3>& spacing,
                               const SpectrumOptions& options, float scale, float offset,
-                              std::shared_ptr<const void> owner, const void* values, size_t value_bytes);
+                              std::shared_ptr<const void> owner, const void* values, size_t value_bytes,
+                              double storage_error);
 
   Spectrum(Spectrum&&) noexcept;
   Spectrum& operator=(Spectrum&&) noexcept;

@@ -20,7 +20,11 @@ namespace {
 
 constexpr char kMagic[8] = {'F', 'W', 'V', 'R', 'S', 'P', 'E', 'C'};
 constexpr uint32_t kByteOrderMark = 0x01020304;
-constexpr uint32_t kVersion = 1;
+// 2: the header holds the storage error the build measured
+// (Spectrum::storage_error), so a mapped two-byte spectrum is checked against
+// a tolerance as a built one is. A version-1 file is refused (and, its key
+// hashing the version, not even looked up): the cache builds it again.
+constexpr uint32_t kVersion = 2;
 constexpr size_t kHeaderBytes = 4096;
 
 // The header as it is on disk (trivially copyable, no implicit padding:
@@ -42,6 +46,7 @@ struct FileHeader {
   float scale, offset;
   uint64_t value_bytes;
   uint64_t value_hash;
+  double storage_error;  // Spectrum::storage_error of the build (0 for float32)
 };
 static_assert(std::is_trivially_copyable_v<FileHeader> && sizeof(FileHeader) <= kHeaderBytes);
 
@@ -145,6 +150,7 @@ void save_spectrum(const Spectrum& spectrum, uint64_t source_key, const std::str
   hd.scale = stored.scale();
   hd.offset = stored.offset();
   hd.value_bytes = stored.value_bytes();
+  hd.storage_error = spectrum.storage_error();
   Hash64 h;
   h.add(stored.values(), stored.value_bytes());
   hd.value_hash = h.value();
@@ -206,6 +212,9 @@ Spectrum map_spectrum(const std::string& path, uint64_t source_key) {
           what + "unknown storage " + std::to_string(hd.storage));
   require(hd.kernel_type >= 0 && hd.kernel_type <= static_cast<int32_t>(KernelType::kExpSemicircle),
           what + "unknown kernel type " + std::to_string(hd.kernel_type));
+  // A relative rms error: finite, in [0, 1] (the value hash does not cover the header).
+  require(std::isfinite(hd.storage_error) && hd.storage_error >= 0 && hd.storage_error <= 1,
+          what + "bad storage error in its header");
 
   SpectrumOptions o;
   o.pad = hd.pad;
@@ -232,7 +241,7 @@ Spectrum map_spectrum(const std::string& path, uint64_t source_key) {
   // padded size: the checks of a build, in Spectrum::from_stored.
   try {
     return Spectrum::from_stored(dims, spacing, o, hd.scale, hd.offset, std::shared_ptr<const void>(map, values),
-                                 values, hd.value_bytes);
+                                 values, hd.value_bytes, hd.storage_error);
   } catch (const Error& e) {
     throw Error(what + e.what());
   }

@@ -5,11 +5,11 @@
 // spectrum (15-25 s for a 512^3 volume), and replicas share one copy of the
 // values through the page cache (MAP_SHARED, PROT_READ).
 //
-// File layout (version 1, host byte order, refused on a host of the other
+// File layout (version 2, host byte order, refused on a host of the other
 // order): a 4096-byte header (magic "FWVRSPEC", a byte-order mark, the
 // version, the source key, the volume's dims and spacing, the build's pad,
 // storage and kernel, the storage's scale and offset, row_len, the value
-// bytes and their hash), then the raw values at offset 4096 (page aligned),
+// bytes and their hash, the storage error the build measured), then the raw values at offset 4096 (page aligned),
 // exactly as StoredSpectrum holds them. The file's size must be 4096 plus the
 // value bytes; the hash (the same 64-bit mix as the source key) is checked
 // on every map, so a truncated, torn or edited file is refused, never served.

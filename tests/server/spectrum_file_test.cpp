@@ -6,6 +6,7 @@
 
 #include "tests/support/test_support.h"
 
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -86,6 +87,11 @@ TEST_CASE("a saved and mapped spectrum is the built one, bit for bit, in every s
     CHECK(mapped.oversampling() == built.oversampling());
     CHECK(kernel_name(mapped.options().kernel) == kernel_name(built.options().kernel));
     CHECK(mapped.options().kernel.oversampling == built.options().kernel.oversampling);
+    // The storage error the build measured travels with the file (format 2):
+    // a mapped two-byte spectrum is checked against a tolerance as a built one.
+    CHECK(mapped.storage_error() == built.storage_error());
+    if (storage == SpectrumStorage::kFloat32) CHECK(built.storage_error() == 0);
+    else CHECK(built.storage_error() > 0);
     // A view through the mapped values: the same gather over the same bits.
     const HalfSpectrum a = view_of(built), b = view_of(mapped);
     REQUIRE(a.count() == b.count());
@@ -141,6 +147,33 @@ TEST_CASE("a damaged, truncated or foreign spectrum file is refused with its rea
   b[0] = 'X';
   write_bytes(bad, b);
   CHECK_THAT(error_of([&] { map_spectrum(bad, key); }), Catch::Contains("not a fwvr spectrum file"));
+
+  // A version-1 file (written before the header held the storage error):
+  // refused, so the cache builds it again (version at byte 12, after the
+  // magic and the byte-order mark).
+  b = bytes;
+  const uint32_t old_version = 1;
+  std::memcpy(b.data() + 12, &old_version, sizeof old_version);
+  write_bytes(bad, b);
+  CHECK_THAT(error_of([&] { map_spectrum(bad, key); }), Catch::Contains("format version 1, this build reads 2"));
+
+  // A header whose storage error is not a relative error (the value hash
+  // does not cover the header): refused. It is the last field of the header,
+  // found as the bytes of the good file's value.
+  {
+    const double measured = map_spectrum(good, key).storage_error();
+    REQUIRE(measured > 0);
+    size_t at = 0;
+    for (size_t i = 0; i + sizeof measured <= 4096; ++i)
+      if (std::memcmp(bytes.data() + i, &measured, sizeof measured) == 0) at = i;
+    REQUIRE(at > 0);
+    for (const double wrong : {-1.0, std::nan(""), 2.0}) {
+      b = bytes;
+      std::memcpy(b.data() + at, &wrong, sizeof wrong);
+      write_bytes(bad, b);
+      CHECK_THAT(error_of([&] { map_spectrum(bad, key); }), Catch::Contains("bad storage error"));
+    }
+  }
 
   write_bytes(bad, std::vector<char>(100, 0));
   CHECK_THAT(error_of([&] { map_spectrum(bad, key); }), Catch::Contains("shorter than its header"));
