@@ -241,7 +241,7 @@ int run(int argc, char** argv) {
                "fwvr-tolerance-bench"};
   setup_app(app);
   app.add_option("--csv", csv_path, "CSV output (default: stdout)")->type_name("PATH");
-  app.add_flag("--quick", quick, "Fewer pads, views and repeats; the phantom at 64^3");
+  app.add_flag("--quick", quick, "Grid pads 0.2 and 1.0, 2 views, 2 repeats, no real volumes");
   app.add_option("--repeats", repeats, "Timings per view (default 3, 2 with --quick)")->check(CLI::Range(1, 100));
   app.add_option("--views", nviews, "Random directions per volume (default 3, 2 with --quick)")
       ->check(CLI::Range(1, 50));
