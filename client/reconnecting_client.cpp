@@ -40,6 +40,11 @@ void ReconnectingClient::ensure_connected() {
   auto c = std::make_unique<StreamClient>(options_);
   ++connections_;
   c->connect();
+  if (dataset_.empty()) {
+    const auto listed = c->list_datasets();
+    require(!listed.empty(), "the server serves no datasets");
+    dataset_ = listed.front().name();
+  }
   c->open_dataset(dataset_);
   client_ = std::move(c);
 }

@@ -32,12 +32,15 @@ struct RetryPolicy {
 
 class ReconnectingClient {
  public:
+  // `dataset` "": the first one the server lists (looked up on the first connection).
   ReconnectingClient(StreamClientOptions options, std::string dataset, RetryPolicy policy = {},
                      unsigned seed = std::random_device{}());
 
   // The whole view, reconnecting as above. Throws fwvr::Error.
   ViewSummary render(const ViewParams& params, const std::function<void(const StageEvent&)>& on_stage = {});
 
+  // The dataset's name ("" until the first connection when none was given).
+  const std::string& dataset() const { return dataset_; }
   // Connections made so far (1 after the first view without a failure).
   int connections() const { return connections_; }
   // Views that needed more than one try.

@@ -7,10 +7,12 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <memory>
 #include <string>
 #include <tuple>
 #include <utility>
 
+#include "client/reconnecting_client.h"
 #include "client/stage_log.h"
 #include "client/stream_client.h"
 #include "common/cli.h"
@@ -36,6 +38,7 @@ struct CommandLine {
   std::string viewport;  // WxH
   int timeout_ms = 30000;
   int orbit = 1;
+  int retries = 0;
   std::string prefix, format = "exr", log_path, dataset;
   std::string wavelet = wavelet_name(kDefaultWavelet);
 };
@@ -67,6 +70,11 @@ void add_options(CLI::App& app, CommandLine& c, StreamClientOptions& co, ViewPar
       ->type_name("WxH")->check(checked_by([](const std::string& t) { parse_viewport(t); }, ""))
       ->group(conn);
   app.add_option("--timeout-ms", c.timeout_ms, "Per exchange")->check(CLI::Range(1, 3600000))->group(conn);
+  app.add_option("--retries", c.retries,
+                 "When the connection fails or the server is busy or stopping (not when it refuses the "
+                 "request): connect again after 50 ms doubling to 2 s (jittered) and ask for the view again, "
+                 "up to N times per view (behind a load balancer: another replica answers)")
+      ->type_name("N")->check(CLI::Range(0, 1000))->group(conn);
 
   const std::string view = "View";
   add_vec3_option(app, "--direction", p.direction, "Viewing direction, patient LPS (0,1,0: from the front)")
@@ -131,20 +139,32 @@ int run(int argc, char** argv) {
   const bool list = c.list;
 
   init_fft();
-  StreamClient client(co);
-  client.connect();
-  const auto datasets = client.list_datasets();
   if (list) {
-    for (const auto& d : datasets) {
+    StreamClient client(co);
+    client.connect();
+    for (const auto& d : client.list_datasets()) {
       std::printf("%s %ux%ux%u\n", d.name().c_str(), d.dims(0), d.dims(1), d.dims(2));
     }
     return 0;
   }
-  if (dataset.empty()) {
-    require(!datasets.empty(), "the server serves no datasets");
-    dataset = datasets.front().name();
+  // One connection (any failure ends the program), or with --retries a
+  // ReconnectingClient, which makes the first connection too.
+  std::unique_ptr<StreamClient> client;
+  std::unique_ptr<ReconnectingClient> reconnecting;
+  if (c.retries > 0) {
+    RetryPolicy policy;
+    policy.attempts = c.retries + 1;
+    reconnecting = std::make_unique<ReconnectingClient>(co, dataset, policy);
+  } else {
+    client = std::make_unique<StreamClient>(co);
+    client->connect();
+    if (dataset.empty()) {
+      const auto datasets = client->list_datasets();
+      require(!datasets.empty(), "the server serves no datasets");
+      dataset = datasets.front().name();
+    }
+    client->open_dataset(dataset);
   }
-  const v1::DatasetInfo info = client.open_dataset(dataset);
 
   std::ofstream log_file;
   if (!log_path.empty()) {
@@ -165,11 +185,12 @@ int run(int argc, char** argv) {
       }
       log << stage_log_line(view, e, path) << "\n" << std::flush;
     };
-    const ViewSummary s = client.render(vp, on_stage);
+    const ViewSummary s = reconnecting ? reconnecting->render(vp, on_stage) : client->render(vp, on_stage);
+    if (reconnecting) dataset = reconnecting->dataset();
     std::fprintf(stderr,
                  "view %d: %s M=%u J=%u kernel %s (predicted error %.2g) %zu stages, %llu bytes, %.1f ms "
                  "(server: slice %.1f, fwd %.1f, quantise %.1f, total %.1f ms)\n",
-                 view, info.name().c_str(), s.header.size(), s.header.levels(), s.header.kernel().c_str(),
+                 view, dataset.c_str(), s.header.size(), s.header.levels(), s.header.kernel().c_str(),
                  s.header.predicted_error(), s.stages.size(),
                  static_cast<unsigned long long>(s.bytes_received), s.ms_total, s.done.slice_ms(), s.done.fwd_ms(),
                  s.done.quantise_ms(), s.done.total_ms());

@@ -21,8 +21,11 @@
 #include <nlohmann/json.hpp>
 
 #include "client/stage_log.h"
+#include "tests/support/program_run.h"
 
 namespace fs = std::filesystem;
+
+using fwvr::testing::ServerProcess;
 
 namespace {
 
@@ -47,33 +50,6 @@ int run_argv(const std::vector<std::string>& args) {
   ::waitpid(pid, &st, 0);
   return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
 }
-
-struct ServerProcess {
-  FILE* out = nullptr;
-  pid_t pid = -1;
-  uint16_t port = 0;
-  explicit ServerProcess(const std::string& args) {
-    const std::string cmd =
-        "echo pid $$; exec " + std::string(FWVR_BINARY_DIR) + "/server/fwvr-server " + args + " 2>/dev/null";
-    out = popen(cmd.c_str(), "r");
-    REQUIRE(out != nullptr);
-    std::array<char, 512> line{};
-    while (fgets(line.data(), line.size(), out)) {
-      const std::string l = line.data();
-      if (l.rfind("pid ", 0) == 0) pid = static_cast<pid_t>(std::stol(l.substr(4)));
-      if (l.find("listening on ") != std::string::npos) {
-        port = static_cast<uint16_t>(std::stoi(l.substr(l.rfind(':') + 1)));
-        break;
-      }
-    }
-    REQUIRE(pid > 0);
-    REQUIRE(port != 0);
-  }
-  ~ServerProcess() {
-    if (pid > 0) ::kill(pid, SIGTERM);
-    if (out) pclose(out);
-  }
-};
 
 }  // namespace
 

@@ -25,9 +25,12 @@
 
 #include "client/stream_client.h"
 #include "server/method_choice.h"
+#include "tests/support/program_run.h"
 
 using namespace fwvr;
 using namespace std::chrono_literals;
+
+using fwvr::testing::ServerProcess;
 
 namespace {
 
@@ -51,37 +54,6 @@ size_t count_of(const std::string& text, const std::string& what) {
   for (size_t p = text.find(what); p != std::string::npos; p = text.find(what, p + 1)) ++n;
   return n;
 }
-
-// The server started by `sh -c "<prefix> exec fwvr-server ARGS"`, stderr to a
-// file; its pid and port come from its stdout ("pid N", "listening on A:P").
-struct ServerProcess {
-  FILE* out = nullptr;
-  pid_t pid = -1;
-  uint16_t port = 0;
-  std::string err_path;
-  ServerProcess(const std::string& prefix, const std::string& args) {
-    err_path = temp_path("stderr_" + std::to_string(reinterpret_cast<uintptr_t>(this)));
-    const std::string cmd = "echo pid $$; " + prefix + " exec " + server_binary() + " " + args + " 2>" + err_path;
-    out = popen(cmd.c_str(), "r");
-    REQUIRE(out != nullptr);
-    std::array<char, 512> line{};
-    while (fgets(line.data(), line.size(), out)) {
-      const std::string l = line.data();
-      if (l.rfind("pid ", 0) == 0) pid = static_cast<pid_t>(std::stol(l.substr(4)));
-      if (const auto at = l.find("listening on "); at != std::string::npos) {
-        port = static_cast<uint16_t>(std::stoi(l.substr(l.rfind(':') + 1)));
-        break;
-      }
-    }
-    REQUIRE(pid > 0);
-    REQUIRE(port != 0);
-  }
-  ~ServerProcess() {
-    if (pid > 0) ::kill(pid, SIGTERM);
-    if (out) pclose(out);
-  }
-  std::string log() const { return read_text(err_path); }
-};
 
 }  // namespace
 

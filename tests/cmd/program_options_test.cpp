@@ -23,9 +23,12 @@
 
 #include "client/stream_client.h"
 #include "common/error.h"
+#include "tests/support/program_run.h"
 
 using namespace fwvr;
 namespace fs = std::filesystem;
+
+using fwvr::testing::ServerProcess;
 
 namespace {
 
@@ -199,34 +202,6 @@ TEST_CASE("missing values, ranges and help sections", "[cmd][cli]") {
 }
 
 namespace {
-
-// fwvr-server ARGS on an ephemeral port; pid and port from its stdout.
-struct ServerProcess {
-  FILE* out = nullptr;
-  pid_t pid = -1;
-  uint16_t port = 0;
-  explicit ServerProcess(const std::string& args) {
-    const std::string cmd = "echo pid $$; exec " + std::string(FWVR_BINARY_DIR) + "/server/fwvr-server " + args +
-                            " 2>/dev/null";
-    out = popen(cmd.c_str(), "r");
-    REQUIRE(out != nullptr);
-    std::array<char, 512> line{};
-    while (fgets(line.data(), line.size(), out)) {
-      const std::string l = line.data();
-      if (l.rfind("pid ", 0) == 0) pid = static_cast<pid_t>(std::stol(l.substr(4)));
-      if (l.find("listening on ") != std::string::npos) {
-        port = static_cast<uint16_t>(std::stoi(l.substr(l.rfind(':') + 1)));
-        break;
-      }
-    }
-    REQUIRE(pid > 0);
-    REQUIRE(port != 0);
-  }
-  ~ServerProcess() {
-    if (pid > 0) ::kill(pid, SIGTERM);
-    if (out) pclose(out);
-  }
-};
 
 // What a client can see of a server: its hello (limits) and every dataset's
 // info (sizes, padding, storage, kernels, per-dataset limits), in order. The
