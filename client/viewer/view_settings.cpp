@@ -48,4 +48,13 @@ int cycle_levels(int levels, int step, int max_levels) {
   return j % max_levels + 1;
 }
 
+ViewSettings reset_view(const ViewSettings& current, const ViewSettings& start) {
+  ViewSettings r = current;
+  r.orientation = start.home;
+  r.home = start.home;
+  r.zoom = start.zoom;
+  r.levels = start.levels;
+  return r;
+}
+
 }  // namespace fwvr

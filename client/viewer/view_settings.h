@@ -71,6 +71,12 @@ int display_size_for(int size, double pixel_size, int area_size, double fov);
 // (wavelet_max_levels) and the server's (server_max; 0 = none), at least 0.
 int allowed_levels(int wanted, int wavelet_max_levels, int server_max);
 
+// Key R: back to the start view (`start`'s home orientation, its zoom and J),
+// keeping the wavelet and kernel chosen since. Whatever a refused request or
+// the level keys left in `current` (a J the server cut, a deep zoom), this
+// is what the next request asks for.
+ViewSettings reset_view(const ViewSettings& current, const ViewSettings& start);
+
 // The level keys: L steps J by `step` (+1, or -1 with shift) through
 // 1..max_levels, wrapping. J = 0 (plain FVR, one band) is not offered: the
 // server streams Fourier-wavelet bands only (levels >= 1, docs/protocol.md).

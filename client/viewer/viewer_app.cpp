@@ -432,9 +432,7 @@ class Viewer {
       case GLFW_KEY_KP_ADD: zoom(1); break;
       case GLFW_KEY_KP_SUBTRACT: zoom(-1); break;
       case GLFW_KEY_R:
-        settings_.orientation = settings_.home;
-        settings_.zoom = 1;
-        settings_.levels = options_.view.levels;
+        settings_ = reset_view(settings_, options_.view);
         auto_window_ = !options_.window_level.has_value();
         if (options_.window_level) adjust_window({options_.window_level->level, options_.window_level->window, wl_.invert});
         settled_pending_ = true;

@@ -80,3 +80,23 @@ TEST_CASE("the level keys cycle through 1..4 and never offer plain FVR", "[viewe
       CHECK(next <= 4);
     }
 }
+
+TEST_CASE("R resets orientation, zoom and level to the start view, keeping wavelet and kernel", "[viewer]") {
+  fwvr::ViewSettings start;
+  start.orientation = {{0, 1, 0}, {0, 0, 1}};
+  start.home = start.orientation;
+  start.levels = 3;
+  fwvr::ViewSettings now = start;
+  now.orientation = {{1, 0, 0}, {0, 1, 0}};  // dragged
+  now.zoom = fwvr::zoom_by(1, 5);
+  now.levels = 1;                            // the level keys, or a J the server cut
+  now.wavelet = fwvr::Wavelet::kCdf97;
+  now.kernel = "kb6";
+  const fwvr::ViewSettings r = fwvr::reset_view(now, start);
+  CHECK(r.orientation.direction.y == 1);
+  CHECK(r.orientation.up.z == 1);
+  CHECK(r.zoom == 1);
+  CHECK(r.levels == 3);
+  CHECK(r.wavelet == fwvr::Wavelet::kCdf97);
+  CHECK(r.kernel == "kb6");
+}
