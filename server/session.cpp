@@ -686,23 +686,11 @@ void Session::pump_coded(const std::shared_ptr<ViewJob>& job) {
         } catch (...) {
           job->error = "unknown exception";
         }
-        asio::post(self->strand_, self->guarded([self, job, stream] {
+        asio::post(self->strand_, self->guarded([self, job, stream = std::move(stream)]() mutable {
           self->producing_ = false;
           self->wake_.cancel();  // the writer re-checks: a half-closed session may be done
-          if (job != self->job_ || job->cancelled || self->closed_ || self->closing_) {
-            job->result.reset();  // as in on_band_encoded
-            return;
-          }
-          if (!job->error.empty()) {
-            job->finished = true;
-            self->send_error(ProtocolError(v1::ERROR_INTERNAL, "view computation failed: " + job->error, false,
-                                           job->plan.request_id));
-            self->log_view(*job, "failed");
-            return;
-          }
-          self->last_stream_ = stream;
-          self->start_stream(*job, stream);
-          self->pump();
+          self->on_coded_computed(job, std::move(stream));
+          self->pump();  // the current view may be a newer one, waiting for this task to end
         }));
       });
       return;
@@ -730,6 +718,29 @@ void Session::pump_coded(const std::shared_ptr<ViewJob>& job) {
     job->packets_sent++;
   }
   finish_view(*job, false);
+}
+
+// As on_computed, for the coded stream. The handler calls pump() after it
+// whatever happened here: when this task was a superseded view's, the
+// current view waited for it (producing_) and starts now. Returning without
+// that left the newer view unstarted, and a client that had half-closed held
+// its session until the idle timeout (found by tests/fuzz session).
+void Session::on_coded_computed(const std::shared_ptr<ViewJob>& job, std::shared_ptr<const CodedStream> stream) {
+  if (job != job_ || job->cancelled || closed_ || closing_) {
+    job->result.reset();  // as in on_band_encoded
+    job->lease.release();
+    return;
+  }
+  if (!job->error.empty()) {
+    job->finished = true;
+    job->lease.release();
+    send_error(ProtocolError(v1::ERROR_INTERNAL, "view computation failed: " + job->error, false,
+                             job->plan.request_id));
+    log_view(*job, "failed");
+    return;
+  }
+  last_stream_ = stream;
+  start_stream(*job, std::move(stream));
 }
 
 void Session::start_stream(ViewJob& job, std::shared_ptr<const CodedStream> stream) {

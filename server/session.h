@@ -134,6 +134,7 @@ class Session : public std::enable_shared_from_this<Session> {
   // CODING_EMBEDDED: compute + encode on the pool (or reuse last_stream_),
   // then queue the selected packets.
   void pump_coded(const std::shared_ptr<ViewJob>& job);
+  void on_coded_computed(const std::shared_ptr<ViewJob>& job, std::shared_ptr<const CodedStream> stream);
   void start_stream(ViewJob& job, std::shared_ptr<const CodedStream> stream);
   v1::ServerMessage view_header(const ViewJob& job) const;
   void on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<std::string> frames, double ms);

@@ -401,6 +401,84 @@ TEST_CASE("a client that cancels a view still computing and half-closes is close
   check_still_serving(s);
 }
 
+// Found by tests/fuzz session (a session alive 20 s after its input ended;
+// input kept as tests/fuzz/corpus/session/coded_supersede_while_computing):
+// when a coded view superseded one whose stream was still being computed,
+// the old task's completion returned without starting the new view (it had
+// waited for that task), so the new view never came, and a client that had
+// half-closed held its session until the idle timeout. The list reply
+// shows the second request was handled while the first task was held.
+TEST_CASE("a coded view that supersedes one still computing is streamed, half-closed or not", "[stream][hardening]") {
+  Gate gate;
+  StreamServerOptions o;
+  o.idle_timeout_s = 3;  // before the fix the session ended here, with ERROR_TIMEOUT and no second view
+  o.pool_hook = [&](const char* what, uint64_t) {
+    if (std::string(what) == "compute") gate.wait_here();
+  };
+  TestServer s(o);
+  for (const bool half_close : {true, false}) {
+    INFO("half-closed: " << half_close);
+    {
+      std::lock_guard lock(gate.m);
+      gate.entered = gate.open = false;
+    }
+    RawClient r(s.server->port());
+    r.send(hello_message());
+    v1::ClientMessage open;
+    open.mutable_open_dataset()->set_name("phantom");
+    r.send(open);
+    ViewParams first = view({1, 0.3, 0.2}, 32, 2);
+    first.coding = "embedded";
+    first.interacting = true;
+    ViewParams second = view({1, 0.2, 0}, 32, 2);
+    second.coding = "embedded";
+    v1::ClientMessage request;
+    *request.mutable_view_request() = make_view_request(first, 1);
+    r.send(request);
+    gate.wait_entered();  // the first view is on the pool
+    *request.mutable_view_request() = make_view_request(second, 2);
+    r.send(request);
+    v1::ClientMessage list;
+    list.mutable_list_datasets();
+    r.send(list);
+    // Replies in order: hello, dataset info, then the list, after the second request was handled.
+    FrameDecoder decoder(kDefaultMaxServerFrameBytes);
+    for (bool listed = false; !listed;) {
+      char buf[4096];
+      const size_t n = r.socket.read_some(boost::asio::buffer(buf));
+      decoder.feed(buf, n);
+      v1::ServerMessage m;
+      while (decoder.next(m)) {
+        REQUIRE_FALSE(m.has_error());
+        listed = listed || m.has_dataset_list();
+      }
+    }
+    if (half_close) r.socket.shutdown(boost::asio::ip::tcp::socket::shutdown_send);
+    gate.release();
+    int done = 0;
+    bool second_streamed = false;
+    // Half-closed: the server closes once the second view is written. Open:
+    // the idle timeout closes it 3 s after the last byte written.
+    for (const auto& m : r.read_to_eof()) {
+      if (m.has_error()) {
+        CHECK(!half_close);
+        CHECK(v1::ErrorCode_Name(m.error().code()) == "ERROR_TIMEOUT");
+        CHECK(done == 1);  // the timeout only after the second view
+      }
+      if (m.has_view_done()) {
+        ++done;
+        CHECK(m.view_done().request_id() == 2);
+        CHECK_FALSE(m.view_done().cancelled());
+        second_streamed = m.view_done().packets_sent() > 0;
+      }
+    }
+    CHECK(done == 1);
+    CHECK(second_streamed);
+  }
+  gate.release();
+  check_still_serving(s);
+}
+
 // Found by tests/fuzz session (ASan: double free): a cancel while a pool
 // task worked on the view made finish_view drop job.result under the task
 // (computing into it, or encoding a band from it). Here the cancel arrives
