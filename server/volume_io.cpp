@@ -5,6 +5,7 @@
 #include <cctype>
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -138,7 +139,13 @@ std::uint64_t file_size_or_throw(const std::string& path, const std::string& wha
 }
 
 // The raw NIfTI-1 header (348 bytes; .nii.gz decompressed) and whether its
-// byte order is the other one (sizeof_hdr = 348 in the file's order).
+// byte order is the other one. niftilib (nifti1_io.c need_nhdr_swap) decides
+// the order by dim[0], which must be 1..7, and only when dim[0] is 0 by
+// sizeof_hdr; we decide as it does, then require sizeof_hdr = 348 in that
+// order, so every field we check below is the value ITK will use. (Deciding
+// by sizeof_hdr alone read a header with a foreign sizeof_hdr swapped, and
+// its NaN srow as finite: found by tests/fuzz volume_nifti, input kept as
+// tests/fuzz/corpus/volume_nifti/sizeof_hdr_order_abort.)
 struct NiftiHeader {
   unsigned char bytes[348];
   bool swap = false;
@@ -154,6 +161,20 @@ struct NiftiHeader {
   }
 };
 
+// Sets h.swap from dim[0] (offset 40) and checks sizeof_hdr (offset 0).
+void decide_nifti_byte_order(const std::string& path, NiftiHeader& h) {
+  h.swap = false;
+  const std::int16_t dim0 = h.field<std::int16_t>(40);
+  h.swap = true;
+  const std::int16_t dim0_swapped = h.field<std::int16_t>(40);
+  h.swap = !(dim0 >= 1 && dim0 <= 7);
+  require((dim0 >= 1 && dim0 <= 7) || (dim0_swapped >= 1 && dim0_swapped <= 7),
+          path + ": not a NIfTI-1 header: dim[0] is " + std::to_string(dim0) + " (must be 1..7)");
+  const std::int32_t sizeof_hdr = h.field<std::int32_t>(0);
+  require(sizeof_hdr == 348, path + ": not a NIfTI-1 header: sizeof_hdr is " + std::to_string(sizeof_hdr) +
+                                 " in the byte order dim[0] gives (must be 348)");
+}
+
 NiftiHeader read_nifti_header(const std::string& path) {
   gzFile gz = gzopen(path.c_str(), "rb");  // reads uncompressed files transparently
   require(gz != nullptr, path + ": cannot open");
@@ -161,9 +182,7 @@ NiftiHeader read_nifti_header(const std::string& path) {
   const int got = gzread(gz, h.bytes, sizeof h.bytes);
   gzclose(gz);
   require(got == static_cast<int>(sizeof h.bytes), path + ": NIfTI header shorter than 348 bytes");
-  std::int32_t sizeof_hdr;
-  std::memcpy(&sizeof_hdr, h.bytes, 4);
-  h.swap = sizeof_hdr != 348;
+  decide_nifti_byte_order(path, h);
   return h;
 }
 
@@ -199,29 +218,23 @@ void check_nifti_file(const std::string& path, unsigned spatial_dims, std::uint6
   gzFile gz = gzopen(path.c_str(), "rb");  // reads uncompressed files transparently
   require(gz != nullptr, path + ": cannot open");
   gzbuffer(gz, 1 << 17);
-  unsigned char hdr[348];
-  const int got_header = gzread(gz, hdr, sizeof hdr);
-  if (got_header != static_cast<int>(sizeof hdr)) {
+  NiftiHeader h;
+  const int got_header = gzread(gz, h.bytes, sizeof h.bytes);
+  if (got_header != static_cast<int>(sizeof h.bytes)) {
     gzclose(gz);
     throw Error(path + ": NIfTI header shorter than 348 bytes");
   }
-  // sizeof_hdr = 348 in the file's byte order tells whether to swap.
-  std::int32_t sizeof_hdr;
-  std::memcpy(&sizeof_hdr, hdr, 4);
-  const bool swap = sizeof_hdr != 348;
-  auto field = [&](std::size_t offset, auto value) {
-    std::memcpy(&value, hdr + offset, sizeof value);
-    if (swap) {
-      unsigned char* p = reinterpret_cast<unsigned char*>(&value);
-      std::reverse(p, p + sizeof value);
-    }
-    return value;
-  };
+  try {
+    decide_nifti_byte_order(path, h);
+  } catch (const Error&) {
+    gzclose(gz);
+    throw;
+  }
   // nifti1.h offsets: bitpix 72 (int16), pixdim[8] 76 (float), vox_offset 108 (float).
-  const int bitpix = field(72, std::int16_t{});
-  const float vox_offset = field(108, float{});
+  const int bitpix = h.field<std::int16_t>(72);
+  const float vox_offset = h.field<float>(108);
   for (unsigned a = 0; a < spatial_dims; ++a) {
-    const float pixdim = field(76 + 4 * (a + 1), float{});
+    const float pixdim = h.field<float>(76 + 4 * (a + 1));
     if (!(std::isfinite(pixdim) && pixdim != 0.f)) {
       gzclose(gz);
       throw Error(path + ": bad spacing pixdim[" + std::to_string(a + 1) + "] = " + std::to_string(pixdim) +
@@ -242,7 +255,7 @@ void check_nifti_file(const std::string& path, unsigned spatial_dims, std::uint6
     gzclose(gz);
     total = file_size_or_throw(path, path);
   } else {
-    total = sizeof hdr;
+    total = sizeof h.bytes;
     std::vector<char> chunk(1 << 18);
     while ((got = gzread(gz, chunk.data(), static_cast<unsigned>(chunk.size()))) > 0)
       total += static_cast<unsigned>(got);
@@ -292,6 +305,88 @@ std::uint64_t inflated_size(const std::string& path, const std::string& file, st
   return produced;
 }
 
+// ElementDataFile as MetaIO parsed it, refused when it is a file list
+// ("LIST ...") or a file name pattern (a '%' in it), MetaIO's own tests for
+// those, before MetaIO reads any data: its pattern reader uses the name as
+// the printf format of each slice's file name (string_format<int>) and steps
+// from min to max by a step taken from the file, which made it divide by
+// zero (SIGFPE) or throw a std::length_error that ended in std::terminate,
+// and its list reader takes file names and a slice dimension from the
+// header unchecked; found by tests/fuzz volume_mha, inputs kept in
+// tests/fuzz/corpus/volume_mha/pattern_*. A volume here is one data block,
+// LOCAL or in one file.
+// Before MetaIO parses the header: NDims must be 1..8 wherever MetaIO may
+// read it. MetaIO reads DimSize, ElementSpacing, Offset and the other
+// per-axis arrays with NDims values each; "NDims = 3666...6" (a huge value)
+// kept ReadImageInformation reading a failed stream for more than 35 s (a
+// hang; tests/fuzz volume_mha, input kept as
+// tests/fuzz/corpus/volume_mha/ndims_huge_hang). MetaIO's key parser ends a
+// key at a NUL byte, takes '=' or ':' as the separator and looks for it
+// across line ends, so rather than parse as it does we check every
+// occurrence of "NDims" (any case) in the whole file: the number after the
+// next '=' or ':', as strtod reads it, must be an integer in 1..8 (a file
+// whose voxel data happens to hold such bytes is refused: a clear error).
+void check_meta_ndims(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  require(in.good(), path + ": cannot open");
+  constexpr std::size_t kChunk = 1 << 20, kKeep = 4096;  // kKeep: a key and its value across a chunk boundary
+  std::string window;
+  std::vector<char> chunk(kChunk);
+  std::uint64_t window_start = 0;
+  bool at_end = false;
+  while (!at_end) {
+    in.read(chunk.data(), static_cast<std::streamsize>(chunk.size()));
+    const std::size_t got = static_cast<std::size_t>(in.gcount());
+    at_end = got < chunk.size();
+    window.append(chunk.data(), got);
+    const std::string low = lower(window);
+    // Keys that start in the last kKeep bytes wait for the next chunk.
+    const std::size_t limit = at_end ? low.size() : low.size() - std::min(low.size(), kKeep);
+    for (std::size_t k = low.find("ndims"); k != std::string::npos && k < limit; k = low.find("ndims", k + 1)) {
+      // Past the window means more than kKeep bytes on: refused, not skipped.
+      const std::string far = path + ": MetaImage NDims at byte " + std::to_string(window_start + k) +
+                              " without a number within " + std::to_string(kKeep) + " bytes";
+      const std::size_t sep = low.find_first_of("=:", k + 5);
+      if (sep == std::string::npos) {
+        require(at_end, far);
+        continue;  // no value: MetaIO fails on its own
+      }
+      std::size_t v = sep + 1;
+      while (v < window.size() && std::isspace(static_cast<unsigned char>(window[v]))) ++v;
+      if (v == window.size()) {
+        require(at_end, far);
+        continue;
+      }
+      const std::string rest = window.substr(v, 64);
+      char* end = nullptr;
+      const double n = std::strtod(rest.c_str(), &end);
+      if (end == rest.c_str()) continue;  // not a number: MetaIO fails on its own
+      require(n >= 1 && n <= 8 && n == std::floor(n),
+              path + ": MetaImage NDims " + rest.substr(0, static_cast<std::size_t>(std::min<std::ptrdiff_t>(end - rest.c_str(), 24))) +
+                  " at byte " + std::to_string(window_start + k) + " (must be 1..8)");
+    }
+    window_start += limit;
+    window.erase(0, limit);
+  }
+}
+
+struct MetaHeader {
+  std::string data_file;   // ElementDataFile
+  bool compressed = false;  // CompressedData
+  int header_size = 0;      // HeaderSize
+};
+
+MetaHeader metaio_header(const std::string& path, itk::ImageIOBase& io) {
+  auto* meta = dynamic_cast<itk::MetaImageIO*>(&io);
+  require(meta != nullptr && meta->GetMetaImagePointer() != nullptr, path + ": no MetaImage header");
+  const MetaImage& m = *meta->GetMetaImagePointer();
+  MetaHeader h{m.ElementDataFileName(), m.CompressedData(), m.HeaderSize()};
+  require(h.data_file.compare(0, 4, "LIST") != 0 && h.data_file.find('%') == std::string::npos,
+          path + ": MetaImage ElementDataFile \"" + h.data_file.substr(0, 64) +
+              "\" is a file list or pattern; only LOCAL or one data file is supported");
+  return h;
+}
+
 // MetaIO prints "M_ReadElementsData: data not read completely" to stderr
 // for a short uncompressed data block and ITK then returns the partly filled
 // buffer without an error. We read the header ourselves to find where the
@@ -300,8 +395,15 @@ std::uint64_t inflated_size(const std::string& path, const std::string& file, st
 // header (HeaderSize bytes skipped, -1 = data at the end of the file).
 // MetaIO also only prints "Uncompress failed" for a cut or corrupt
 // compressed block, so compressed data is inflated once to check it.
-// File lists and patterns (several data files) are left to MetaIO.
-void check_meta_payload(const std::string& path, std::uint64_t data_bytes) {
+// `metaio` is the header as MetaIO itself parsed it (after ITK's
+// ReadImageInformation); our reading must find the same ElementDataFile,
+// CompressedData and HeaderSize, or the file is refused (MetaIO's parser
+// also splits keys at ':' and ends them at a NUL byte, so a header can mean
+// one thing to it and another to a line parser). An empty ElementDataFile
+// is refused: MetaIO then took the compressed block's size from a failed
+// stream and asked new[] for 2^63 bytes (tests/fuzz volume_mha, input kept
+// as tests/fuzz/corpus/volume_mha/empty_data_file_alloc).
+void check_meta_payload(const std::string& path, std::uint64_t data_bytes, const MetaHeader& metaio) {
   std::ifstream in(path, std::ios::binary);
   require(in.good(), path + ": cannot open");
   std::string line, data_file;
@@ -328,9 +430,15 @@ void check_meta_payload(const std::string& path, std::uint64_t data_bytes) {
       break;
     }
   }
-  if (data_file.empty()) return;
+  const auto quoted = [](const std::string& t) { return "\"" + t.substr(0, 64) + "\""; };
+  require(data_file == metaio.data_file && compressed == metaio.compressed &&
+              header_size == static_cast<long long>(metaio.header_size),
+          path + ": MetaImage header not understood: ElementDataFile " + quoted(metaio.data_file) + ", CompressedData " +
+              std::to_string(metaio.compressed) + ", HeaderSize " + std::to_string(metaio.header_size) +
+              " to ITK, " + quoted(data_file) + ", " + std::to_string(compressed) + ", " +
+              std::to_string(header_size) + " line by line");
+  require(!data_file.empty(), path + ": MetaImage header without an ElementDataFile name");
   const std::string ldf = lower(data_file);
-  if (ldf.rfind("list", 0) == 0 || data_file.find('%') != std::string::npos) return;
 
   std::string holder = path;
   std::uint64_t start = data_offset;
@@ -605,6 +713,7 @@ Volume read_volume(const std::string& path) {
 
   // CanReadFile checks the magic / header sanity (NRRD: "NRRD000x" line,
   // NIfTI: sizeof_hdr and magic, MetaImage: an NDims/ObjectType key).
+  if (format == Format::kMeta) check_meta_ndims(path);
   require(io->CanReadFile(path.c_str()),
           path + ": not a readable " + format_name(format) + " file (bad or missing header)");
   io->SetFileName(path);
@@ -668,7 +777,7 @@ Volume read_volume(const std::string& path) {
   const std::size_t count = volume.voxel_count();
   const std::size_t width = io->GetComponentSize();
   if (format == Format::kNifti) check_nifti_file(path, std::min(nd, 3u), count);
-  if (format == Format::kMeta) check_meta_payload(path, count * width);
+  if (format == Format::kMeta) check_meta_payload(path, count * width, metaio_header(path, *io));
   if (format == Format::kNrrd) check_nrrd_payload(path, count * width);
 
   // ITK reads into the buffer in native byte order; the region must be set

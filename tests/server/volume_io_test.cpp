@@ -349,6 +349,83 @@ TEST_CASE("corrupt headers", "[volume_io][errors]") {
   read_error(tmp / "sizes.nrrd");
 }
 
+// Headers on which ITK 5.2's own readers ended the process (found by
+// tests/fuzz volume_nifti and volume_mha; the fuzzers' inputs are in
+// tests/fuzz/corpus/). Before fwvr's pre-checks this test case died: SIGABRT
+// in vnl_svd, SIGFPE in MetaImage::ReadStream.
+TEST_CASE("NIfTI and MetaImage headers that crashed ITK 5.2 are refused before ITK reads them",
+          "[volume_io][errors]") {
+  TempDir tmp("fwvr_volume_io", "itkcrash");
+  const Bytes le = int16_data(false);
+  // NIfTI: niftilib takes the byte order from dim[0] (3: native) whatever
+  // sizeof_hdr says; with a foreign sizeof_hdr fwvr used to read the header
+  // swapped, so NaN srow fields looked finite, and ITK's vnl_svd aborted on
+  // the sform.
+  Bytes nii = nifti_header(4, 16, {kNx, kNy, kNz}, {1, 1, 1});
+  auto put = [&](std::size_t off, const auto& v) { std::memcpy(nii.data() + off, &v, sizeof(v)); };
+  put(0, std::int32_t{0x0027015c});  // the fuzzer's sizeof_hdr
+  put(252, std::int16_t{4});         // qform_code
+  put(254, std::int16_t{3});         // sform_code
+  const float nan = std::nanf("");
+  const float srow[12] = {1, 0, 0, 0, nan, nan, 0, 0, 0, 0, 1, 0};
+  put(280, srow);
+  nii.insert(nii.end(), le.begin(), le.end());
+  write_file(tmp / "sizeof_hdr.nii", nii);
+  CHECK_THAT(read_error(tmp / "sizeof_hdr.nii"), Contains("sizeof_hdr"));
+  // The same header with sizeof_hdr = 348: the NaN is seen as such.
+  put(0, std::int32_t{348});
+  write_file(tmp / "nan_srow.nii", nii);
+  CHECK_THAT(read_error(tmp / "nan_srow.nii"), Contains("non-finite NIfTI srow"));
+  // dim[0] outside 1..7 in both byte orders.
+  put(40, std::int16_t{0});
+  write_file(tmp / "dim0.nii", nii);
+  CHECK_THAT(read_error(tmp / "dim0.nii"), Contains("dim[0]"));
+
+  // MetaImage: a file name pattern whose step works out to 0 ((max - min) /
+  // DimSize[last] = 1 / 3) made MetaIO divide by zero; file lists are
+  // refused too.
+  for (const std::string data_file : {"slice%d.raw 1 2", "slice%03d.raw", "LIST", "LIST 2D"}) {
+    INFO(data_file);
+    write_file(tmp / "pattern.mhd", cat(mha_header("MET_SHORT", false, data_file)));
+    CHECK_THAT(read_error(tmp / "pattern.mhd"), Contains("file list or pattern"));
+  }
+  // MetaIO ends a key at a NUL byte and also takes ':' as the separator:
+  // the pattern is seen as MetaIO sees it, not as a line parser would.
+  std::string nul_key = mha_header("MET_SHORT", false, "slice%d.raw 1 2");
+  nul_key.replace(nul_key.find("ElementDataFile"), 15, std::string("ElementDataFile\0\0\0", 18));
+  write_file(tmp / "nul.mhd", cat(nul_key));
+  CHECK_THAT(read_error(tmp / "nul.mhd"), Contains("file list or pattern"));
+  std::string colon = mha_header("MET_SHORT", false, "slice%d.raw 1 2");
+  colon.replace(colon.find("ElementDataFile ="), 17, "ElementDataFile :");
+  write_file(tmp / "colon.mhd", cat(colon));
+  CHECK_THAT(read_error(tmp / "colon.mhd"), Contains("file list or pattern"));
+  // An empty ElementDataFile over a compressed block: MetaIO took the
+  // block's size from a failed stream and asked new[] for 2^63 bytes
+  // (std::bad_alloc out of read_volume without ASan).
+  const std::string empty = "ObjectType = Image\nNDims = 3\nBinaryData = True\nBinaryDataByteOrderMSB = False\n"
+                            "CompressedData = True\nDimSize = 5 4 3\nElementSpacing = 0.5 0.75 2.5\n"
+                            "ElementType = MET_SHORT\nElementDataFile = \n";
+  write_file(tmp / "empty.mha", cat(empty + std::string(40, 'x')));
+  CHECK_THAT(read_error(tmp / "empty.mha"), Contains("without an ElementDataFile"));
+  // CompressedData as MetaIO reads it ('T...' is true) but not as "True":
+  // the two readings differ, refused rather than checked by the wrong one.
+  std::string t = mha_header("MET_SHORT", false, "LOCAL");
+  t.replace(t.find("CompressedData = False"), 22, "CompressedData = T");
+  write_file(tmp / "t.mha", cat(t, le));
+  CHECK_THAT(read_error(tmp / "t.mha"), Contains("not understood"));
+  // A huge NDims: MetaIO read its per-axis arrays for more than 35 s (15 s
+  // and still reading, for both headers below, before the check).
+  std::string ndims = mha_header("MET_SHORT", false, "LOCAL");
+  ndims.replace(ndims.find("NDims = 3"), 9, "NDims = " + std::string(120, '6'));
+  write_file(tmp / "ndims.mha", cat(ndims, le));
+  CHECK_THAT(read_error(tmp / "ndims.mha"), Contains("NDims"));
+  // Also when MetaIO would find it: a NUL after the key, ':' and the value on the next line.
+  ndims = mha_header("MET_SHORT", false, "LOCAL");
+  ndims.replace(ndims.find("NDims = 3"), 9, std::string("NDims\0 :\n 3000000000", 20));
+  write_file(tmp / "ndims.mha", cat(ndims, le));
+  CHECK_THAT(read_error(tmp / "ndims.mha"), Contains("NDims"));
+}
+
 TEST_CASE("truncated voxel data is detected in every format", "[volume_io][errors]") {
   TempDir tmp("fwvr_volume_io", "truncated");
   const Bytes le = int16_data(false);
