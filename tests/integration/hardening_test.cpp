@@ -117,8 +117,8 @@ std::optional<SessionStats> newest_session(const TestServer& s) {
 // Fills the send queue of the newest session (whose client does not read) with
 // UNKNOWN_DATASET replies until `target` <= cap - queued < target + 30 (the
 // smallest reply is ~30 bytes; each name byte adds one to the reply).
-// False when the session ended meanwhile (a reply did not fit: on a loaded
-// machine the settled state can be stale; the caller tries again).
+// False when the session ended meanwhile (a reply did not fit: the settled
+// state was stale).
 bool fill_queue(TestServer& s, StreamClient& c, size_t cap, size_t target) {
   const auto open_unknown = [&](size_t n) {
     v1::ClientMessage m;
@@ -174,26 +174,59 @@ bool fill_queue(TestServer& s, StreamClient& c, size_t cap, size_t target) {
 // What the non-reading client finally sees once it reads everything.
 enum class Outcome { kSlowConsumer, kRoomLeft, kOther };
 
+// The bytes of the frames a raw view's band `index` is queued as (whole
+// bands when chunk_bytes is 0), computed as the session does.
+size_t band_frames_bytes(const ViewParams& p, uint64_t request_id, size_t index, size_t chunk_bytes, size_t cap,
+                         size_t* band_count = nullptr) {
+  const Dataset& d = *fwvr::testing::phantom_registry()->find("phantom");
+  const ViewPlan plan = plan_view(make_view_request(p, request_id), d, 0, {});
+  if (band_count) *band_count = plan.bands.size();
+  const ViewComputation vc = compute_view(plan, 1);
+  const BandSlot slot = plan.bands.at(index);
+  const QuantisedBand q = quantise_band(band_of(vc.bands, slot), slot.level, slot.kind);
+  size_t bytes = 0;
+  for (v1::Band& chunk : band_to_chunks(q, request_id, static_cast<uint32_t>(index), chunk_bytes)) {
+    v1::ServerMessage m;
+    *m.mutable_band() = std::move(chunk);
+    bytes += encode_frame(m, cap).size();
+  }
+  return bytes;
+}
+
+// The send queue is filled to within 30 bytes of its cap, then a view's pool
+// task fails (its error reply does not fit) or its last band leaves no room
+// for the ViewDone. Deterministic whatever the load: the writer is stuck in
+// the middle of one 526 KB frame (the plug: a first view's only band, whole,
+// as the server sends bands with chunk_bytes 0), far more than the two ends'
+// socket buffers take while the client does not read (SO_SNDBUF and
+// SO_RCVBUF 4096, doubled by the kernel, plus one send buffer of up to 64 KB
+// on loopback). A frame counts against the queue until its last byte is
+// written, so nothing the kernel does later makes room. Before, with small
+// frames only, the writer could be stuck a few bytes before the end of one,
+// which the kernel took later (a receive queue collapsed under memory
+// pressure): the reply fitted, and under load all six tries could (1 run in
+// 6 at load 9); a 33 KB plug was still taken whole now and then.
 Outcome run_full_queue_case(const std::string& stage) {
-  const size_t cap = 64 * 1024;
-  // An error reply far longer than the few bytes the kernel may still take
-  // after the queue looked settled (a receive queue collapsed under memory
-  // pressure frees room late), so it cannot fit.
+  const size_t cap = size_t{1} << 20;
+  // An error reply far longer than the 30 bytes left.
   const std::string long_failure(30000, 'f');
+  constexpr uint64_t kPlug = 1, kView = 2;  // the sleeper's request ids
   Gate gate;
   std::atomic<int> bands{0};
   std::atomic<bool> armed{true};  // the sleeper's view only, not the check's
   StreamServerOptions o;
   o.queue_cap_bytes = cap;
   o.socket_send_buffer = 4096;
+  o.chunk_bytes = 0;  // whole bands: the plug is one frame
   // 32^2, J = 1: four bands; the hook holds the task named by `stage`.
-  o.pool_hook = [&](const char* what, uint64_t) {
+  o.pool_hook = [&](const char* what, uint64_t id) {
+    if (id != kView || !armed) return;
     const std::string w = what;
-    if (stage == "compute" && w == "compute" && armed.exchange(false)) {
+    if (stage == "compute" && w == "compute") {
       gate.wait_here();
       throw Error(long_failure);
     }
-    if (stage == "band" && w == "band" && armed.exchange(false)) {
+    if (stage == "band" && w == "band" && ++bands == 1) {
       gate.wait_here();
       throw Error(long_failure);
     }
@@ -203,30 +236,47 @@ Outcome run_full_queue_case(const std::string& stage) {
   StreamClient sleeper(s.sleeper_client());
   sleeper.connect();
   sleeper.open_dataset("phantom");
+
+  // The plug: 1024^2, J = 1, interacting: the approximation band alone,
+  // 512 x 257 complex int16 = 526,336 payload bytes in one frame.
+  ViewParams plug = view({0, 1, 0}, 1024, 1);
+  plug.interacting = true;
+  size_t plug_bands = 0;
+  const size_t plug_bytes = band_frames_bytes(plug, kPlug, 0, 0, cap, &plug_bands);
+  REQUIRE(plug_bands == 1);
+  REQUIRE(plug_bytes > 526336);
+  REQUIRE(sleeper.request_view(plug) == kPlug);
+  // Until the writer is stuck in it: the frame still queued, nothing moving.
+  {
+    std::optional<SessionStats> last;
+    int still = 0;
+    for (int i = 0; i < 2000 && still < 20; ++i) {
+      std::this_thread::sleep_for(10ms);
+      const auto now = newest_session(s);
+      REQUIRE(now);
+      const bool in = now->queued_bytes >= plug_bytes;
+      still = in && last && now->queued_bytes == last->queued_bytes && now->bytes_written == last->bytes_written
+                  ? still + 1
+                  : 0;
+      last = now;
+    }
+    REQUIRE(still >= 20);  // the socket buffers took all of the plug: they are larger than this test assumes
+  }
+
   const ViewParams p = view({1, 0.3, 0.1}, 32, 1);
-  sleeper.request_view(p);
+  REQUIRE(sleeper.request_view(p) == kView);
   gate.wait_entered();
+  // Leave room for the last band (its frames, computed here the same way),
+  // but not for the ViewDone that follows it (> 30 bytes).
   size_t target = 0;
   if (stage == "finish") {
-    // Leave room for the last band (its frames, computed here the same way),
-    // but not for the ViewDone that follows it (> 30 bytes).
-    const Dataset& d = *fwvr::testing::phantom_registry()->find("phantom");
-    const ViewPlan plan = plan_view(make_view_request(p, 1), d, 0, {});
-    REQUIRE(plan.bands.size() == 4);
-    const ViewComputation vc = compute_view(plan, 1);
-    const BandSlot slot = plan.bands[3];
-    const QuantisedBand q = quantise_band(band_of(vc.bands, slot), slot.level, slot.kind);
-    for (v1::Band& chunk : band_to_chunks(q, 1, 3, o.chunk_bytes)) {
-      v1::ServerMessage m;
-      *m.mutable_band() = std::move(chunk);
-      target += encode_frame(m, cap).size();
-    }
+    size_t count = 0;
+    target = band_frames_bytes(p, kView, 3, o.chunk_bytes, cap, &count);
+    REQUIRE(count == 4);
   }
-  if (!fill_queue(s, sleeper, cap, target)) {
-    gate.release();
-    return Outcome::kRoomLeft;  // try again
-  }
+  const bool filled = fill_queue(s, sleeper, cap, target);
   gate.release();
+  REQUIRE(filled);  // the session ended while the queue was filled
   Outcome outcome = Outcome::kOther;
   const auto until = std::chrono::steady_clock::now() + 10s;
   while (outcome == Outcome::kOther && std::chrono::steady_clock::now() < until) {
@@ -241,10 +291,11 @@ Outcome run_full_queue_case(const std::string& stage) {
       outcome = m->error().code() == v1::ERROR_SLOW_CONSUMER ? Outcome::kSlowConsumer : Outcome::kOther;
       break;
     }
-    // The kernel took more bytes after the queue looked settled: the reply fit.
+    // Room was left after all: the failure or the ViewDone was queued.
     if (m->has_error() && m->error().code() == v1::ERROR_INTERNAL) outcome = Outcome::kRoomLeft;
-    if (m->has_view_done()) outcome = Outcome::kRoomLeft;
+    if (m->has_view_done() && m->view_done().request_id() == kView) outcome = Outcome::kRoomLeft;
   }
+  armed = false;
   check_still_serving(s);
   return outcome;
 }
@@ -255,15 +306,8 @@ TEST_CASE("no exception leaves a handler: a full send queue when a pool task fai
           "[stream][hardening]") {
   for (const std::string stage : {"compute", "band", "finish"}) {
     DYNAMIC_SECTION(stage) {
-      // The queue is filled to within 30 bytes of its cap while the writer is
-      // blocked on full socket buffers; on a loaded machine the kernel may
-      // still take a few bytes after the fill, leaving room for the reply:
-      // then the case runs again (it is about the full queue).
-      Outcome outcome = Outcome::kRoomLeft;
-      for (int attempt = 0; attempt < 6 && outcome == Outcome::kRoomLeft; ++attempt) {
-        outcome = run_full_queue_case(stage);
-      }
-      CHECK(outcome == Outcome::kSlowConsumer);
+      // Once: the queue's state does not depend on the kernel (run_full_queue_case).
+      CHECK(run_full_queue_case(stage) == Outcome::kSlowConsumer);
     }
   }
 }
