@@ -172,6 +172,12 @@ TEST_CASE("TLS: a certificate from another CA is refused, and not retried", "[st
     CHECK(contains(e.what(), "certificate verify failed"));
     CHECK(contains(e.what(), "unable to get local issuer certificate"));
   }
+  // The server's side of it: one line naming the client's alert.
+  {
+    const std::string log = log_text(s);
+    INFO(log);
+    CHECK(contains(log, "TLS handshake failed: tlsv1 alert unknown ca"));
+  }
   // The system store does not hold the test CA either.
   StreamClientOptions system_store = tls_client(s);
   system_store.tls.ca_file.clear();
@@ -184,6 +190,10 @@ TEST_CASE("TLS: a certificate from another CA is refused, and not retried", "[st
   ReconnectingClient r(tls_client(s, certs().other_ca_cert), "phantom", policy, 1);
   CHECK_THROWS_AS(r.render(fit_view({0, 1, 0}, 32, 2)), TlsVerifyError);
   CHECK(r.connections() == 1);
+  // With the right CA the reconnecting client streams over TLS.
+  ReconnectingClient good(tls_client(s), "phantom", policy, 1);
+  CHECK(good.render(fit_view({0, 1, 0}, 32, 2, "haar", "raw")).stages.size() == 3);
+  CHECK(good.connections() == 1);
   check_serves(tls_client(s));
 }
 
@@ -219,6 +229,27 @@ TEST_CASE("TLS port, plaintext client (and the reverse): a clear error, no hang"
   CHECK(since(start2) < 5);
   check_serves(tls_client(tls));
   check_serves(plaintext.client());
+}
+
+TEST_CASE("TLS port: garbage after a TLS record header ends that connection only", "[stream][tls][invalid]") {
+  TestServer s(tls_options());
+  namespace asio = boost::asio;
+  asio::io_context io;
+  std::string garbage = std::string("\x16\x03\x01\x02\x00", 5);  // a 512-byte handshake record ...
+  for (int i = 0; i < 512; ++i) garbage.push_back(static_cast<char>((i * 131 + 7) & 0xff));  // ... of no handshake
+  for (int round = 0; round < 3; ++round) {
+    asio::ip::tcp::socket sock(io);
+    sock.connect({asio::ip::make_address("127.0.0.1"), s.server->port()});
+    asio::write(sock, asio::buffer(garbage));
+    char buf[256];
+    boost::system::error_code ec;
+    while (!ec) sock.read_some(asio::buffer(buf), ec);  // whatever the server says, it then closes (bounded: hello deadline)
+    CHECK((ec == asio::error::eof || ec == asio::error::connection_reset));
+  }
+  const std::string log = log_text(s);
+  INFO(log);
+  CHECK(contains(log, "TLS handshake failed"));
+  check_serves(tls_client(s));
 }
 
 TEST_CASE("TLS handshakes do not block other sessions; a stalled one is closed at the hello deadline and holds "
