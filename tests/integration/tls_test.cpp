@@ -11,10 +11,13 @@
 #include <boost/asio/read.hpp>
 #include <boost/asio/write.hpp>
 
+#include <openssl/ssl.h>
+
 #include <chrono>
 #include <cstring>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "client/reconnecting_client.h"
 #include "client/stream_client.h"
@@ -172,8 +175,11 @@ TEST_CASE("TLS: a certificate from another CA is refused, and not retried", "[st
     CHECK(contains(e.what(), "certificate verify failed"));
     CHECK(contains(e.what(), "unable to get local issuer certificate"));
   }
-  // The server's side of it: one line naming the client's alert.
+  // The server's side of it: one line naming the client's alert (logged
+  // when the server reads the alert, which may be after connect() threw).
   {
+    const auto until = Clock::now() + 10s;
+    while (!contains(log_text(s), "tlsv1 alert unknown ca") && Clock::now() < until) std::this_thread::sleep_for(5ms);
     const std::string log = log_text(s);
     INFO(log);
     CHECK(contains(log, "TLS handshake failed: tlsv1 alert unknown ca"));
@@ -252,7 +258,8 @@ TEST_CASE("TLS port: garbage after a TLS record header ends that connection only
   check_serves(tls_client(s));
 }
 
-TEST_CASE("TLS handshakes do not block other sessions; a stalled one is closed at the hello deadline and holds "
+// (No ';' in test names: catch_discover_tests would split the name there.)
+TEST_CASE("TLS handshakes do not block other sessions, a stalled one is closed at the hello deadline and holds "
           "its slot until then",
           "[stream][tls][hardening]") {
   StreamServerOptions o = tls_options();
@@ -303,6 +310,54 @@ TEST_CASE("TLS handshakes do not block other sessions; a stalled one is closed a
   check_serves(tls_client(s));
 }
 
+// A TLS client written against OpenSSL alone (no Asio, a blocking socket):
+// what docs/protocol.md 1.1 says a client may do, half-close with
+// close_notify after its request, and still read the whole stream.
+TEST_CASE("TLS half-close: close_notify after the request, then the whole view", "[stream][tls][hardening]") {
+  StreamServerOptions o = tls_options();
+  o.idle_timeout_s = 5;  // bounds the read loop should the server never close
+  TestServer s(o);
+  namespace asio = boost::asio;
+  asio::io_context io;
+  asio::ip::tcp::socket sock(io);
+  sock.connect({asio::ip::make_address("127.0.0.1"), s.server->port()});
+  SSL_CTX* ctx = SSL_CTX_new(TLS_client_method());
+  REQUIRE(ctx != nullptr);
+  REQUIRE(SSL_CTX_load_verify_locations(ctx, certs().ca_cert.c_str(), nullptr) == 1);
+  SSL_CTX_set_verify(ctx, SSL_VERIFY_PEER, nullptr);
+  SSL* ssl = SSL_new(ctx);
+  SSL_set_fd(ssl, sock.native_handle());
+  REQUIRE(SSL_set1_host(ssl, "fwvr.test") == 1);
+  REQUIRE(SSL_connect(ssl) == 1);
+  std::string out;
+  v1::ClientMessage hello, open, request;
+  hello.mutable_hello()->set_max_version(kProtocolVersion);
+  open.mutable_open_dataset()->set_name("phantom");
+  *request.mutable_view_request() = make_view_request(fit_view({1, 0.2, 0}, 64, 2, "haar", "raw"), 1);
+  for (const auto* m : {&hello, &open, &request}) out += encode_frame(*m, kMaxClientFrameBytes);
+  REQUIRE(SSL_write(ssl, out.data(), static_cast<int>(out.size())) == static_cast<int>(out.size()));
+  CHECK(SSL_shutdown(ssl) == 0);  // close_notify sent, the server's not yet received
+  FrameDecoder decoder(kDefaultMaxServerFrameBytes);
+  std::vector<v1::ServerMessage> messages;
+  char buf[16384];
+  for (int n; (n = SSL_read(ssl, buf, sizeof buf)) > 0;) {
+    decoder.feed(buf, static_cast<size_t>(n));
+    for (v1::ServerMessage m; decoder.next(m);) messages.push_back(m);
+  }
+  SSL_free(ssl);
+  SSL_CTX_free(ctx);
+  bool done = false;
+  for (const auto& m : messages) {
+    CHECK_FALSE(m.has_error());
+    if (m.has_view_done()) {
+      done = true;
+      CHECK(m.view_done().bands_sent() == 7);
+    }
+  }
+  CHECK(done);
+  check_serves(tls_client(s));
+}
+
 TEST_CASE("a token travels only over TLS unless --allow-plaintext-token", "[stream][tls][invalid]") {
   StreamServerOptions o;
   o.token = "s3cret";
@@ -343,7 +398,7 @@ TEST_CASE("a token travels only over TLS unless --allow-plaintext-token", "[stre
   CHECK_THROWS_WITH(StreamServer(fwvr::testing::phantom_registry(), swapped), Catch::Contains("--tls-cert"));
 }
 
-TEST_CASE("failed hellos slow down per address; other addresses are unaffected; a success resets",
+TEST_CASE("failed hellos slow down per address, other addresses are unaffected, a success resets",
           "[stream][tls][hardening]") {
   StreamServerOptions o;
   o.token = "s3cret";

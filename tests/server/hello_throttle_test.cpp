@@ -62,7 +62,7 @@ TEST_CASE("hello throttle: a success or forget_after without failures starts afr
   CHECK(seconds(t.delay("c", now + 61s)) == Approx(0.1));
 }
 
-TEST_CASE("hello throttle: the table is bounded; a new address replaces the stalest", "[server][throttle]") {
+TEST_CASE("hello throttle: the table is bounded, a new address replaces the stalest", "[server][throttle]") {
   HelloThrottleOptions o;
   o.max_addresses = 3;
   HelloThrottle t(o);
