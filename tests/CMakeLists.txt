@@ -21,6 +21,12 @@ function(fwvr_add_tests side)
     if(side STREQUAL "bench" AND NOT TARGET fwvr_baselines)
       continue()  # baseline tests need the bench tree (FWVR_BUILD_BENCH=ON)
     endif()
+    # ctest splits a discovered name at ';': such a case would run as
+    # fragments that match no test and "pass" without running anything.
+    file(STRINGS ${src} bad_names REGEX "TEST_CASE\\(\"[^\"]*;")
+    if(bad_names)
+      message(FATAL_ERROR "${src}: a TEST_CASE name contains ';' (ctest would never run it): ${bad_names}")
+    endif()
     add_executable(${target} ${src})
     target_link_libraries(${target} PRIVATE fwvr_render fwvr_server fwvr_client fwvr_common
                           Catch2::Catch2WithMain fwvr_warnings fwvr_optimise PNG::PNG)  # libpng reads PNGs back

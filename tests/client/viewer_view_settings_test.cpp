@@ -15,7 +15,7 @@ TEST_CASE("image size follows the shorter side of the image area", "[viewer]") {
   CHECK(image_size_for_area(101, 101, 1, 0) == 100);  // always even
 }
 
-TEST_CASE("every image covers the volume; zoom asks for more pixels", "[viewer]") {
+TEST_CASE("every image covers the volume, zoom asks for more pixels", "[viewer]") {
   const std::array<double, 3> spacing{0.5, 0.5, 1.25};
   const double extent = volume_extent({256, 256, 64}, spacing);
   CHECK(extent == 128);

@@ -160,7 +160,7 @@ TEST_CASE("fwvr-render creates the output folder", "[cmd]") {
   CHECK(std::filesystem::exists(dir / "x.png"));
 }
 
-TEST_CASE("fwvr-render logs each preprocessing step at info; --log-level filters it", "[cmd][log]") {
+TEST_CASE("fwvr-render logs each preprocessing step at info, --log-level filters it", "[cmd][log]") {
   const std::string out = " -o " + temp_path("steps.exr");
   const Run r = run_render("--phantom 16" + out);
   INFO(r.output);

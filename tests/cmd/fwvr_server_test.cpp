@@ -303,7 +303,7 @@ TEST_CASE("fwvr-server logs each preprocessing step at info, in order", "[cmd][l
   }
 }
 
-TEST_CASE("fwvr-server --log-level and --quiet: what each level shows; a bad level exits 2", "[cmd][log]") {
+TEST_CASE("fwvr-server --log-level and --quiet: what each level shows, a bad level exits 2", "[cmd][log]") {
   struct Case {
     const char* args;
     bool info;     // startup step lines shown

@@ -224,7 +224,7 @@ TEST_CASE("Duals from the modulation system agree with the tabulated and closed 
   CHECK(std::abs(det_even) < 1e-15);
 }
 
-TEST_CASE("Spline2 duals decay; the 41-tap truncation's PR defect is small and measured", "[wavelet]") {
+TEST_CASE("Spline2 duals decay, the 41-tap truncation's PR defect is small and measured", "[wavelet]") {
   const FilterTaps full = filter_taps(Wavelet::kSpline2, 401);
   // Symmetry: h~ about 0, g~ about 1 (rounding of a 4096-point inverse DFT, ~1e-16).
   for (int n = 0; n <= 50; ++n) {

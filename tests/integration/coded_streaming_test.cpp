@@ -326,7 +326,7 @@ class TamperingProxy {
 
 }  // namespace
 
-TEST_CASE("a hostile coded payload ends that view with a clear error; the session and the server go on", "[coded][invalid]") {
+TEST_CASE("a hostile coded payload ends that view with a clear error, the session and the server go on", "[coded][invalid]") {
   Server s;
   const ViewParams p = view({1, 0.3, 0.2}, 64, 3);
   struct Case {

@@ -726,7 +726,7 @@ TEST_CASE("slots cannot be held: first-view deadline, per-address cap, refused c
   }
 }
 
-TEST_CASE("memory budget: compute buffers and send queues of all sessions count; over it a view is refused",
+TEST_CASE("memory budget: compute buffers and send queues of all sessions count, over it a view is refused",
           "[stream][hardening][memory]") {
   StreamServerOptions o;
   o.memory_budget_bytes = 2 << 20;  // 2 MiB

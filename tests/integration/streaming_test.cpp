@@ -83,7 +83,7 @@ void check_still_serving(const TestServer& s) {
 
 }  // namespace
 
-TEST_CASE("approximation first, then details coarse to fine; stages match the direct path", "[stream]") {
+TEST_CASE("approximation first, then details coarse to fine, stages match the direct path", "[stream]") {
   TestServer s;
   for (const std::string wavelet : {"haar", "cdf97"}) {
     StreamClient c(s.client());

@@ -110,7 +110,7 @@ TEST_CASE("1-D model: brute-force interpolation error of a white signal stays be
   }
 }
 
-TEST_CASE("1-D model: error falls with width and padding; ES near FINUFFT's exp(-pi W sqrt(1 - 1/sigma))",
+TEST_CASE("1-D model: error falls with width and padding, ES near FINUFFT's exp(-pi W sqrt(1 - 1/sigma))",
           "[method_choice]") {
   for (double sigma : {1.25, 1.5, 2.0}) {
     double last = 1e300;
@@ -146,7 +146,7 @@ TEST_CASE("rule: the default tolerance on the phantom picks the clean default me
   CHECK(suppresses_replicas(c.kernel, c.kernel.oversampling));  // peak ghost < 1e-3 (issue #10)
 }
 
-TEST_CASE("rule: tighter tolerances cost more; every choice meets its tolerance", "[method_choice]") {
+TEST_CASE("rule: tighter tolerances cost more, every choice meets its tolerance", "[method_choice]") {
   const std::array<int, 3> dims{96, 80, 64};
   MethodRequest r;
   r.memory_limit = spectrum_stored_bytes(padded_dims_for(dims, 1.0), SpectrumStorage::kFloat32);
