@@ -10,7 +10,7 @@ scripts/install_deps.sh
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release ${FWVR_CMAKE_ARGS:-}
 cmake --build build -j "$(nproc)"
 xvfb-run -a -s "-screen 0 1280x1024x24" ctest --test-dir build -j "$(nproc)" --output-on-failure --timeout 900
-# volume_nifti is left out: within 20 s it finds a header with huge finite
-# srow values (1e35-1e38) on which ITK 5.2's vnl_svd never ends (a hang,
-# open in docs/testing.md) until fwvr bounds those fields before ITK reads them.
+# volume_nifti is left out until a long run comes back clean after the last
+# fix (huge srow values on which ITK 5.2's vnl_svd never ended are now refused
+# before ITK reads them; docs/testing.md).
 scripts/fuzz.sh --seconds "${FWVR_CI_FUZZ_SECONDS:-20}" frame_decoder session coded_payload volume_nrrd volume_mha

@@ -188,16 +188,25 @@ NiftiHeader read_nifti_header(const std::string& path) {
 
 // Before ITK reads the header: ITK 5.2 builds the orientation from the
 // quaternion and srow fields through vnl_svd, which calls abort() on a
-// non-finite element (found by tests/fuzz volume_nifti), so one hostile file
-// would end the server. nifti1.h offsets: pixdim[8] 76, quatern_b..qoffset_z
-// 256..276, srow_x/y/z 280..324 (all float).
+// non-finite element and, on elements of 1e35..1e38, did not return within
+// 20 s (both found by tests/fuzz volume_nifti), so one hostile file would end
+// or hang the server. Every one of these fields is refused beyond
+// kMaxNiftiGeometry in magnitude: they are millimetres (offsets, spacings),
+// quaternion components (|b|, |c|, |d| <= 1), qfac (+-1) or times, and no
+// scanner's geometry comes near 1e9 mm (1000 km); the 3x3 products the SVD
+// forms stay far inside float range. nifti1.h offsets: pixdim[8] 76,
+// quatern_b..qoffset_z 256..276, srow_x/y/z 280..324 (all float).
+constexpr float kMaxNiftiGeometry = 1e9f;
+
 void check_nifti_orientation_fields(const std::string& path) {
   const NiftiHeader h = read_nifti_header(path);
   auto finite_run = [&](std::size_t offset, int count, const char* name) {
     for (int i = 0; i < count; ++i) {
       const float v = h.field<float>(offset + 4 * static_cast<std::size_t>(i));
+      const std::string field = path + ": NIfTI " + name + "[" + std::to_string(i) + "] (" + std::to_string(v) + ")";
       require(std::isfinite(v), path + ": non-finite NIfTI " + name + "[" + std::to_string(i) + "] (" +
                                     std::to_string(v) + ")");
+      require(std::fabs(v) <= kMaxNiftiGeometry, field + " is beyond 1e9 in magnitude");
     }
   };
   finite_run(76, 8, "pixdim");

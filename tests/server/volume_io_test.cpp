@@ -376,6 +376,17 @@ TEST_CASE("NIfTI and MetaImage headers that crashed ITK 5.2 are refused before I
   put(0, std::int32_t{348});
   write_file(tmp / "nan_srow.nii", nii);
   CHECK_THAT(read_error(tmp / "nan_srow.nii"), Contains("non-finite NIfTI srow"));
+  // Finite but huge orientation values: ITK's vnl_svd did not return on
+  // srow and quaternion fields of 1e35..1e38 (the fuzzer's hang).
+  const float huge[12] = {3e37f, 1e35f, 0, 0, 0, 2e38f, 0, 0, 0, 0, 1e36f, 0};
+  put(280, huge);
+  write_file(tmp / "huge_srow.nii", nii);
+  CHECK_THAT(read_error(tmp / "huge_srow.nii"), Contains("beyond 1e9"));
+  put(280, srow);
+  put(256, 5e36f);  // quatern_b
+  write_file(tmp / "huge_quatern.nii", nii);
+  CHECK_THAT(read_error(tmp / "huge_quatern.nii"), Contains("quatern_b..qoffset_z[0]"));
+  put(256, 0.f);
   // dim[0] outside 1..7 in both byte orders.
   put(40, std::int16_t{0});
   write_file(tmp / "dim0.nii", nii);
