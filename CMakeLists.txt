@@ -34,7 +34,9 @@ if(FWVR_FUZZ)
   # represent a difference across sections" in session.cpp). Boost 1.74 Asio
   # looks for co_await support in clang only through <experimental/coroutine>,
   # which libstdc++ 12 does not have; clang 14 has C++20 coroutines.
-  add_compile_options(-O1 -g -fno-omit-frame-pointer -fsanitize=fuzzer-no-link,address,undefined
+  # -gline-tables-only: file:line in every report, without the full debug
+  # info that made the build slower (this build also holds the sanitized suite).
+  add_compile_options(-O1 -gline-tables-only -fno-omit-frame-pointer -fsanitize=fuzzer-no-link,address,undefined
                       -fno-sanitize=function -fno-sanitize-recover=undefined)
   add_compile_definitions(BOOST_ASIO_HAS_CO_AWAIT=1)
   add_link_options(-fsanitize=address,undefined)
@@ -68,6 +70,9 @@ find_package(Imath 3.1 CONFIG REQUIRED)
 find_package(OpenEXR 3.1 CONFIG REQUIRED)
 find_package(ITK 5.2 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIONRRD ITKIONIFTI ITKIOMeta ITKIOGDCM)
 include(${ITK_USE_FILE})   # registers the IO factories named above
+if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+  include(cmake/itk_clang_shim.cmake)  # fwvr_itk_clang_shim(): ITK 5.2's headers refuse clang
+endif()
 
 # Streaming: protobuf 3.21 has no CMake config on Debian (FindProtobuf module
 # mode); Boost.Asio 1.74 is header-only (Boost::headers, no Boost::system).
@@ -95,7 +100,9 @@ add_subdirectory(server)
 add_subdirectory(client)
 add_subdirectory(render)
 
-if(FWVR_BUILD_BENCH)
+# bench/: the programs with FWVR_BUILD_BENCH; its baselines library also
+# for the tests (tests/bench) when the programs are off (the sanitized build).
+if(FWVR_BUILD_BENCH OR FWVR_BUILD_TESTS)
   add_subdirectory(bench)
 endif()
 

@@ -8,6 +8,10 @@ if(FWVR_BASELINE_SOURCES)
                         PRIVATE fwvr_warnings fwvr_optimise)
 endif()
 
+if(NOT FWVR_BUILD_BENCH)
+  return()  # only the baselines, for tests/bench
+endif()
+
 file(GLOB FWVR_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_bench.cpp)
 foreach(src ${FWVR_BENCH_SOURCES})
   get_filename_component(stem ${src} NAME_WE)

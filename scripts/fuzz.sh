@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # Builds the libFuzzer harnesses (tests/fuzz/, clang + ASan + UBSan, in
-# build-fuzz/) and runs each for a bounded time (docs/testing.md).
+# build-fuzz/) and runs each for a bounded time (docs/testing.md). The same
+# build holds the whole test suite under the sanitizers (scripts/test.sh
+# builds it with --build and runs its ctest).
 #
 #   scripts/fuzz.sh                  every harness for 1 hour (FWVR_FUZZ_SECONDS)
-#   scripts/fuzz.sh --seconds 25     every harness for 25 s (what CI runs)
+#   scripts/fuzz.sh --seconds 20     every harness for 20 s (what CI runs)
 #   scripts/fuzz.sh --seconds 14400 session frame_decoder   chosen harnesses, 4 h each
 #   scripts/fuzz.sh --jobs 2 ...     libFuzzer -fork=2 (two processes per harness)
 #   scripts/fuzz.sh --seeds          rewrite tests/fuzz/corpus/ with fwvr-fuzz-seeds
+#   scripts/fuzz.sh --build          build everything in build-fuzz/ (suite too), run nothing
 #
 # Each run starts from the seed corpus (tests/fuzz/corpus/<name>/, read only)
 # and keeps what it finds in build-fuzz/corpus/<name>/ (kept between runs, so
@@ -23,13 +26,15 @@ cd "$(dirname "$0")/.."
 seconds="${FWVR_FUZZ_SECONDS:-3600}"
 jobs=1
 seeds=0
+build_all=0
 names=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --seconds) seconds="$2"; shift 2 ;;
     --jobs) jobs="$2"; shift 2 ;;
     --seeds) seeds=1; shift ;;
-    -h|--help) sed -n '2,21p' "$0"; exit 0 ;;
+    --build) build_all=1; shift ;;
+    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
     -*) echo "fuzz.sh: unknown option $1" >&2; exit 2 ;;
     *) names+=("$1"); shift ;;
   esac
@@ -40,9 +45,19 @@ all=(frame_decoder session coded_payload volume_nrrd volume_nifti volume_mha)
 launcher=()
 command -v ccache >/dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
 start=$(date +%s)
+# Tests and viewer on, so this one build also serves the sanitized suite;
+# benchmark programs off (the suite needs only bench/'s baselines library).
 cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=Debug -DFWVR_FUZZ=ON \
   -DCMAKE_C_COMPILER=clang-14 -DCMAKE_CXX_COMPILER=clang++-14 "${launcher[@]}" \
-  -DFWVR_BUILD_TESTS=OFF -DFWVR_BUILD_BENCH=OFF -DFWVR_BUILD_VIEWER=OFF >/dev/null
+  -DFWVR_BUILD_TESTS=ON -DFWVR_BUILD_BENCH=OFF -DFWVR_BUILD_VIEWER=ON >/dev/null
+# Catch2's test discovery runs each test binary at build time: under the
+# sanitizers' options too.
+. tests/sanitize/options.sh
+if [ "$build_all" = 1 ]; then
+  nice -n 5 cmake --build build-fuzz -j "$(nproc)"
+  echo "fuzz.sh: build-fuzz/ (harnesses and suite) built in $(( $(date +%s) - start )) s"
+  exit 0
+fi
 nice -n 5 cmake --build build-fuzz -j "$(nproc)" --target fuzzers
 echo "fuzz.sh: harnesses built in $(( $(date +%s) - start )) s"
 
@@ -58,10 +73,6 @@ if [ "$seeds" = 1 ]; then
   exit 0
 fi
 
-export ASAN_OPTIONS="${ASAN_OPTIONS:-halt_on_error=1:detect_leaks=1:allocator_may_return_null=0}"
-export UBSAN_OPTIONS="${UBSAN_OPTIONS:-halt_on_error=1:print_stacktrace=1}"
-# Leaks inside ITK (not ours) are listed there with the reason.
-export LSAN_OPTIONS="${LSAN_OPTIONS:-suppressions=$PWD/tests/sanitize/lsan.supp:print_suppressions=0}"
 mkdir -p build-fuzz/artifacts build-fuzz/logs
 summary=()
 failed=0

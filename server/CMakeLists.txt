@@ -5,6 +5,9 @@ file(GLOB FWVR_SERVER_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cp
 add_library(fwvr_server STATIC ${FWVR_SERVER_SOURCES})
 target_link_libraries(fwvr_server PUBLIC fwvr_common Boost::headers
                       PRIVATE fwvr_warnings fwvr_optimise ${ITK_LIBRARIES} ZLIB::ZLIB)  # zlib: gzip NRRD payloads
+if(COMMAND fwvr_itk_clang_shim)
+  fwvr_itk_clang_shim(volume_io.cpp)  # the one server file that includes ITK
+endif()
 
 # The streaming daemon (Boost.Asio).
 add_executable(fwvr-server cmd/fwvr_server.cpp)

@@ -37,7 +37,7 @@ function(fwvr_add_tests side)
       target_link_libraries(${target} PRIVATE fwvr_baselines)
     endif()
     target_compile_definitions(${target} PRIVATE
-      FWVR_DATA_DIR="${FWVR_DATA_DIR}" FWVR_HAVE_DATA=${FWVR_HAVE_DATA}
+      FWVR_DATA_DIR="${FWVR_DATA_DIR}" FWVR_HAVE_DATA=${FWVR_HAVE_DATA} FWVR_HAVE_BENCH=$<BOOL:${FWVR_BUILD_BENCH}>
       FWVR_BINARY_DIR="${CMAKE_BINARY_DIR}" FWVR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
     catch_discover_tests(${target} TEST_PREFIX "${side}/" PROPERTIES TIMEOUT 600)
   endforeach()
@@ -46,6 +46,9 @@ endfunction()
 foreach(side common server client render cmd integration bench)
   fwvr_add_tests(${side})
 endforeach()
+if(COMMAND fwvr_itk_clang_shim)
+  fwvr_itk_clang_shim(render/dicom_test.cpp)  # writes its DICOM series with ITK
+endif()
 
 # The README's examples, run as written in a folder laid out like a fresh
 # clone (tests/cmd/readme_examples_test.sh).
@@ -66,6 +69,14 @@ if(TARGET fwvr-viewer)
                    $<TARGET_FILE:fwvr-viewer> $<TARGET_FILE:fwvr-viewer-compare>
                    $<TARGET_FILE:fwvr-server> $<TARGET_FILE:fwvr-client> ${CMAKE_CURRENT_BINARY_DIR}/viewer_smoke)
   set_tests_properties(viewer/smoke PROPERTIES LABELS gl SKIP_RETURN_CODE 77 TIMEOUT 180)
+  if(FWVR_FUZZ OR FWVR_SANITIZE)
+    # No leak check in this one test under the sanitizers: Mesa's llvmpipe
+    # allocates in the DRI driver it dlopens and unloads before exit, so
+    # LeakSanitizer reports its blocks with "<unknown module>" frames that no
+    # suppression can name (2 x 56 bytes, indirect). ASan's memory checks stay.
+    set_tests_properties(viewer/smoke PROPERTIES ENVIRONMENT
+                         "ASAN_OPTIONS=halt_on_error=1:detect_leaks=0:allocator_may_return_null=0")
+  endif()
 endif()
 
 # Scale-out on HAProxy: three fwvr-server replicas behind haproxy on
@@ -80,7 +91,13 @@ set_tests_properties(cmd/haproxy_failover PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT
 # The band decoder's raw-buffer entry under AddressSanitizer + UBSan: random
 # and mutated coded payloads (tests/sanitize/coded_payload_loop.cpp). Its
 # sources are compiled again with the sanitizers (the libraries are not).
-if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+if(FWVR_FUZZ OR FWVR_SANITIZE)
+  # Everything is built with the sanitizers already: the loop over the libraries.
+  add_executable(sanitize_coded_payload_loop sanitize/coded_payload_loop.cpp)
+  target_link_libraries(sanitize_coded_payload_loop PRIVATE fwvr_client fwvr_common fwvr_warnings)
+  add_test(NAME "sanitize/coded payloads through the band decoder under ASan and UBSan"
+           COMMAND sanitize_coded_payload_loop 3000)
+elseif(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   set(FWVR_SANITIZE_FLAGS -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all)
   add_executable(sanitize_coded_payload_loop sanitize/coded_payload_loop.cpp
     ${CMAKE_SOURCE_DIR}/client/band_decoder.cpp ${CMAKE_SOURCE_DIR}/client/progressive_image.cpp

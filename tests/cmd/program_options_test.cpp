@@ -89,7 +89,7 @@ std::vector<Program> programs() {
     p.push_back({"fwvr-viewer", b + "/client/viewer/fwvr-viewer"});
     p.push_back({"fwvr-viewer-compare", b + "/tests/fwvr-viewer-compare"});
   }
-  if (fs::exists(b + "/bench")) {  // FWVR_BUILD_BENCH: every *_bench.cpp is a program
+  if (FWVR_HAVE_BENCH) {  // FWVR_BUILD_BENCH: every *_bench.cpp is a program (bench/ also holds the baselines)
     for (const auto& e : fs::directory_iterator(std::string(FWVR_SOURCE_DIR) + "/bench")) {
       const std::string stem = e.path().stem().string();
       if (e.path().extension() != ".cpp" || !stem.ends_with("_bench")) continue;
