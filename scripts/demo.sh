@@ -45,7 +45,7 @@ wait $SERVER 2>/dev/null || true
 trap - EXIT
 
 R=build/render/fwvr-render
-echo "== fwvr-render: phantom 128^3, default method (es6, 20 % padding, fit), Haar J = 3, every stage =="
+echo "== fwvr-render: phantom 128^3, default method (the tolerance rule: es6, 20 % padding, fit), coded stream (cdf97, its default) J = 3, every stage =="
 $R --phantom 128 --direction 1,0.4,0.25 --levels 3 --stages -o out/phantom.exr
 $R --phantom 128 --direction 1,0.4,0.25 -o out/phantom.png
 $R --phantom 128 --direction 1,0.4,0.25 --analytic -o out/phantom_analytic.png
