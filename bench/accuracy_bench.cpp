@@ -131,14 +131,6 @@ class BareC2r {
   AlignedVector<float> out_;
 };
 
-std::vector<std::uint8_t> object_mask(const Image& analytic) {
-  float mx = 0;
-  for (float v : analytic.pixels) mx = std::max(mx, v);
-  std::vector<std::uint8_t> mask(analytic.pixels.size());
-  for (size_t i = 0; i < mask.size(); ++i) mask[i] = analytic.pixels[i] > 0.01f * mx;
-  return mask;
-}
-
 struct References {
   ViewBasis basis;
   Image analytic, smoothed, dtft;

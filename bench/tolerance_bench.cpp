@@ -97,14 +97,6 @@ struct View {
   std::vector<std::uint8_t> mask;
 };
 
-std::vector<std::uint8_t> object_mask(const Image& ref) {
-  float mx = 0;
-  for (float v : ref.pixels) mx = std::max(mx, v);
-  std::vector<std::uint8_t> mask(ref.pixels.size());
-  for (size_t i = 0; i < mask.size(); ++i) mask[i] = ref.pixels[i] > 0.01f * mx;
-  return mask;
-}
-
 // Bare c2r of M x M on one thread (FFTW_MEASURE): the time unit.
 double bare_c2r_ms(int m, int repeats) {
   const FftPlan plan = FftPlan::c2r_2d(m, m, FftEffort::kMeasure, 1);

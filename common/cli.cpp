@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "common/error.h"
+#include "common/tls.h"
 
 #ifndef FWVR_VERSION
 #error "FWVR_VERSION is set by common/CMakeLists.txt from project(VERSION ...)"
@@ -101,6 +102,15 @@ std::string vec3_text(const Vec3& v) {
   char buf[96];
   std::snprintf(buf, sizeof buf, "%g,%g,%g", v.x, v.y, v.z);
   return buf;
+}
+
+void add_tls_client_options(CLI::App& app, TlsClientOptions& tls, const std::string& group) {
+  const auto implies_tls = [&tls](const std::string&) { tls.enabled = true; };
+  app.add_flag("--tls", tls.enabled, "TLS, verifying the server's certificate and its name (--host)")->group(group);
+  app.add_option("--tls-ca", tls.ca_file, "PEM CA certificates to trust instead of the system's (implies --tls)")
+      ->type_name("FILE")->each(implies_tls)->group(group);
+  app.add_option("--tls-name", tls.server_name, "Name the certificate must carry, sent as SNI (default: --host)")
+      ->type_name("NAME")->each(implies_tls)->group(group);
 }
 
 CLI::Option* add_vec3_option(CLI::App& app, const std::string& name, Vec3& target, const std::string& help) {

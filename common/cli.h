@@ -25,6 +25,8 @@
 
 namespace fwvr {
 
+struct TlsClientOptions;  // common/tls.h
+
 // The project version from CMake's project(VERSION ...), e.g. "0.1.0".
 const char* version();
 
@@ -64,6 +66,10 @@ CLI::Validator checked_by(std::function<void(const std::string&)> parse, std::st
 // zero is allowed is the caller's business); --help shows the current value
 // as its default.
 CLI::Option* add_vec3_option(CLI::App& app, const std::string& name, Vec3& target, const std::string& help);
+
+// A client's --tls, --tls-ca FILE and --tls-name NAME in `group` (fwvr-client
+// and fwvr-viewer); --tls-ca or --tls-name imply --tls.
+void add_tls_client_options(CLI::App& app, TlsClientOptions& tls, const std::string& group);
 
 // The error edge of every fwvr program: runs body(argc, argv) and returns its
 // exit code; fwvr::Error (bad input) prints "<program>: message" and gives 2,

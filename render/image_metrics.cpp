@@ -62,4 +62,13 @@ double max_abs_error(const Image& a, const Image& reference, std::span<const std
   return compare_images(a, reference, mask).max_abs;
 }
 
+std::vector<std::uint8_t> object_mask(const Image& reference, double fraction) {
+  float mx = 0;
+  for (float v : reference.pixels) mx = std::max(mx, v);
+  const float threshold = static_cast<float>(fraction) * mx;
+  std::vector<std::uint8_t> mask(reference.pixels.size());
+  for (size_t i = 0; i < mask.size(); ++i) mask[i] = reference.pixels[i] > threshold;
+  return mask;
+}
+
 }  // namespace fwvr

@@ -14,6 +14,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <span>
+#include <vector>
 
 #include "common/image.h"
 
@@ -33,6 +34,11 @@ struct ImageErrors {
 // Throws fwvr::Error for images of different sizes, a mask of the wrong size
 // or an empty selection.
 ImageErrors compare_images(const Image& a, const Image& reference, std::span<const std::uint8_t> mask = {});
+
+// The mask of the object: 1 where reference > fraction * max(reference), so
+// that an error is averaged over the object, not over the empty background
+// around it (the accuracy charts and the tolerance study use 1 %).
+std::vector<std::uint8_t> object_mask(const Image& reference, double fraction = 0.01);
 
 // Shorthands for the fields of compare_images().
 double nrmse(const Image& a, const Image& reference, std::span<const std::uint8_t> mask = {});

@@ -726,19 +726,7 @@ void Session::pump_coded(const std::shared_ptr<ViewJob>& job) {
 // that left the newer view unstarted, and a client that had half-closed held
 // its session until the idle timeout (found by tests/fuzz session).
 void Session::on_coded_computed(const std::shared_ptr<ViewJob>& job, std::shared_ptr<const CodedStream> stream) {
-  if (job != job_ || job->cancelled || closed_ || closing_) {
-    job->result.reset();  // as in on_band_encoded
-    job->lease.release();
-    return;
-  }
-  if (!job->error.empty()) {
-    job->finished = true;
-    job->lease.release();
-    send_error(ProtocolError(v1::ERROR_INTERNAL, "view computation failed: " + job->error, false,
-                             job->plan.request_id));
-    log_view(*job, "failed");
-    return;
-  }
+  if (!take_computed(job)) return;
   last_stream_ = stream;
   start_stream(*job, std::move(stream));
 }
@@ -753,11 +741,11 @@ void Session::start_stream(ViewJob& job, std::shared_ptr<const CodedStream> stre
   if (enqueue(header, job.plan.request_id)) job.bytes_sent += frame_size(header.ByteSizeLong());
 }
 
-void Session::on_computed(const std::shared_ptr<ViewJob>& job) {
+bool Session::take_computed(const std::shared_ptr<ViewJob>& job) {
   if (job != job_ || job->cancelled || closed_ || closing_) {
-    job->result.reset();
+    job->result.reset();  // as in on_band_encoded
     job->lease.release();
-    return;
+    return false;
   }
   if (!job->error.empty()) {
     job->finished = true;
@@ -765,9 +753,13 @@ void Session::on_computed(const std::shared_ptr<ViewJob>& job) {
     send_error(ProtocolError(v1::ERROR_INTERNAL, "view computation failed: " + job->error, false,
                              job->plan.request_id));
     log_view(*job, "failed");
-    return;
+    return false;
   }
-  job->computed = true;
+  return true;
+}
+
+void Session::on_computed(const std::shared_ptr<ViewJob>& job) {
+  if (take_computed(job)) job->computed = true;
 }
 
 void Session::on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<std::string> frames, double ms) {

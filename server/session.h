@@ -131,6 +131,10 @@ class Session : public std::enable_shared_from_this<Session> {
   // Producer: starts the next pool task of the current job when allowed.
   void pump();
   void on_computed(const std::shared_ptr<ViewJob>& job);
+  // The part of on_computed and on_coded_computed that decides whether a
+  // finished task's result is used: false after giving back the result and
+  // the lease of a stale job, or after reporting a failed computation.
+  bool take_computed(const std::shared_ptr<ViewJob>& job);
   // CODING_EMBEDDED: compute + encode on the pool (or reuse last_stream_),
   // then queue the selected packets.
   void pump_coded(const std::shared_ptr<ViewJob>& job);

@@ -58,11 +58,7 @@ void add_options(CLI::App& app, CommandLine& c, StreamClientOptions& co, ViewPar
   app.add_option("--host", co.host, "Server address")->group(conn);
   app.add_option("--port", co.port, "Server port")->check(CLI::Range(1, 65535))->group(conn);
   app.add_option("--token", co.token, "Access token")->group(conn);
-  app.add_flag("--tls", co.tls.enabled, "TLS, verifying the server's certificate and its name (--host)")->group(conn);
-  app.add_option("--tls-ca", co.tls.ca_file, "PEM CA certificates to trust instead of the system's (implies --tls)")
-      ->type_name("FILE")->group(conn);
-  app.add_option("--tls-name", co.tls.server_name, "Name the certificate must carry, sent as SNI (default: --host)")
-      ->type_name("NAME")->group(conn);
+  add_tls_client_options(app, co.tls, conn);
   app.add_option("--dataset", c.dataset, "Dataset to open (default: the first one listed)")
       ->type_name("NAME")->group(conn);
   app.add_flag("--list", c.list, "Print the server's datasets and exit")->group(conn);
@@ -130,7 +126,6 @@ int run(int argc, char** argv) {
   add_options(app, c, co, p);
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
   co.timeout = std::chrono::milliseconds(c.timeout_ms);
-  if (!co.tls.ca_file.empty() || !co.tls.server_name.empty()) co.tls.enabled = true;
   p.wavelet = parse_wavelet(c.wavelet);
   if (!c.viewport.empty()) std::tie(co.viewport_width, co.viewport_height) = parse_viewport(c.viewport);
   const int orbit = c.orbit;

@@ -25,11 +25,7 @@ void add_options(CLI::App& app, StreamSourceOptions& link, ViewerOptions& o, Vec
   app.add_option("--port", link.port, "Server port")->check(CLI::Range(1, 65535))->required()->group(conn);
   app.add_option("--dataset", link.dataset, "Dataset to open")->type_name("NAME")->group(conn);
   app.add_option("--token", link.token, "Access token, if the server wants one")->group(conn);
-  app.add_flag("--tls", link.tls.enabled, "TLS, verifying the server's certificate and its name (--host)")->group(conn);
-  app.add_option("--tls-ca", link.tls.ca_file, "PEM CA certificates to trust instead of the system's (implies --tls)")
-      ->type_name("FILE")->group(conn);
-  app.add_option("--tls-name", link.tls.server_name, "Name the certificate must carry, sent as SNI (default: --host)")
-      ->type_name("NAME")->group(conn);
+  add_tls_client_options(app, link.tls, conn);
 
   const std::string view = "View";
   add_vec3_option(app, "--direction", direction, "Start (and reset) viewing direction, patient LPS")->group(view);
@@ -106,7 +102,6 @@ int run(int argc, char** argv) {
   // every request.
   link.viewport_width = o.window_width;
   link.viewport_height = o.window_height;
-  if (!link.tls.ca_file.empty() || !link.tls.server_name.empty()) link.tls.enabled = true;
   StreamViewSource source(link);
   return run_viewer(o, source);
 }

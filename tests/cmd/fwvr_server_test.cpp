@@ -49,6 +49,22 @@ std::string read_text(const std::string& path) {
   return s.str();
 }
 
+// One whole fitted view, M = size, J = 1, of the dataset "phantom" of the
+// server on `port` (its stage count depends on the coding).
+ViewSummary fitted_view(uint16_t port, int size) {
+  StreamClientOptions co;
+  co.port = port;
+  co.timeout = 20s;
+  StreamClient c(co);
+  c.connect();
+  c.open_dataset("phantom");
+  ViewParams p;
+  p.size = size;
+  p.levels = 1;
+  p.fit = true;
+  return c.render(p);
+}
+
 size_t count_of(const std::string& text, const std::string& what) {
   size_t n = 0;
   for (size_t p = text.find(what); p != std::string::npos; p = text.find(what, p + 1)) ++n;
@@ -81,17 +97,7 @@ TEST_CASE("out of file descriptors: accept backs off, logs once per interval and
   CHECK(log.find("Too many open files") != std::string::npos);
   held.clear();
 
-  StreamClientOptions co;
-  co.port = server.port;
-  co.timeout = 20s;
-  StreamClient c(co);
-  c.connect();
-  c.open_dataset("phantom");
-  ViewParams p;
-  p.size = 16;
-  p.levels = 1;
-  p.fit = true;
-  const ViewSummary v = c.render(p);  // a whole view (its stage count depends on the coding)
+  const ViewSummary v = fitted_view(server.port, 16);
   CHECK_FALSE(v.stages.empty());
   CHECK_FALSE(v.done.cancelled());
 }
@@ -153,17 +159,7 @@ TEST_CASE("a second server on the same --spectrum-cache maps the first one's spe
   CHECK(first.log().find("built, saved to the spectrum cache") != std::string::npos);
   CHECK(second.log().find("mapped from the spectrum cache") != std::string::npos);
   for (const uint16_t port : {first.port, second.port}) {
-    StreamClientOptions co;
-    co.port = port;
-    co.timeout = 20s;
-    StreamClient c(co);
-    c.connect();
-    c.open_dataset("phantom");
-    ViewParams p;
-    p.size = 32;
-    p.levels = 1;
-    p.fit = true;
-    const ViewSummary v = c.render(p);
+    const ViewSummary v = fitted_view(port, 32);
     CHECK_FALSE(v.stages.empty());
     CHECK_FALSE(v.done.cancelled());
   }

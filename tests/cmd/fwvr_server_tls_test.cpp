@@ -32,30 +32,10 @@ const fwvr::testing::TestCertificates& certs() {
 
 bool contains(const std::string& text, const std::string& what) { return text.find(what) != std::string::npos; }
 
-// fwvr-server ARGS in the background; its port from "listening on A:P".
-struct Server {
-  FILE* out = nullptr;
-  pid_t pid = -1;
-  int port = 0;
-  explicit Server(const std::string& args) {
-    out = popen(("echo pid $$; exec " + bin("server/fwvr-server") + " " + args + " 2>/dev/null").c_str(), "r");
-    REQUIRE(out != nullptr);
-    std::array<char, 512> line{};
-    while (fgets(line.data(), line.size(), out)) {
-      const std::string l = line.data();
-      if (l.rfind("pid ", 0) == 0) pid = static_cast<pid_t>(std::stol(l.substr(4)));
-      if (l.find("listening on ") != std::string::npos) {
-        port = std::stoi(l.substr(l.rfind(':') + 1));
-        break;
-      }
-    }
-    REQUIRE(pid > 0);
-    REQUIRE(port > 0);
-  }
-  ~Server() {
-    if (pid > 0) ::kill(pid, SIGTERM);
-    if (out) pclose(out);
-  }
+// fwvr-server ARGS in the background (tests/support/program_run.h), and the
+// command line of a --list client of it.
+struct Server : fwvr::testing::ServerProcess {
+  using ServerProcess::ServerProcess;
   std::string client(const std::string& args) const {
     return bin("client/fwvr-client") + " --headless --list --timeout-ms 10000 --port " + std::to_string(port) + " " + args;
   }

@@ -83,6 +83,14 @@ v1::ClientMessage hello_message() {
   return m;
 }
 
+// The hello, then OpenDataset "phantom", on a raw connection.
+void open_phantom(RawClient& r) {
+  r.send(hello_message());
+  v1::ClientMessage open;
+  open.mutable_open_dataset()->set_name("phantom");
+  r.send(open);
+}
+
 // A gate the pool hook waits at until the test opens it.
 struct Gate {
   std::mutex m;
@@ -102,6 +110,10 @@ struct Gate {
     std::lock_guard lock(m);
     open = true;
     cv.notify_all();
+  }
+  void reset() {  // closed again, for the next round of a test
+    std::lock_guard lock(m);
+    entered = open = false;
   }
 };
 
@@ -373,10 +385,7 @@ TEST_CASE("a client that half-closes after its request gets the whole stream", "
   o.idle_timeout_s = 5;  // bounds read_to_eof should the server never close
   TestServer s(o);
   RawClient r(s.server->port());
-  r.send(hello_message());
-  v1::ClientMessage open;
-  open.mutable_open_dataset()->set_name("phantom");
-  r.send(open);
+  open_phantom(r);
   v1::ClientMessage request;
   *request.mutable_view_request() = make_view_request(view({1, 0.2, 0}, 64, 2), 1);
   r.send(request);
@@ -413,15 +422,9 @@ TEST_CASE("a client that cancels a view still computing and half-closes is close
   TestServer s(o);
   for (const char* coding : {"embedded", "raw"}) {
     INFO(coding);
-    {
-      std::lock_guard lock(gate.m);
-      gate.entered = gate.open = false;
-    }
+    gate.reset();
     RawClient r(s.server->port());
-    r.send(hello_message());
-    v1::ClientMessage open;
-    open.mutable_open_dataset()->set_name("phantom");
-    r.send(open);
+    open_phantom(r);
     ViewParams p = view({1, 0.2, 0}, 32, 2);
     p.coding = coding;
     v1::ClientMessage request;
@@ -462,15 +465,9 @@ TEST_CASE("a coded view that supersedes one still computing is streamed, half-cl
   TestServer s(o);
   for (const bool half_close : {true, false}) {
     INFO("half-closed: " << half_close);
-    {
-      std::lock_guard lock(gate.m);
-      gate.entered = gate.open = false;
-    }
+    gate.reset();
     RawClient r(s.server->port());
-    r.send(hello_message());
-    v1::ClientMessage open;
-    open.mutable_open_dataset()->set_name("phantom");
-    r.send(open);
+    open_phantom(r);
     ViewParams first = view({1, 0.3, 0.2}, 32, 2);
     first.coding = "embedded";
     first.interacting = true;
@@ -537,10 +534,7 @@ TEST_CASE("a cancel while a band is being encoded leaves the task its result", "
   };
   TestServer s(o);
   RawClient r(s.server->port());
-  r.send(hello_message());
-  v1::ClientMessage open;
-  open.mutable_open_dataset()->set_name("phantom");
-  r.send(open);
+  open_phantom(r);
   v1::ClientMessage request;
   *request.mutable_view_request() = make_view_request(view({1, 0.2, 0}, 32, 2), 1);
   r.send(request);

@@ -76,14 +76,6 @@ Image render(const Spectrum& sp, const KernelSpec& k, const ViewBasis& b, int m,
   return synth.synthesise(extract_slice(sp, SliceRequest{b, m, s, k}, 2));
 }
 
-std::vector<std::uint8_t> object_mask(const Image& ref) {
-  float mx = 0;
-  for (float v : ref.pixels) mx = std::max(mx, v);
-  std::vector<std::uint8_t> mask(ref.pixels.size());
-  for (size_t i = 0; i < mask.size(); ++i) mask[i] = ref.pixels[i] > 0.01f * mx;
-  return mask;
-}
-
 double reachable_in(const std::string& message) {
   std::smatch m;
   REQUIRE(std::regex_search(message, m, std::regex("best reachable ([0-9.e+-]+)")));
