@@ -10,7 +10,12 @@
 // Column gather (slice rows): "avx2" or "portable" (server/slice_extractor.h),
 // "-" elsewhere; in_cell: the samples inside the spectrum's cell (the rest
 // are zero without a gather), ns_per_cell_sample = median_ms over those.
-// Usage: fwvr-slice-bench [repeats=7] [max_n=256: 128 skips the 256^3 rows]
+// Section "memory" (N = 512 only): per storage, kernel column "-", median_ms
+// column = MiB the spectrum holds, ns_per_sample column = the process's peak
+// RSS in MiB after that build (getrusage; monotone, so the storages are built
+// smallest first).
+// Usage: fwvr-slice-bench [repeats=7] [max_n=256: 128 skips the 256^3 rows,
+// 512 adds 512^3 -> 1024^2 with a shorter list of cases]
 
 #include <algorithm>
 #include <chrono>
@@ -21,6 +26,8 @@
 #include <random>
 #include <string>
 #include <vector>
+
+#include <sys/resource.h>
 
 #include "common/cli.h"
 #include "common/error.h"
@@ -82,6 +89,29 @@ Volume make_volume(int n, unsigned seed) {
   return v;
 }
 
+// 2N^3 from N^3 by repeating each voxel 2 x 2 x 2: the same smooth content
+// at half the cost of evaluating the ellipsoids at 512^3 (timings do not
+// depend on the values).
+Volume upsample2(const Volume& v) {
+  Volume u;
+  const int n = v.dims[0];
+  u.dims = {2 * n, 2 * n, 2 * n};
+  u.name = v.name;
+  u.data.resize(u.voxel_count());
+  parallel_for(0, 2 * n, [&](int lo, int hi) {
+    for (int k = lo; k < hi; ++k)
+      for (int j = 0; j < 2 * n; ++j)
+        for (int i = 0; i < 2 * n; ++i) u.at(i, j, k) = v.at(i / 2, j / 2, k / 2);
+  });
+  return u;
+}
+
+double peak_rss_mib() {
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  return ru.ru_maxrss / 1024.0;  // ru_maxrss is in KiB on Linux
+}
+
 void row(const char* section, int n, int p, int m, const std::string& kernel, const std::string& storage,
          int threads, double ms, double ns_per_sample, double c2r_ms, double r2c_ms, const char* gather = "-",
          double ns_per_cell_sample = 0) {
@@ -96,10 +126,12 @@ void run(int repeats, int max_n) {
   const int all = default_thread_count();
   std::printf("section,N,P,M,kernel,storage,threads,median_ms,ns_per_sample,ratio_c2r,ratio_r2c,gather,"
               "ns_per_cell_sample\n");
-  for (int n : {128, 256}) {
+  Volume vol;
+  for (int n : {128, 256, 512}) {
     if (n > max_n) break;
+    const bool large = n == 512;
     const int M = 2 * n;
-    const Volume vol = make_volume(n, 1);
+    vol = large ? upsample2(vol) : make_volume(n, 1);
     SpectrumOptions base;
     base.pad = 0.2;
     base.threads = all;
@@ -130,16 +162,19 @@ void run(int repeats, int max_n) {
     }
     row("bare_r2c", n, P, 0, "-", "-", all, r2c_ms, 0, c2r_ms, r2c_ms);
     // Preprocessing steps (cubic: no weight; kb6: premultiplication weight).
+    // Two-byte storages first, so that the peak RSS of the 512^3 rows grows
+    // with the storage (see "memory").
     for (const char* kname : {"cubic", "kb6"}) {
-      for (SpectrumStorage st : {SpectrumStorage::kFloat32, SpectrumStorage::kInt16, SpectrumStorage::kHalf}) {
+      for (SpectrumStorage st : {SpectrumStorage::kHalf, SpectrumStorage::kInt16, SpectrumStorage::kFloat32}) {
         if (std::string(kname) == "kb6" && st != SpectrumStorage::kFloat32) continue;
         SpectrumOptions o = base;
         o.kernel = parse_kernel(kname);
         o.storage = st;
         std::vector<double> pad, weight, fft, store, total;
+        double held_mib = 0;
         for (int r = 0; r < std::max(3, repeats / 2); ++r) {
           SpectrumBuildStats s;
-          (void)Spectrum::build(vol, o, &s);
+          held_mib = Spectrum::build(vol, o, &s).bytes_held() / 1048576.0;
           pad.push_back(s.pad_ms);
           weight.push_back(s.weight_ms);
           fft.push_back(s.fft_ms);
@@ -152,6 +187,7 @@ void run(int repeats, int max_n) {
         row("pre_fft", n, P, 0, kname, sn, all, median(fft), 0, c2r_ms, r2c_ms);
         row("pre_store", n, P, 0, kname, sn, all, median(store), 0, c2r_ms, r2c_ms);
         row("pre_total", n, P, 0, kname, sn, all, median(total), 0, c2r_ms, r2c_ms);
+        if (large && std::string(kname) == "cubic") row("memory", n, P, 0, "-", sn, all, held_mib, peak_rss_mib(), 0, 0);
       }
     }
     // Slice extraction per kernel; one spectrum per spatial weight.
@@ -160,7 +196,7 @@ void run(int repeats, int max_n) {
       std::vector<const char*> kernels;
       SpectrumStorage storage;
     };
-    const std::vector<Case> cases = {
+    const std::vector<Case> all_cases = {
         {"cubic", {"nearest", "linear", "cubic"}, SpectrumStorage::kFloat32},
         {"cubic", {"cubic"}, SpectrumStorage::kInt16},
         {"cubic", {"cubic"}, SpectrumStorage::kHalf},
@@ -173,6 +209,14 @@ void run(int repeats, int max_n) {
         {"kb8", {"kb8"}, SpectrumStorage::kHalf},
         {"es6", {"es6"}, SpectrumStorage::kFloat32},
     };
+    // 512^3: the ratios (cubic, kb6 per storage, the default es6).
+    std::vector<Case> cases;
+    for (const Case& c : all_cases)
+      if (!large || std::string(c.build_kernel) == "cubic" || std::string(c.build_kernel) == "kb6" ||
+          std::string(c.build_kernel) == "es6") {
+        cases.push_back(c);
+        if (large && std::string(c.build_kernel) == "cubic") cases.back().kernels = {"cubic"};
+      }
     SliceRequest rq;
     rq.basis = make_view_basis({1, 0.7, 0.4});
     rq.size = M;
@@ -226,7 +270,7 @@ int run_bench(int argc, char** argv) {
   CLI::App app{"fwvr-slice-bench: preprocessing and slice extraction timings as CSV on stdout.", "fwvr-slice-bench"};
   fwvr::setup_app(app);
   app.add_option("repeats", repeats, "Timed runs per row (median)")->check(CLI::Range(1, 1000));
-  app.add_option("max_n", max_n, "Largest volume N")->check(CLI::IsMember({128, 256}));
+  app.add_option("max_n", max_n, "Largest volume N")->check(CLI::IsMember({128, 256, 512}));
   if (const auto code = fwvr::parse_command_line(app, argc, argv)) return *code;
   run(repeats, max_n);
   return 0;

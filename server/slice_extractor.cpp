@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <type_traits>
 #include <vector>
 
 #include "common/error.h"
@@ -24,13 +25,16 @@ using v4h = uint16_t __attribute__((vector_size(8)));
 
 constexpr int kGhost = StoredSpectrum::kGhost;
 constexpr int kTile = 16;
+constexpr int kMaxDegree = 12;  // the largest D instantiated in pick()
 
 // Everything a sample needs, hoisted out of the loops.
 struct Context {
   RawView raw;
   double px = 0, py = 0, pz = 0, ipx = 0, ipy = 0, ipz = 0;
   double half_width = 0;
-  const float* coef = nullptr;
+  // TapPolynomials' coefficients, each degree's W taps padded with zeros to
+  // 8: coef8[d][j], so that one 8-lane vector per axis evaluates all taps.
+  alignas(32) float coef8[kMaxDegree + 1][8] = {};
   int degree = 0;
   // Band limit (SliceRequest::band_limit): samples with |kappa_i| > half_cell[i]
   // in any axis are zero and never gathered.
@@ -48,9 +52,12 @@ Context make_context(const SliceKernel& kernel) {
   c.ipx = 1.0 / c.px;
   c.ipy = 1.0 / c.py;
   c.ipz = 1.0 / c.pz;
-  c.half_width = 0.5 * kernel.taps().width;
-  c.coef = kernel.taps().coef.data();
-  c.degree = kernel.taps().degree;
+  const TapPolynomials& poly = kernel.taps();
+  c.half_width = 0.5 * poly.width;
+  require(poly.degree <= kMaxDegree && poly.width <= 8, "slice extraction: tap polynomial beyond degree 12 or width 8");
+  for (int d = 0; d <= poly.degree; ++d)
+    for (int j = 0; j < poly.width; ++j) c.coef8[d][j] = poly.coef[static_cast<size_t>(d) * poly.width + j];
+  c.degree = poly.degree;
   return c;
 }
 
@@ -68,20 +75,31 @@ struct alignas(32) Taps {
   bool outside;   // beyond the band limit: the sample is zero
 };
 
-// Tap weights of the three axes at once (Horner of degree D, see
-// TapPolynomials), interleaved so the three dependency chains overlap.
+// Tap weights of the three axes at once: Horner of degree D in
+// z = 2 delta - 1 (TapPolynomials), on one vector of all W taps per axis
+// (4 lanes for W <= 4, else 8; the padding lanes stay 0). The operations per
+// tap are those of TapPolynomials::evaluate, a multiply then an add (the
+// project's baseline ISA has no FMA to contract them into), so the weights
+// are bit-identical to it; the three chains are independent and overlap.
+// (std::conditional: GCC drops a vector_size attribute whose size depends on
+// an alias template's parameter.)
+using v8f = float __attribute__((vector_size(32)));
+template <int W>
+using TapVec = std::conditional_t<(W <= 4), v4f, v8f>;
+static_assert(sizeof(TapVec<4>) == 16 && sizeof(TapVec<5>) == 32);
+
 template <int W, int D>
-inline void eval_taps3(const Context& c, float dx, float dy, float dz, float* wx, float* wy, float* wz) {
+inline void eval_taps3(const Context& c, float dx, float dy, float dz, TapVec<W>& wx, TapVec<W>& wy, TapVec<W>& wz) {
+  using V = TapVec<W>;
   const float zx = 2.f * dx - 1.f, zy = 2.f * dy - 1.f, zz = 2.f * dz - 1.f;
-  const float* k = c.coef + static_cast<size_t>(D) * W;
-  for (int j = 0; j < W; ++j) wx[j] = wy[j] = wz[j] = k[j];
+  V k;
+  std::memcpy(&k, c.coef8[D], sizeof k);
+  wx = wy = wz = k;
   for (int d = D - 1; d >= 0; --d) {
-    k -= W;
-    for (int j = 0; j < W; ++j) {
-      wx[j] = wx[j] * zx + k[j];
-      wy[j] = wy[j] * zy + k[j];
-      wz[j] = wz[j] * zz + k[j];
-    }
+    std::memcpy(&k, c.coef8[d], sizeof k);
+    wx = wx * zx + k;
+    wy = wy * zy + k;
+    wz = wz * zz + k;
   }
 }
 
@@ -100,11 +118,19 @@ inline void prepare(const Context& c, double kx, double ky, double kz, Taps<W>& 
   kz -= c.pz * std::floor(kz * c.ipz);
   const double ax = kx - c.half_width, ay = ky - c.half_width, az = kz - c.half_width;
   const double fx = std::floor(ax), fy = std::floor(ay), fz = std::floor(az);
-  float wx[8] = {};
+  TapVec<W> wx, wy, wz;
   eval_taps3<W, D>(c, static_cast<float>(ax - fx), static_cast<float>(ay - fy), static_cast<float>(az - fz), wx,
-                   t.wy, t.wz);
-  for (int j = 0; j < 8; ++j) t.wx2[2 * j] = t.wx2[2 * j + 1] = wx[j];
-  for (int j = W; j < 8; ++j) t.wy[j] = t.wz[j] = 0.f;
+                   wy, wz);
+  // Lanes beyond W are 0 (zero coefficients), as the gathers need.
+  float wxs[8] = {};
+  std::memcpy(wxs, &wx, sizeof wx);
+  std::memcpy(t.wy, &wy, sizeof wy);
+  std::memcpy(t.wz, &wz, sizeof wz);
+  if constexpr (sizeof(wx) < sizeof(t.wy)) {
+    std::memset(t.wy + 4, 0, sizeof(float) * 4);
+    std::memset(t.wz + 4, 0, sizeof(float) * 4);
+  }
+  for (int j = 0; j < 8; ++j) t.wx2[2 * j] = t.wx2[2 * j + 1] = wxs[j];
   t.x0 = static_cast<int>(fx) + 1 + kGhost;
   const int* yo = c.raw.y_offset + static_cast<int>(fy) + 1;
   const int* zo = c.raw.z_offset + static_cast<int>(fz) + 1;
@@ -115,12 +141,14 @@ inline void prepare(const Context& c, double kx, double ky, double kz, Taps<W>& 
 }
 
 // Taps of the samples m1 in [c0, c1) of one plane row, kappa = k0 + m1 a.
-// Shared by both gathers and never inlined into the AVX2 one (where the
-// compiler could fuse its multiply-adds), so positions and weights are
-// bit-identical on both paths.
+// One body for both gathers, compiled twice: for the baseline ISA (the
+// portable gather) and for AVX2 without FMA (the AVX2 gather: 8-lane Horner
+// steps in one instruction each). Neither may fuse a multiply-add (no "fma"
+// target, and never inlined into the AVX2 gather, which has it), so tap
+// positions and weights are bit-identical on both paths.
 template <int W, int D>
-[[gnu::noinline]] void prepare_row(const Context& c, const double* k0, const double* a, int c0, int c1,
-                                   Taps<W>* taps) {
+[[gnu::always_inline]] inline void prepare_row_body(const Context& c, const double* k0, const double* a, int c0,
+                                                    int c1, Taps<W>* taps) {
   for (int m1 = c0; m1 < c1; ++m1) {
     Taps<W>& t = taps[m1 - c0];
     const double kx = k0[0] + m1 * a[0], ky = k0[1] + m1 * a[1], kz = k0[2] + m1 * a[2];
@@ -128,6 +156,18 @@ template <int W, int D>
                                  std::abs(kz) > c.half_cell[2]);
     if (!t.outside) prepare<W, D>(c, kx, ky, kz, t);
   }
+}
+
+template <int W, int D>
+[[gnu::noinline]] void prepare_row(const Context& c, const double* k0, const double* a, int c0, int c1,
+                                   Taps<W>* taps) {
+  prepare_row_body<W, D>(c, k0, a, c0, c1, taps);
+}
+
+template <int W, int D>
+[[gnu::noinline, gnu::target("avx2")]] void prepare_row_avx2(const Context& c, const double* k0, const double* a,
+                                                              int c0, int c1, Taps<W>* taps) {
+  prepare_row_body<W, D>(c, k0, a, c0, c1, taps);
 }
 
 // The decoding map (server/spectrum_storage.h) on a sum of raw values:
@@ -318,7 +358,10 @@ inline void walk_tiles(const Context& c, int M, const double* a, const double* b
         const double m2 = r - M / 2;
         const double k0[3] = {m2 * b[0], m2 * b[1], m2 * b[2]};
         Taps<W>* next = taps[slot];
-        prepare_row<W, D>(c, k0, a, c0, c1, next);
+        if constexpr (std::is_same_v<Gather, PortableGather>)
+          prepare_row<W, D>(c, k0, a, c0, c1, next);
+        else
+          prepare_row_avx2<W, D>(c, k0, a, c0, c1, next);
         for (int i = 0; i < c1 - c0; ++i)
           if (!next[i].outside) prefetch<W, S>(c, next[i]);
         const Taps<W>* prev = taps[slot ^ 1];
@@ -360,7 +403,7 @@ template <int W, int D, SpectrumStorage S>
 [[FWVR_AVX2, gnu::flatten]] cfloat sample_avx2(const Context& c, const double* kappa) {
   Taps<W> t;
   const double zero[3] = {0, 0, 0};
-  prepare_row<W, D>(c, kappa, zero, 0, 1, &t);
+  prepare_row_avx2<W, D>(c, kappa, zero, 0, 1, &t);
   return Avx2Gather::gather<W, S>(c, t);
 }
 
