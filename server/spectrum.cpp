@@ -194,13 +194,18 @@ double store_with_ghosts(const cfloat* out, const std::array<int, 3>& P, StoredS
       for (int ky = 0; ky < py; ++ky) {
         const size_t row = stored.element(0, ky, kz);
         const cfloat* src = out + (static_cast<size_t>(kz) * py + ky) * hw;
-        for (int kx = 0; kx < hw; ++kx) stored.encode(row + kx, src[kx]);
-        if (measure)
-          for (int kx = 0; kx < hw; ++kx) {
-            const double twice = (kx == 0 || 2 * kx == px) ? 1.0 : 2.0;
-            l += twice * std::norm(std::complex<double>(stored.decode(row + kx)) - std::complex<double>(src[kx]));
-            h += twice * std::norm(std::complex<double>(src[kx]));
-          }
+        const double row_lost = stored.encode_row(row, src, hw);
+        if (measure) {
+          // Interior kx twice; kx = 0 and (even P_x) kx = P_x / 2 once.
+          auto err = [&](int kx) {
+            return std::norm(std::complex<double>(stored.decode(row + kx)) - std::complex<double>(src[kx]));
+          };
+          l += 2 * row_lost - err(0) - (px % 2 == 0 ? err(hw - 1) : 0.0);
+          double row_held = 0;
+          for (int kx = 0; kx < hw; ++kx) row_held += std::norm(std::complex<double>(src[kx]));
+          h += 2 * row_held - std::norm(std::complex<double>(src[0])) -
+               (px % 2 == 0 ? std::norm(std::complex<double>(src[hw - 1])) : 0.0);
+        }
         for (int g = 1; g <= StoredSpectrum::kGhost; ++g) {
           stored.encode(row - g, full(-g, ky, kz));
           stored.encode(row + px / 2 + g, full(px / 2 + g, ky, kz));

@@ -1,5 +1,7 @@
 #include "server/spectrum_storage.h"
 
+#include <cpuid.h>
+#include <immintrin.h>
 #include <sys/mman.h>
 #include <unistd.h>
 
@@ -153,6 +155,85 @@ void StoredSpectrum::encode(size_t e, cfloat c) {
       f16_[2 * e + 1] = Imath::half(static_cast<float>(c.imag() * inv_scale_)).bits();
       return;
   }
+}
+
+namespace {
+
+// One component to int16 and back, as encode() and decode() do it:
+// q = clamp(round((x - offset) / scale)), decoded q scale + offset in float.
+inline double encode_int16(float x, double offset, double inv_scale, float scale, float offset_f, int16_t& q) {
+  const double v = std::clamp(std::nearbyint((x - offset) * inv_scale), -32768.0, 32767.0);
+  q = static_cast<int16_t>(v);
+  const double err = static_cast<double>(static_cast<float>(v) * scale + offset_f) - x;
+  return err * err;
+}
+
+inline double encode_half(float x, double inv_scale, float scale, uint16_t& h) {
+  const Imath::half v(static_cast<float>(x * inv_scale));
+  h = v.bits();
+  const double err = static_cast<double>(static_cast<float>(v) * scale) - x;
+  return err * err;
+}
+
+bool cpu_has_f16c() {
+  static const bool has = [] {
+    unsigned a = 0, b = 0, c = 0, d = 0;
+    return __get_cpuid(1, &a, &b, &c, &d) && (c & bit_F16C) && (c & bit_AVX);
+  }();
+  return has;
+}
+
+// encode_half over n components, 8 at a time by F16C (vcvtps2ph with
+// round-to-nearest-even, what Imath's half(float) does).
+[[gnu::target("avx,f16c")]] double encode_half_f16c(const float* x, size_t n, double inv_scale, float scale,
+                                                      uint16_t* h) {
+  const __m256d inv = _mm256_set1_pd(inv_scale);
+  const __m256 sc = _mm256_set1_ps(scale);
+  __m256d acc = _mm256_setzero_pd();
+  size_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256 xf = _mm256_loadu_ps(x + i);
+    const __m256d lo = _mm256_cvtps_pd(_mm256_castps256_ps128(xf)), hi = _mm256_cvtps_pd(_mm256_extractf128_ps(xf, 1));
+    const __m256 f = _mm256_set_m128(_mm256_cvtpd_ps(_mm256_mul_pd(hi, inv)), _mm256_cvtpd_ps(_mm256_mul_pd(lo, inv)));
+    const __m128i bits = _mm256_cvtps_ph(f, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(h + i), bits);
+    const __m256 d = _mm256_mul_ps(_mm256_cvtph_ps(bits), sc);
+    const __m256d elo = _mm256_sub_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(d)), lo);
+    const __m256d ehi = _mm256_sub_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(d, 1)), hi);
+    acc = _mm256_add_pd(acc, _mm256_add_pd(_mm256_mul_pd(elo, elo), _mm256_mul_pd(ehi, ehi)));
+  }
+  alignas(32) double a[4];
+  _mm256_store_pd(a, acc);
+  double lost = (a[0] + a[1]) + (a[2] + a[3]);
+  for (; i < n; ++i) lost += encode_half(x[i], inv_scale, scale, h[i]);
+  return lost;
+}
+
+}  // namespace
+
+double StoredSpectrum::encode_row(size_t e, const cfloat* src, int n) {
+  assert(!owner_);
+  const float* x = reinterpret_cast<const float*>(src);
+  const size_t count = 2 * static_cast<size_t>(n);
+  double lost = 0;
+  switch (storage_) {
+    case SpectrumStorage::kFloat32:
+      std::memcpy(f32_.data() + 2 * e, x, count * sizeof(float));
+      return 0;
+    case SpectrumStorage::kInt16: {
+      int16_t* q = i16_.data() + 2 * e;
+      for (size_t i = 0; i < count; ++i)
+        lost += encode_int16(x[i], static_cast<double>(offset_), inv_scale_, scale_, offset_, q[i]);
+      return lost;
+    }
+    case SpectrumStorage::kHalf: {
+      uint16_t* h = f16_.data() + 2 * e;
+      if (cpu_has_f16c()) return encode_half_f16c(x, count, inv_scale_, scale_, h);
+      for (size_t i = 0; i < count; ++i) lost += encode_half(x[i], inv_scale_, scale_, h[i]);
+      return lost;
+    }
+  }
+  return 0;
 }
 
 cfloat StoredSpectrum::decode(size_t e) const {

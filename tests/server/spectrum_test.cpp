@@ -7,6 +7,7 @@
 #include <cmath>
 #include <complex>
 #include <cstdio>
+#include <cstring>
 #include <limits>
 #include <numbers>
 #include <random>
@@ -17,6 +18,7 @@
 #include "common/geometry.h"
 #include "server/slice_extractor.h"
 #include "server/spectrum.h"
+#include "server/spectrum_storage.h"
 
 using namespace fwvr;
 
@@ -272,6 +274,39 @@ TEST_CASE("int16 storage is unbiased: 0 decodes to 0, tiny components carry no c
   std::printf("int16 bias over %zu components below 0.1 step: (%.3g, %.3g) steps\n", n, bias.real() / mi.scale(),
               bias.imag() / mi.scale());
   CHECK(std::abs(bias) < 0.01 * mi.scale());
+}
+
+TEST_CASE("encode_row stores the bits encode() stores and returns their squared error", "[spectrum][storage]") {
+  // Components over 12 decades and both signs, exact ties of half's
+  // rounding (x = 1 + 2^-11: halfway between two halves) and zeros; a row of
+  // 37 elements (74 components: the 8-wide F16C loop and its scalar tail).
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> mant(-1, 1), expo(-12, 0);
+  std::vector<cfloat> row(37);
+  for (auto& c : row) c = {float(mant(rng) * std::pow(10.0, expo(rng))), float(mant(rng) * std::pow(10.0, expo(rng)))};
+  row[3] = {0.f, -0.f};
+  row[5] = {1.f + 0x1p-11f, -(1.f + 3 * 0x1p-11f)};
+  for (SpectrumStorage st : {SpectrumStorage::kFloat32, SpectrumStorage::kInt16, SpectrumStorage::kHalf}) {
+    const std::array<int, 3> P{8, 6, 4};
+    // Scale chosen so that row[5] / scale lands on the tie (half: scale = 1
+    // for max |c| = 2^15, so the map is c / scale = c).
+    StoredSpectrum by_element(P, st, -32768.f, 32768.f), by_row(P, st, -32768.f, 32768.f);
+    const size_t e0 = by_element.element(0, 1, 2);
+    double lost = 0;
+    for (size_t i = 0; i < row.size(); ++i) {
+      by_element.encode(e0 + i, row[i]);
+      lost += std::norm(std::complex<double>(by_element.decode(e0 + i)) - std::complex<double>(row[i]));
+    }
+    const double lost_row = by_row.encode_row(e0, row.data(), static_cast<int>(row.size()));
+    INFO(storage_name(st));
+    const size_t bytes = StoredSpectrum::element_bytes(st);
+    CHECK(std::memcmp(static_cast<const char*>(by_element.values()) + e0 * bytes,
+                      static_cast<const char*>(by_row.values()) + e0 * bytes, row.size() * bytes) == 0);
+    // The same terms summed in another order: equal to double rounding.
+    CHECK(lost_row == Approx(lost).epsilon(1e-12).margin(0));
+    if (st == SpectrumStorage::kFloat32) CHECK(lost_row == 0);
+    else CHECK(lost_row > 0);
+  }
 }
 
 TEST_CASE("storage names", "[spectrum]") {
