@@ -11,7 +11,8 @@
 // Options: --phantom N (256), --size M (512), --direction X,Y,Z (1,0.35,0.2),
 // --out DIR (required), --repeats K (5, timing of the per-view part),
 // --interp K1,K2,... (cubic,kb6: one fwvr image and timing per kernel, as
-// fwvr_<K>.pfm / fwvr_<K>.csv; pad 0.2 for all).
+// fwvr_<K>.pfm / fwvr_<K>.csv; pad 0.2 for all), --pixel S (N / M: the
+// volume fills the image; 1 is pixel = voxel).
 
 #include <cstdio>
 #include <fstream>
@@ -42,6 +43,7 @@ void write_mha(const std::string& path, const Volume& v) {
 
 int run(int argc, char** argv) {
   int n = 256, m = 512, repeats = 5;
+  double pixel = 0;  // 0: n / m, the whole volume across the image
   Vec3 dir{1, 0.35, 0.2};
   std::string out;
   std::vector<std::string> kernels{"cubic", "kb6"};
@@ -53,12 +55,14 @@ int run(int argc, char** argv) {
   add_vec3_option(app, "--direction", dir, "Viewing direction");
   app.add_option("--out", out, "Output folder")->type_name("DIR")->required();
   app.add_option("--repeats", repeats, "Timing repeats")->check(CLI::Range(1, 100));
+  app.add_option("--pixel", pixel, "Pixel size in voxels (default N / M: the volume fills the image)")
+      ->check(CLI::PositiveNumber);
   app.add_option("--interp", kernels, "Kernels, comma-separated")
       ->delimiter(',')->check(checked_by([](const std::string& t) { parse_kernel(t); }, ""));
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
   for (auto& k : kernels) k = kernel_name(parse_kernel(k));
 
-  const double pixel = static_cast<double>(n) / m;
+  if (pixel == 0) pixel = static_cast<double>(n) / m;
   const ViewBasis b = make_view_basis(dir);
   const Volume volume = voxelise_phantom({n, n, n});
   write_mha(out + "/phantom.mha", volume);

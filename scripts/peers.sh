@@ -6,6 +6,10 @@
 # scripts/plot_links.py). Optional: not a test dependency.
 #
 # usage: scripts/peers.sh [BUILD_DIR (build-links)] [OUT_DIR (docs/results)] [--quick]
+#        [--phantom N (256)] [--size M (512)] [--pixel S (N / M)] [--tag T]
+# --tag writes peers_T.csv and peers_images_T.png instead of peers.csv and
+# peers_images.png (the pixel = voxel runs: --phantom 256 --size 256 --pixel 1,
+# --phantom 512 --size 512 --pixel 1).
 #
 # Geometry (fwvr convention, common/geometry.h): pixel (c, r) of M x M is the
 # ray along d through (c - M/2) s u + (r - M/2) s v; the volume (phantom.mha,
@@ -22,10 +26,21 @@
 # (expected: identity; the chosen one is written to the CSV), and its gain is
 # fitted by least squares (reported; fwvr's own fitted gain is shown too).
 set -euo pipefail
-build=${1:-build-links}
-out=${2:-docs/results}
-quick=0
-for a in "$@"; do [[ $a == --quick ]] && quick=1; done
+quick=0 n=256 m=512 pix="" tag=""
+pos=()
+while (($#)); do
+  case $1 in
+    --quick) quick=1 ;;
+    --phantom) n=$2; shift ;;
+    --size) m=$2; shift ;;
+    --pixel) pix=$2; shift ;;
+    --tag) tag=_$2; shift ;;
+    *) pos+=("$1") ;;
+  esac
+  shift
+done
+build=${pos[0]:-build-links}
+out=${pos[1]:-docs/results}
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 
@@ -43,9 +58,9 @@ bench="$build/bench/fwvr-peers-bench"
 [[ -x $bench ]] || { echo "peers.sh: $bench missing (ninja -C $build fwvr-peers-bench)" >&2; exit 1; }
 work=$(mktemp -d /tmp/fwvr_peers.XXXXXX)
 trap 'rm -rf "$work"' EXIT
-if ((quick)); then n=128; m=256; reps=2; else n=256; m=512; reps=5; fi
+if ((quick)); then n=128; m=256; reps=2; else reps=5; fi
 export OMP_NUM_THREADS=1 FWVR_THREADS=1
-"$bench" --phantom $n --size $m --out "$work" --repeats $reps
+"$bench" --phantom $n --size $m --out "$work" --repeats $reps ${pix:+--pixel $pix}
 read -r _ dx dy dz < <(grep '^d ' "$work/view.txt")
 read -r _ ux uy uz < <(grep '^u ' "$work/view.txt")
 read -r _ vx vy vz < <(grep '^v ' "$work/view.txt")
@@ -94,7 +109,7 @@ for csv in "$work"/fwvr_*.csv; do  # one per kernel (fwvr-peers-bench --interp, 
 done
 
 mkdir -p "$out"
-/usr/bin/python3 - "$work" "$out" $n $m <<'PY'
+/usr/bin/python3 - "$work" "$out" $n $m "$tag" <<'PY'
 import sys, numpy as np
 work, out, n, m = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 def rd(p):
@@ -118,14 +133,15 @@ for line in open(work + '/runs.txt'):
                      nrmse=nrmse(g * a, ana), nrmse_raw=nrmse(a, ana), nrmse_smoothed=nrmse(gain(a, smo) * a, smo),
                      gain=g, orientation=best))
 fw = next((r for r in rows if r['peer'] == 'fwvr_fvr_cubic'), None) or next(r for r in rows if r['peer'].startswith('fwvr'))
-with open(out + '/peers.csv', 'w') as f:
+tag = sys.argv[5] if len(sys.argv) > 5 else ''
+with open(out + f'/peers{tag}.csv', 'w') as f:
     f.write('peer,ms,ms_whole_command,ms_setup,time_over_fwvr,nrmse,nrmse_unfitted,nrmse_smoothed,fitted_gain,'
             'orientation,phantom,size,threads\n')
     for r in rows:
         f.write(f"{r['peer']},{r['ms']:.1f},{r['ms_whole']:.1f},{r['ms_setup']:.1f},{r['ms'] / fw['ms']:.2f},"
                 f"{r['nrmse']:.5f},{r['nrmse_raw']:.5f},{r['nrmse_smoothed']:.5f},{r['gain']:.4f},"
                 f"{r['orientation']},{n},{m},1\n")
-print(open(out + '/peers.csv').read())
+print(open(out + f'/peers{tag}.csv').read())
 try:
     import matplotlib; matplotlib.use('Agg'); import matplotlib.pyplot as plt
     fig, ax = plt.subplots(2, len(rows) + 1, figsize=(3.2 * (len(rows) + 1), 6.4))
@@ -138,7 +154,7 @@ try:
         ax[1, i + 1].imshow(img - ana, cmap='RdBu', vmin=-0.1 * ana.max(), vmax=0.1 * ana.max())
         ax[1, i + 1].set_title(f"minus analytic, NRMSE {r['nrmse']:.4f}", fontsize=8)
     for a in ax.flat: a.set_xticks([]); a.set_yticks([])
-    for ext in ('png', 'svg'): fig.savefig(f'{out}/peers_images.{ext}', dpi=100, bbox_inches='tight')
+    for ext in ('png', 'svg'): fig.savefig(f'{out}/peers_images{tag}.{ext}', dpi=100, bbox_inches='tight')
 except ImportError:
     pass
 PY

@@ -572,25 +572,30 @@ def chart_slice_taps():
     if not rows or "ns_per_cell_sample" not in rows[0]:
         return
     width = {"nearest": 1, "linear": 2, "cubic": 4, "bspline": 4, "kb4": 4, "kb6": 6, "kb8": 8, "es6": 6}
-    n = max(r["N"] for r in rows if r["section"] == "slice")
+    sizes = sorted({r["N"] for r in rows if r["section"] == "slice" and r["N"] >= 256}) or \
+        [max(r["N"] for r in rows if r["section"] == "slice")]
     fig, ax = plt.subplots(figsize=(7, 4.5))
     series = {}
     for r in rows:
-        if r["section"] != "slice" or r["N"] != n or r["threads"] != 1 or r["kernel"] not in width:
+        if r["section"] != "slice" or r["N"] not in sizes or r["threads"] != 1 or r["kernel"] not in width:
             continue
         if r["kernel"] in ("bspline", "es6"):
             continue  # same widths as cubic / kb6
-        series.setdefault((r["storage"], r["gather"]), []).append((width[r["kernel"]] ** 3, r["ns_per_cell_sample"]))
-    for (storage, gather), pts in sorted(series.items()):
+        if r["gather"] != "avx2" and r["N"] != sizes[0]:
+            continue  # the portable reference at the first size only
+        key = (int(r["N"]), r["storage"], r["gather"])
+        series.setdefault(key, []).append((width[r["kernel"]] ** 3, r["ns_per_cell_sample"]))
+    for (n, storage, gather), pts in sorted(series.items()):
         pts.sort()
-        ax.plot(*zip(*pts), marker="o", linestyle="-" if gather == "avx2" else "--", label=f"{storage}, {gather}")
+        ax.plot(*zip(*pts), marker="o" if n == sizes[0] else "s", linestyle="-" if gather == "avx2" else "--",
+                label=f"{n}^3 -> {2 * n}^2, {storage}, {gather}")
     taps = [1, 8, 64, 216, 512]
     ax.plot(taps, [4 * t / (32 * 2.1) for t in taps], color="k", linewidth=2, label="arithmetic floor (AVX2, 2.1 GHz)")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("taps per sample W^3")
     ax.set_ylabel("ns per in-cell sample (1 thread)")
-    ax.set_title(f"slice extraction, {int(n)}^3 -> {int(2 * n)}^2 (slice.csv)", fontsize=9)
+    ax.set_title("slice extraction, oblique view, pixel = voxel (slice.csv)", fontsize=9)
     ax.legend(fontsize=7)
     ax.grid(True, which="both", alpha=0.3)
     save(fig, "slice_taps")
