@@ -232,7 +232,29 @@ uint64_t StreamClient::request_view(const ViewParams& p) {
     r.set_frame_interval_ms(p.frame_interval_ms);
     r.set_link_bytes_per_second(rate_bps_);
     r.set_round_trip_ms(rtt_ms_);
+    // Pipelined, the round trip overlaps the previous view's bytes, so a
+    // picture may take the whole interval F on the line at rate R. Its frames
+    // are the header and ViewDone (W bytes) and packets of <= 600 payload
+    // bytes with w bytes of frame each, so a payload budget B costs about
+    // W + B (1 + w / 600):
+    //   B = (R F / 1000 - W) / (1 + w / 600), at least 256 bytes,
+    // W and w measured on the last coded view.
+    if (p.pipelined && p.byte_budget == 0 && rate_bps_ > 0) {
+      const double bytes =
+          (rate_bps_ * p.frame_interval_ms / 1000 - view_overhead_bytes_) / (1 + packet_overhead_bytes_ / 600);
+      r.set_byte_budget(static_cast<uint64_t>(std::clamp(bytes, 256.0, 1e12)));
+    }
   }
+  // Pipelining: the view in flight is interacting and not complete, so the
+  // server is asked to keep its frames and the client goes on with it until
+  // the new view's first frame. One request ahead at most: behind a pending
+  // one, a request supersedes as usual.
+  const bool queue_behind = p.pipelined && p.interacting && !pending_view_ && current_id_ != 0 &&
+                            view_id_ == current_id_ && !view_complete_ && view_interacting_;
+  if (p.pipelined && p.interacting) r.set_after_current(true);
+  // An interacting picture's header without what the client derives (band
+  // list, frame) or does not need (coder, dataset): ~200 bytes less per picture.
+  if (p.interacting) r.set_compact_header(true);
   // JPIP-like cache model: the stream the client holds, whatever the view;
   // the server resumes only when the new view has the same key.
   if (p.resume && band_decoder_ && decoder_key_ != 0 && band_decoder_->bytes_held() > 0) {
@@ -241,9 +263,36 @@ uint64_t StreamClient::request_view(const ViewParams& p) {
   }
   send(m);
   current_id_ = id;
+  requested_interacting_ = p.interacting;
+  if (queue_behind) {
+    pending_view_ = true;
+    pending_sent_at_ = Clock::now();
+    return id;
+  }
+  pending_view_ = false;
   sent_at_ = Clock::now();
+  begin_view();
+  return id;
+}
+
+void StreamClient::begin_view() {
+  if (pending_view_) {
+    sent_at_ = pending_sent_at_;
+    rtt_sample_clean_ = false;
+  } else {
+    rtt_sample_clean_ = true;
+  }
+  pending_view_ = false;
+  previous_frame_at_ = last_frame_at_;
+  view_id_ = current_id_;
+  view_interacting_ = requested_interacting_;
+  view_complete_ = false;
   view_bytes_ = 0;
+  view_payload_ = 0;
+  view_packet_frames_ = 0;
+  view_header_frame_ = 0;
   have_header_ = false;
+  header_.Clear();
   have_image_ = false;
   progressive_ = nullptr;
   bands_received_ = 0;
@@ -254,7 +303,24 @@ uint64_t StreamClient::request_view(const ViewParams& p) {
   refreshes_ = 0;
   packets_ = 0;
   header_seen_ = false;
-  return id;
+}
+
+bool StreamClient::accepts(uint64_t id) {
+  if (id == 0) return false;
+  if (id == current_id_) {
+    if (pending_view_) begin_view();
+    return true;
+  }
+  return pending_view_ && id == view_id_;
+}
+
+bool StreamClient::next_view_due() const {
+  if (pending_view_) return false;
+  if (current_id_ == 0 || view_complete_) return true;
+  if (!coded_ || !have_header_ || view_failed_ || !band_decoder_ || !(rate_bps_ > 0) || !(rtt_ms_ > 0)) return false;
+  const uint64_t held = std::min(stop_offset_, band_decoder_->bytes_held());
+  const double left_bytes = static_cast<double>(stop_offset_ - held) * (1 + 25.0 / 600);
+  return left_bytes * 1000 / rate_bps_ <= rtt_ms_;
 }
 
 void StreamClient::cancel(uint64_t request_id) {
@@ -274,7 +340,19 @@ void StreamClient::handle_header(const v1::ViewHeader& h) {
   if (!header_seen_) {
     header_seen_ = true;
     const double sample = ms_since(sent_at_);
-    rtt_ms_ = rtt_ms_ > 0 ? 0.7 * rtt_ms_ + 0.3 * sample : sample;
+    // A pipelined request's header may have waited behind the previous
+    // view's frames: then the sample is only an upper bound of the round
+    // trip, unless the line idled before the header (a gap longer than the
+    // header's own time on the line, view_bytes_ / R, plus 3 ms).
+    const double header_ms = rate_bps_ > 0 ? static_cast<double>(view_bytes_) * 1000 / rate_bps_ : 0;
+    const bool clean = rtt_sample_clean_ || ms_since(previous_frame_at_) > header_ms + 3;
+    if (rtt_ms_ <= 0) {
+      rtt_ms_ = sample;
+    } else if (clean) {
+      rtt_ms_ = 0.7 * rtt_ms_ + 0.3 * sample;
+    } else {
+      rtt_ms_ = std::min(rtt_ms_, sample);
+    }
   }
   if (h.coding() == v1::CODING_EMBEDDED) {
     handle_coded_header(h);
@@ -360,6 +438,7 @@ void StreamClient::handle_packet(const v1::CodedPacket& packet, const std::funct
     first_packet_bytes_ = view_bytes_;
   }
   ++packets_;
+  view_payload_ += packet.payload().size();
   psnr_db_ = packet.psnr_db();
   refresh_pending_ = true;
   const bool last = band_decoder_->bytes_held() >= stop_offset_;
@@ -388,7 +467,7 @@ void StreamClient::refresh(bool last, const std::function<void(const StageEvent&
   refresh_pending_ = false;
   last_refresh_ = Clock::now();
   StageEvent e;
-  e.request_id = current_id_;
+  e.request_id = view_id_;
   e.stage = refreshes_++;
   e.level = static_cast<int>(header_.finest_level());
   e.bytes_received = view_bytes_;
@@ -402,7 +481,10 @@ void StreamClient::refresh(bool last, const std::function<void(const StageEvent&
   e.steps = band_decoder_->steps_decoded();
   e.psnr_db = psnr_db_;
   e.packets = packets_;
-  if (last) coded_ = false;  // nothing more of this view
+  if (last) {
+    coded_ = false;  // nothing more of this view
+    view_complete_ = true;
+  }
   if (on_stage) on_stage(e);
 }
 
@@ -437,7 +519,7 @@ void StreamClient::handle_band(const QuantisedBand& band, const std::function<vo
   have_image_ = true;
   stage_ = stage;
   StageEvent e;
-  e.request_id = current_id_;
+  e.request_id = view_id_;
   e.stage = stage;
   e.level = static_cast<int>(header_.levels()) + 1 - stage;
   e.bytes_received = view_bytes_;
@@ -445,6 +527,7 @@ void StreamClient::handle_band(const QuantisedBand& band, const std::function<vo
   e.reconstruction_ms = stage_work_ms_ + c2r_ms;
   e.c2r_ms = c2r_ms;
   e.last = bands_received_ == static_cast<size_t>(header_.bands_size());
+  if (e.last) view_complete_ = true;
   e.image = &image_;
   stage_work_ms_ = 0;
   if (on_stage) on_stage(e);
@@ -476,20 +559,25 @@ std::optional<v1::ServerMessage> StreamClient::poll(std::chrono::milliseconds ti
   }
   switch (m->body_case()) {
     case v1::ServerMessage::kViewHeader:
-      if (m->view_header().request_id() == current_id_) {
+      if (accepts(m->view_header().request_id())) {
+        last_frame_at_ = Clock::now();
         view_bytes_ += frame_bytes;
+        view_header_frame_ = frame_bytes;
         handle_header(m->view_header());
       }
       break;
     case v1::ServerMessage::kBand:
-      if (m->band().request_id() == current_id_) {
+      if (accepts(m->band().request_id())) {
+        last_frame_at_ = Clock::now();
         view_bytes_ += frame_bytes;
         handle_chunk(m->band(), on_stage);
       }
       break;
     case v1::ServerMessage::kViewDone:
-      if (m->view_done().request_id() == current_id_) {
+      if (accepts(m->view_done().request_id())) {
+        last_frame_at_ = Clock::now();
         view_bytes_ += frame_bytes;
+        view_complete_ = true;
         // A cancel purges the rest of a band in progress; otherwise every
         // band that began must have ended.
         if (assembler_.partial() && !m->view_done().cancelled()) {
@@ -497,7 +585,7 @@ std::optional<v1::ServerMessage> StreamClient::poll(std::chrono::milliseconds ti
                                    " has only " + std::to_string(assembler_.partial_bytes()) +
                                    " bytes: chunks missing";
           close();
-          throw ProtocolError(v1::ERROR_BAD_FRAME, what, true, current_id_);
+          throw ProtocolError(v1::ERROR_BAD_FRAME, what, true, view_id_);
         }
         assembler_.clear();
         if (coded_ && !view_failed_ && !m->view_done().cancelled()) {
@@ -509,17 +597,24 @@ std::optional<v1::ServerMessage> StreamClient::poll(std::chrono::milliseconds ti
             band_decoder_.reset();
             decoder_key_ = 0;
             throw ProtocolError(v1::ERROR_BAD_FRAME,
-                                "view " + std::to_string(current_id_) + ": done before its stop offset " +
+                                "view " + std::to_string(view_id_) + ": done before its stop offset " +
                                     std::to_string(stop_offset_) + ": packets missing",
-                                false, current_id_);
+                                false, view_id_);
           }
           refresh(true, on_stage);
+        }
+        if (header_.coding() == v1::CODING_EMBEDDED && !view_failed_ && !m->view_done().cancelled() && packets_ > 0) {
+          view_overhead_bytes_ = static_cast<double>(view_header_frame_ + frame_bytes);
+          packet_overhead_bytes_ =
+              static_cast<double>(view_packet_frames_ - std::min(view_packet_frames_, view_payload_)) / packets_;
         }
       }
       break;
     case v1::ServerMessage::kPacket:
-      if (m->packet().request_id() == current_id_) {
+      if (accepts(m->packet().request_id())) {
+        last_frame_at_ = Clock::now();
         view_bytes_ += frame_bytes;
+        view_packet_frames_ += frame_bytes;
         handle_packet(m->packet(), on_stage);
       }
       break;

@@ -37,6 +37,13 @@
 // packets, and request -> first frame) and sends both with interacting
 // requests that give a frame interval, so the server sizes their budget.
 //
+// Pipelined drags (ViewParams.pipelined): next_view_due() says when the next
+// interacting request should leave so that its first frame arrives as the
+// current view's last one does, hiding the round trip; such a request asks
+// the server to queue it behind the current view (after_current), and the
+// client goes on decoding and reporting the current view's frames (under its
+// own request id) until the first frame of the new one arrives.
+//
 // TLS (options.tls, common/tls.h): after the TCP connect, a handshake under
 // the same timeout, verifying the server's certificate against the CA file
 // (or the system store) and its name against options.tls.server_name or the
@@ -152,6 +159,15 @@ class StreamClient {
   ViewSummary render(const ViewParams& params, const std::function<void(const StageEvent&)>& on_stage = {});
 
   uint64_t current_request() const { return current_id_; }
+  // The drag rule with the round trip hidden: true when no view is in
+  // flight or the current one is complete, or when it is a coded view whose
+  // header has arrived and whose remaining frames, at the measured rate R,
+  // take no longer than the measured request -> first frame time T:
+  //   (stop_offset - bytes held) (1 + 25 / 600) / R <= T
+  // (25 bytes of frame per packet of <= 600). False while a pipelined
+  // request waits for its first frame (one request ahead at most), and
+  // while R or T is unmeasured (then: after completion, as before).
+  bool next_view_due() const;
   // Link measurements (0 until measured): downlink bytes per second and
   // request -> first frame of a view, smoothed over views.
   double measured_bytes_per_second() const { return rate_bps_; }
@@ -176,6 +192,11 @@ class StreamClient {
   // Coded: refine the picture and report it (last: the view's final one).
   void refresh(bool last, const std::function<void(const StageEvent&)>& on_stage);
   ProgressiveImage* image_for(Wavelet wavelet, int size, int levels);
+  // Frames of request `id` are handled when it is the current request (its
+  // first frame starts the view: begin_view) or, while a pipelined request
+  // has not started yet, the view still arriving.
+  bool accepts(uint64_t id);
+  void begin_view();
   v1::ServerMessage expect(v1::ServerMessage::BodyCase body, const char* what);
 
   StreamClientOptions options_;
@@ -187,9 +208,19 @@ class StreamClient {
   std::vector<char> read_buffer_;
   v1::ServerHello server_hello_;
 
-  // Current view.
+  // Current view. current_id_ is the newest request; view_id_ the view whose
+  // frames the state below describes (the previous one while a pipelined
+  // request has not started: pending_view_).
   uint64_t next_id_ = 1;
   uint64_t current_id_ = 0;
+  uint64_t view_id_ = 0;
+  bool pending_view_ = false;
+  Clock::time_point pending_sent_at_;
+  bool view_complete_ = false;      // view_id_'s last picture has been reported (or it ended)
+  bool view_interacting_ = false;   // view_id_ was requested as interacting
+  bool requested_interacting_ = false;  // current_id_ was
+  Clock::time_point last_frame_at_; // arrival of view_id_'s latest frame
+  Clock::time_point previous_frame_at_;  // the previous view's last frame, when this view began
   Clock::time_point sent_at_;
   uint64_t view_bytes_ = 0;
   bool have_header_ = false;
@@ -223,6 +254,14 @@ class StreamClient {
   double rate_bps_ = 0;
   double rate_bytes_ = 0, rate_seconds_ = 0;  // decayed sums behind rate_bps_
   double rtt_ms_ = 0;
+  bool rtt_sample_clean_ = true;    // the request left with nothing of another view to come first
+  uint64_t view_payload_ = 0;       // packet payload bytes of this view
+  uint64_t view_packet_frames_ = 0; // its packet frames, prefixes included
+  uint64_t view_header_frame_ = 0;  // its header frame
+  // The last coded view's frame bytes beyond its payload: header + ViewDone,
+  // and per packet (~300 and ~25 at 256^2, J = 3, before measured).
+  double view_overhead_bytes_ = 300;
+  double packet_overhead_bytes_ = 25;
 };
 
 }  // namespace fwvr

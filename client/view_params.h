@@ -32,6 +32,12 @@ struct ViewParams {
   double target_psnr_db = 0;        // 0 = none
   double frame_interval_ms = 0;     // interacting: wanted time between pictures (sizes the budget)
   bool resume = true;               // tell the server what the client holds of the same view
+  // Interacting, coded: the caller sends the next request before this view
+  // has arrived, when StreamClient::next_view_due() says so. The request then
+  // queues behind the current interacting view instead of superseding it
+  // (ViewRequest.after_current), and without byte_budget it asks for the
+  // bytes of a whole frame interval (the round trip is hidden, not paid).
+  bool pipelined = false;
 };
 
 }  // namespace fwvr

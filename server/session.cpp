@@ -58,6 +58,7 @@ struct ViewJob {
   uint64_t held_bytes = 0;    // the client's CacheState, when its key matches
   uint64_t byte_budget = 0;
   double target_psnr_db = 0;
+  bool compact_header = false;  // ViewRequest.compact_header
   std::shared_ptr<const CodedStream> stream;
   PacketRange range;
   size_t next_packet = 0;
@@ -484,11 +485,25 @@ void Session::on_view(const v1::ViewRequest& request) {
     }
   }
   last_request_id_ = id;
+  // after_current (pipelining): an interacting view that has queued all its
+  // frames keeps them, bounded by its budget (the client asks only when they
+  // take about a round trip to drain). They now count as this request's, so
+  // the writer does not count them as stale and a later superseding request
+  // drops them with this view's.
+  const bool keep_current = request.after_current() && job_ && job_->finished && job_->plan.interacting &&
+                            !job_->cancel_answered;
   if (job_ && !job_->finished) {
     job_->cancelled = true;
     log_view(*job_, "superseded");
   }
-  purge_view_frames();
+  if (keep_current) {
+    kept_view_id_ = job_->plan.request_id;  // the frame being written, if it is one, is not stale either
+    for (Frame& f : queue_)
+      if (f.request_id == kept_view_id_) f.request_id = id;
+  } else {
+    kept_view_id_ = 0;
+    purge_view_frames();
+  }
   job_ = std::make_shared<ViewJob>();
   if (o.memory_budget_bytes) {
     job_->lease.pool = &ctx_.memory_used;
@@ -507,6 +522,7 @@ void Session::on_view(const v1::ViewRequest& request) {
     j.byte_budget = request.byte_budget();
     if (j.byte_budget == 0 && request.interacting()) j.byte_budget = interacting_budget(request, o.interacting_budget_bytes);
     j.target_psnr_db = request.target_psnr_db();
+    j.compact_header = request.compact_header();
     pump();  // the header follows once the stream exists
     return;
   }
@@ -522,17 +538,24 @@ v1::ServerMessage Session::view_header(const ViewJob& job) const {
   v1::ServerMessage header;
   auto* h = header.mutable_view_header();
   h->set_request_id(id);
-  h->set_dataset(dataset_->name);
-  to_wire(p.basis.d, h->mutable_d());
-  to_wire(p.basis.u, h->mutable_u());
-  to_wire(p.basis.v, h->mutable_v());
+  // A compact coded header (ViewRequest.compact_header) leaves out the
+  // dataset, the frame d, u, v, the band list and the coder's name: ~200 of
+  // its ~340 bytes at 256^2, J = 3, 12 ms at 128 kbit/s on every picture of
+  // a drag.
+  const bool compact = job.coded && job.compact_header;
+  if (!compact) {
+    h->set_dataset(dataset_->name);
+    to_wire(p.basis.d, h->mutable_d());
+    to_wire(p.basis.u, h->mutable_u());
+    to_wire(p.basis.v, h->mutable_v());
+  }
   h->set_size(static_cast<uint32_t>(p.size));
   h->set_pixel_size(p.pixel);
   h->set_levels(static_cast<uint32_t>(p.levels));
   h->set_wavelet(wavelet_name(p.wavelet));
   h->set_kernel(kernel_name(p.kernel));
   h->set_predicted_error(p.predicted_error);
-  for (const BandSlot& b : p.bands) {
+  for (const BandSlot& b : compact ? std::vector<BandSlot>{} : p.bands) {
     auto* r = h->add_bands();
     r->set_level(static_cast<uint32_t>(b.level));
     r->set_kind(to_wire(b.kind));
@@ -548,7 +571,7 @@ v1::ServerMessage Session::view_header(const ViewJob& job) const {
   const CodedStream& s = *job.stream;
   h->set_coding(v1::CODING_EMBEDDED);
   h->set_stream_key(job.key);
-  h->set_coder(s.coder);
+  if (!compact) h->set_coder(s.coder);
   h->set_stream_bytes(s.bytes.size());
   h->set_stream_packets(static_cast<uint32_t>(s.packets.size()));
   h->set_resume_offset(job.range.resume_offset);
@@ -1047,7 +1070,7 @@ asio::awaitable<void> Session::writer(std::shared_ptr<Session> self) {
       queue_.pop_front();
       co_await write_shaped(frame.bytes, frame.queued);
       if (closed_) break;
-      if (frame.request_id != 0 && frame.request_id < last_request_id_) {
+      if (frame.request_id != 0 && frame.request_id < last_request_id_ && frame.request_id != kept_view_id_) {
         // A frame of a view already superseded when it was written.
         stale_bytes_run_ += frame.bytes.size();
         stale_frames_run_++;

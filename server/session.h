@@ -228,6 +228,9 @@ class Session : public std::enable_shared_from_this<Session> {
   // The last embedded stream encoded (kept for resume: a request with the
   // same key is served from it without computing again).
   std::shared_ptr<const CodedStream> last_stream_;
+  // The view whose queued frames the last request kept (after_current): its
+  // frames are not stale. 0: none.
+  uint64_t kept_view_id_ = 0;
   // Frames of superseded views written since the last accepted request.
   uint64_t stale_bytes_run_ = 0;
   uint64_t stale_frames_run_ = 0;
