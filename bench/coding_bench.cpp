@@ -19,13 +19,19 @@
 //
 // CSV (--out PREFIX): PREFIXcoding_rd.csv (dataset,size,direction,method,
 // wavelet,config,bytes,psnr_db) and PREFIXcoding_times.csv (per view and
-// wavelet: thread CPU ms of the slice (1 thread), the bare M^2 c2r, the
-// encode, the full decode, the mean and max decode + refine + c2r per packet
-// refresh, stream bytes, final PSNR, lossless JPEG 2000 bytes, the JPEG 2000
+// wavelet: thread CPU ms of the slice (1 thread; cubic at 20 % padding, the
+// bench's own spectrum, and the programs' default method, the tolerance
+// rule's choice for the volume: slice_default_ms, default_method), the bare
+// M^2 c2r, the encode (the stream's defaults; encode_adaptive_ms and
+// stream_bytes_adaptive: the same bands without lazy refinement), the full
+// decode, the mean and max decode + refine + c2r per packet refresh, stream bytes, final PSNR, lossless JPEG 2000 bytes, the JPEG 2000
 // main + tile header bytes at its lowest rate, OpenJPEG's in-process decode
-// of the whole r25 and r6 codestreams; encode_2k_ms: a 2 KB budget).
+// of the whole r25 and r6 codestreams; encode_2k_ms: a 2 KB budget; load1:
+// the 1-minute load average when the view's timings began, from /proc/loadavg).
 // Options: --data DIR (default ../shared/data), --out PREFIX, --quick (CT head
-// and phantom at 256^2, one direction), --tmp DIR.
+// and phantom at 256^2, one direction), --tmp DIR, --dataset NAME (repeatable:
+// only those of cthead, mr, iguana, phantom), --size M (repeatable: only those
+// of 256, 512), --no-codecs (fwvr only: no JPEG 2000, HTJ2K, JPEG XL).
 
 #include <time.h>
 #include <unistd.h>
@@ -56,6 +62,7 @@
 #include "server/volume_io.h"
 #include "server/band_encoder.h"
 #include "server/fourier_wavelet_decomposition.h"
+#include "server/method_choice.h"
 #include "server/quantiser.h"
 #include "server/slice_extractor.h"
 #include "server/spectrum.h"
@@ -64,6 +71,13 @@ namespace {
 
 using namespace fwvr;
 namespace fs = std::filesystem;
+
+double load_average() {
+  std::ifstream f("/proc/loadavg");
+  double l = NAN;
+  f >> l;
+  return l;
+}
 
 double cpu_ms() {
   timespec t;
@@ -213,14 +227,17 @@ struct Csvs {
 struct ViewSpec {
   std::string dataset;
   const Spectrum* spectrum;
+  const Spectrum* default_spectrum;  // the programs' default method for this volume
+  std::string default_method;
   double fov;  // world units across
   int size;
   Vec3 direction;
   std::string dir_name;
 };
 
-void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
+void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codecs) {
   const int M = v.size;
+  const double load1 = load_average();
   SliceRequest request{make_view_basis(v.direction), M, v.fov / M, v.spectrum->options().kernel};
   // Slice on one thread (the speed target's reference), timed in CPU time.
   double slice_ms = 1e300;
@@ -229,6 +246,16 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
     const double t0 = cpu_ms();
     a0 = extract_slice(*v.spectrum, request, 1);
     slice_ms = std::min(slice_ms, cpu_ms() - t0);
+  }
+  double slice_default_ms = 1e300;
+  {
+    SliceRequest d = request;
+    d.kernel = v.default_spectrum->options().kernel;
+    for (int rep = 0; rep < 3; ++rep) {
+      const double t0 = cpu_ms();
+      const HalfSpectrum x = extract_slice(*v.default_spectrum, d, 1);
+      slice_default_ms = std::min(slice_default_ms, cpu_ms() - t0);
+    }
   }
   ImageSynthesiser synth(M);
   double c2r_ms = 1e300;
@@ -254,7 +281,7 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
   write_pgm16(base + ".pgm", ref, M);
   long lossless = -1, header = -1;
   double opj_decode_r25 = NAN, opj_decode_r6 = NAN;
-  if (have_tool("opj_compress") && have_tool("opj_decompress")) {
+  if (codecs && have_tool("opj_compress") && have_tool("opj_decompress")) {
     run_or_throw("opj_compress -i " + base + ".pgm -o " + base + ".j2k");
     lossless = static_cast<long>(fs::file_size(base + ".j2k"));
     run_or_throw("opj_decompress -i " + base + ".j2k -o " + base + "_d.pgm");
@@ -271,7 +298,8 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
   } else {
     std::fprintf(stderr, "notice: opj_compress/opj_decompress missing (libopenjp2-tools): JPEG 2000 skipped\n");
   }
-  if (have_tool("ojph_compress") && have_tool("ojph_expand")) {
+  if (!codecs) {
+  } else if (have_tool("ojph_compress") && have_tool("ojph_expand")) {
     for (const char* q : {"0.2", "0.1", "0.05", "0.02", "0.01", "0.005", "0.002", "0.001", "0.0005", "0.0002",
                           "0.0001", "0.00005"}) {
       run_or_throw(std::string("ojph_compress -qstep ") + q + " -i " + base + ".pgm -o " + base + ".j2c");
@@ -282,7 +310,8 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
   } else {
     std::fprintf(stderr, "notice: ojph_compress/ojph_expand missing (openjph-tools): HTJ2K skipped\n");
   }
-  if (have_tool("cjxl") && have_tool("djxl")) {
+  if (!codecs) {
+  } else if (have_tool("cjxl") && have_tool("djxl")) {
     for (const char* d : {"10", "5", "2.5", "1.2", "0.6", "0.3", "0.15", "0.07", "0.03"}) {
       run_or_throw(std::string("cjxl -d ") + d + " " + base + ".pgm " + base + ".jxl");
       run_or_throw("djxl " + base + ".jxl " + base + "_d.pgm");
@@ -327,6 +356,16 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
       e = encode_view(bands, bank, CodingOptions{});
       encode_ms = std::min(encode_ms, cpu_ms() - t0);
     }
+    double encode_adaptive_ms = 1e300;
+    size_t adaptive_bytes = 0;
+    for (int rep = 0; rep < 3; ++rep) {
+      CodingOptions adaptive;
+      adaptive.lazy_refinement = false;
+      const double t0 = cpu_ms();
+      const EncodedView a = encode_view(bands, bank, adaptive);
+      encode_adaptive_ms = std::min(encode_adaptive_ms, cpu_ms() - t0);
+      adaptive_bytes = a.stream.size();
+    }
     double full_decode_ms = 1e300;
     for (int rep = 0; rep < 3; ++rep) {
       const double t0 = cpu_ms();
@@ -370,17 +409,20 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp) {
       const EncodedView cut = encode_view(bands, bank, small);
       encode_2k_ms = std::min(encode_2k_ms, cpu_ms() - t0);
     }
-    out.times.row("%s,%d,%s,%s,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%zu,%zu,%.2f,%ld,%ld,%.3f,%.3f", v.dataset.c_str(),
-                  M, v.dir_name.c_str(), wn.c_str(), slice_ms, c2r_ms, encode_ms, encode_2k_ms, full_decode_ms,
+    out.times.row("%s,%d,%s,%s,%.3f,%.3f,%s,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%zu,%zu,%zu,%.2f,%ld,%ld,%.3f,%.3f,%.2f",
+                  v.dataset.c_str(), M, v.dir_name.c_str(), wn.c_str(), slice_ms, slice_default_ms,
+                  v.default_method.c_str(), c2r_ms, encode_ms, encode_adaptive_ms, encode_2k_ms, full_decode_ms,
                   refresh_sum / std::max<size_t>(1, e.packets.size()), refresh_max, e.packets.size(),
-                  e.stream.size(), final_db, lossless, header, opj_decode_r25, opj_decode_r6);
+                  e.stream.size(), adaptive_bytes, final_db, lossless, header, opj_decode_r25, opj_decode_r6, load1);
   }
   std::fprintf(stderr, "%s %d %s done\n", v.dataset.c_str(), M, v.dir_name.c_str());
 }
 
 int run(int argc, char** argv) {
   std::string data = "../shared/data", prefix, tmp = fs::temp_directory_path().string();
-  bool quick = false;
+  bool quick = false, no_codecs = false;
+  std::vector<std::string> only_datasets;
+  std::vector<int> only_sizes;
   CLI::App app{"fwvr-coding-bench: coded stream rate-distortion against raw, JPEG 2000, HTJ2K and JPEG XL.",
                "fwvr-coding-bench"};
   setup_app(app);
@@ -388,14 +430,20 @@ int run(int argc, char** argv) {
   app.add_option("--out", prefix, "CSV file prefix (default: stdout)")->type_name("PREFIX");
   app.add_option("--tmp", tmp, "Folder for the codecs' files")->type_name("DIR");
   app.add_flag("--quick", quick, "Smoke run");
+  app.add_option("--dataset", only_datasets, "Only this dataset (cthead, mr, iguana, phantom; repeatable)")
+      ->check(CLI::IsMember(std::vector<std::string>{"cthead", "mr", "iguana", "phantom"}));
+  app.add_option("--size", only_sizes, "Only this image size (256, 512; repeatable)")
+      ->check(CLI::IsMember(std::vector<int>{256, 512}));
+  app.add_flag("--no-codecs", no_codecs, "fwvr only (no JPEG 2000, HTJ2K, JPEG XL)");
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
 
   const auto path = [&](const char* name) { return prefix.empty() ? std::string() : prefix + name; };
   Csvs out{{path("coding_rd.csv"), "dataset,size,direction,method,wavelet,config,bytes,psnr_db"},
            {path("coding_times.csv"),
-            "dataset,size,direction,wavelet,slice_ms,c2r_ms,encode_ms,encode_2k_ms,decode_full_ms,refresh_mean_ms,"
-            "refresh_max_ms,packets,stream_bytes,final_psnr_db,j2k_lossless_bytes,j2k_header_bytes,"
-            "opj_decode_r25_ms,opj_decode_r6_ms"}};
+            "dataset,size,direction,wavelet,slice_ms,slice_default_ms,default_method,c2r_ms,encode_ms,"
+            "encode_adaptive_ms,encode_2k_ms,decode_full_ms,refresh_mean_ms,refresh_max_ms,packets,stream_bytes,"
+            "stream_bytes_adaptive,final_psnr_db,j2k_lossless_bytes,j2k_header_bytes,opj_decode_r25_ms,"
+            "opj_decode_r6_ms,load1"}};
 
   struct Source {
     std::string name, path;
@@ -405,11 +453,16 @@ int run(int argc, char** argv) {
                                  {"iguana", data + "/iguana_ct/Iguana.nii.gz"},
                                  {"phantom", ""}};
   if (quick) sources = {sources[0], sources[3]};
+  if (!only_datasets.empty())
+    std::erase_if(sources, [&](const Source& s) {
+      return std::find(only_datasets.begin(), only_datasets.end(), s.name) == only_datasets.end();
+    });
   const std::vector<std::pair<std::string, Vec3>> directions =
       quick ? std::vector<std::pair<std::string, Vec3>>{{"oblique", {1, 0.3, 0.2}}}
             : std::vector<std::pair<std::string, Vec3>>{{"x", {1, 0, 0}}, {"oblique", {1, 0.3, 0.2}},
                                                         {"diagonal", {1, 1, 1}}};
-  const std::vector<int> sizes = quick ? std::vector<int>{256} : std::vector<int>{256, 512};
+  const std::vector<int> sizes =
+      !only_sizes.empty() ? only_sizes : quick ? std::vector<int>{256} : std::vector<int>{256, 512};
   for (const Source& s : sources) {
     Volume vol;
     if (s.path.empty()) {
@@ -424,9 +477,19 @@ int run(int argc, char** argv) {
     SpectrumOptions so;
     so.threads = 2;
     const Spectrum spectrum = Spectrum::build(vol, so);
+    // The programs' default method (fwvr-server, fwvr-render without method flags).
+    SpectrumOptions dso = so;
+    MethodOptions mo;
+    mo.tolerance = kDefaultTolerance;
+    const MethodChoice choice = resolve_method(vol, mo, dso);
+    const Spectrum default_spectrum = Spectrum::build(vol, dso);
+    char method[64];
+    std::snprintf(method, sizeof method, "%s@%.2f", kernel_name(choice.kernel).c_str(), choice.pad);
+    std::fprintf(stderr, "%s: default method %s\n", s.name.c_str(), describe(choice).c_str());
     const double fov = std::max({vol.dims[0], vol.dims[1], vol.dims[2]}) * finest_spacing(vol.spacing);
     for (int M : sizes)
-      for (const auto& [dn, d] : directions) bench_view({s.name, &spectrum, fov, M, d, dn}, out, tmp);
+      for (const auto& [dn, d] : directions)
+        bench_view({s.name, &spectrum, &default_spectrum, method, fov, M, d, dn}, out, tmp, !no_codecs);
   }
   return 0;
 }

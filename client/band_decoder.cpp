@@ -1,9 +1,11 @@
 #include "client/band_decoder.h"
 
+#include <algorithm>
 #include <string>
 
 #include "client/fourier_wavelet_reconstruction.h"
 #include "client/progressive_image.h"
+#include "common/coding/spatial_dwt.h"
 #include "common/error.h"
 
 namespace fwvr {
@@ -21,6 +23,11 @@ BandDecoder::BandDecoder(const coding::CodedLayout& layout) : layout_(validated(
   sent_.resize(layout_.bands.size());
   for (size_t b = 0; b < layout_.bands.size(); ++b)
     sent_[b].assign(static_cast<size_t>(layout_.bands[b].size) * layout_.bands[b].size, 0.f);
+  if (layout_.spatial_levels > 0) {
+    const int LJ = layout_.size >> layout_.levels;
+    sent_[0].assign(static_cast<size_t>(LJ) * LJ, 0.f);  // A_J as last handed on (the spatial bands' inverse)
+    for (int b = 1; b <= 3 * layout_.spatial_levels; ++b) sent_[b].clear();
+  }
   max_bytes_ = 16ull * layout_.size * layout_.size + 1024;
 }
 
@@ -54,7 +61,7 @@ void BandDecoder::current(int band, float* out) const {
   for (int r = 0; r < s.size; ++r)
     for (int c = 0; c < s.size; ++c) {
       const size_t i = static_cast<size_t>(r) * s.size + c;
-      const uint8_t f = s.flags[s.flag_index(r, c)];
+      const uint16_t f = s.flags[s.flag_index(r, c)];
       float v = 0.f;
       if (f & coding::kSig) {
         v = (static_cast<float>(s.value[i]) + 0.5f * static_cast<float>(1u << s.known[i])) * step;
@@ -66,15 +73,56 @@ void BandDecoder::current(int band, float* out) const {
 
 std::vector<float> BandDecoder::coefficients(int band) const {
   require(band >= 0 && band < static_cast<int>(layout_.bands.size()), "coded view: band index out of range");
-  std::vector<float> out(sent_[band].size());
+  std::vector<float> out(static_cast<size_t>(layout_.bands[band].size) * layout_.bands[band].size);
   current(band, out.data());
   return out;
+}
+
+const FftPlan& BandDecoder::r2c_plan(int L) {
+  auto it = r2c_.find(L);
+  if (it == r2c_.end()) it = r2c_.emplace(L, FftPlan::r2c_3d(1, L, L, FftEffort::kEstimate)).first;
+  return it->second;
 }
 
 int BandDecoder::refine(const std::function<void(int, BandKind, const HalfSpectrum&)>& sink) {
   int changed = 0;
   auto& states = coder_.bands();
-  for (size_t b = 0; b < states.size(); ++b) {
+  size_t first = 0;
+  const int K = layout_.spatial_levels;
+  if (K > 0) {
+    // A_J from its spatial bands (common/coding/spatial_dwt.h): the Mallat
+    // layout filled from the current estimates, the inverse DWT, then the
+    // change since the last refine as for any band.
+    first = 1 + 3 * static_cast<size_t>(K);
+    bool dirty = false;
+    for (size_t b = 0; b < first; ++b) dirty |= states[b].dirty, states[b].dirty = false;
+    if (dirty) {
+      const int J = layout_.levels, LJ = layout_.size >> J;
+      AlignedVector<float> a(static_cast<size_t>(LJ) * LJ);
+      std::vector<float> band;
+      for (size_t b = 0; b < first; ++b) {
+        const coding::SpatialBandRect rect =
+            coding::spatial_band_rect(LJ, layout_.bands[b].level - J, layout_.bands[b].kind);
+        band.resize(static_cast<size_t>(rect.size) * rect.size);
+        current(static_cast<int>(b), band.data());
+        for (int r = 0; r < rect.size; ++r)
+          std::copy_n(&band[static_cast<size_t>(r) * rect.size], rect.size,
+                      &a[static_cast<size_t>(rect.row + r) * LJ + rect.col]);
+      }
+      coding::spatial_dwt_inverse(a.data(), LJ, K);
+      std::vector<float>& last = sent_[0];
+      for (size_t i = 0; i < a.size(); ++i) {
+        const float now = a[i];
+        a[i] = now - last[i];
+        last[i] = now;
+      }
+      HalfSpectrum change(LJ);
+      r2c_plan(LJ).execute_r2c(a.data(), change.data());
+      sink(J, BandKind::kApproximation, change);
+      ++changed;
+    }
+  }
+  for (size_t b = first; b < states.size(); ++b) {
     if (!states[b].dirty) continue;
     states[b].dirty = false;
     const int L = layout_.bands[b].size;
@@ -86,10 +134,8 @@ int BandDecoder::refine(const std::function<void(int, BandKind, const HalfSpectr
       delta[i] = now - last[i];
       last[i] = now;
     }
-    auto it = r2c_.find(L);
-    if (it == r2c_.end()) it = r2c_.emplace(L, FftPlan::r2c_3d(1, L, L, FftEffort::kEstimate)).first;
     HalfSpectrum change(L);
-    it->second.execute_r2c(delta.data(), change.data());
+    r2c_plan(L).execute_r2c(delta.data(), change.data());
     sink(layout_.bands[b].level, layout_.bands[b].kind, change);
     ++changed;
   }

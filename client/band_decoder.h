@@ -54,22 +54,27 @@ class BandDecoder {
   bool finished() const { return coder_.finished(); }
 
   // Current estimate of band b's spatial coefficients (coefficient units),
-  // row-major L x L, b in layout().bands order.
+  // row-major L x L, b in layout().bands order (with spatial levels K > 0,
+  // bands 0..3K are A_J's spatial DWT bands, common/coding/spatial_dwt.h).
   std::vector<float> coefficients(int band) const;
 
   // Calls sink(level, kind, change) for every band that changed since the
-  // last refine() and returns their number.
+  // last refine() and returns their number (A_J once, however many of its
+  // spatial bands changed).
   int refine(const std::function<void(int level, BandKind kind, const HalfSpectrum& change)>& sink);
   // The same into a progressive image of this view's M and J (ProgressiveImage::add_change).
   int refine(ProgressiveImage& image);
 
  private:
   void current(int band, float* out) const;
+  const FftPlan& r2c_plan(int L);
 
   coding::CodedLayout layout_;  // before coder_, which keeps a reference
   coding::RangeDecoder decoder_;
   coding::BitplaneCoder<coding::DecoderSide> coder_;
-  std::vector<std::vector<float>> sent_;  // per band: the estimate last handed to refine()
+  // Per band: the estimate last handed on by refine() (with spatial levels:
+  // sent_[0] is A_J's, L_J^2, and the other spatial bands' are empty).
+  std::vector<std::vector<float>> sent_;
   std::map<int, FftPlan> r2c_;            // per band size
   bool failed_ = false;
   uint64_t max_bytes_ = 0;

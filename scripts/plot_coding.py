@@ -127,22 +127,36 @@ def main(d):
               f"{float(r['final_psnr_db']):.1f} | {r['j2k_lossless_bytes']} | {'yes' if ok else 'NO'} |")
     print()
     print("### Times (thread CPU ms, one thread; ratios in the same run)\n")
-    print("| size | wavelet | slice | encode / slice | encode 2 KB / slice | c2r | refresh mean / max "
-          "| full decode | OpenJPEG decode r25 / r6 |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| size | wavelet | slice cubic / default (method) | encode / slice cubic | encode / slice default "
+          "| encode adaptive / slice cubic | lazy bytes / adaptive | encode 2 KB / slice cubic | c2r "
+          "| refresh mean / max | full decode | OpenJPEG decode r25 / r6 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     groups = defaultdict(list)
     for r in times:
         groups[(int(r["size"]), r["wavelet"])].append(r)
+
+    def ratio(rs, num, den):
+        vals = [float(x[num]) / float(x[den]) for x in rs if x.get(num) not in (None, "", "nan") and
+                x.get(den) not in (None, "", "nan")]
+        return statistics.median(vals) if vals else float("nan")
+
     for (size, w), rs in sorted(groups.items()):
         def med(k):
             vals = [float(x[k]) for x in rs if x.get(k) not in (None, "", "nan")]
             return statistics.median(vals) if vals else float("nan")
-        enc_ratio = statistics.median(float(x["encode_ms"]) / float(x["slice_ms"]) for x in rs)
-        small = [float(x["encode_2k_ms"]) / float(x["slice_ms"]) for x in rs if x.get("encode_2k_ms")]
-        small_s = f"{statistics.median(small):.2f}" if small else "-"
-        print(f"| {size} | {w} | {med('slice_ms'):.2f} | {enc_ratio:.1f} | {small_s} | {med('c2r_ms'):.2f} | "
+        methods = "/".join(sorted({x.get("default_method", "") for x in rs}))
+        print(f"| {size} | {w} | {med('slice_ms'):.2f} / {med('slice_default_ms'):.2f} ({methods}) | "
+              f"{ratio(rs, 'encode_ms', 'slice_ms'):.2f} | {ratio(rs, 'encode_ms', 'slice_default_ms'):.2f} | "
+              f"{ratio(rs, 'encode_adaptive_ms', 'slice_ms'):.2f} | "
+              f"{ratio(rs, 'stream_bytes', 'stream_bytes_adaptive'):.4f} | "
+              f"{ratio(rs, 'encode_2k_ms', 'slice_ms'):.2f} | {med('c2r_ms'):.2f} | "
               f"{med('refresh_mean_ms'):.2f} / {med('refresh_max_ms'):.2f} | {med('decode_full_ms'):.1f} | "
               f"{med('opj_decode_r25_ms'):.1f} / {med('opj_decode_r6_ms'):.1f} |")
+    loads = [float(x["load1"]) for x in times if x.get("load1") not in (None, "", "nan")]
+    if loads:
+        print(f"\nLoad average (1 min) when the views' timings began: {min(loads):.1f}-{max(loads):.1f} "
+              f"(median {statistics.median(loads):.1f}).")
+    print("\nMedians over the views; a ratio is taken per view (both times from the same view of the run).")
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "common/coding/bitplane_coder.h"
+#include "common/coding/spatial_dwt.h"
 #include "common/error.h"
 #include "common/fft.h"
 #include "common/timing.h"
@@ -30,22 +31,27 @@ const FftPlan& c2r_plan(int size) {
   return it->second;
 }
 
-// c = c2r(X) / L^2, row-major L x L.
-std::vector<float> spatial_coefficients(const HalfSpectrum& band) {
+// c = c2r(X) / L^2, row-major L x L, into `out` (the input copy and the
+// output buffer are the thread's, reused across bands and views).
+void spatial_coefficients(const HalfSpectrum& band, std::vector<float>& out) {
   const int L = band.size();
-  AlignedVector<cfloat> scratch(band.data(), band.data() + band.count());
-  AlignedVector<float> out(static_cast<size_t>(L) * L);
-  c2r_plan(L).execute_c2r(scratch.data(), out.data());
+  thread_local AlignedVector<cfloat> scratch;
+  thread_local AlignedVector<float> real;
+  scratch.assign(band.data(), band.data() + band.count());
+  real.resize(static_cast<size_t>(L) * L);
+  c2r_plan(L).execute_c2r(scratch.data(), real.data());
   const float inv = 1.f / (static_cast<float>(L) * static_cast<float>(L));
-  std::vector<float> c(out.size());
-  for (size_t i = 0; i < c.size(); ++i) c[i] = out[i] * inv;
-  return c;
+  out.resize(real.size());
+  for (size_t i = 0; i < out.size(); ++i) out[i] = real[i] * inv;
 }
 
 const HalfSpectrum& band_of(const WaveletBands& bands, int level, BandKind kind) {
   if (kind == BandKind::kApproximation) return bands.approximation;
   return bands.details[level - 1][static_cast<int>(kind) - 1];
 }
+
+// Smallest side of the top spatial band (JPEG 2000's five levels leave 8 x 8 at 256^2).
+constexpr int kMinSpatialTop = 4;
 
 double psnr_of(double range, double mse) {
   if (mse <= 0) return 999.0;
@@ -67,6 +73,8 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
           "band encoder: final PSNR must be in (0, 200] dB");
   require(o.max_payload >= 16, "band encoder: max_payload must be >= 16 bytes");
   require(std::isfinite(o.target_psnr_db) && o.target_psnr_db >= 0, "band encoder: target PSNR must be >= 0");
+  require(o.spatial_levels >= 0 && o.spatial_levels <= coding::kMaxSpatialLevels,
+          "band encoder: spatial levels outside 0.." + std::to_string(coding::kMaxSpatialLevels));
 
   EncodedView view;
   CodedLayout& layout = view.layout;
@@ -74,8 +82,15 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   layout.size = M;
   layout.levels = J;
   layout.finest_level = o.finest_level;
-  layout.bands = coding::coded_band_order(M, J, o.finest_level);
-  // Every band, coded or not (the uncoded fine ones count in the error).
+  // Spatial levels of A_J: as many as asked for while the top band keeps a side >= kMinSpatialTop.
+  const int LJ = M >> J;
+  int K = 0;
+  while (K < o.spatial_levels && (LJ >> (K + 1)) >= kMinSpatialTop && ((LJ >> (K + 1)) << (K + 1)) == LJ) ++K;
+  layout.spatial_levels = K;
+  layout.bands = coding::coded_band_order(M, J, o.finest_level, K);
+  // Layout band b <= ext is a spatial band of A_J; b > ext is the Fourier band all[b - ext].
+  const size_t ext = 3 * static_cast<size_t>(K);
+  // Every Fourier band, coded or not (the uncoded fine ones count in the error).
   const std::vector<coding::CodedBandInfo> all = coding::coded_band_order(M, J, 1);
   const std::vector<double> gains = coding::band_gains(bank, J, all);
 
@@ -86,7 +101,8 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   }
 
   // Image range from the approximation (see the header), the step from it.
-  const std::vector<float> approx = spatial_coefficients(bands.approximation);
+  std::vector<float> approx;
+  spatial_coefficients(bands.approximation, approx);
   bool finite = true;  // (require() in the loop would build its message per coefficient)
   for (float v : approx) finite &= std::isfinite(v);
   require(finite, "band encoder: a band has a non-finite coefficient");
@@ -107,13 +123,20 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
 
   std::vector<double> steps(all.size());
   for (size_t b = 0; b < all.size(); ++b) steps[b] = delta / std::sqrt(gains[b]);
-  for (size_t b = 0; b < layout.bands.size(); ++b) layout.bands[b].step = static_cast<float>(steps[b]);
+  // A spatial band's unit is a pattern of A_J coefficients whose energy is
+  // spatial_band_energy, each of A_J's gain (their pictures taken as orthogonal).
+  for (size_t b = 0; b < layout.bands.size(); ++b) {
+    const coding::CodedBandInfo& info = layout.bands[b];
+    const double gain = b <= ext && K > 0 ? gains[0] * coding::spatial_band_energy(LJ, K, info.level - J, info.kind)
+                                          : gains[b - std::min(b, ext)];
+    layout.bands[b].step = static_cast<float>(delta / std::sqrt(gain));
+  }
 
   // The uncoded (finer) bands' error stays in the sum for ever; their energy
   // from the half array by Parseval, sum c^2 = (1/L^2) sum_full |X|^2 (columns
   // 0 and L/2 once, the others twice), without an inverse FFT.
   double error = 0;
-  for (size_t b = layout.bands.size(); b < all.size(); ++b) {
+  for (size_t b = layout.bands.size() - ext; b < all.size(); ++b) {
     const HalfSpectrum& x = band_of(bands, all[b].level, all[b].kind);
     const int L = x.size();
     double e = 0;
@@ -126,14 +149,29 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   // Quantise every coded band straight into the coder's state (one pass:
   // |u|, q, the sign, the error sum, each block's top plane).
   coding::RangeEncoder encoder;
+  layout.lazy_refinement = o.lazy_refinement;
   BitplaneCoder<EncoderSide> coder(layout);
   coder.side.coder = &encoder;
   uint32_t max_mag = 0;
   const double limit = std::ldexp(1.0, coding::kMaxPlanes);
+  std::vector<float> own, approx_dwt;
+  if (K > 0) {
+    approx_dwt = approx;
+    coding::spatial_dwt_forward(approx_dwt.data(), LJ, K);
+  }
   for (size_t b = 0; b < layout.bands.size(); ++b) {
     BandCodingState& s = coder.bands()[b];
-    const std::vector<float> own = b == 0 ? std::vector<float>() : spatial_coefficients(band_of(bands, all[b].level, all[b].kind));
-    const std::vector<float>& c = b == 0 ? approx : own;
+    if (b > ext) {
+      spatial_coefficients(band_of(bands, all[b - ext].level, all[b - ext].kind), own);
+    } else if (K > 0) {
+      const coding::SpatialBandRect rect =
+          coding::spatial_band_rect(LJ, layout.bands[b].level - J, layout.bands[b].kind);
+      own.resize(static_cast<size_t>(rect.size) * rect.size);
+      for (int r = 0; r < rect.size; ++r)
+        std::copy_n(&approx_dwt[static_cast<size_t>(rect.row + r) * LJ + rect.col], rect.size,
+                    &own[static_cast<size_t>(r) * rect.size]);
+    }
+    const std::vector<float>& c = b == 0 && K == 0 ? approx : own;
     const double inv = 1.0 / static_cast<double>(layout.bands[b].step);
     const int L = s.size;
     s.mag.resize(c.size());
@@ -141,7 +179,7 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
     s.block_top.assign(static_cast<size_t>(s.blocks) * s.blocks, 0);
     bool ok = true;
     for (int r = 0; r < L; ++r) {
-      uint8_t* flags = &s.flags[s.flag_index(r, 0)];
+      uint16_t* flags = &s.flags[s.flag_index(r, 0)];
       uint8_t* top = &s.block_top[static_cast<size_t>(r / coding::kBlockSide) * s.blocks];
       for (int c0 = 0; c0 < L; c0 += coding::kBlockSide) {
         // One block row: the OR of the q has the bit width of their maximum.
@@ -154,7 +192,7 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
           const double a = std::fabs(u);
           ok &= a < limit;  // false for NaN too
           const uint32_t q = a < limit ? static_cast<uint32_t>(a) : 0;
-          s.absu[i] = static_cast<float>(a);
+          s.absu[i] = a;
           s.mag[i] = q;
           if (u < 0) flags[col] |= coding::kNeg;
           e += a * a;

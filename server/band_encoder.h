@@ -58,6 +58,14 @@ struct CodingOptions {
   double target_psnr_db = 0;
   // The client already holds bytes [0, start_byte): packets start there.
   uint64_t start_byte = 0;
+  // Later refinement bits raw ("lazy", layout "FWC2"; common/coding/bitplane_coder.h):
+  // cheaper to code, at a byte cost given in docs/coding.md. Part of the stream's identity.
+  bool lazy_refinement = true;
+  // K: A_J is coded as K more levels of a spatial CDF 9/7 DWT
+  // (common/coding/spatial_dwt.h), fewer where the top band would fall below
+  // 4 x 4 (M = 256, J = 3: K = 2, an 8 x 8 top band); 0..coding::kMaxSpatialLevels.
+  // Part of the stream's identity.
+  int spatial_levels = 2;
   // Largest packet payload in bytes (>= 16; frames must stay small, docs/protocol.md).
   size_t max_payload = 600;
 };

@@ -15,7 +15,7 @@ constexpr double kFinalPsnrDb = 80;
 }  // namespace
 
 const std::string& coder_name() {
-  static const std::string name = "fwvr-bitplane/1 final_psnr_db=80";
+  static const std::string name = "fwvr-bitplane/2 final_psnr_db=80 lazy spatial_levels=2";
   return name;
 }
 

@@ -20,6 +20,12 @@
 //     active, codes the significance of every coefficient not visited in
 //     pass 0 (in a block that just became active, the last one is inferred
 //     when all others stayed insignificant).
+// Within a block the coefficients are taken row-major.
+// Lazy refinement (layout.lazy_refinement, "FWC2"): a refinement bit of a
+// coefficient refined before (value >= 2^(p+2), i.e. not its first
+// refinement) is a raw bit (RangeEncoder::encode_raw), the adaptive context
+// otherwise; those bits are close to P(0) = 1/2 (docs/coding.md gives the
+// byte cost).
 // Contexts (adaptive, common/coding/range_coder.h), per band class (0 the
 // approximation, 1..3 the details D1..D3):
 //   significance: 27 neighbourhood states (h = #significant W/E 0..2,
@@ -29,6 +35,19 @@
 //   sign: the states of the W and N neighbours (insignificant, +, -);
 //   refinement: first refinement or later x any significant neighbour;
 //   block: any 4-neighbour block active x parent block active.
+//
+// Bit masks. Which coefficients a pass visits follows from three 64-bit
+// masks per block (bit 8 r + c for the block's row r and column c): `sig`
+// (significant), `visited` (coded in pass 0 of the current plane) and
+// `valid` (inside the band; all 64 bits unless the band's side is not a
+// multiple of 8). Pass 0 visits (dilate(sig) | halo) & valid & ~sig, the 3 x 3
+// dilation within the block plus the neighbour blocks' edge coefficients,
+// grown as coefficients become significant (only the ones after the current
+// position, as a row-major scan would find them); pass 1 visits sig &
+// ~visited (significant before plane p: those that became significant in
+// this plane's pass 0 are the visited ones); pass 2 visits valid & ~sig &
+// ~visited and clears visited. A pass thus touches only the coefficients it
+// codes; the contexts still come from the per-coefficient flags.
 
 #include <algorithm>
 #include <cassert>
@@ -44,12 +63,14 @@ struct EncoderSide {
   static constexpr bool kEncode = true;
   RangeEncoder* coder = nullptr;
   int bit(AdaptiveBit& m, int b) { coder->encode(m, b); return b; }
+  int raw(int b) { coder->encode_raw(b); return b; }
 };
 
 struct DecoderSide {
   static constexpr bool kEncode = false;
   RangeDecoder* coder = nullptr;
   int bit(AdaptiveBit& m, int) { return coder->decode(m); }
+  int raw(int) { return coder->decode_raw(); }
 };
 
 struct StepPosition {
@@ -64,21 +85,40 @@ struct BandCodingState {
   int cls = 0;       // context class: 0 approximation, 1..3 detail kind
   int parent = -1;   // index of the parent band in the layout, -1 for none
   bool dirty = false;             // changed since the decoder last took it
-  std::vector<uint8_t> flags;     // (L+2)^2: kSig, kNeg, kVisited
+  std::vector<uint16_t> flags;    // (L+2)^2: kSig, kNeg, the kNb* neighbour bits
   std::vector<uint32_t> value;    // L^2: known bits of q
   std::vector<uint8_t> known;     // L^2: lowest known plane
   std::vector<uint8_t> active;    // blocks^2
-  std::vector<uint8_t> nsig;      // blocks^2: significant coefficients in the block
-  std::vector<uint8_t> full;      // blocks^2: every coefficient was significant when a plane began
+  std::vector<uint64_t> sig;      // blocks^2: significant, bit 8 r + c of the block
+  std::vector<uint64_t> visited;  // blocks^2: coded in pass 0 of the current plane
+  std::vector<uint64_t> valid;    // blocks^2: inside the band
   // Encoder only:
   std::vector<uint32_t> mag;      // L^2: q
-  std::vector<float> absu;        // L^2: |u|
+  std::vector<double> absu;       // L^2: |u| (double, as the error sum that starts from sum |u|^2)
   std::vector<uint8_t> block_top; // blocks^2: floor(log2(max q)) + 1 over the block (0: all zero)
 
   size_t flag_index(int r, int c) const { return static_cast<size_t>(r + 1) * stride + (c + 1); }
 };
 
-inline constexpr uint8_t kSig = 1, kNeg = 2, kVisited = 4;
+// Per-coefficient flags: significant, negative, and which of the 8
+// neighbours is significant (set on the neighbours when a coefficient becomes
+// significant, so a context is one load and a table look-up).
+inline constexpr uint16_t kSig = 1, kNeg = 2;
+inline constexpr uint16_t kNbW = 4, kNbE = 8, kNbN = 16, kNbS = 32;
+inline constexpr uint16_t kNbNW = 64, kNbNE = 128, kNbSW = 256, kNbSE = 512;
+inline constexpr uint16_t kNb4 = kNbW | kNbE | kNbN | kNbS;
+
+// Significance context of the neighbour bits (flags >> 2): h * 9 + v * 3 + min(d, 2).
+inline constexpr struct NeighbourContexts {
+  uint8_t ctx[256] = {};
+  constexpr NeighbourContexts() {
+    for (int n = 0; n < 256; ++n) {
+      const int h = (n & 1) + ((n >> 1) & 1), v = ((n >> 2) & 1) + ((n >> 3) & 1);
+      const int d = ((n >> 4) & 1) + ((n >> 5) & 1) + ((n >> 6) & 1) + ((n >> 7) & 1);
+      ctx[n] = static_cast<uint8_t>(h * 9 + v * 3 + (d < 2 ? d : 2));
+    }
+  }
+} kNeighbourContexts;
 
 struct CodingContexts {
   AdaptiveBit sig[4][2][27];
@@ -86,6 +126,22 @@ struct CodingContexts {
   AdaptiveBit refine[4][4];
   AdaptiveBit block[4][4];
 };
+
+// Masks of an 8 x 8 block, bit 8 r + c.
+inline constexpr uint64_t kColumn0 = 0x0101010101010101ull;  // c = 0 of every row
+inline constexpr uint64_t kColumn7 = 0x8080808080808080ull;  // c = 7 of every row
+
+// Every position within one step (8-neighbourhood) of a bit of m, m included, inside the block.
+inline uint64_t dilate(uint64_t m) {
+  const uint64_t h = m | ((m << 1) & ~kColumn0) | ((m >> 1) & ~kColumn7);
+  return h | (h << 8) | (h >> 8);
+}
+
+// One row's 8 bits spread by one column each way (inside the row).
+inline uint64_t dilate_row(uint64_t row) { return (row | (row << 1) | (row >> 1)) & 0xFFull; }
+
+inline int lowest_bit(uint64_t m) { return __builtin_ctzll(m); }
+inline int highest_bit(uint64_t m) { return 63 - __builtin_clzll(m); }
 
 template <class Side>
 class BitplaneCoder {
@@ -100,16 +156,28 @@ class BitplaneCoder {
       s.stride = info.size + 2;
       s.blocks = layout.blocks_per_side(b);
       s.cls = static_cast<int>(info.kind);
-      // Parent: same kind, one level coarser (detail bands below level J).
-      if (info.kind != BandKind::kApproximation && info.level < layout.levels) s.parent = b - 3;
+      // Parent: same kind, one level coarser (detail bands below the top level J + K).
+      if (info.kind != BandKind::kApproximation && info.level < layout.levels + layout.spatial_levels) s.parent = b - 3;
       const size_t n = static_cast<size_t>(info.size) * info.size;
       s.flags.assign(static_cast<size_t>(s.stride) * s.stride, 0);
       s.value.assign(n, 0);
       s.known.assign(n, 0);
-      s.active.assign(static_cast<size_t>(s.blocks) * s.blocks, 0);
-      s.nsig.assign(s.active.size(), 0);
-      s.full.assign(s.active.size(), 0);
+      const size_t nblocks = static_cast<size_t>(s.blocks) * s.blocks;
+      s.active.assign(nblocks, 0);
+      s.sig.assign(nblocks, 0);
+      s.visited.assign(nblocks, 0);
+      s.valid.resize(nblocks);
+      for (int by = 0; by < s.blocks; ++by)
+        for (int bx = 0; bx < s.blocks; ++bx) {
+          const int rows = std::min(kBlockSide, s.size - by * kBlockSide);
+          const int cols = std::min(kBlockSide, s.size - bx * kBlockSide);
+          const uint64_t row = cols == 8 ? 0xFFull : (1ull << cols) - 1;
+          uint64_t m = 0;
+          for (int r = 0; r < rows; ++r) m |= row << (8 * r);
+          s.valid[static_cast<size_t>(by) * s.blocks + bx] = m;
+        }
     }
+    lazy_ = layout.lazy_refinement;
     total_blocks_ = layout.total_blocks();
     total_steps_ = layout.total_steps();
     if (layout.planes > 0) pos_.plane = layout.planes - 1;
@@ -160,14 +228,22 @@ class BitplaneCoder {
     --pos_.plane;
   }
 
-  static int neighbourhood(const uint8_t* f, int stride) {
-    const int h = (f[-1] & kSig) + (f[1] & kSig);
-    const int v = (f[-stride] & kSig) + (f[stride] & kSig);
-    const int d = (f[-stride - 1] & kSig) + (f[-stride + 1] & kSig) + (f[stride - 1] & kSig) + (f[stride + 1] & kSig);
-    return h * 9 + v * 3 + std::min(d, 2);
-  }
+  // h = #significant W/E, v = #N/S, d = #diagonal (clamped to 2): h * 9 + v * 3 + d.
+  static int neighbourhood(uint16_t f) { return kNeighbourContexts.ctx[(f >> 2) & 0xFF]; }
 
-  static int sign_state(uint8_t f) { return (f & kSig) ? 1 + ((f & kNeg) ? 1 : 0) : 0; }
+  static int sign_state(uint16_t f) { return (f & kSig) ? 1 + ((f & kNeg) ? 1 : 0) : 0; }
+
+  // f became significant: tell its 8 neighbours (padding cells included, never read as coefficients).
+  static void mark_neighbours(uint16_t* f, int st) {
+    f[1] |= kNbW;
+    f[-1] |= kNbE;
+    f[st] |= kNbN;
+    f[-st] |= kNbS;
+    f[st + 1] |= kNbNW;
+    f[st - 1] |= kNbNE;
+    f[-st + 1] |= kNbSW;
+    f[-st - 1] |= kNbSE;
+  }
 
   int parent_sig(const BandCodingState& s, int r, int c) const {
     if (s.parent < 0) return 0;
@@ -175,30 +251,30 @@ class BitplaneCoder {
     return p.flags[p.flag_index(r >> 1, c >> 1)] & kSig;
   }
 
-  // Significance of coefficient (r, c) at plane p, with its sign if 1.
-  // forced >= 0: the bit is known (inferred) and not coded.
-  int code_significance(BandCodingState& s, int r, int c, int p, int forced = -1) {
-    const size_t fi = s.flag_index(r, c);
-    uint8_t* f = &s.flags[fi];
+  // Significance of coefficient (r, c), bit `bit` of block `block`, at plane
+  // p, with its sign if 1. forced >= 0: the bit is known (inferred) and not coded.
+  [[gnu::always_inline]] int code_significance(BandCodingState& s, int block, int bit_index, int r, int c, int p,
+                                               int forced = -1) {
+    uint16_t* f = &s.flags[s.flag_index(r, c)];
     const size_t i = static_cast<size_t>(r) * s.size + c;
     int bit = 0;
     if constexpr (Side::kEncode) bit = (s.mag[i] >> p) != 0;
     if (forced >= 0) {
       bit = forced;
     } else {
-      const int ctx = neighbourhood(f, s.stride);
-      bit = side.bit(ctx_.sig[s.cls][parent_sig(s, r, c)][ctx], bit);
+      bit = side.bit(ctx_.sig[s.cls][parent_sig(s, r, c)][neighbourhood(*f)], bit);
     }
     if (!bit) return 0;
     const int sctx = sign_state(f[-1]) * 3 + sign_state(f[-s.stride]);
     int neg = 0;
-    if constexpr (Side::kEncode) neg = (s.flags[fi] & kNeg) ? 1 : 0;  // the encoder pre-sets kNeg
+    if constexpr (Side::kEncode) neg = (*f & kNeg) ? 1 : 0;  // the encoder pre-sets kNeg
     neg = side.bit(ctx_.sign[s.cls][sctx], neg);
-    *f = static_cast<uint8_t>((*f & ~kNeg) | kSig | (neg ? kNeg : 0));
+    *f = static_cast<uint16_t>((*f & ~kNeg) | kSig | (neg ? kNeg : 0));
+    mark_neighbours(f, s.stride);
     s.value[i] = 1u << p;
     s.known[i] = static_cast<uint8_t>(p);
     s.dirty = true;
-    ++s.nsig[static_cast<size_t>(r / kBlockSide) * s.blocks + c / kBlockSide];
+    s.sig[block] |= 1ull << bit_index;
     if constexpr (Side::kEncode) {
       const double u = s.absu[i], r1 = 1.5 * static_cast<double>(1u << p);
       error_sum_ += (u - r1) * (u - r1) - u * u;
@@ -206,60 +282,82 @@ class BitplaneCoder {
     return 1;
   }
 
-  void block_bounds(const BandCodingState& s, int block, int& r0, int& r1, int& c0, int& c1) const {
-    const int by = block / s.blocks, bx = block % s.blocks;
-    r0 = by * kBlockSide;
-    c0 = bx * kBlockSide;
-    r1 = std::min(r0 + kBlockSide, s.size);
-    c1 = std::min(c0 + kBlockSide, s.size);
+  // The significant coefficients of the 8 neighbour blocks that touch
+  // `block`, as positions of `block` (a coefficient on the W block's column 7
+  // marks rows r - 1 .. r + 1 of column 0, and so on); 0 beyond the band.
+  uint64_t halo(const BandCodingState& s, int block) const {
+    const int n = s.blocks, by = block / n, bx = block % n;
+    const uint64_t* g = s.sig.data();
+    const bool w = bx > 0, e = bx + 1 < n, up = by > 0, dn = by + 1 < n;
+    uint64_t h = 0, col = 0;
+    if (w) col |= (g[block - 1] & kColumn7) >> 7;
+    if (e) {
+      const uint64_t x = (g[block + 1] & kColumn0) << 7;
+      col |= x;
+    }
+    h |= col | (col << 8) | (col >> 8);
+    if (up) {
+      h |= dilate_row(g[block - n] >> 56);
+      if (w) h |= (g[block - n - 1] >> 63) & 1ull;
+      if (e) h |= ((g[block - n + 1] >> 56) & 1ull) << 7;
+    }
+    if (dn) {
+      h |= dilate_row(g[block + n] & 0xFFull) << 56;
+      if (w) h |= ((g[block + n - 1] >> 7) & 1ull) << 56;
+      if (e) h |= (g[block + n + 1] & 1ull) << 63;
+    }
+    return h;
   }
 
   void propagation(BandCodingState& s, int p, int block) {
-    if (!s.active[block] || s.full[block]) return;
-    int r0, r1, c0, c1;
-    block_bounds(s, block, r0, r1, c0, c1);
-    if (s.nsig[block] == (r1 - r0) * (c1 - c0)) {
-      // Every coefficient significant (and none visited): passes 0 and 2 have nothing to code from now on.
-      s.full[block] = 1;
-      return;
+    if (!s.active[block]) return;
+    const uint64_t valid = s.valid[block];
+    const uint64_t sig0 = s.sig[block];
+    if (sig0 == valid) return;  // every coefficient significant: nothing for passes 0 and 2
+    const int r0 = (block / s.blocks) * kBlockSide, c0 = (block % s.blocks) * kBlockSide;
+    uint64_t cand = (dilate(sig0) | halo(s, block)) & valid & ~sig0;
+    uint64_t visited = 0;
+    while (cand) {
+      const int k = lowest_bit(cand);
+      const uint64_t bit = 1ull << k;
+      visited |= bit;
+      const uint64_t later = k == 63 ? 0 : ~0ull << (k + 1);
+      cand &= later;
+      if (code_significance(s, block, k, r0 + (k >> 3), c0 + (k & 7), p))
+        cand |= dilate(bit) & valid & ~s.sig[block] & later;
     }
-    const int st = s.stride;
-    for (int r = r0; r < r1; ++r)
-      for (int c = c0; c < c1; ++c) {
-        uint8_t* f = &s.flags[s.flag_index(r, c)];
-        if (*f & kSig) continue;
-        const bool any = (f[-1] | f[1] | f[-st] | f[st] | f[-st - 1] | f[-st + 1] | f[st - 1] | f[st + 1]) & kSig;
-        if (!any) continue;
-        *f |= kVisited;
-        code_significance(s, r, c, p);
-      }
+    s.visited[block] = visited;
   }
 
   void refinement(BandCodingState& s, int p, int block) {
     if (!s.active[block]) return;
-    int r0, r1, c0, c1;
-    block_bounds(s, block, r0, r1, c0, c1);
-    const int st = s.stride;
-    for (int r = r0; r < r1; ++r)
-      for (int c = c0; c < c1; ++c) {
-        const uint8_t* f = &s.flags[s.flag_index(r, c)];
-        const size_t i = static_cast<size_t>(r) * s.size + c;
-        if (!(*f & kSig) || s.known[i] <= p) continue;
-        const int first = (s.value[i] >> (p + 1)) == 1 ? 1 : 0;
-        const int any = ((f[-1] | f[1] | f[-st] | f[st]) & kSig) ? 1 : 0;
-        int bit = 0;
-        if constexpr (Side::kEncode) bit = (s.mag[i] >> p) & 1;
+    uint64_t m = s.sig[block] & ~s.visited[block];
+    if (!m) return;
+    const int r0 = (block / s.blocks) * kBlockSide, c0 = (block % s.blocks) * kBlockSide;
+    s.dirty = true;
+    for (; m; m &= m - 1) {
+      const int k = lowest_bit(m);
+      const int r = r0 + (k >> 3), c = c0 + (k & 7);
+      const uint16_t f = s.flags[s.flag_index(r, c)];
+      const size_t i = static_cast<size_t>(r) * s.size + c;
+      const int first = (s.value[i] >> (p + 1)) == 1 ? 1 : 0;
+      int bit = 0;
+      if constexpr (Side::kEncode) bit = (s.mag[i] >> p) & 1;
+      if (lazy_ && !first) {
+        bit = side.raw(bit);
+      } else {
+        const int any = (f & kNb4) ? 1 : 0;
         bit = side.bit(ctx_.refine[s.cls][first * 2 + any], bit);
-        if constexpr (Side::kEncode) {
-          const double u = s.absu[i];
-          const double before = s.value[i] + 0.5 * static_cast<double>(1u << s.known[i]);
-          const double after = (s.value[i] | (static_cast<uint32_t>(bit) << p)) + 0.5 * static_cast<double>(1u << p);
-          error_sum_ += (u - after) * (u - after) - (u - before) * (u - before);
-        }
-        s.value[i] |= static_cast<uint32_t>(bit) << p;
-        s.known[i] = static_cast<uint8_t>(p);
-        s.dirty = true;
       }
+      if constexpr (Side::kEncode) {
+        const double u = s.absu[i];
+        const double before = s.value[i] + 0.5 * static_cast<double>(1u << s.known[i]);
+        const double after = (s.value[i] | (static_cast<uint32_t>(bit) << p)) + 0.5 * static_cast<double>(1u << p);
+        error_sum_ += (u - after) * (u - after) - (u - before) * (u - before);
+      }
+      s.value[i] |= static_cast<uint32_t>(bit) << p;
+      s.known[i] = static_cast<uint8_t>(p);
+    }
   }
 
   int block_context(const BandCodingState& s, int block) const {
@@ -276,8 +374,8 @@ class BitplaneCoder {
   }
 
   void cleanup(BandCodingState& s, int p, int block) {
-    int r0, r1, c0, c1;
-    block_bounds(s, block, r0, r1, c0, c1);
+    const int r0 = (block / s.blocks) * kBlockSide, c0 = (block % s.blocks) * kBlockSide;
+    const uint64_t valid = s.valid[block];
     if (!s.active[block]) {
       int bit = 0;
       if constexpr (Side::kEncode) bit = s.block_top[block] > p;
@@ -285,31 +383,27 @@ class BitplaneCoder {
       if (!bit) return;
       s.active[block] = 1;
       // No coefficient of the block is significant or visited; at least one becomes significant.
+      const int last = highest_bit(valid);
       int found = 0;
-      for (int r = r0; r < r1; ++r)
-        for (int c = c0; c < c1; ++c) {
-          const bool last = r == r1 - 1 && c == c1 - 1;
-          found |= code_significance(s, r, c, p, (last && !found) ? 1 : -1);
-        }
+      for (uint64_t m = valid; m; m &= m - 1) {
+        const int k = lowest_bit(m);
+        found |= code_significance(s, block, k, r0 + (k >> 3), c0 + (k & 7), p, (k == last && !found) ? 1 : -1);
+      }
       return;
     }
-    if (s.full[block]) return;
-    for (int r = r0; r < r1; ++r)
-      for (int c = c0; c < c1; ++c) {
-        uint8_t& f = s.flags[s.flag_index(r, c)];
-        if (f & kVisited) {
-          f = static_cast<uint8_t>(f & ~kVisited);
-          continue;
-        }
-        if (f & kSig) continue;
-        code_significance(s, r, c, p);
-      }
+    uint64_t m = valid & ~s.sig[block] & ~s.visited[block];
+    s.visited[block] = 0;
+    for (; m; m &= m - 1) {
+      const int k = lowest_bit(m);
+      code_significance(s, block, k, r0 + (k >> 3), c0 + (k & 7), p);
+    }
   }
 
   const CodedLayout& layout_;
   std::vector<BandCodingState> bands_;
   CodingContexts ctx_;
   StepPosition pos_;
+  bool lazy_ = false;
   uint64_t total_blocks_ = 0;
   uint64_t total_steps_ = 0;
   uint64_t steps_done_ = 0;

@@ -10,7 +10,9 @@
 namespace fwvr::coding {
 namespace {
 
-constexpr char kMagic[4] = {'F', 'W', 'C', '1'};
+constexpr char kMagic1[4] = {'F', 'W', 'C', '1'};  // no options byte, no K
+constexpr char kMagic2[4] = {'F', 'W', 'C', '2'};
+constexpr unsigned kOptionLazy = 1;
 
 void put_u8(std::vector<uint8_t>& out, unsigned v) { out.push_back(static_cast<uint8_t>(v)); }
 void put_u16(std::vector<uint8_t>& out, unsigned v) {
@@ -68,10 +70,11 @@ uint64_t CodedLayout::total_blocks() const {
   return n;
 }
 
-std::vector<CodedBandInfo> coded_band_order(int size, int levels, int finest_level) {
+std::vector<CodedBandInfo> coded_band_order(int size, int levels, int finest_level, int spatial_levels) {
   std::vector<CodedBandInfo> bands;
-  bands.push_back({levels, BandKind::kApproximation, size >> levels, 0.f});
-  for (int j = levels; j >= finest_level; --j)
+  const int top = levels + spatial_levels;
+  bands.push_back({top, BandKind::kApproximation, size >> top, 0.f});
+  for (int j = top; j >= finest_level; --j)
     for (int k = 1; k <= 3; ++k) bands.push_back({j, static_cast<BandKind>(k), size >> j, 0.f});
   return bands;
 }
@@ -90,7 +93,16 @@ void validate_layout(const CodedLayout& l) {
   require(std::isfinite(l.delta) && l.delta >= 0.f, "coded view: image step is not a finite number >= 0");
   require(std::isfinite(l.image_range) && l.image_range >= 0.f,
           "coded view: image range is not a finite number >= 0");
-  const std::vector<CodedBandInfo> order = coded_band_order(l.size, l.levels, l.finest_level);
+  require(l.spatial_levels >= 0 && l.spatial_levels <= kMaxSpatialLevels,
+          "coded view: " + std::to_string(l.spatial_levels) + " spatial levels, at most " +
+              std::to_string(kMaxSpatialLevels));
+  if (l.spatial_levels > 0) {
+    const int top = l.levels + l.spatial_levels;
+    require(top < 30 && (l.size >> top) >= 2 && ((l.size >> top) << top) == l.size,
+            "coded view: M = " + std::to_string(l.size) + " has no " + std::to_string(l.spatial_levels) +
+                " spatial levels below J = " + std::to_string(l.levels));
+  }
+  const std::vector<CodedBandInfo> order = coded_band_order(l.size, l.levels, l.finest_level, l.spatial_levels);
   require(l.bands.size() == order.size(), "coded view: " + std::to_string(l.bands.size()) + " bands, expected " +
                                               std::to_string(order.size()));
   for (size_t b = 0; b < order.size(); ++b) {
@@ -103,12 +115,14 @@ void validate_layout(const CodedLayout& l) {
 }
 
 std::vector<uint8_t> serialise_layout(const CodedLayout& l) {
-  std::vector<uint8_t> out(kMagic, kMagic + 4);
+  std::vector<uint8_t> out(kMagic2, kMagic2 + 4);
   put_u8(out, wavelet_code(l.wavelet));
   put_u16(out, static_cast<unsigned>(l.size));
   put_u8(out, static_cast<unsigned>(l.levels));
   put_u8(out, static_cast<unsigned>(l.finest_level));
   put_u8(out, static_cast<unsigned>(l.planes));
+  put_u8(out, l.lazy_refinement ? kOptionLazy : 0u);
+  put_u8(out, static_cast<unsigned>(l.spatial_levels));
   put_f32(out, l.delta);
   put_f32(out, l.image_range);
   for (const CodedBandInfo& b : l.bands) put_f32(out, b.step);
@@ -118,7 +132,8 @@ std::vector<uint8_t> serialise_layout(const CodedLayout& l) {
 CodedLayout parse_layout(std::span<const uint8_t> bytes, size_t* consumed) {
   Reader in(bytes);
   in.need(4);
-  require(std::memcmp(bytes.data(), kMagic, 4) == 0, "coded view: header does not start with FWC1");
+  const bool v2 = std::memcmp(bytes.data(), kMagic2, 4) == 0;
+  require(v2 || std::memcmp(bytes.data(), kMagic1, 4) == 0, "coded view: header does not start with FWC2 or FWC1");
   for (int i = 0; i < 4; ++i) in.u8();
   CodedLayout l;
   const unsigned w = in.u8();
@@ -128,6 +143,14 @@ CodedLayout parse_layout(std::span<const uint8_t> bytes, size_t* consumed) {
   l.levels = static_cast<int>(in.u8());
   l.finest_level = static_cast<int>(in.u8());
   l.planes = static_cast<int>(in.u8());
+  if (v2) {
+    const unsigned options = in.u8();
+    require((options & ~kOptionLazy) == 0, "coded view: unknown coder options " + std::to_string(options));
+    l.lazy_refinement = (options & kOptionLazy) != 0;
+    l.spatial_levels = static_cast<int>(in.u8());
+    require(l.spatial_levels <= kMaxSpatialLevels, "coded view: " + std::to_string(l.spatial_levels) +
+                                                       " spatial levels, at most " + std::to_string(kMaxSpatialLevels));
+  }
   l.delta = in.f32();
   l.image_range = in.f32();
   // Validate what fixes the band count before reading the steps.
@@ -137,7 +160,13 @@ CodedLayout parse_layout(std::span<const uint8_t> bytes, size_t* consumed) {
               std::to_string(l.levels + 1));
   require(l.size >= 8 && l.size <= kMaxCodedSize, "coded view: image size " + std::to_string(l.size) +
                                                       " outside [8, " + std::to_string(kMaxCodedSize) + "]");
-  l.bands = coded_band_order(l.size, l.levels, l.finest_level);
+  if (l.spatial_levels > 0) {
+    const int top = l.levels + l.spatial_levels;
+    require((l.size >> top) >= 2 && ((l.size >> top) << top) == l.size,
+            "coded view: M = " + std::to_string(l.size) + " has no " + std::to_string(l.spatial_levels) +
+                " spatial levels below J = " + std::to_string(l.levels));
+  }
+  l.bands = coded_band_order(l.size, l.levels, l.finest_level, l.spatial_levels);
   for (CodedBandInfo& b : l.bands) b.step = in.f32();
   validate_layout(l);
   if (consumed) *consumed = in.pos();

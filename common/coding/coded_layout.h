@@ -32,6 +32,7 @@ namespace fwvr::coding {
 inline constexpr int kBlockSide = 8;          // coefficients per block side
 inline constexpr int kMaxPlanes = 30;         // magnitudes < 2^30
 inline constexpr int kMaxCodedSize = 2048;    // largest M a decoder accepts (bounds its memory: ~10 bytes per pixel)
+inline constexpr int kMaxSpatialLevels = 3;   // spatial DWT levels of A_J a layout may ask for
 
 struct CodedBandInfo {
   int level = 0;                              // j (the approximation: J)
@@ -48,6 +49,11 @@ struct CodedLayout {
   int planes = 0;         // bit-planes, 0..kMaxPlanes
   float delta = 0.f;      // image-domain step, image units
   float image_range = 0.f;  // estimated image max - min, image units
+  // Later refinement bits raw (common/coding/bitplane_coder.h).
+  bool lazy_refinement = false;
+  // K: A_J is coded as K more levels of a spatial DWT of its coefficients
+  // (common/coding/spatial_dwt.h), bands of levels J + 1 .. J + K, 0..kMaxSpatialLevels.
+  int spatial_levels = 0;
   std::vector<CodedBandInfo> bands;  // schedule order (above)
 
   int blocks_per_side(int band) const { return (bands[band].size + kBlockSide - 1) / kBlockSide; }
@@ -55,8 +61,10 @@ struct CodedLayout {
   uint64_t total_steps() const { return static_cast<uint64_t>(planes) * 3 * total_blocks(); }
 };
 
-// The band order for (J, finest_level): A_J, then D1, D2, D3 of level J, ..., finest_level.
-std::vector<CodedBandInfo> coded_band_order(int size, int levels, int finest_level);
+// The band order for (J, finest_level, K): A_{J+K}, then D1, D2, D3 of level
+// J + K, ..., J + 1 (the spatial levels of A_J: all of them, whatever
+// finest_level), then of level J, ..., finest_level; band j has size M / 2^j.
+std::vector<CodedBandInfo> coded_band_order(int size, int levels, int finest_level, int spatial_levels = 0);
 
 // Checks a layout from the network: M even in [8, kMaxCodedSize], J allowed by
 // check_levels for the wavelet, finest_level in 1..J+1, the band list exactly
@@ -66,9 +74,13 @@ std::vector<CodedBandInfo> coded_band_order(int size, int levels, int finest_lev
 void validate_layout(const CodedLayout& layout);
 
 // Byte form (little-endian), for the wire and for the raw-buffer decoder:
-//   "FWC1", u8 wavelet (0 haar, 1 spline2, 2 cdf97), u16 M, u8 J,
-//   u8 finest_level, u8 planes, f32 delta, f32 image_range,
-//   f32 step per band (in schedule order; the count follows from J and finest_level).
+//   "FWC2", u8 wavelet (0 haar, 1 spline2, 2 cdf97), u16 M, u8 J,
+//   u8 finest_level, u8 planes, u8 options (bit 0: lazy refinement; the
+//   other bits 0), u8 spatial levels K, f32 delta, f32 image_range,
+//   f32 step per band (in schedule order; the count follows from J, K and
+//   finest_level): 20 + 4 x bands bytes. serialise_layout writes it;
+//   parse_layout also reads the first coded servers' "FWC1" form, which is
+//   the same without the options and K bytes (adaptive refinement, K = 0).
 std::vector<uint8_t> serialise_layout(const CodedLayout& layout);
 // Parses and validates; returns the layout and sets *consumed to the header's
 // length. Throws fwvr::Error for a short, malformed or invalid header.

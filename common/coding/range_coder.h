@@ -19,6 +19,12 @@
 // mean; both stay inside [15, 65521] and [127, 65409] by construction of the
 // update, so the coded p is in [71, 65465] and never 0 or 2^16.
 //
+// Raw ("bypass") bits. encode_raw / decode_raw code one bit at P(0) = 1/2
+// exactly, without a model: the range is halved (range >>= 1, bit 1 keeps the
+// upper half) and renormalised as above, so the byte accounting is the same
+// (JPEG 2000's "lazy" mode, LZMA's direct bits). One bit costs exactly one bit
+// of range, and no multiply or model update.
+//
 // Stream format. The LZMA encoder's first output byte is always 0 (the empty
 // cache); it is not stored. The stream ends with the 4 bytes of the final
 // flush, so a stream of n normalisations is 4 + n bytes long, and the decoder
@@ -36,14 +42,14 @@ struct AdaptiveBit {
   uint16_t fast = 32768;
   uint16_t slow = 32768;
   uint32_t p0() const { return (static_cast<uint32_t>(fast) + slow) >> 1; }
+  // Both outcomes computed, one kept (a select, not a branch on the bit).
   void update(int bit) {
-    if (bit) {
-      fast = static_cast<uint16_t>(fast - (fast >> 4));
-      slow = static_cast<uint16_t>(slow - (slow >> 7));
-    } else {
-      fast = static_cast<uint16_t>(fast + ((65536u - fast) >> 4));
-      slow = static_cast<uint16_t>(slow + ((65536u - slow) >> 7));
-    }
+    const uint16_t f1 = static_cast<uint16_t>(fast - (fast >> 4));
+    const uint16_t s1 = static_cast<uint16_t>(slow - (slow >> 7));
+    const uint16_t f0 = static_cast<uint16_t>(fast + ((65536u - fast) >> 4));
+    const uint16_t s0 = static_cast<uint16_t>(slow + ((65536u - slow) >> 7));
+    fast = bit ? f1 : f0;
+    slow = bit ? s1 : s0;
   }
 };
 
@@ -51,14 +57,20 @@ class RangeEncoder {
  public:
   void encode(AdaptiveBit& model, int bit) {
     const uint32_t bound = (range_ >> 16) * model.p0();
-    if (bit) {
-      low_ += bound;
-      range_ -= bound;
-    } else {
-      range_ = bound;
-    }
+    low_ += bound & (0u - static_cast<uint32_t>(bit != 0));
+    range_ = bit ? range_ - bound : bound;
     model.update(bit);
     while (range_ < (1u << 24)) {
+      range_ <<= 8;
+      shift_low();
+      ++normalisations_;
+    }
+  }
+
+  void encode_raw(int bit) {
+    range_ >>= 1;
+    low_ += range_ & (0u - static_cast<uint32_t>(bit));
+    if (range_ < (1u << 24)) {  // range >= 2^23 here: one byte at most
       range_ <<= 8;
       shift_low();
       ++normalisations_;
@@ -127,21 +139,26 @@ class RangeDecoder {
 
   int decode(AdaptiveBit& model) {
     const uint32_t bound = (range_ >> 16) * model.p0();
-    int bit;
-    if (code_ < bound) {
-      range_ = bound;
-      bit = 0;
-    } else {
-      code_ -= bound;
-      range_ -= bound;
-      bit = 1;
-    }
+    const int bit = code_ >= bound ? 1 : 0;
+    code_ -= bound & (0u - static_cast<uint32_t>(bit));
+    range_ = bit ? range_ - bound : bound;
     model.update(bit);
     while (range_ < (1u << 24)) {
       range_ <<= 8;
       code_ = (code_ << 8) | next_byte();
     }
     return bit;
+  }
+
+  int decode_raw() {
+    range_ >>= 1;
+    const uint32_t bit = code_ >= range_ ? 1u : 0u;
+    code_ -= range_ & (0u - bit);
+    if (range_ < (1u << 24)) {
+      range_ <<= 8;
+      code_ = (code_ << 8) | next_byte();
+    }
+    return static_cast<int>(bit);
   }
 
  private:

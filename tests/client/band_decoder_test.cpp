@@ -200,3 +200,38 @@ TEST_CASE("band decoder: hostile input ends with fwvr::Error, never a crash", "[
     CHECK(errors > 0);
   }
 }
+
+TEST_CASE("band decoder: a lazy stream and an adaptive one of the same view decode to the same coefficients",
+          "[coding]") {
+  // The lazy stream (the default) codes later refinement bits raw;
+  // the adaptive one (what the first coded servers sent) codes them
+  // with contexts. Both decode with the same decoder, take the same
+  // decisions after any step count, and the raw bits cost little: measured
+  // here (128^2 phantom) lazy / adaptive = 1.001 (haar), 0.998 (spline2),
+  // 0.998 (cdf97) of the whole stream; allowed: 3 % more.
+  const int M = 128;
+  for (Wavelet w : {Wavelet::kHaar, Wavelet::kSpline2, Wavelet::kCdf97}) {
+    const int J = std::min(3, max_levels(w, M));
+    const auto view = testing::coded_test_view(M, w, J);
+    const FilterBank bank = make_filter_bank(w, M);
+    CodingOptions o;
+    o.lazy_refinement = false;
+    const EncodedView adaptive = encode_view(view.bands, bank, o);
+    o.lazy_refinement = true;
+    const EncodedView lazy = encode_view(view.bands, bank, o);
+    REQUIRE(coding::parse_layout(coding::serialise_layout(lazy.layout)).lazy_refinement);
+    REQUIRE_FALSE(coding::parse_layout(coding::serialise_layout(adaptive.layout)).lazy_refinement);
+    REQUIRE(lazy.layout.total_steps() == adaptive.layout.total_steps());
+    INFO(wavelet_name(w) << ": lazy " << lazy.stream.size() << " bytes, adaptive " << adaptive.stream.size());
+    CHECK(lazy.stream.size() < 1.03 * adaptive.stream.size());
+    std::mt19937 rng(17);
+    for (int trial = 0; trial < 6; ++trial) {
+      const uint64_t steps = trial == 0 ? lazy.layout.total_steps() : rng() % (lazy.layout.total_steps() + 1);
+      BandDecoder a(adaptive.layout), z(lazy.layout);
+      a.feed(0, adaptive.stream, steps);
+      z.feed(0, lazy.stream, steps);
+      for (int b = 0; b < static_cast<int>(lazy.layout.bands.size()); ++b)
+        REQUIRE(a.coefficients(b) == z.coefficients(b));
+    }
+  }
+}

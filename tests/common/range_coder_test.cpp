@@ -1,7 +1,9 @@
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cstring>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "common/coding/coded_layout.h"
@@ -49,6 +51,43 @@ TEST_CASE("range coder: decodes what it encoded, and the encoder knows the decod
   // symbol = 0.390) plus the cost of adaptation; allow 5 %.
   const double bits_per_symbol = 8.0 * out.size() / bits.size();
   CHECK(bits_per_symbol < 0.390 * 1.05);
+}
+
+TEST_CASE("range coder: raw bits among adaptive ones decode exactly and cost one bit each", "[coding]") {
+  // Raw bits (encode_raw) halve the range, so n of them cost n bits of range;
+  // the byte accounting must stay exact through them. The stream: every third
+  // symbol adaptive (p(1) = 0.05), the others raw and uniform; expected size
+  // (2/3 + 1/3 h(0.05)) bits per symbol, h(0.05) = 0.286, plus 4 % for the
+  // adaptation (the fast estimator's noise costs 10-20 % of the skewed
+  // source's entropy, which is an eighth of the total) and the split's rounding.
+  std::mt19937 rng(13);
+  const int n = 300000;
+  std::vector<int> bits(n);
+  for (int i = 0; i < n; ++i)
+    bits[i] = i % 3 == 0 ? (std::uniform_real_distribution<double>(0, 1)(rng) < 0.05 ? 1 : 0) : static_cast<int>(rng() & 1);
+  RangeEncoder enc;
+  AdaptiveBit em;
+  std::vector<uint64_t> position(n);
+  for (int i = 0; i < n; ++i) {
+    if (i % 3 == 0) enc.encode(em, bits[i]);
+    else enc.encode_raw(bits[i]);
+    position[i] = enc.decoder_position();
+  }
+  enc.flush();
+  REQUIRE(enc.out().size() == position.back());
+  RangeDecoder dec;
+  dec.append(enc.out());
+  REQUIRE(dec.start());
+  AdaptiveBit dm;
+  for (int i = 0; i < n; ++i) {
+    const int b = i % 3 == 0 ? dec.decode(dm) : dec.decode_raw();
+    REQUIRE(b == bits[i]);
+    REQUIRE(dec.position() == position[i]);
+  }
+  REQUIRE_FALSE(dec.overrun());
+  const double bits_per_symbol = 8.0 * enc.out().size() / n;
+  CHECK(bits_per_symbol < (2.0 / 3 + 0.286 / 3) * 1.04);
+  CHECK(bits_per_symbol > (2.0 / 3) * 0.99);  // raw bits cannot be compressed
 }
 
 TEST_CASE("range coder: a decoder that runs past its bytes reports an overrun and reads nothing", "[coding]") {
@@ -107,7 +146,62 @@ TEST_CASE("coded layout: byte form round trip, and every malformed header refuse
   CHECK(back.finest_level == 2);
   CHECK(back.planes == 12);
   CHECK(back.delta == l.delta);
+  CHECK_FALSE(back.lazy_refinement);
   for (size_t b = 0; b < l.bands.size(); ++b) CHECK(back.bands[b].step == l.bands[b].step);
+  CHECK(back.spatial_levels == 0);
+  CHECK(bytes.size() == 20 + 4 * l.bands.size());
+  CHECK(std::string(bytes.begin(), bytes.begin() + 4) == "FWC2");
+  // The options byte carries lazy refinement.
+  CodedLayout lazy = l;
+  lazy.lazy_refinement = true;
+  const std::vector<uint8_t> lazy_bytes = serialise_layout(lazy);
+  REQUIRE(lazy_bytes.size() == bytes.size());
+  CHECK(lazy_bytes[10] == 1);
+  CHECK(bytes[10] == 0);
+  CHECK(parse_layout(lazy_bytes).lazy_refinement);
+  // The first coded servers' "FWC1": no options byte and no K (adaptive, K = 0).
+  std::vector<uint8_t> v1 = bytes;
+  v1[3] = '1';
+  v1.erase(v1.begin() + 10, v1.begin() + 12);
+  size_t used1 = 0;
+  const CodedLayout old = parse_layout(v1, &used1);
+  CHECK(used1 == v1.size());
+  CHECK_FALSE(old.lazy_refinement);
+  CHECK(old.spatial_levels == 0);
+  CHECK(old.planes == 12);
+  for (size_t b = 0; b < l.bands.size(); ++b) CHECK(old.bands[b].step == l.bands[b].step);
+
+  // Spatial levels: K = 2 spatial bands of A_2 (16 x 16 -> a 4 x 4 top band) ahead of the Fourier details.
+  CodedLayout spatial = l;
+  spatial.spatial_levels = 2;
+  spatial.bands = coded_band_order(64, 2, 2, 2);
+  REQUIRE(spatial.bands.size() == 1 + 3 * 2 + 3);
+  CHECK(spatial.bands[0].level == 4);
+  CHECK(spatial.bands[0].size == 4);
+  CHECK(spatial.bands[1].level == 4);
+  CHECK(spatial.bands[4].level == 3);
+  CHECK(spatial.bands[4].size == 8);
+  CHECK(spatial.bands[7].level == 2);
+  CHECK(spatial.bands[7].size == 16);
+  for (size_t b = 0; b < spatial.bands.size(); ++b) spatial.bands[b].step = 0.5f + static_cast<float>(b);
+  const std::vector<uint8_t> spatial_bytes = serialise_layout(spatial);
+  CHECK(spatial_bytes[11] == 2);
+  const CodedLayout spatial_back = parse_layout(spatial_bytes);
+  CHECK(spatial_back.spatial_levels == 2);
+  REQUIRE(spatial_back.bands.size() == spatial.bands.size());
+  for (size_t b = 0; b < spatial.bands.size(); ++b) CHECK(spatial_back.bands[b].step == spatial.bands[b].step);
+  // More spatial levels than A_J's side allows (16 / 2^4 = 1 < 2): refused.
+  CodedLayout deep = spatial;
+  deep.spatial_levels = 3;
+  deep.bands = coded_band_order(64, 2, 2, 3);
+  for (CodedBandInfo& b : deep.bands) b.step = 1.f;
+  CHECK_NOTHROW(validate_layout(deep));  // 16 / 2^3 = 2
+  deep.wavelet = Wavelet::kHaar;  // (so that only K can be what is refused)
+  CHECK_NOTHROW(validate_layout(deep));
+  deep.size = 32;
+  deep.bands = coded_band_order(32, 2, 2, 3);
+  for (CodedBandInfo& b : deep.bands) b.step = 1.f;
+  CHECK_THROWS_AS(validate_layout(deep), Error);  // 8 / 2^3 = 1
 
   // Every truncation.
   for (size_t n = 0; n < bytes.size(); ++n)
@@ -118,6 +212,9 @@ TEST_CASE("coded layout: byte form round trip, and every malformed header refuse
     return b;
   };
   CHECK_THROWS_AS(parse_layout(with(0, 'X')), Error);  // magic
+  CHECK_THROWS_AS(parse_layout(with(3, '3')), Error);  // "FWC3": no such coder
+  CHECK_THROWS_AS(parse_layout(with(10, 2)), Error);   // an unknown option bit
+  CHECK_THROWS_AS(parse_layout(with(11, 9)), Error);   // K = 9 spatial levels
   CHECK_THROWS_AS(parse_layout(with(4, 9)), Error);    // wavelet
   CHECK_THROWS_AS(parse_layout(with(5, 65)), Error);   // M = 65: odd
   CHECK_THROWS_AS(parse_layout(with(6, 0x40)), Error); // M = 0x4040: too large
@@ -129,7 +226,7 @@ TEST_CASE("coded layout: byte form round trip, and every malformed header refuse
   // A step that is NaN, 0, negative, infinite.
   for (float bad : {std::numeric_limits<float>::quiet_NaN(), 0.f, -1.f, std::numeric_limits<float>::infinity()}) {
     std::vector<uint8_t> b = bytes;
-    std::memcpy(&b[18 + 4 * 3], &bad, 4);
+    std::memcpy(&b[20 + 4 * 3], &bad, 4);
     CHECK_THROWS_AS(parse_layout(b), Error);
   }
 }

@@ -35,7 +35,11 @@ int main(int argc, char** argv) {
       l.planes = static_cast<int>(rng() % 20);
       l.delta = 0.01f;
       l.image_range = 1.f;
-      l.bands = coding::coded_band_order(M, J, l.finest_level);
+      l.lazy_refinement = (rng() & 1) != 0;
+      // Spatial levels of A_J where its side allows them (a top band of >= 2).
+      l.spatial_levels = static_cast<int>(rng() % 3);
+      while (l.spatial_levels > 0 && (M >> (J + l.spatial_levels)) < 2) --l.spatial_levels;
+      l.bands = coding::coded_band_order(M, J, l.finest_level, l.spatial_levels);
       for (auto& b : l.bands) b.step = 0.001f * static_cast<float>(1 + rng() % 100);
       headers.push_back(coding::serialise_layout(l));
       totals.push_back(l.total_steps());

@@ -1,5 +1,6 @@
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <numeric>
 
@@ -160,7 +161,8 @@ TEST_CASE("band encoder: a finest level above 1 codes only the coarser bands, an
     CodingOptions o;
     o.finest_level = finest;
     const EncodedView e = encode_view(view.bands, bank, o);
-    REQUIRE(e.layout.bands.size() == static_cast<size_t>(1 + 3 * (J + 1 - finest)));
+    REQUIRE(e.layout.bands.size() ==
+            static_cast<size_t>(1 + 3 * e.layout.spatial_levels + 3 * (J + 1 - finest)));
     BandDecoder d(e.layout);
     d.feed(0, e.stream, e.layout.total_steps());
     ProgressiveImage img(bank, J);
@@ -170,5 +172,50 @@ TEST_CASE("band encoder: a finest level above 1 codes only the coarser bands, an
     CHECK(std::fabs(e.packets.back().psnr_db - measured) < 3.0);
     // The whole stream of a finest level above 1 stops short of the full picture.
     CHECK(measured < 70);
+  }
+}
+
+TEST_CASE("band encoder: spatial levels of A_J start from a smaller top band and end at the same picture",
+          "[coding]") {
+  // K = 2 codes A_3 (16 x 16 at M = 128) as a 4 x 4 top band and two levels
+  // of spatial details (common/coding/spatial_dwt.h); the client undoes them
+  // before its r2c. The whole streams of K = 0 and K = 2 give the same
+  // picture to the final step's precision, and at a low rate K = 2 is better:
+  // measured here 22.2 / 22.7 dB (K = 0 / 2) at 150 bytes, 26.8 / 27.2 at
+  // 300, 32.5 / 32.7 at 600; the whole streams 81.83 / 81.84 dB.
+  const int M = 128, J = 3;
+  const auto view = testing::coded_test_view(M, Wavelet::kCdf97, J);
+  const FilterBank bank = make_filter_bank(Wavelet::kCdf97, M);
+  const Image ref = testing::exact_image(view, bank, J);
+  CodingOptions o;
+  o.spatial_levels = 0;
+  const EncodedView flat = encode_view(view.bands, bank, o);
+  o.spatial_levels = 2;
+  const EncodedView deep = encode_view(view.bands, bank, o);
+  REQUIRE(flat.layout.spatial_levels == 0);
+  REQUIRE(deep.layout.spatial_levels == 2);
+  REQUIRE(deep.layout.bands.size() == flat.layout.bands.size() + 6);
+  CHECK(deep.layout.bands[0].size == 4);
+  CHECK(coding::parse_layout(coding::serialise_layout(deep.layout)).spatial_levels == 2);
+
+  auto picture = [&](const EncodedView& e, uint64_t bytes) {
+    uint64_t steps = 0;
+    for (const RateMark& m : e.marks)
+      if (m.bytes <= bytes) steps = m.steps;
+    BandDecoder d(e.layout);
+    d.feed(0, std::span<const uint8_t>(e.stream).first(std::min<uint64_t>(bytes, e.stream.size())), steps);
+    ProgressiveImage img(bank, J);
+    d.refine(img);
+    return img.image();
+  };
+  const Image flat_full = picture(flat, flat.stream.size()), deep_full = picture(deep, deep.stream.size());
+  INFO("whole streams: K = 0 " << flat.stream.size() << " bytes, " << psnr(flat_full, ref) << " dB; K = 2 "
+                               << deep.stream.size() << " bytes, " << psnr(deep_full, ref) << " dB");
+  CHECK(psnr(deep_full, ref) > 74.0);
+  CHECK(psnr(deep_full, flat_full) > 74.0);
+  for (uint64_t bytes : {150, 300, 600}) {
+    const double f = psnr(picture(flat, bytes), ref), d = psnr(picture(deep, bytes), ref);
+    INFO(bytes << " bytes: K = 0 " << f << " dB, K = 2 " << d << " dB");
+    CHECK(d > f);
   }
 }

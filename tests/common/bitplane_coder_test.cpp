@@ -1,0 +1,168 @@
+#include <catch2/catch.hpp>
+
+#include <bit>
+#include <random>
+#include <vector>
+
+#include "common/coding/bitplane_coder.h"
+#include "common/coding/coded_layout.h"
+
+using namespace fwvr;
+using namespace fwvr::coding;
+
+namespace {
+
+// A layout of M = 48, J = 2 (bands of 12 and 24: blocks of 8 x 8 and the
+// 4-wide partial blocks at the right and bottom edges), with magnitudes
+// drawn like wavelet coefficients: most zero, the rest geometric in size,
+// a few large ones clustered in the approximation.
+struct RandomBands {
+  CodedLayout layout;
+  std::vector<std::vector<uint32_t>> q;
+  std::vector<std::vector<uint8_t>> neg;
+};
+
+RandomBands random_bands(unsigned seed, bool lazy) {
+  RandomBands r;
+  CodedLayout& l = r.layout;
+  l.wavelet = Wavelet::kHaar;
+  l.size = 48;
+  l.levels = 2;
+  l.finest_level = 1;
+  l.delta = 1.f;
+  l.image_range = 1.f;
+  l.lazy_refinement = lazy;
+  l.bands = coded_band_order(48, 2, 1);
+  for (CodedBandInfo& b : l.bands) b.step = 1.f;
+  std::mt19937 rng(seed);
+  uint32_t all = 0;
+  for (size_t b = 0; b < l.bands.size(); ++b) {
+    const int L = l.bands[b].size;
+    std::vector<uint32_t> q(static_cast<size_t>(L) * L);
+    std::vector<uint8_t> neg(q.size());
+    for (size_t i = 0; i < q.size(); ++i) {
+      const int planes = b == 0 ? 10 + static_cast<int>(rng() % 4) : (rng() % 3 == 0 ? 0 : static_cast<int>(rng() % 8));
+      q[i] = planes == 0 ? 0 : (1u << (planes - 1)) | (static_cast<uint32_t>(rng()) & ((1u << (planes - 1)) - 1));
+      neg[i] = static_cast<uint8_t>(rng() & 1);
+      all |= q[i];
+    }
+    r.q.push_back(std::move(q));
+    r.neg.push_back(std::move(neg));
+  }
+  l.planes = std::bit_width(all);
+  return r;
+}
+
+// The encoder's state as band_encoder.cpp fills it: q, |u| (here q + 0.5),
+// the sign flags, each block's top plane.
+void fill(BitplaneCoder<EncoderSide>& coder, const RandomBands& r) {
+  for (size_t b = 0; b < r.q.size(); ++b) {
+    BandCodingState& s = coder.bands()[b];
+    s.mag = r.q[b];
+    s.absu.resize(s.mag.size());
+    s.block_top.assign(static_cast<size_t>(s.blocks) * s.blocks, 0);
+    for (int row = 0; row < s.size; ++row)
+      for (int c = 0; c < s.size; ++c) {
+        const size_t i = static_cast<size_t>(row) * s.size + c;
+        s.absu[i] = static_cast<float>(s.mag[i]) + 0.5f;
+        if (r.neg[b][i]) s.flags[s.flag_index(row, c)] |= kNeg;
+        uint8_t& t = s.block_top[static_cast<size_t>(row / kBlockSide) * s.blocks + c / kBlockSide];
+        t = std::max<uint8_t>(t, static_cast<uint8_t>(std::bit_width(s.mag[i])));
+      }
+  }
+}
+
+template <class A, class B>
+void require_same_state(const BitplaneCoder<A>& a, const BitplaneCoder<B>& b) {
+  for (size_t k = 0; k < a.bands().size(); ++k) {
+    const BandCodingState& x = a.bands()[k];
+    const BandCodingState& y = b.bands()[k];
+    REQUIRE(x.value == y.value);
+    REQUIRE(x.known == y.known);
+    REQUIRE(x.sig == y.sig);
+    REQUIRE(x.active == y.active);
+    // Significance and the neighbour bits (the encoder pre-sets kNeg on every negative coefficient).
+    for (size_t i = 0; i < x.flags.size(); ++i) REQUIRE((x.flags[i] & ~kNeg) == (y.flags[i] & ~kNeg));
+  }
+}
+
+std::vector<uint8_t> encode_all(const RandomBands& r) {
+  RangeEncoder enc;
+  BitplaneCoder<EncoderSide> coder(r.layout);
+  coder.side.coder = &enc;
+  fill(coder, r);
+  while (!coder.finished()) coder.code_step();
+  enc.flush();
+  return enc.out();
+}
+
+}  // namespace
+
+TEST_CASE("bit-plane coder: encoder and decoder hold the same state after every step, and the last step gives q",
+          "[coding]") {
+  for (bool lazy : {false, true}) {
+    const RandomBands r = random_bands(21, lazy);
+    const std::vector<uint8_t> stream = encode_all(r);
+    // A second encoder and a decoder in lockstep; the decoder reads only up
+    // to the byte position the encoder reports after each step.
+    RangeEncoder enc;
+    BitplaneCoder<EncoderSide> e(r.layout);
+    e.side.coder = &enc;
+    fill(e, r);
+    RangeDecoder dec;
+    dec.append(stream);
+    REQUIRE(dec.start());
+    BitplaneCoder<DecoderSide> d(r.layout);
+    d.side.coder = &dec;
+    std::mt19937 rng(4);
+    while (!e.finished()) {
+      e.code_step();
+      d.code_step();
+      REQUIRE(dec.position() == enc.decoder_position());
+      if (rng() % 97 == 0 || e.finished()) require_same_state(e, d);
+    }
+    REQUIRE(d.finished());
+    for (size_t b = 0; b < r.q.size(); ++b) {
+      const BandCodingState& s = d.bands()[b];
+      for (int row = 0; row < s.size; ++row)
+        for (int c = 0; c < s.size; ++c) {
+          const size_t i = static_cast<size_t>(row) * s.size + c;
+          INFO("lazy " << lazy << " band " << b << " (" << row << ", " << c << ")");
+          REQUIRE(s.value[i] == r.q[b][i]);
+          const uint16_t f = s.flags[s.flag_index(row, c)];
+          REQUIRE(((f & kSig) != 0) == (r.q[b][i] != 0));
+          if (r.q[b][i]) REQUIRE(((f & kNeg) != 0) == (r.neg[b][i] != 0));
+        }
+    }
+  }
+}
+
+TEST_CASE("bit-plane coder: lazy and adaptive refinement take the same decisions, only the bytes differ",
+          "[coding]") {
+  // The schedule and every decision are the same in both modes (only how a
+  // later refinement bit is entropy coded differs), so after any step count
+  // the two decoders hold the same state.
+  const RandomBands a = random_bands(8, false), z = random_bands(8, true);
+  const std::vector<uint8_t> sa = encode_all(a), sz = encode_all(z);
+  CHECK(sa != sz);
+  std::mt19937 rng(9);
+  for (int trial = 0; trial < 8; ++trial) {
+    const uint64_t steps = trial == 0 ? a.layout.total_steps() : rng() % (a.layout.total_steps() + 1);
+    RangeDecoder da, dz;
+    da.append(sa);
+    dz.append(sz);
+    REQUIRE(da.start());
+    REQUIRE(dz.start());
+    BitplaneCoder<DecoderSide> ca(a.layout), cz(z.layout);
+    ca.side.coder = &da;
+    cz.side.coder = &dz;
+    for (uint64_t k = 0; k < steps; ++k) {
+      ca.code_step();
+      cz.code_step();
+    }
+    INFO("after " << steps << " steps");
+    require_same_state(ca, cz);
+    REQUIRE_FALSE(da.overrun());
+    REQUIRE_FALSE(dz.overrun());
+  }
+}
