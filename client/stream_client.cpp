@@ -203,7 +203,10 @@ v1::ViewRequest make_view_request(const ViewParams& p, uint64_t request_id) {
   r.set_size(static_cast<uint32_t>(std::max(0, p.size)));
   r.set_pixel_size(p.pixel);
   r.set_fit(p.fit);
-  r.set_levels(static_cast<uint32_t>(std::max(0, p.levels)));
+  int levels = std::max(0, p.levels);
+  if (p.levels_at_most && p.size >= 2 && p.size % 2 == 0) levels = std::min(levels, std::max(1, max_levels(p.wavelet, p.size)));
+  r.set_levels(static_cast<uint32_t>(levels));
+  r.set_levels_at_most(p.levels_at_most);
   r.set_wavelet(wavelet_name(p.wavelet));
   r.set_kernel(p.kernel);
   r.set_tolerance(p.tolerance);

@@ -19,6 +19,10 @@ struct ViewParams {
   double pixel = 0;                 // s, world units; 0: dataset default (the fit)
   bool fit = false;                 // s = largest extent / M, whatever `pixel` says
   int levels = 3;
+  // `levels` is the most wanted: the view gets the deepest J <= levels the
+  // wavelet allows at its M (the server's rule, common/wavelet_filters.h
+  // max_levels; the client applies it too when it knows M, for older servers).
+  bool levels_at_most = false;
   Wavelet wavelet = kDefaultWavelet;
   std::string kernel;               // "": the dataset's
   double tolerance = 0;             // NRMSE the view must meet (docs/method.md section 6); 0 = none

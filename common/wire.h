@@ -36,13 +36,16 @@ namespace fwvr {
 // Protocol versions this build speaks (Hello.min_version..max_version).
 // 1: one Band message per band. 2: bands may be split into chunks
 // (Band.chunk_offset / band_bytes, see BandAssembler). 3: the embedded coded
-// stream (CodedPacket), budgets, target PSNR and resume (CacheState).
+// stream (CodedPacket), budgets, target PSNR and resume (CacheState). 4: a
+// request naming no wavelet gets cdf97 (before: haar), the coded stream's
+// best (docs/results.md); the messages are those of version 3.
 // fwvr-server's TCP port, and the clients', unless --port says otherwise.
 inline constexpr uint16_t kDefaultPort = 7341;
-inline constexpr uint32_t kProtocolVersion = 3;
+inline constexpr uint32_t kProtocolVersion = 4;
 inline constexpr uint32_t kMinProtocolVersion = 1;
 inline constexpr uint32_t kFirstChunkedVersion = 2;
 inline constexpr uint32_t kFirstCodedVersion = 3;
+inline constexpr uint32_t kFirstCdf97DefaultVersion = 4;
 
 // Client -> server frames are small (the largest, a ViewRequest, is ~100 bytes).
 inline constexpr size_t kMaxClientFrameBytes = 64 * 1024;

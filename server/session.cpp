@@ -458,6 +458,7 @@ void Session::on_view(const v1::ViewRequest& request) {
   // bands), so the settled request after a drag continues the same stream.
   v1::ViewRequest planned = request;
   if (coded) planned.set_interacting(false);
+  if (planned.wavelet().empty()) planned.set_wavelet(version_ >= kFirstCdf97DefaultVersion ? "cdf97" : "haar");
   // A raw view queues each band in chunks of chunk_bytes_; a coded one
   // queues packets, and its bands are held to one whole-band frame.
   ViewLimits limits;

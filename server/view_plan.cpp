@@ -87,6 +87,9 @@ ViewPlan checked_plan(const v1::ViewRequest& request, const Dataset& dataset, in
   require(plan.size <= limits.max_image_size,
           "default image size " + std::to_string(plan.size) + " of dataset " + dataset.name +
               " exceeds the server's limit of " + std::to_string(limits.max_image_size) + "; give a size");
+  // levels_at_most: the deepest J the wavelet allows at M (M is a multiple
+  // of 2^J for the requested J, so of 2^J' for every J' <= J).
+  if (request.levels_at_most()) plan.levels = std::min(plan.levels, std::max(1, max_levels(plan.wavelet, plan.size)));
   check_levels(plan.wavelet, plan.size, plan.levels);
 
   if (request.fit() || request.pixel_size() == 0) {

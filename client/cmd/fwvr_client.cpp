@@ -32,6 +32,15 @@ Vec3 rotate_about(const Vec3& v, const Vec3& axis, double angle) {
   return c * v + s * cross(k, v) + (dot(k, v) * (1 - c)) * k;
 }
 
+// The default wavelet at image size M: cdf97, the coded stream's best
+// (docs/results.md), as fwvr-render's coded default; haar where cdf97 allows
+// no level at all (4 R_1 = 28 > M, common/wavelet_filters.h), so that a
+// default request never fails at a small M. M = 0 (unknown): cdf97.
+Wavelet default_wavelet(int size) {
+  const bool fits = size <= 0 || size % 2 != 0 || max_levels(kDefaultCodedWavelet, size) >= 1;
+  return fits ? kDefaultCodedWavelet : Wavelet::kHaar;
+}
+
 // What fwvr-client takes besides StreamClientOptions and ViewParams.
 struct CommandLine {
   bool headless = false, list = false;
@@ -40,7 +49,7 @@ struct CommandLine {
   int orbit = 1;
   int retries = 0;
   std::string prefix, format = "exr", log_path, dataset;
-  std::string wavelet = wavelet_name(kDefaultWavelet);
+  std::string wavelet;  // "": default_wavelet(M)
 };
 
 std::pair<int, int> parse_viewport(const std::string& text) {
@@ -83,8 +92,11 @@ void add_options(CLI::App& app, CommandLine& c, StreamClientOptions& co, ViewPar
   auto* pixel = app.add_option("--pixel", p.pixel, "Pixel size in world units (0: the dataset's)")
                     ->type_name("S")->check(kFinite)->check(CLI::Range(0.0, 1e9))->group(view);
   app.add_flag("--fit", p.fit, "Fit the volume in the image")->excludes(pixel)->group(view);
-  app.add_option("--levels", p.levels, "Wavelet levels J")->check(CLI::Range(0, 30))->group(view);
-  app.add_option("--wavelet", c.wavelet, "Wavelet: " + join_names(wavelet_names()))
+  app.add_option("--levels", p.levels,
+                 "Wavelet levels J (default: 3, or the most the wavelet allows at the size; given: exactly J)")
+      ->check(CLI::Range(0, 30))->group(view);
+  app.add_option("--wavelet", c.wavelet,
+                 "Wavelet: " + join_names(wavelet_names()) + " (default: cdf97, or haar where cdf97 allows no level, M < 28)")
       ->check(checked_by([](const std::string& t) { parse_wavelet(t); }, ""))->group(view);
   app.add_option("--kernel", p.kernel, "Interpolation kernel (default: the dataset's)")->group(view);
   app.add_option("--tolerance", p.tolerance,
@@ -126,7 +138,9 @@ int run(int argc, char** argv) {
   add_options(app, c, co, p);
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
   co.timeout = std::chrono::milliseconds(c.timeout_ms);
-  p.wavelet = parse_wavelet(c.wavelet);
+  p.wavelet = c.wavelet.empty() ? default_wavelet(p.size) : parse_wavelet(c.wavelet);
+  // A default request never fails for a long filter at a small M (cdf97: J <= 1 at M = 32).
+  p.levels_at_most = app.count("--levels") == 0;
   if (!c.viewport.empty()) std::tie(co.viewport_width, co.viewport_height) = parse_viewport(c.viewport);
   const int orbit = c.orbit;
   const std::string prefix = c.prefix, format = c.format, log_path = c.log_path;
@@ -158,7 +172,8 @@ int run(int argc, char** argv) {
       require(!datasets.empty(), "the server serves no datasets");
       dataset = datasets.front().name();
     }
-    client->open_dataset(dataset);
+    const v1::DatasetInfo info = client->open_dataset(dataset);
+    if (c.wavelet.empty() && p.size == 0) p.wavelet = default_wavelet(static_cast<int>(info.default_image_size()));
   }
 
   std::ofstream log_file;

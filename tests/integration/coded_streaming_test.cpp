@@ -78,7 +78,7 @@ TEST_CASE("coded views: whole stream close to the direct picture and PSNR estima
   Server s;
   StreamClient c(s.client());
   c.connect();
-  CHECK(c.server_hello().version() == 3);
+  CHECK(c.server_hello().version() == kProtocolVersion);
   c.open_dataset("phantom");
   for (const char* wavelet : {"haar", "cdf97"}) {
     const int J = std::string(wavelet) == "haar" ? 3 : 2;  // cdf97 at M = 64: J <= 2
