@@ -24,6 +24,8 @@ foreach(src ${FWVR_BENCH_SOURCES})
 endforeach()
 if(TARGET fwvr-bandwidth-bench)
   target_link_libraries(fwvr-bandwidth-bench PRIVATE ZLIB::ZLIB)  # deflate estimate of the bands
+  # The CT head of the coded sections through the project's data option (overridden by --data).
+  target_compile_definitions(fwvr-bandwidth-bench PRIVATE FWVR_DATA_DIR="${FWVR_DATA_DIR}")
 endif()
 if(TARGET fwvr-coding-bench)
   # OpenJPEG's decoder in process (its decode time per refresh, docs/coding.md).

@@ -46,9 +46,12 @@
 //                 time to 30..60 dB, and JPEG 2000's bytes for that PSNR (quality
 //                 layers of the same render, interpolated) / rate + round trip + 20 ms;
 //   drag, drag_events  the 10 Hz scripted drag at 128 kbit/s + 50 ms round trip,
-//                 coded and raw in one run (the viewer's one-in-flight policy):
-//                 pictures per second and the median PSNR of the pictures
-//                 against the float render of their own direction.
+//                 coded (policies pipelined and one_in_flight) and raw
+//                 (one_in_flight) in one run: pictures per second and the
+//                 median PSNR of the pictures against the float render of
+//                 their own direction.
+// The coded sections (ttq, drag) add the CT head from --data (CMake's
+// FWVR_DATA_DIR), skipped with a notice when it is absent.
 // Options: --phantom N (256; with M = N the pixel is one voxel), --size M (256), --levels J (3), --wavelet W
 // (haar), --drag-s S (3), --quick (phantom 128, M 128, 1 s drag, fewer runs),
 // --csv PREFIX, --tmp DIR (JPEG 2000 scratch, default /tmp), --dump DIR (reference
@@ -88,8 +91,13 @@
 #include "common/timing.h"
 #include "server/quantiser.h"
 #include "server/slice_extractor.h"
+#include "server/volume_io.h"
 #include "server/stream_server.h"
 #include "server/view_plan.h"
+
+#ifndef FWVR_DATA_DIR
+#define FWVR_DATA_DIR ""
+#endif
 
 namespace {
 
@@ -813,9 +821,9 @@ void resume_section(const std::shared_ptr<DatasetRegistry>& registry, const Setu
 
 // The server's own float picture of a view (FVR: the slice, one c2r), the
 // reference of the coded sections' PSNRs.
-Image float_render(const DatasetRegistry& registry, const ViewParams& p) {
-  const Dataset* ds = registry.find("phantom");
-  require(ds != nullptr, "phantom dataset missing");
+Image float_render(const DatasetRegistry& registry, const std::string& dataset, const ViewParams& p) {
+  const Dataset* ds = registry.find(dataset);
+  require(ds != nullptr, dataset + " dataset missing");
   const ViewPlan plan = plan_view(make_view_request(p, 1), *ds, 0, ViewLimits{});
   SliceRequest r;
   r.basis = plan.basis;
@@ -842,63 +850,75 @@ double j2k_bytes_for(const std::vector<std::pair<double, double>>& points, doubl
 }
 
 // Time to quality of one settled view over a shaped link with a 50 ms round
-// trip (25 ms each way): every picture's PSNR against the server's float
-// render as it arrives (coded: the client refreshes on every packet,
-// refresh_ms = 0; raw: per stage), and the time to 40 and 50 dB next to
-// JPEG 2000's bytes for that PSNR / rate + round trip + 20 ms.
-void ttq_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& s, const References& ref,
-                 const std::string& tmp_dir, const std::string& prefix) {
-  Csv curve(prefix, "ttq_curve", "kbps,rtt_ms,mode,ms,wire_bytes,stream_bytes,psnr_estimate_db,psnr_render_db,refresh_ms");
+// trip (25 ms each way), per dataset and view size: every picture's PSNR
+// against the server's float render of that view as it arrives (coded: the
+// client refreshes on every packet, refresh_ms = 0; raw: per stage), and the
+// time to 30..60 dB next to JPEG 2000's bytes for that PSNR (quality layers
+// of the same render, interpolated in log bytes) / rate + round trip + 20 ms.
+void ttq_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& s,
+                 const std::vector<std::string>& datasets, const std::vector<int>& sizes, const std::string& tmp_dir,
+                 const std::string& prefix) {
+  Csv curve(prefix, "ttq_curve",
+            "dataset,size,kbps,rtt_ms,mode,ms,wire_bytes,stream_bytes,psnr_estimate_db,psnr_render_db,refresh_ms");
   Csv summary(prefix, "ttq",
-              "kbps,rtt_ms,mode,target_db,ms,wire_bytes,j2k_bytes,j2k_model_ms,ratio_to_j2k_model");
-  const PngWindow win = auto_window(ref.render);
-  std::vector<std::pair<double, double>> j2k;
-  for (const RdRow& r : jpeg2000_layer_rows(ref.render, win, tmp_dir + "/fwvr_ttq_" + std::to_string(::getpid())))
-    j2k.emplace_back(psnr(r.image, ref.render), r.bytes);
-  std::sort(j2k.begin(), j2k.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
+              "dataset,size,kbps,rtt_ms,mode,target_db,ms,wire_bytes,j2k_bytes,j2k_model_ms,ratio_to_j2k_model");
   const double rtt = 50;
-  for (double kbps : {128.0, 1000.0}) {
-    for (const std::string mode : {"embedded", "raw"}) {
-      StreamClientOptions co;
-      co.refresh_ms = 0;
-      bench::LoopbackLink link(registry, bench::quiet_server_options(kbps, rtt / 2), std::chrono::milliseconds(120000),
-                               "phantom", co);
+  const std::vector<double> targets = {30, 35, 40, 45, 50, 60};
+  for (const std::string& dataset : datasets) {
+    for (int size : sizes) {
       ViewParams p = s.params();
-      p.coding = mode;
-      std::map<double, std::pair<double, uint64_t>> first;  // target -> (ms, wire bytes)
-      link.client().render(p, [&](const StageEvent& e) {
-        const double q = psnr(*e.image, ref.render);
-        curve.row("%.0f,%.0f,%s,%.1f,%llu,%llu,%.2f,%.2f,%.3f", kbps, rtt, mode.c_str(), e.ms_since_request,
-                  static_cast<unsigned long long>(e.bytes_received), static_cast<unsigned long long>(e.stream_bytes),
-                  e.psnr_db, db(q), e.reconstruction_ms);
-        for (double target : {30.0, 35.0, 40.0, 45.0, 50.0, 60.0})
-          if (q >= target && !first.count(target)) first[target] = {e.ms_since_request, e.bytes_received};
-      });
-      for (double target : {30.0, 35.0, 40.0, 45.0, 50.0, 60.0}) {
-        const double jb = j2k_bytes_for(j2k, target);
-        const double model = jb * 8 / kbps + rtt + 20;
-        const auto it = first.find(target);
-        const double ms = it == first.end() ? NAN : it->second.first;
-        summary.row("%.0f,%.0f,%s,%.0f,%.1f,%llu,%.0f,%.1f,%.2f", kbps, rtt, mode.c_str(), target, ms,
-                    static_cast<unsigned long long>(it == first.end() ? 0 : it->second.second), jb, model, ms / model);
+      p.size = size;
+      const Image render = float_render(*registry, dataset, p);
+      const PngWindow win = auto_window(render);
+      std::vector<std::pair<double, double>> j2k;
+      for (const RdRow& r : jpeg2000_layer_rows(render, win, tmp_dir + "/fwvr_ttq_" + std::to_string(::getpid())))
+        j2k.emplace_back(psnr(r.image, render), r.bytes);
+      std::sort(j2k.begin(), j2k.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
+      for (double kbps : {128.0, 1000.0}) {
+        for (const std::string mode : {"embedded", "raw"}) {
+          StreamClientOptions co;
+          co.refresh_ms = 0;
+          bench::LoopbackLink link(registry, bench::quiet_server_options(kbps, rtt / 2),
+                                   std::chrono::milliseconds(120000), dataset, co);
+          p.coding = mode;
+          std::map<double, std::pair<double, uint64_t>> first;  // target -> (ms, wire bytes)
+          link.client().render(p, [&](const StageEvent& e) {
+            const double q = psnr(*e.image, render);
+            curve.row("%s,%d,%.0f,%.0f,%s,%.1f,%llu,%llu,%.2f,%.2f,%.3f", dataset.c_str(), size, kbps, rtt,
+                      mode.c_str(), e.ms_since_request, static_cast<unsigned long long>(e.bytes_received),
+                      static_cast<unsigned long long>(e.stream_bytes), e.psnr_db, db(q), e.reconstruction_ms);
+            for (double target : targets)
+              if (q >= target && !first.count(target)) first[target] = {e.ms_since_request, e.bytes_received};
+          });
+          for (double target : targets) {
+            const double jb = j2k_bytes_for(j2k, target);
+            const double model = jb * 8 / kbps + rtt + 20;
+            const auto it = first.find(target);
+            const double ms = it == first.end() ? NAN : it->second.first;
+            summary.row("%s,%d,%.0f,%.0f,%s,%.0f,%.1f,%llu,%.0f,%.1f,%.2f", dataset.c_str(), size, kbps, rtt,
+                        mode.c_str(), target, ms,
+                        static_cast<unsigned long long>(it == first.end() ? 0 : it->second.second), jb, model,
+                        ms / model);
+          }
+          std::fprintf(stderr, "ttq: %s %d^2 %.0f kbit/s %s done\n", dataset.c_str(), size, kbps, mode.c_str());
+        }
       }
     }
   }
 }
 
 // The 10 Hz scripted drag at 128 kbit/s with a 50 ms round trip, coded and
-// raw in one run, with the viewer's policy (one interacting request in
-// flight; the next with the newest direction once the previous is
-// complete), then a settle: pictures per second during the drag and the
+// raw in one run, then a settle: pictures per second during the drag and the
 // PSNR of each request's last picture against the float render of its own
-// direction. Coded interacting requests give a 100 ms frame interval, so
-// the server sizes their budget from the client's measurements.
-void drag_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& s, double drag_s,
-                  const std::string& prefix) {
-  Csv summary(prefix, "drag",
-              "kbps,rtt_ms,coding,hz,drag_s,requests,pictures,pictures_per_s,refreshes_per_s,median_psnr_db,"
-              "min_psnr_db,median_bytes,median_first_image_ms,settle_done_ms,settle_bytes,settle_psnr_db");
-  Csv events(prefix, "drag_events", "kbps,rtt_ms,coding,request,tick,sent_ms,first_image_ms,done_ms,bytes,psnr_db");
+// direction. Policies: one_in_flight (the viewer's until now: the next
+// request, with the newest direction, once the previous view is complete;
+// the server sizes a coded view's budget from the client's measured rate,
+// round trip and the 100 ms frame interval) and, coded, pipelined (the next
+// request once StreamClient::next_view_due(): the previous view's remaining
+// bytes take about a round trip, and it queues behind them; its budget is
+// the whole interval's bytes).
+void drag_runs(const std::shared_ptr<DatasetRegistry>& registry, const Setup& s, const std::string& dataset,
+               double drag_s, Csv& summary, Csv& events) {
   const double hz = 10, kbps = 128, rtt = 50;
   const int ticks = std::max(1, static_cast<int>(std::lround(drag_s * hz)));
   const auto dir = [&](int k) {
@@ -911,17 +931,31 @@ void drag_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup&
     if (it != renders.end()) return it->second;
     ViewParams p = s.params();
     p.direction = dir(k);
-    return renders[k] = float_render(*registry, p);
+    return renders[k] = float_render(*registry, dataset, p);
   };
-  for (const std::string coding : {"embedded", "raw"}) {
-    bench::LoopbackLink link(registry, bench::quiet_server_options(kbps, rtt / 2), std::chrono::milliseconds(60000));
+  struct Run {
+    std::string coding, policy;
+    double frame_interval_ms;
+  };
+  // The pipelined drag at the drag's own 100 ms and at 125 ms (8 pictures/s).
+  const std::vector<Run> runs = {{"embedded", "pipelined", 100},
+                                 {"embedded", "pipelined", 125},
+                                 {"embedded", "one_in_flight", 100},
+                                 {"raw", "one_in_flight", 100}};
+  for (const Run& run : runs) {
+    const std::string& coding = run.coding;
+    const std::string& policy = run.policy;
+    const bool pipelined = policy == "pipelined";
+    bench::LoopbackLink link(registry, bench::quiet_server_options(kbps, rtt / 2), std::chrono::milliseconds(60000),
+                             dataset);
     Driver d(link.client(), link.server());
     d.capture_images();
     const auto t0 = Clock::now();
     d.set_origin(t0);
     ViewParams p = s.params();
     p.coding = coding;
-    p.frame_interval_ms = 1000 / hz;
+    p.frame_interval_ms = run.frame_interval_ms;
+    p.pipelined = pipelined;
     const auto tick_time = [&](int k) { return t0 + std::chrono::microseconds(static_cast<long>(k * 1e6 / hz)); };
     std::map<uint64_t, int> tick_of;
     int sent_tick = -1;
@@ -930,7 +964,8 @@ void drag_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup&
     auto outstanding_at = Clock::now();
     for (auto now = Clock::now(); now < tick_time(ticks); now = Clock::now()) {
       const int k = std::min(ticks - 1, static_cast<int>(ms_since(t0) * hz / 1000));
-      const bool free = outstanding == 0 || d.completed(outstanding) || now - outstanding_at > give_up;
+      const bool free = outstanding == 0 || d.completed(outstanding) || (pipelined && link.client().next_view_due()) ||
+                        now - outstanding_at > give_up;
       if (free && k != sent_tick) {
         p.direction = dir(k);
         p.interacting = true;
@@ -945,6 +980,7 @@ void drag_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup&
     const int refreshes = d.frames_shown_between(0, drag_end_ms);
     p.direction = dir(ticks - 1);
     p.interacting = false;
+    p.pipelined = false;
     const uint64_t settle = d.send(p, t0);
     tick_of[settle] = ticks - 1;
     d.finish(settle, Clock::now() + std::chrono::seconds(60));
@@ -955,7 +991,8 @@ void drag_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup&
       const int k = tick_of[r.id];
       const Image* img = d.last_image(r.id);
       const double q = img ? db(psnr(*img, render_of(k))) : NAN;
-      events.row("%.0f,%.0f,%s,%llu,%d,%.1f,%.1f,%.1f,%llu,%.2f", kbps, rtt, coding.c_str(),
+      events.row("%s,%d,%.0f,%.0f,%s,%s,%.0f,%llu,%d,%.1f,%.1f,%.1f,%llu,%.2f", dataset.c_str(), s.size, kbps, rtt,
+                 coding.c_str(), policy.c_str(), run.frame_interval_ms,
                  static_cast<unsigned long long>(r.id), k, r.sent_ms, r.first_image_ms, r.done_ms,
                  static_cast<unsigned long long>(r.bytes), q);
       if (!r.interacting) {
@@ -972,11 +1009,23 @@ void drag_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup&
     }
     const double min_psnr = psnrs.empty() ? NAN : *std::min_element(psnrs.begin(), psnrs.end());
     const RequestLog& st = d.logs().back();
-    summary.row("%.0f,%.0f,%s,%.0f,%.1f,%d,%d,%.2f,%.2f,%.2f,%.2f,%.0f,%.1f,%.1f,%llu,%.2f", kbps, rtt, coding.c_str(),
-                hz, drag_end_ms / 1000, requests, pictures, pictures / (drag_end_ms / 1000),
+    summary.row("%s,%d,%.0f,%.0f,%s,%s,%.0f,%.0f,%.1f,%d,%d,%.2f,%.2f,%.2f,%.2f,%.0f,%.1f,%.1f,%llu,%.2f",
+                dataset.c_str(), s.size, kbps, rtt, coding.c_str(), policy.c_str(), run.frame_interval_ms, hz, drag_end_ms / 1000, requests, pictures, pictures / (drag_end_ms / 1000),
                 refreshes / (drag_end_ms / 1000), median(psnrs), min_psnr, median(bytes), median(first), st.done_ms,
                 static_cast<unsigned long long>(st.bytes), settle_psnr);
   }
+}
+
+void drag_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& s,
+                  const std::vector<std::string>& datasets, double drag_s, const std::string& prefix) {
+  Csv summary(prefix, "drag",
+              "dataset,size,kbps,rtt_ms,coding,policy,frame_interval_ms,hz,drag_s,requests,pictures,pictures_per_s,"
+              "refreshes_per_s,median_psnr_db,min_psnr_db,median_bytes,median_first_image_ms,settle_done_ms,settle_bytes,"
+              "settle_psnr_db");
+  Csv events(prefix, "drag_events",
+             "dataset,size,kbps,rtt_ms,coding,policy,frame_interval_ms,request,tick,sent_ms,first_image_ms,done_ms,bytes,"
+             "psnr_db");
+  for (const std::string& dataset : datasets) drag_runs(registry, s, dataset, drag_s, summary, events);
 }
 
 int run(int argc, char** argv) {
@@ -985,7 +1034,8 @@ int run(int argc, char** argv) {
   s.levels = 3;
   std::string wavelet = wavelet_name(kDefaultWavelet);
   double drag_s = 3.0;
-  std::string prefix, tmp = "/tmp", dump, only;
+  std::string prefix, tmp = "/tmp", dump, only, data = FWVR_DATA_DIR;
+  std::vector<int> coded_sizes;
   CLI::App app{"fwvr-bandwidth-bench: progressive streaming over simulated slow links.", "fwvr-bandwidth-bench"};
   setup_app(app);
   app.add_flag("--quick", quick, "Smoke run: 128^3 phantom, 128^2 views, 1 s drag");
@@ -999,12 +1049,18 @@ int run(int argc, char** argv) {
   app.add_option("--csv", prefix, "CSV file prefix (default: stdout)")->type_name("PREFIX");
   app.add_option("--tmp", tmp, "Folder for temporary files")->type_name("DIR");
   app.add_option("--dump", dump, "Write the stage images with this prefix")->type_name("PREFIX");
+  app.add_option("--data", data, "Folder of the real volumes: the coded sections add the CT head "
+                 "(cthead_stanford/CThead.nhdr), skipped with a notice when absent; \"\": none")
+      ->type_name("DIR")->default_str("CMake's FWVR_DATA_DIR");
+  app.add_option("--coded-sizes", coded_sizes, "View sizes of the ttq section")->check(CLI::Range(16, 2048))
+      ->default_str("256 512, --size with --quick");
   app.add_option("--only", only, "That section alone (coded = ttq + drag)")
       ->check(CLI::IsMember({"resume", "interaction", "rd", "ttq", "drag", "coded"}));
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
   if (!app.count("--phantom")) s.phantom = quick ? 128 : 256;
   if (!app.count("--size")) s.size = quick ? 128 : 256;
   if (!app.count("--drag-s")) drag_s = quick ? 1.0 : 3.0;
+  if (coded_sizes.empty()) coded_sizes = quick ? std::vector<int>{s.size} : std::vector<int>{256, 512};
   s.wavelet = parse_wavelet(wavelet);
 
   init_fft();
@@ -1013,13 +1069,27 @@ int run(int argc, char** argv) {
   auto registry = std::make_shared<DatasetRegistry>();
   registry->add("phantom", voxelise_phantom({s.phantom, s.phantom, s.phantom}), SpectrumOptions{});
   const References ref = make_references(s);
+  // The coded sections' datasets: the phantom, and the CT head when present
+  // (not with --quick).
+  const auto coded_datasets = [&] {
+    std::vector<std::string> names = {"phantom"};
+    const std::string ct = data + "/cthead_stanford/CThead.nhdr";
+    if (quick || data.empty()) return names;
+    if (!std::filesystem::exists(ct)) {
+      std::fprintf(stderr, "notice: %s missing, the CT head is left out of the coded sections\n", ct.c_str());
+      return names;
+    }
+    if (!registry->find("cthead")) registry->add("cthead", read_volume(ct), SpectrumOptions{});
+    names.push_back("cthead");
+    return names;
+  };
 
   if (only == "resume") {  // rerun of one section
     resume_section(registry, s, quick, prefix);
     return 0;
   }
-  if (only == "ttq" || only == "coded") ttq_section(registry, s, ref, tmp, prefix);
-  if (only == "drag" || only == "coded") drag_section(registry, s, drag_s, prefix);
+  if (only == "ttq" || only == "coded") ttq_section(registry, s, coded_datasets(), coded_sizes, tmp, prefix);
+  if (only == "drag" || only == "coded") drag_section(registry, s, coded_datasets(), drag_s, prefix);
   if (only == "ttq" || only == "drag" || only == "coded") return 0;
   if (only == "interaction") {
     interaction_section(registry, s, drag_s, quick, prefix);
@@ -1041,8 +1111,8 @@ int run(int argc, char** argv) {
   rd_section(*registry, s, ref, runs.at({10000, 0}), tmp, prefix);
   interaction_section(registry, s, drag_s, quick, prefix);
   resume_section(registry, s, quick, prefix);
-  ttq_section(registry, s, ref, tmp, prefix);
-  drag_section(registry, s, drag_s, prefix);
+  ttq_section(registry, s, coded_datasets(), coded_sizes, tmp, prefix);
+  drag_section(registry, s, coded_datasets(), drag_s, prefix);
   return 0;
 }
 

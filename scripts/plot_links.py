@@ -201,31 +201,41 @@ def plot_peers(out_dir):
 
 def plot_ttq(out_dir):
     """Time to quality (protocol v3): PSNR against time since the request for
-    the coded stream and the raw bands at each rate, with JPEG 2000's model
-    time (its bytes for that PSNR / rate + round trip + 20 ms) as markers."""
+    the coded stream and the raw bands, one row per dataset and view size,
+    one column per rate, with JPEG 2000's model time (its bytes for that PSNR
+    / rate + round trip + 20 ms) as markers. CSVs from before the dataset
+    columns are the phantom at 256^2."""
     curve = read_csv(os.path.join(out_dir, "ttq_curve.csv"))
     summary = read_csv(os.path.join(out_dir, "ttq.csv"))
     if not curve or not summary:
         return
+
+    def case(r):
+        return (r.get("dataset", "phantom"), int(num(r.get("size", 256))))
+
+    cases = sorted({case(r) for r in curve}, key=lambda c: (c[0] != "phantom", c[0], c[1]))
     rates = sorted({num(r["kbps"]) for r in curve})
-    fig, axes = plt.subplots(1, len(rates), figsize=(6 * len(rates), 4.2), squeeze=False)
-    for ax, kbps in zip(axes[0], rates):
-        for mode, style in (("embedded", "-"), ("raw", "--")):
-            rows = [r for r in curve if num(r["kbps"]) == kbps and r["mode"] == mode]
-            if not rows:
-                continue
-            label = "fwvr coded" if mode == "embedded" else "fwvr raw int16"
-            ax.step([num(r["ms"]) for r in rows], [min(num(r["psnr_render_db"]), 90) for r in rows], style,
-                    where="post", label=label)
-        j2k = [r for r in summary if num(r["kbps"]) == kbps and r["mode"] == "embedded"]
-        ax.plot([num(r["j2k_model_ms"]) for r in j2k], [num(r["target_db"]) for r in j2k], "k^",
-                label="JPEG 2000 bytes / rate + RTT + 20 ms")
-        ax.set_xscale("log")
-        ax.set_xlabel("ms since the request")
-        ax.set_ylabel("PSNR against the float render (dB)")
-        ax.set_title(f"{kbps:.0f} kbit/s, {num(curve[0]['rtt_ms']):.0f} ms round trip")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
+    fig, axes = plt.subplots(len(cases), len(rates), figsize=(6 * len(rates), 3.6 * len(cases)), squeeze=False)
+    for row, c in zip(axes, cases):
+        for ax, kbps in zip(row, rates):
+            for mode, style in (("embedded", "-"), ("raw", "--")):
+                rows = [r for r in curve if case(r) == c and num(r["kbps"]) == kbps and r["mode"] == mode]
+                if not rows:
+                    continue
+                label = "fwvr coded" if mode == "embedded" else "fwvr raw int16"
+                ax.step([num(r["ms"]) for r in rows], [min(num(r["psnr_render_db"]), 90) for r in rows], style,
+                        where="post", label=label)
+            j2k = [r for r in summary if case(r) == c and num(r["kbps"]) == kbps and r["mode"] == "embedded"]
+            ax.plot([num(r["j2k_model_ms"]) for r in j2k], [num(r["target_db"]) for r in j2k], "k^",
+                    label="JPEG 2000 bytes / rate + RTT + 20 ms")
+            ax.set_xscale("log")
+            ax.set_xlabel("ms since the request")
+            ax.set_ylabel("PSNR vs float render (dB)")
+            ax.set_title(f"{c[0]} {c[1]}², {kbps:.0f} kbit/s, {num(curve[0]['rtt_ms']):.0f} ms round trip",
+                         fontsize=10)
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=7)
+    fig.tight_layout()
     save(fig, out_dir, "ttq")
 
 
