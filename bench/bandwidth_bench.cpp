@@ -826,7 +826,7 @@ Image float_render(const DatasetRegistry& registry, const std::string& dataset, 
   require(ds != nullptr, dataset + " dataset missing");
   const ViewPlan plan = plan_view(make_view_request(p, 1), *ds, 0, ViewLimits{});
   SliceRequest r;
-  r.basis = plan.basis;
+  r.basis = to_volume_frame(plan.basis, ds->direction);  // as compute_view: the volume's own axes (the CT head's)
   r.size = plan.size;
   r.pixel = plan.pixel;
   r.kernel = plan.kernel;

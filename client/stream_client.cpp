@@ -17,6 +17,9 @@ using tcp = asio::ip::tcp;
 
 namespace {
 
+// Payload budget of a pipelined request before the link rate is measured.
+constexpr double kBootstrapBudget = 2400;
+
 ProtocolError error_from(const v1::ErrorReply& e) {
   return ProtocolError(e.code(), "server: " + v1::ErrorCode_Name(e.code()) + ": " + e.message(), e.fatal(),
                        e.request_id());
@@ -242,9 +245,15 @@ uint64_t StreamClient::request_view(const ViewParams& p) {
     // W + B (1 + w / 600):
     //   B = (R F / 1000 - W) / (1 + w / 600), at least 256 bytes,
     // W and w measured on the last coded view.
-    if (p.pipelined && p.byte_budget == 0 && rate_bps_ > 0) {
+    // Before R is measured: kBootstrapBudget, a view longer than a token
+    // bucket's burst (tc tbf, server/link_shaper.h: 1500 bytes), so that its
+    // packets' arrival times show the rate (a smaller view after an idle
+    // line arrives in one burst and measures nothing).
+    if (p.pipelined && p.byte_budget == 0) {
       const double bytes =
-          (rate_bps_ * p.frame_interval_ms / 1000 - view_overhead_bytes_) / (1 + packet_overhead_bytes_ / 600);
+          rate_bps_ > 0
+              ? (rate_bps_ * p.frame_interval_ms / 1000 - view_overhead_bytes_) / (1 + packet_overhead_bytes_ / 600)
+              : kBootstrapBudget;
       r.set_byte_budget(static_cast<uint64_t>(std::clamp(bytes, 256.0, 1e12)));
     }
   }
