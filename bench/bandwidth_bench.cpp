@@ -40,7 +40,8 @@
 //                 the request arrives is completed before anything new).
 //   (The sections above stream the raw int16 bands, CODING_RAW; "latency" in
 //   them is the shaper's delay each way since protocol v3.)
-//   ttq, ttq_curve  protocol v3 coded stream vs raw bands, one settled view at
+//   ttq, ttq_curve  protocol v3 coded stream vs raw bands, one settled view per
+//                 dataset (phantom, CT head) and size (--coded-sizes) at
 //                 128 kbit/s and 1 Mbit/s with a 50 ms round trip: PSNR against
 //                 the server's float render of every picture as it arrives, the
 //                 time to 30..60 dB, and JPEG 2000's bytes for that PSNR (quality
