@@ -239,3 +239,34 @@ TEST_CASE("an interacting coded view's header is compact: no band list, coder, d
   CHECK(compact.final_image.width == 128);
   CHECK(compact.done.stop() == v1::STOP_BUDGET);
 }
+
+TEST_CASE("at 128 kbit/s next_view_due turns true near the end of a view, not at its start", "[coded][shaping][pipelining]") {
+  Server s(slow_link());
+  StreamClient c(s.client());
+  c.connect();
+  c.open_dataset("phantom");
+  // Two views measure the rate and the round trip.
+  for (double y : {0.3, 0.32}) c.render(interacting({1, y, 0.2}, 4000));
+  REQUIRE(c.measured_bytes_per_second() > 0);
+  REQUIRE(c.measured_round_trip_ms() > 0);
+  // 8000 bytes: ~0.5 s of this line, many round trips. Right after the
+  // header the view is not due; after the packet before its last, whose
+  // remaining <= 600 bytes take < 40 ms, well under the ~60 ms round trip
+  // (25 ms each way plus the server's work), it is, before the view ends.
+  const uint64_t id = c.request_view(interacting({1, 0.34, 0.2}, 8000));
+  bool header = false, due_at_header = true, due_before_end = false, ended = false;
+  for (int i = 0; i < 400 && !ended; ++i) {
+    auto m = c.poll(50ms, [&](const StageEvent& e) {
+      if (e.request_id == id && e.last) ended = true;
+    });
+    if (m && m->has_view_header() && m->view_header().request_id() == id) {
+      header = true;
+      due_at_header = c.next_view_due();
+    }
+    if (header && !ended && c.next_view_due()) due_before_end = true;
+  }
+  REQUIRE(ended);
+  CHECK_FALSE(due_at_header);
+  CHECK(due_before_end);
+  CHECK(c.next_view_due());  // complete
+}
