@@ -56,8 +56,9 @@ read -r _ _ _ _ size _ pixel _ sent_direction _ up _ window _ level rest <<< "$l
 invert=()
 [[ "$rest" == *inverted* ]] && invert=(--invert)
 
+# The viewer's wavelet (haar, its default; fwvr-client's is cdf97).
 "$client" --headless --host 127.0.0.1 --port "$port" --dataset phantom --direction "$sent_direction" \
-  --up "$up" --size "$size" --pixel "$pixel" --levels "$levels" --out-prefix ref --format exr \
+  --up "$up" --size "$size" --pixel "$pixel" --levels "$levels" --wavelet haar --out-prefix ref --format exr \
   > client.log 2>&1 || { echo "FAIL: fwvr-client --headless"; cat client.log; exit 1; }
 reference=$(ls ref_*_s*.exr 2>/dev/null | sort -V | tail -n 1)
 [[ -n "$reference" ]] || { echo "FAIL: the headless client wrote no image"; cat client.log; exit 1; }
