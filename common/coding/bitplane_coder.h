@@ -245,24 +245,44 @@ class BitplaneCoder {
     f[-st - 1] |= kNbSE;
   }
 
-  int parent_sig(const BandCodingState& s, int r, int c) const {
-    if (s.parent < 0) return 0;
-    const BandCodingState& p = bands_[s.parent];
-    return p.flags[p.flag_index(r >> 1, c >> 1)] & kSig;
+  // A block's first coefficient (r0, c0): its flags, its index, and the
+  // parent band's flags at (r0 / 2, c0 / 2) (null without a parent), so that
+  // bit k of the block is f + (k / 8) stride + k % 8 and its parent
+  // parent + (k / 16) parent_stride + (k % 8) / 2.
+  struct BlockBase {
+    uint16_t* f = nullptr;
+    const uint16_t* parent = nullptr;
+    int parent_stride = 0;
+    size_t i = 0;
+  };
+
+  BlockBase block_base(BandCodingState& s, int block) const {
+    const int r0 = (block / s.blocks) * kBlockSide, c0 = (block % s.blocks) * kBlockSide;
+    BlockBase b;
+    b.f = &s.flags[s.flag_index(r0, c0)];
+    b.i = static_cast<size_t>(r0) * s.size + c0;
+    if (s.parent >= 0) {
+      const BandCodingState& ps = bands_[s.parent];
+      b.parent = &ps.flags[ps.flag_index(r0 >> 1, c0 >> 1)];
+      b.parent_stride = ps.stride;
+    }
+    return b;
   }
 
-  // Significance of coefficient (r, c), bit `bit` of block `block`, at plane
-  // p, with its sign if 1. forced >= 0: the bit is known (inferred) and not coded.
-  [[gnu::always_inline]] int code_significance(BandCodingState& s, int block, int bit_index, int r, int c, int p,
+  // Significance of bit k of block `block` (base: block_base) at plane p,
+  // with its sign if 1. forced >= 0: the bit is known (inferred) and not coded.
+  [[gnu::always_inline]] int code_significance(BandCodingState& s, int block, const BlockBase& base, int k, int p,
                                                int forced = -1) {
-    uint16_t* f = &s.flags[s.flag_index(r, c)];
-    const size_t i = static_cast<size_t>(r) * s.size + c;
+    const int row = k >> 3, col = k & 7;
+    uint16_t* f = base.f + row * s.stride + col;
+    const size_t i = base.i + static_cast<size_t>(row) * s.size + col;
     int bit = 0;
     if constexpr (Side::kEncode) bit = (s.mag[i] >> p) != 0;
     if (forced >= 0) {
       bit = forced;
     } else {
-      bit = side.bit(ctx_.sig[s.cls][parent_sig(s, r, c)][neighbourhood(*f)], bit);
+      const int parent = base.parent ? base.parent[(row >> 1) * base.parent_stride + (col >> 1)] & kSig : 0;
+      bit = side.bit(ctx_.sig[s.cls][parent][neighbourhood(*f)], bit);
     }
     if (!bit) return 0;
     const int sctx = sign_state(f[-1]) * 3 + sign_state(f[-s.stride]);
@@ -274,7 +294,7 @@ class BitplaneCoder {
     s.value[i] = 1u << p;
     s.known[i] = static_cast<uint8_t>(p);
     s.dirty = true;
-    s.sig[block] |= 1ull << bit_index;
+    s.sig[block] |= 1ull << k;
     if constexpr (Side::kEncode) {
       const double u = s.absu[i], r1 = 1.5 * static_cast<double>(1u << p);
       error_sum_ += (u - r1) * (u - r1) - u * u;
@@ -314,8 +334,9 @@ class BitplaneCoder {
     const uint64_t valid = s.valid[block];
     const uint64_t sig0 = s.sig[block];
     if (sig0 == valid) return;  // every coefficient significant: nothing for passes 0 and 2
-    const int r0 = (block / s.blocks) * kBlockSide, c0 = (block % s.blocks) * kBlockSide;
     uint64_t cand = (dilate(sig0) | halo(s, block)) & valid & ~sig0;
+    if (!cand) return;
+    const BlockBase base = block_base(s, block);
     uint64_t visited = 0;
     while (cand) {
       const int k = lowest_bit(cand);
@@ -323,7 +344,7 @@ class BitplaneCoder {
       visited |= bit;
       const uint64_t later = k == 63 ? 0 : ~0ull << (k + 1);
       cand &= later;
-      if (code_significance(s, block, k, r0 + (k >> 3), c0 + (k & 7), p))
+      if (code_significance(s, block, base, k, p))
         cand |= dilate(bit) & valid & ~s.sig[block] & later;
     }
     s.visited[block] = visited;
@@ -333,13 +354,13 @@ class BitplaneCoder {
     if (!s.active[block]) return;
     uint64_t m = s.sig[block] & ~s.visited[block];
     if (!m) return;
-    const int r0 = (block / s.blocks) * kBlockSide, c0 = (block % s.blocks) * kBlockSide;
+    const BlockBase base = block_base(s, block);
     s.dirty = true;
     for (; m; m &= m - 1) {
       const int k = lowest_bit(m);
-      const int r = r0 + (k >> 3), c = c0 + (k & 7);
-      const uint16_t f = s.flags[s.flag_index(r, c)];
-      const size_t i = static_cast<size_t>(r) * s.size + c;
+      const int row = k >> 3, col = k & 7;
+      const uint16_t f = base.f[row * s.stride + col];
+      const size_t i = base.i + static_cast<size_t>(row) * s.size + col;
       const int first = (s.value[i] >> (p + 1)) == 1 ? 1 : 0;
       int bit = 0;
       if constexpr (Side::kEncode) bit = (s.mag[i] >> p) & 1;
@@ -374,7 +395,6 @@ class BitplaneCoder {
   }
 
   void cleanup(BandCodingState& s, int p, int block) {
-    const int r0 = (block / s.blocks) * kBlockSide, c0 = (block % s.blocks) * kBlockSide;
     const uint64_t valid = s.valid[block];
     if (!s.active[block]) {
       int bit = 0;
@@ -383,19 +403,22 @@ class BitplaneCoder {
       if (!bit) return;
       s.active[block] = 1;
       // No coefficient of the block is significant or visited; at least one becomes significant.
+      const BlockBase base = block_base(s, block);
       const int last = highest_bit(valid);
       int found = 0;
       for (uint64_t m = valid; m; m &= m - 1) {
         const int k = lowest_bit(m);
-        found |= code_significance(s, block, k, r0 + (k >> 3), c0 + (k & 7), p, (k == last && !found) ? 1 : -1);
+        found |= code_significance(s, block, base, k, p, (k == last && !found) ? 1 : -1);
       }
       return;
     }
     uint64_t m = valid & ~s.sig[block] & ~s.visited[block];
     s.visited[block] = 0;
+    if (!m) return;
+    const BlockBase base = block_base(s, block);
     for (; m; m &= m - 1) {
       const int k = lowest_bit(m);
-      code_significance(s, block, k, r0 + (k >> 3), c0 + (k & 7), p);
+      code_significance(s, block, base, k, p);
     }
   }
 
