@@ -540,8 +540,8 @@ v1::ServerMessage Session::view_header(const ViewJob& job) const {
   auto* h = header.mutable_view_header();
   h->set_request_id(id);
   // A compact coded header (ViewRequest.compact_header) leaves out the
-  // dataset, the frame d, u, v, the band list and the coder's name: ~200 of
-  // its ~340 bytes at 256^2, J = 3, 12 ms at 128 kbit/s on every picture of
+  // dataset, the frame d, u, v, the band list and the coder's name: 384 ->
+  // 159 bytes of frame at 128^2, J = 3, 14 ms at 128 kbit/s on every picture of
   // a drag.
   const bool compact = job.coded && job.compact_header;
   if (!compact) {
