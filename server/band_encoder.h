@@ -4,14 +4,15 @@
 //
 //   bands (Fourier half arrays from the FWD)
 //     -> spatial coefficients c = c2r(X) / L^2 per band (the projection's
-//        periodic DWT, the paper's Theorem 1)
+//        periodic DWT, the paper's Theorem 1); A_J's then K more levels of a
+//        spatial CDF 9/7 DWT (common/coding/spatial_dwt.h, coding only)
 //     -> u = c / step_b, step_b = delta / sqrt(gain_b) (common/coding/coded_layout.h),
 //        deadzone quantiser q = floor(|u|)
 //     -> bit-plane coding, one adaptive binary range coder for the whole view
 //        (common/coding/bitplane_coder.h), coarse bands first at equal planes.
 //
 // The stream of a view is deterministic: it depends only on the bands and on
-// (final_psnr_db, finest_level), never on the budget, the target or
+// (final_psnr_db, finest_level, lazy_refinement, spatial_levels), never on the budget, the target or
 // start_byte, which only choose which prefix is produced and how it is cut
 // into packets. So a client that holds bytes [0, n) of a view can be sent
 // bytes [n, ...) of a later request for the same view (cache resume).
