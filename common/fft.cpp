@@ -93,6 +93,22 @@ FftPlan FftPlan::r2c_3d_in_place(int n0, int n1, int n2, FftEffort effort, int t
                          "in-place r2c 3-D"));
 }
 
+FftPlan FftPlan::r2c_3d_in_place_rows(int n0, int n1, int n2, int row, int offset, FftEffort effort, int threads) {
+  require(n0 > 0 && n1 > 0 && n2 > 0, "FFT sizes must be positive");
+  require(offset >= 0 && row >= offset + n2 / 2 + 1, "in-place r2c: rows too short for their offset");
+  AlignedVector<cfloat> a(static_cast<size_t>(n0) * n1 * row);
+  const int n[3] = {n0, n1, n2};
+  const int in_embed[3] = {n0, n1, 2 * row}, out_embed[3] = {n0, n1, row};
+  cfloat* out = a.data() + offset;
+  std::lock_guard<std::mutex> lock(planner_mutex());
+  ensure_threads_locked();
+  fftwf_plan_with_nthreads(threads);
+  return FftPlan(checked(fftwf_plan_many_dft_r2c(3, n, 1, reinterpret_cast<float*>(out), in_embed, 1, 0,
+                                                 reinterpret_cast<fftwf_complex*>(out), out_embed, 1, 0,
+                                                 flags_for(effort)),
+                         "in-place r2c 3-D on padded rows"));
+}
+
 FftPlan FftPlan::c2r_2d(int n0, int n1, FftEffort effort, int threads) {
   require(n0 > 0 && n1 > 0, "FFT sizes must be positive");
   AlignedVector<cfloat> in(static_cast<size_t>(n0) * (n1 / 2 + 1));

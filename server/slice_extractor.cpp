@@ -23,7 +23,7 @@ using v4u = uint32_t __attribute__((vector_size(16)));
 using v4s = int16_t __attribute__((vector_size(8)));
 using v4h = uint16_t __attribute__((vector_size(8)));
 
-constexpr int kGhost = StoredSpectrum::kGhost;
+constexpr int kGhostLeft = StoredSpectrum::kGhostLeft;
 constexpr int kTile = 16;
 constexpr int kMaxDegree = 12;  // the largest D instantiated in pick()
 
@@ -131,7 +131,7 @@ inline void prepare(const Context& c, double kx, double ky, double kz, Taps<W>& 
     std::memset(t.wz + 4, 0, sizeof(float) * 4);
   }
   for (int j = 0; j < 8; ++j) t.wx2[2 * j] = t.wx2[2 * j + 1] = wxs[j];
-  t.x0 = static_cast<int>(fx) + 1 + kGhost;
+  t.x0 = static_cast<int>(fx) + 1 + kGhostLeft;
   const int* yo = c.raw.y_offset + static_cast<int>(fy) + 1;
   const int* zo = c.raw.z_offset + static_cast<int>(fz) + 1;
   for (int j = 0; j < W; ++j) {

@@ -71,15 +71,17 @@ void check_voxel_count(const Volume& volume) {
 }
 
 // Size checks before any allocation: element indices are int (the gather's
-// offset tables), and the peak (the in-place FFT array + the stored copy)
-// must fit in 3/4 of physical memory.
+// offset tables), and the peak (the in-place FFT array, plus the stored copy
+// for two-byte storage) must fit in 3/4 of physical memory.
 void check_memory(const std::array<int, 3>& P, SpectrumStorage storage) {
   const int px = P[0], py = P[1], pz = P[2];
-  const size_t complex_count = static_cast<size_t>(px / 2 + 1) * py * pz;
-  const size_t stored_count = static_cast<size_t>(px / 2 + 1 + 2 * StoredSpectrum::kGhost) * py * pz;
+  const size_t stored_count = static_cast<size_t>(StoredSpectrum::row_length(px)) * py * pz;
   require(stored_count < static_cast<size_t>(std::numeric_limits<int>::max()),
           "spectrum: padded size " + dims_text(P) + " has too many elements for 32-bit offsets");
-  const size_t peak = complex_count * sizeof(cfloat) + stored_count * StoredSpectrum::element_bytes(storage);
+  // The FFT's array has the stored layout; float keeps it, two-byte storage
+  // is encoded from it into a second array.
+  const size_t peak = stored_count * sizeof(cfloat) +
+                      (storage == SpectrumStorage::kFloat32 ? 0 : stored_count * StoredSpectrum::element_bytes(storage));
   const size_t limit = physical_memory_bytes() / 4 * 3;
   require(peak <= limit, "spectrum: padded size " + dims_text(P) + " needs " + std::to_string(peak >> 20) +
                              " MiB, over the limit of " + std::to_string(limit >> 20) + " MiB");
@@ -108,9 +110,10 @@ std::array<std::vector<float>, 3> axis_weights(const KernelSpec& kernel, const s
 // touch (every float of every row written once, rows spread over threads):
 // pad, centre (voxel (i, j, k) -> ((i - Nx/2) mod Px, ...)) and weight
 // (value f w_x w_y w_z, formed as f (w_y w_z w_x)). Rows are `stride`
-// floats apart (the in-place r2c's 2 (P_x/2 + 1)); what is not volume is 0.
+// floats apart (2 row_len of the stored layout), x = 0 `offset` floats into
+// its row (2 kGhostLeft); what is not volume is 0, the ghost columns too.
 void pad_centre_weight(const Volume& volume, const std::array<std::vector<float>, 3>& w,
-                       const std::array<int, 3>& P, size_t stride, float* grid, int threads) {
+                       const std::array<int, 3>& P, size_t stride, size_t offset, float* grid, int threads) {
   const auto& N = volume.dims;
   const int px = P[0], py = P[1], pz = P[2];
   const int hx = N[0] / 2;
@@ -124,12 +127,14 @@ void pad_centre_weight(const Volume& volume, const std::array<std::vector<float>
     for (int z = lo; z < hi; ++z) {
       const int k = source(2, z);
       for (int y = 0; y < py; ++y) {
-        float* row = grid + (static_cast<size_t>(z) * py + y) * stride;
+        float* line = grid + (static_cast<size_t>(z) * py + y) * stride;
         const int j = k < 0 ? -1 : source(1, y);
         if (j < 0) {
-          std::memset(row, 0, sizeof(float) * stride);
+          std::memset(line, 0, sizeof(float) * stride);
           continue;
         }
+        std::memset(line, 0, sizeof(float) * offset);
+        float* row = line + offset;
         const float* src = volume.data.data() + volume.index(0, j, k);
         // i in [hx, Nx) -> i - hx; zeros; i in [0, hx) -> px - hx + i.
         const int right = N[0] - hx;
@@ -143,26 +148,28 @@ void pad_centre_weight(const Volume& volume, const std::array<std::vector<float>
           for (int x = px - hx; x < px; ++x) row[x] = src[x - (px - hx)] * (wyz * wx[x]);
         }
         std::memset(row + right, 0, sizeof(float) * (px - hx - right));
-        std::memset(row + px, 0, sizeof(float) * (stride - px));
+        std::memset(row + px, 0, sizeof(float) * (stride - offset - px));
       }
     }
   }, threads);
 }
 
 // [lo, hi] over every component the store will hold: the r2c half's real
-// and imaginary parts, and -im (the ghost columns hold conjugates).
-std::pair<float, float> component_range(const cfloat* out, size_t count, int threads) {
+// and imaginary parts, and -im (the ghost columns hold conjugates). `rows`
+// rows of `hw` elements, `row` apart.
+std::pair<float, float> component_range(const cfloat* out, size_t rows, int row, int hw, int threads) {
   float lo_c = std::numeric_limits<float>::max(), hi_c = -lo_c;
   std::mutex mu;
   const int chunks = 256;
   parallel_for(0, chunks, [&](int lo, int hi) {
     float l = std::numeric_limits<float>::max(), h = -l;
-    const size_t e0 = count * lo / chunks, e1 = count * hi / chunks;
-    for (size_t e = e0; e < e1; ++e) {
-      const float re = out[e].real(), im = std::abs(out[e].imag());
-      l = std::min({l, re, -im});
-      h = std::max({h, re, im});
-    }
+    for (size_t r = rows * lo / chunks; r < rows * hi / chunks; ++r)
+      for (int x = 0; x < hw; ++x) {
+        const cfloat c = out[r * row + x];
+        const float re = c.real(), im = std::abs(c.imag());
+        l = std::min({l, re, -im});
+        h = std::max({h, re, im});
+      }
     std::lock_guard<std::mutex> lock(mu);
     lo_c = std::min(lo_c, l);
     hi_c = std::max(hi_c, h);
@@ -170,20 +177,26 @@ std::pair<float, float> component_range(const cfloat* out, size_t count, int thr
   return {lo_c, hi_c};
 }
 
-// Step 5: the r2c half (FFTW layout, P_z x P_y x (P_x/2 + 1)) into `stored`
-// with its ghost columns, F(-g) and F(P_x/2 + g) from Hermitian symmetry.
-// For two-byte storage it also measures what the encoding lost: returns
+// Step 5: the r2c half (P_z x P_y rows of P_x/2 + 1, `row` elements apart
+// from `out` on: the stored layout) into `stored` with its ghost columns,
+// F(-g) and F(P_x/2 + g) from Hermitian symmetry. A float32 `stored` is
+// the FFT's own array (its interior is already in place): only the ghosts
+// are written, from the interior, which nothing writes. For two-byte
+// storage it also measures what the encoding lost: returns
 // sqrt(sum |decode(encode(F)) - F|^2 / sum |F|^2) over the full spectrum
 // (interior kx counted twice: they stand for F(k) and F(-k)); 0 for float32.
-double store_with_ghosts(const cfloat* out, const std::array<int, 3>& P, StoredSpectrum& stored, int threads) {
+double store_with_ghosts(const cfloat* out, int row, const std::array<int, 3>& P, StoredSpectrum& stored,
+                         int threads) {
   const int px = P[0], py = P[1], pz = P[2];
   const int hw = px / 2 + 1;
+  const bool in_place = stored.storage() == SpectrumStorage::kFloat32;
+  const int right_ghosts = stored.row_len() - StoredSpectrum::kGhostLeft - hw;
   auto full = [&](int kx, int ky, int kz) -> cfloat {  // F at any index, from the r2c half
     kx = wrap(kx, px);
     ky = wrap(ky, py);
     kz = wrap(kz, pz);
-    if (kx <= px / 2) return out[(static_cast<size_t>(kz) * py + ky) * hw + kx];
-    return std::conj(out[(static_cast<size_t>((pz - kz) % pz) * py + (py - ky) % py) * hw + (px - kx)]);
+    if (kx <= px / 2) return out[(static_cast<size_t>(kz) * py + ky) * row + kx];
+    return std::conj(out[(static_cast<size_t>((pz - kz) % pz) * py + (py - ky) % py) * row + (px - kx)]);
   };
   const bool measure = stored.storage() != SpectrumStorage::kFloat32;
   std::mutex mu;
@@ -192,13 +205,13 @@ double store_with_ghosts(const cfloat* out, const std::array<int, 3>& P, StoredS
     double l = 0, h = 0;
     for (int kz = lo; kz < hi; ++kz)
       for (int ky = 0; ky < py; ++ky) {
-        const size_t row = stored.element(0, ky, kz);
-        const cfloat* src = out + (static_cast<size_t>(kz) * py + ky) * hw;
-        const double row_lost = stored.encode_row(row, src, hw);
+        const size_t e = stored.element(0, ky, kz);
+        const cfloat* src = out + (static_cast<size_t>(kz) * py + ky) * row;
+        const double row_lost = in_place ? 0.0 : stored.encode_row(e, src, hw);
         if (measure) {
           // Interior kx twice; kx = 0 and (even P_x) kx = P_x / 2 once.
           auto err = [&](int kx) {
-            return std::norm(std::complex<double>(stored.decode(row + kx)) - std::complex<double>(src[kx]));
+            return std::norm(std::complex<double>(stored.decode(e + kx)) - std::complex<double>(src[kx]));
           };
           l += 2 * row_lost - err(0) - (px % 2 == 0 ? err(hw - 1) : 0.0);
           double row_held = 0;
@@ -206,10 +219,8 @@ double store_with_ghosts(const cfloat* out, const std::array<int, 3>& P, StoredS
           h += 2 * row_held - std::norm(std::complex<double>(src[0])) -
                (px % 2 == 0 ? std::norm(std::complex<double>(src[hw - 1])) : 0.0);
         }
-        for (int g = 1; g <= StoredSpectrum::kGhost; ++g) {
-          stored.encode(row - g, full(-g, ky, kz));
-          stored.encode(row + px / 2 + g, full(px / 2 + g, ky, kz));
-        }
+        for (int g = 1; g <= StoredSpectrum::kGhostLeft; ++g) stored.encode(e - g, full(-g, ky, kz));
+        for (int g = 1; g <= right_ghosts; ++g) stored.encode(e + px / 2 + g, full(px / 2 + g, ky, kz));
       }
     std::lock_guard<std::mutex> lock(mu);
     lost += l;
@@ -235,7 +246,7 @@ std::array<int, 3> padded_dims_for(const std::array<int, 3>& N, double pad) {
 }
 
 size_t spectrum_stored_bytes(const std::array<int, 3>& P, SpectrumStorage storage) {
-  return static_cast<size_t>(P[0] / 2 + 1 + 2 * StoredSpectrum::kGhost) * P[1] * P[2] *
+  return static_cast<size_t>(StoredSpectrum::row_length(P[0])) * P[1] * P[2] *
          StoredSpectrum::element_bytes(storage);
 }
 
@@ -320,7 +331,7 @@ Spectrum Spectrum::from_stored(const std::array<int, 3>& volume_dims, const std:
   require(std::isfinite(scale) && std::isfinite(offset) && scale > 0, "spectrum: bad storage scale or offset");
   auto m = describe(volume_dims, spacing, options);
   const auto& P = m->padded;
-  const size_t row_len = P[0] / 2 + 1 + 2 * StoredSpectrum::kGhost;
+  const size_t row_len = StoredSpectrum::row_length(P[0]);
   const size_t want = row_len * P[1] * P[2] * StoredSpectrum::element_bytes(options.storage);
   require(value_bytes == want, "spectrum: " + std::to_string(value_bytes) + " value bytes, the padded size " +
                                    dims_text(P) + " needs " + std::to_string(want));
@@ -337,7 +348,9 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
 
   const auto& P = m->padded;
   const int hw = P[0] / 2 + 1;
-  const size_t complex_count = static_cast<size_t>(hw) * P[1] * P[2];
+  const int L = StoredSpectrum::kGhostLeft;
+  const int row = StoredSpectrum::row_length(P[0]);
+  const size_t elements = static_cast<size_t>(row) * P[1] * P[2];
   const int threads = options.threads > 0 ? options.threads : default_thread_count();
   SpectrumBuildStats st;
   auto step = [&](const char* name) {
@@ -349,30 +362,36 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   // for this size and effort, and the file is rewritten after.
   step("plan");
   if (!options.fft_wisdom.empty()) init_fft(options.fft_wisdom);
-  const FftPlan plan = FftPlan::r2c_3d_in_place(P[2], P[1], P[0], options.effort, threads);
+  const FftPlan plan = FftPlan::r2c_3d_in_place_rows(P[2], P[1], P[0], row, L, options.effort, threads);
   if (!options.fft_wisdom.empty()) save_fft_wisdom();
 
-  // Steps 1-3 into the FFT's array (in place: rows of 2 hw floats).
+  // Steps 1-3 into the FFT's array, which has the stored layout (rows of
+  // `row` elements, x = 0 at element L: 2 row and 2 L floats).
   step("pad");
   auto t0 = Clock::now();
-  HugeArray<float> grid(2 * complex_count);
-  pad_centre_weight(volume, axis_weights(m->options.kernel, m->dims, P), P, 2 * static_cast<size_t>(hw),
-                    grid.data(), threads);
+  HugeArray<float> grid(2 * elements);
+  pad_centre_weight(volume, axis_weights(m->options.kernel, m->dims, P), P, 2 * static_cast<size_t>(row),
+                    2 * static_cast<size_t>(L), grid.data(), threads);
   st.pad_ms = ms_since(t0);
 
-  // Step 4: r2c in place, FFTW dims (Pz, Py, Px).
+  // Step 4: r2c in place on the padded rows, FFTW dims (Pz, Py, Px).
   step("fft");
   t0 = Clock::now();
-  cfloat* out = reinterpret_cast<cfloat*>(grid.data());
-  plan.execute_r2c(grid.data(), out);
+  cfloat* out = reinterpret_cast<cfloat*>(grid.data()) + L;
+  plan.execute_r2c(reinterpret_cast<float*>(out), out);
   st.fft_ms = ms_since(t0);
 
+  // Step 5: float keeps the FFT's array (ghosts filled in place); two-byte
+  // storage encodes it into its own, and the FFT's array goes.
   step("store");
   t0 = Clock::now();
-  std::pair<float, float> range{0.f, 0.f};
-  if (options.storage != SpectrumStorage::kFloat32) range = component_range(out, complex_count, threads);
-  m->stored = StoredSpectrum(P, options.storage, range.first, range.second);
-  m->storage_error = store_with_ghosts(out, P, m->stored, threads);
+  if (options.storage == SpectrumStorage::kFloat32) {
+    m->stored = StoredSpectrum(P, std::move(grid));
+  } else {
+    const auto range = component_range(out, static_cast<size_t>(P[1]) * P[2], row, hw, threads);
+    m->stored = StoredSpectrum(P, options.storage, range.first, range.second);
+  }
+  m->storage_error = store_with_ghosts(out, row, P, m->stored, threads);
   st.store_ms = ms_since(t0);
   if (stats) *stats = st;
   return Spectrum(std::move(m));

@@ -22,9 +22,11 @@ constexpr char kMagic[8] = {'F', 'W', 'V', 'R', 'S', 'P', 'E', 'C'};
 constexpr uint32_t kByteOrderMark = 0x01020304;
 // 2: the header holds the storage error the build measured
 // (Spectrum::storage_error), so a mapped two-byte spectrum is checked against
-// a tolerance as a built one is. A version-1 file is refused (and, its key
-// hashing the version, not even looked up): the cache builds it again.
-constexpr uint32_t kVersion = 2;
+// a tolerance as a built one is. 3: rows of StoredSpectrum::row_length
+// (8 ghost columns before kx = 0, rows of 4k elements: the FFT's own array
+// is the float store). An older file is refused (and, its key hashing the
+// version, not even looked up): the cache builds it again.
+constexpr uint32_t kVersion = 3;
 constexpr size_t kHeaderBytes = 4096;
 
 // The header as it is on disk (trivially copyable, no implicit padding:

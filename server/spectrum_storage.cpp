@@ -72,7 +72,7 @@ size_t StoredSpectrum::element_bytes(SpectrumStorage s) {
 void StoredSpectrum::set_layout(const std::array<int, 3>& padded) {
   const int px = padded[0], py = padded[1], pz = padded[2];
   constexpr int G = kGhost;
-  row_len_ = px / 2 + 1 + 2 * G;
+  row_len_ = row_length(px);
   y_offset_.resize(py + 2 * G + 1);
   z_offset_.resize(pz + 2 * G + 1);
   for (int n = -G; n <= py + G; ++n) y_offset_[n + G] = wrap(n, py) * row_len_;
@@ -88,6 +88,13 @@ StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage
   assert(owner_ && values_);
   set_layout(padded);
   inv_scale_ = 1.0 / scale_;
+}
+
+StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, HugeArray<float>&& values)
+    : storage_(SpectrumStorage::kFloat32), f32_(std::move(values)) {
+  set_layout(padded);
+  require(f32_.size() == 2 * count_, "stored spectrum: float array of the wrong size for the layout");
+  values_ = f32_.data();
 }
 
 StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float lo, float hi)

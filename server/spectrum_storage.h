@@ -2,14 +2,20 @@
 // StoredSpectrum: the layout in which a Spectrum keeps its values and the one
 // owner of their encodings (float32, int16, half).
 //
-// Layout. Rows (kz, ky), kz in [0, P_z), ky in [0, P_y), each of
-// row_len = P_x/2 + 1 + 2G elements for kx in [-G, P_x/2 + G]: the columns
-// outside [0, P_x/2] are ghosts (filled by the builder from Hermitian
-// symmetry and periodicity), so a tap window of width W <= kMaxKernelWidth
-// around any kx in [0, P_x/2] needs no test, and a read of up to 8 elements
-// from its first tap stays inside the row. ky and kz wrap through tables:
-// the element of (kx, ky, kz), -G <= ky < P_y + G (same for kz), is
-//   z_offset[kz + G] + y_offset[ky + G] + (kx + G).
+// Layout. Rows (kz, ky), kz in [0, P_z), ky in [0, P_y), each of row_len
+// elements (row_length(P_x)): L = kGhostLeft ghost columns for kx < 0, the
+// P_x/2 + 1 columns kx in [0, P_x/2], then at least G ghost columns, the
+// row rounded up to a multiple of 4 elements. Ghosts are filled by the
+// builder from Hermitian symmetry and periodicity, so a tap window of width
+// W <= kMaxKernelWidth around any kx in [0, P_x/2] needs no test, and a read
+// of up to 8 elements from its first tap stays inside the row. ky and kz
+// wrap through tables: the element of (kx, ky, kz), -G <= ky < P_y + G
+// (same for kz), is
+//   z_offset[kz + G] + y_offset[ky + G] + (kx + L).
+// L = 8 and rows of 4k elements put kx = 0 of every row on a 32-byte
+// boundary (for float: 64 and 32k bytes from the array's start): the layout
+// of FFTW's in-place r2c with padded rows, so a float spectrum is the FFT's
+// own array (Spectrum::build) and needs no copy.
 //
 // Encodings. Each element is two components (re, im), stored as
 //   float32  c itself;
@@ -80,12 +86,17 @@ class StoredSpectrum {
  public:
   static constexpr int kMaxKernelWidth = 8;
   static constexpr int kGhost = kMaxKernelWidth / 2 + 1;  // G
+  static constexpr int kGhostLeft = 8;                    // L >= G, 32 bytes of float
+  static int row_length(int px) { return (px / 2 + 1 + kGhostLeft + kGhost + 3) / 4 * 4; }
 
   StoredSpectrum() = default;
   // Rows for padded dims P in `storage`, the int16 / half maps chosen to cover
   // the component range [lo, hi] (ignored for float32); values unset until
   // encoded (the builder encodes every element once, in parallel).
   StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float lo, float hi);
+  // Float32 rows for padded dims P over `values` (2 row_len P_y P_z floats
+  // in this layout, taken over; ghosts still to be encoded).
+  StoredSpectrum(const std::array<int, 3>& padded, HugeArray<float>&& values);
   // Rows for padded dims P whose values live in memory someone else owns
   // (server/spectrum_file.h: a read-only file mapping): `values` holds the
   // 2 row_len P_y P_z raw components, decoded by (scale, offset); `owner`
@@ -111,7 +122,7 @@ class StoredSpectrum {
 
   // Element index of (kx, ky, kz), kx in [-G, P_x/2 + G], ky, kz in [-G, P + G].
   size_t element(int kx, int ky, int kz) const {
-    return static_cast<size_t>(z_offset_[kz + kGhost]) + y_offset_[ky + kGhost] + (kx + kGhost);
+    return static_cast<size_t>(z_offset_[kz + kGhost]) + y_offset_[ky + kGhost] + (kx + kGhostLeft);
   }
   void encode(size_t e, cfloat c);
   cfloat decode(size_t e) const;

@@ -155,7 +155,7 @@ TEST_CASE("a damaged, truncated or foreign spectrum file is refused with its rea
   const uint32_t old_version = 1;
   std::memcpy(b.data() + 12, &old_version, sizeof old_version);
   write_bytes(bad, b);
-  CHECK_THAT(error_of([&] { map_spectrum(bad, key); }), Catch::Contains("format version 1, this build reads 2"));
+  CHECK_THAT(error_of([&] { map_spectrum(bad, key); }), Catch::Contains("format version 1, this build reads 3"));
 
   // A header whose storage error is not a relative error (the value hash
   // does not cover the header): refused. It is the last field of the header,

@@ -221,10 +221,11 @@ TEST_CASE("storage float vs int16 vs half: error and bytes", "[spectrum][storage
   CHECK(small_h < 5e-4);
   CHECK(worst_h_rel <= std::ldexp(1.0, -11) * 1.01);
 
-  // Bytes: rows P_y P_z of P_x/2 + 1 + 2G elements, 8 bytes (float) or 4
-  // (two int16, two half), plus the two int wrap tables.
-  const size_t G = StoredSpectrum::kGhost;
-  const size_t elems = (P[0] / 2 + 1 + 2 * G) * size_t(P[1]) * P[2];
+  // Bytes: rows P_y P_z of P_x/2 + 1 + L + G elements rounded up to a
+  // multiple of 4, 8 bytes (float) or 4 (two int16, two half), plus the two
+  // int wrap tables (P + 2G + 1 entries each).
+  const size_t G = StoredSpectrum::kGhost, L = StoredSpectrum::kGhostLeft;
+  const size_t elems = (P[0] / 2 + 1 + L + G + 3) / 4 * 4 * size_t(P[1]) * P[2];
   const size_t tables = (P[1] + 2 * G + 1 + P[2] + 2 * G + 1) * sizeof(int);
   CHECK(sf.bytes_held() == elems * 8 + tables);
   CHECK(si.bytes_held() == elems * 4 + tables);
