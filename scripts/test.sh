@@ -15,13 +15,7 @@ scripts/install_deps.sh
 t0=$(date +%s)
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release ${FWVR_CMAKE_ARGS:-}
 cmake --build build -j "$(nproc)"
-# Left out of CI's runs, open under #11 (docs/testing.md): the memory-budget
-# hardening case, which never ran before 74443e6 (its name held a ';') and
-# failed in 1 of 2 clean-clone runs (its non-reading client was reset while
-# the queue was being filled); it runs with plain ctest.
-FLAKY='memory budget: compute buffers and send queues'
-xvfb-run -a -s "-screen 0 1280x1024x24" ctest --test-dir build -j "$(nproc)" --output-on-failure --timeout 900 \
-  -E "$FLAKY"
+xvfb-run -a -s "-screen 0 1280x1024x24" ctest --test-dir build -j "$(nproc)" --output-on-failure --timeout 900
 t1=$(date +%s)
 echo "test.sh: Release build and suite: $(( t1 - t0 )) s"
 
@@ -41,7 +35,7 @@ echo "test.sh: Release build and suite: $(( t1 - t0 )) s"
 #    once its descriptors are used up).
 SANITIZE_EXCLUDE='a 512\^3 volume in half storage|int16 storage of the CT head|128 kbit/s|link shaping|the shaper delays'
 SANITIZE_EXCLUDE+='|Spectrum::at equals the direct DFT|oblique rays through a random volume|3-D DWT reconstructs'
-SANITIZE_EXCLUDE+="|out of file descriptors|$FLAKY"
+SANITIZE_EXCLUDE+='|out of file descriptors'
 scripts/fuzz.sh --build
 . tests/sanitize/options.sh
 xvfb-run -a -s "-screen 0 1280x1024x24" ctest --test-dir build-fuzz -j "$(nproc)" --output-on-failure \

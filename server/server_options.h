@@ -99,6 +99,7 @@ struct SessionStats {
   uint64_t max_stale_frames = 0;
   bool open = false;
   bool refused = false;           // started with a fatal error (busy): holds no slot
+  bool read_closed = false;       // the client half-closed and the session has read that end of stream
   std::string address;            // client IP address
 };
 

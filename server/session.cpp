@@ -157,6 +157,7 @@ SessionStats Session::stats() const {
   s.max_stale_frames = stat_stale_frames_.load();
   s.open = stat_open_.load();
   s.refused = stat_refused_.load();
+  s.read_closed = stat_read_closed_.load();
   s.address = address_;
   return s;
 }
@@ -248,6 +249,7 @@ asio::awaitable<void> Session::reader(std::shared_ptr<Session> self) {
   }
   if (half_closed) {
     read_closed_ = true;
+    stat_read_closed_ = true;
     wake_.cancel();
     co_return;
   }

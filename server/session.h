@@ -250,6 +250,7 @@ class Session : public std::enable_shared_from_this<Session> {
   std::atomic<uint64_t> stat_stale_frames_{0};
   std::atomic<bool> stat_open_{true};
   std::atomic<bool> stat_refused_{false};
+  std::atomic<bool> stat_read_closed_{false};
   std::string address_;           // peer IP address, for the per-address cap
   Clock::time_point first_view_deadline_ = Clock::time_point::max();
 };

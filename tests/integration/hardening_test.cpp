@@ -12,7 +12,10 @@
 #include <atomic>
 #include <cmath>
 #include <condition_variable>
+#include <functional>
+#include <future>
 #include <mutex>
+#include <sstream>
 #include <thread>
 
 #include "client/stream_client.h"
@@ -58,22 +61,29 @@ struct RawClient {
     boost::asio::write(socket, boost::asio::buffer(encode_frame(m, kMaxClientFrameBytes)));
   }
   void send_bytes(const std::string& bytes) { boost::asio::write(socket, boost::asio::buffer(bytes)); }
-  // Every message until the server closes (bounded by the server's own
-  // timeouts: each test sets them short).
-  std::vector<v1::ServerMessage> read_to_eof() {
-    FrameDecoder decoder(kDefaultMaxServerFrameBytes);
+  // Every message until one for which `stop` is true (included) or, with no
+  // `stop`, until the server closes (bounded by the server's own timeouts:
+  // each test sets them short). Bytes read past `stop`'s message stay in
+  // `decoder` for the next call.
+  std::vector<v1::ServerMessage> read_until(const std::function<bool(const v1::ServerMessage&)>& stop) {
     std::vector<v1::ServerMessage> out;
     char buf[65536];
     for (;;) {
+      v1::ServerMessage m;
+      while (decoder.next(m)) {
+        out.push_back(m);
+        if (stop && stop(m)) return out;
+      }
       boost::system::error_code ec;
       const size_t n = socket.read_some(boost::asio::buffer(buf), ec);
       if (n) decoder.feed(buf, n);
-      v1::ServerMessage m;
-      while (decoder.next(m)) out.push_back(m);
       if (ec) break;
     }
+    for (v1::ServerMessage m; decoder.next(m);) out.push_back(m);
     return out;
   }
+  std::vector<v1::ServerMessage> read_to_eof() { return read_until({}); }
+  FrameDecoder decoder{kDefaultMaxServerFrameBytes};
 };
 
 v1::ClientMessage hello_message() {
@@ -91,7 +101,11 @@ void open_phantom(RawClient& r) {
   r.send(open);
 }
 
-// A gate the pool hook waits at until the test opens it.
+// A gate the pool hook waits at until the test opens it. No time bound: a
+// bound is a race with the test (the full-queue case's fill of the queue
+// took longer than the 20 s the gate waited at load 8, the task went on
+// early and found room: 2 failures in 18 runs). A test that fails before
+// its release() opens it through OpenAtExit.
 struct Gate {
   std::mutex m;
   std::condition_variable cv;
@@ -100,7 +114,7 @@ struct Gate {
     std::unique_lock lock(m);
     entered = true;
     cv.notify_all();
-    cv.wait_for(lock, 20s, [&] { return open; });
+    cv.wait(lock, [&] { return open; });
   }
   void wait_entered() {
     std::unique_lock lock(m);
@@ -117,6 +131,14 @@ struct Gate {
   }
 };
 
+// Opens the gate when the test's scope ends, normally or by a failed
+// REQUIRE. Declared after the TestServer, so it runs first: the server's
+// stop joins the pool, which would wait for the held task for ever.
+struct OpenAtExit {
+  Gate& gate;
+  ~OpenAtExit() { gate.release(); }
+};
+
 // The stats of the newest open session (the client the test connected last).
 std::optional<SessionStats> newest_session(const TestServer& s) {
   std::optional<SessionStats> newest;
@@ -124,6 +146,18 @@ std::optional<SessionStats> newest_session(const TestServer& s) {
     if (st.open && (!newest || st.id > newest->id)) newest = st;
   }
   return newest;
+}
+
+// Waits (at most 10 s) until the newest session has read its client's
+// half-close: what the reader saw before that (a cancel) is handled too,
+// since it handles messages in order.
+void wait_read_closed(const TestServer& s) {
+  for (int i = 0; i < 1000; ++i) {
+    const auto st = newest_session(s);
+    if (st && st->read_closed) return;
+    std::this_thread::sleep_for(10ms);
+  }
+  FAIL("the server did not read the half-close within 10 s");
 }
 
 // Fills the send queue of the newest session (whose client does not read) with
@@ -245,6 +279,7 @@ Outcome run_full_queue_case(const std::string& stage) {
     if (stage == "finish" && w == "band" && ++bands == 4) gate.wait_here();
   };
   TestServer s(o);
+  OpenAtExit open_at_exit{gate};
   StreamClient sleeper(s.sleeper_client());
   sleeper.connect();
   sleeper.open_dataset("phantom");
@@ -287,18 +322,41 @@ Outcome run_full_queue_case(const std::string& stage) {
     REQUIRE(count == 4);
   }
   const bool filled = fill_queue(s, sleeper, cap, target);
+  const std::optional<SessionStats> at_fill = newest_session(s);
   gate.release();
   REQUIRE(filled);  // the session ended while the queue was filled
+  // Not a byte is read before the server has decided: reading lets the
+  // writer finish the plug, and the room that makes would be found by a
+  // decision still waiting for the strand under load (failed 1 in 5 runs at
+  // load 9). The released task's handler either queues the reply or clears
+  // the queue for the goodbye, in one strand handler that the writer cannot
+  // interleave with: the first change of the queue is the decision.
+  for (int i = 0; i < 1000; ++i) {  // 10 s
+    const auto now = newest_session(s);
+    if (!now || now->queued_bytes != at_fill->queued_bytes) break;
+    std::this_thread::sleep_for(10ms);
+  }
   Outcome outcome = Outcome::kOther;
+  std::ostringstream seen;  // what the client read, for a failure's message
+  size_t unknown = 0, plug_bytes_read = 0;
   const auto until = std::chrono::steady_clock::now() + 10s;
   while (outcome == Outcome::kOther && std::chrono::steady_clock::now() < until) {
     std::optional<v1::ServerMessage> m;
+    size_t frame = 0;
     try {
-      m = sleeper.read_message(100ms);
+      m = sleeper.read_message(100ms, &frame);
     } catch (const Error&) {
       break;  // closed without a goodbye
     }
     if (!m) continue;
+    if (m->has_error() && m->error().code() == v1::ERROR_UNKNOWN_DATASET) {
+      ++unknown;
+    } else {
+      if (m->has_band() && m->band().request_id() == kPlug) plug_bytes_read += frame;
+      seen << " [" << m->body_case() << (m->has_error() ? " " + v1::ErrorCode_Name(m->error().code()) : "")
+           << (m->has_band() ? " request " + std::to_string(m->band().request_id()) : "") << ", " << frame
+           << " B, after " << unknown << " UNKNOWN_DATASET]";
+    }
     if (m->has_error() && m->error().fatal()) {
       outcome = m->error().code() == v1::ERROR_SLOW_CONSUMER ? Outcome::kSlowConsumer : Outcome::kOther;
       break;
@@ -307,9 +365,40 @@ Outcome run_full_queue_case(const std::string& stage) {
     if (m->has_error() && m->error().code() == v1::ERROR_INTERNAL) outcome = Outcome::kRoomLeft;
     if (m->has_view_done() && m->view_done().request_id() == kView) outcome = Outcome::kRoomLeft;
   }
+  if (outcome != Outcome::kSlowConsumer && at_fill) {
+    UNSCOPED_INFO("after the fill: queued " << at_fill->queued_bytes << " of " << cap << ", written "
+                                            << at_fill->bytes_written << ", plug " << plug_bytes << " B; read:"
+                                            << seen.str());
+  }
   armed = false;
   check_still_serving(s);
   return outcome;
+}
+
+// Sends view `p` on `c` and reads until its answer: true when the server
+// refused it for its memory budget (checked to be that refusal), false when
+// it was served.
+bool refused_for_memory(StreamClient& c, const ViewParams& p) {
+  const uint64_t id = c.request_view(p);
+  for (int k = 0; k < 600; ++k) {  // 60 s: a 1024^2 view under ASan
+    auto m = c.read_message(100ms);
+    if (!m) continue;
+    if (m->has_error() && m->error().request_id() == id) {
+      CHECK_FALSE(m->error().fatal());
+      CHECK(v1::ErrorCode_Name(m->error().code()) == "ERROR_RATE_LIMITED");
+      CHECK(std::string(m->error().message()).find("memory budget") != std::string::npos);
+      return true;
+    }
+    if (m->has_view_done() && m->view_done().request_id() == id) return false;
+  }
+  FAIL("neither an error nor the view");
+  return false;
+}
+
+// The server's memory in use once it is `bytes` (or after 10 s).
+size_t wait_memory_in_use(const TestServer& s, size_t bytes) {
+  for (int i = 0; i < 1000 && s.server->memory_in_use() != bytes; ++i) std::this_thread::sleep_for(10ms);
+  return s.server->memory_in_use();
 }
 
 }  // namespace
@@ -420,6 +509,7 @@ TEST_CASE("a client that cancels a view still computing and half-closes is close
     if (std::string(what) == "compute") gate.wait_here();
   };
   TestServer s(o);
+  OpenAtExit open_at_exit{gate};
   for (const char* coding : {"embedded", "raw"}) {
     INFO(coding);
     gate.reset();
@@ -435,7 +525,9 @@ TEST_CASE("a client that cancels a view still computing and half-closes is close
     cancel.mutable_cancel()->set_request_id(1);
     r.send(cancel);
     r.socket.shutdown(boost::asio::ip::tcp::socket::shutdown_send);
-    std::this_thread::sleep_for(200ms);  // the cancel and the half-close are read before the task returns
+    // The case of the bug: the cancel and the half-close are read while the
+    // task is held, so only the task's end can close the session.
+    wait_read_closed(s);
     gate.release();
     bool cancelled = false;
     for (const auto& m : r.read_to_eof()) {
@@ -463,6 +555,7 @@ TEST_CASE("a coded view that supersedes one still computing is streamed, half-cl
     if (std::string(what) == "compute") gate.wait_here();
   };
   TestServer s(o);
+  OpenAtExit open_at_exit{gate};
   for (const bool half_close : {true, false}) {
     INFO("half-closed: " << half_close);
     gate.reset();
@@ -483,17 +576,12 @@ TEST_CASE("a coded view that supersedes one still computing is streamed, half-cl
     list.mutable_list_datasets();
     r.send(list);
     // Replies in order: hello, dataset info, then the list, after the second request was handled.
-    FrameDecoder decoder(kDefaultMaxServerFrameBytes);
-    for (bool listed = false; !listed;) {
-      char buf[4096];
-      const size_t n = r.socket.read_some(boost::asio::buffer(buf));
-      decoder.feed(buf, n);
-      v1::ServerMessage m;
-      while (decoder.next(m)) {
-        REQUIRE_FALSE(m.has_error());
-        listed = listed || m.has_dataset_list();
-      }
+    bool listed = false;
+    for (const auto& m : r.read_until([](const v1::ServerMessage& x) { return x.has_dataset_list(); })) {
+      REQUIRE_FALSE(m.has_error());
+      listed = listed || m.has_dataset_list();
     }
+    REQUIRE(listed);
     if (half_close) r.socket.shutdown(boost::asio::ip::tcp::socket::shutdown_send);
     gate.release();
     int done = 0;
@@ -533,6 +621,7 @@ TEST_CASE("a cancel while a band is being encoded leaves the task its result", "
     if (std::string(what) == "band") gate.wait_here();
   };
   TestServer s(o);
+  OpenAtExit open_at_exit{gate};
   RawClient r(s.server->port());
   open_phantom(r);
   v1::ClientMessage request;
@@ -542,15 +631,20 @@ TEST_CASE("a cancel while a band is being encoded leaves the task its result", "
   v1::ClientMessage cancel;
   cancel.mutable_cancel()->set_request_id(1);
   r.send(cancel);
-  std::this_thread::sleep_for(200ms);  // the cancel is handled while the task waits
-  gate.release();
-  r.socket.shutdown(boost::asio::ip::tcp::socket::shutdown_send);
+  // The cancel is handled while the task waits: its ViewDone comes before
+  // the task may go on.
   bool cancelled = false;
-  for (const auto& m : r.read_to_eof()) {
+  for (const auto& m : r.read_until([](const v1::ServerMessage& x) { return x.has_view_done(); })) {
     if (m.has_error()) FAIL_CHECK(m.error().message());
     if (m.has_view_done()) cancelled = m.view_done().cancelled();
   }
   CHECK(cancelled);
+  gate.release();
+  r.socket.shutdown(boost::asio::ip::tcp::socket::shutdown_send);
+  for (const auto& m : r.read_to_eof()) {
+    if (m.has_error()) FAIL_CHECK(m.error().message());
+    CHECK_FALSE(m.has_view_done());  // answered once
+  }
   check_still_serving(s);
 }
 
@@ -720,57 +814,83 @@ TEST_CASE("slots cannot be held: first-view deadline, per-address cap, refused c
   }
 }
 
+// Deterministic whatever the load: every state the test checks is a
+// condition it waits for (a lease held at the pool hook's gate, a frame the
+// socket buffers cannot take), never a time. Before, a non-reading client's
+// queue was filled with thousands of small replies, each batch waited for
+// until nothing moved for 200 ms; under load that took longer than the
+// 30-s first-view deadline, and the server closed the client while it was
+// still sending (failed in 1 of 2 clean-clone runs).
 TEST_CASE("memory budget: compute buffers and send queues of all sessions count, over it a view is refused",
           "[stream][hardening][memory]") {
+  // `big` fills most of the budget: 1024^2, J = 1, interacting (raw: the
+  // approximation band alone), compute buffers 3 x 1024 x 513 x 8 bytes =
+  // 12.6 MB. The budget leaves 256 KiB beside it: less than a 256^2 view's
+  // compute buffers (3 x 256 x 129 x 8 = 0.79 MB) or big's band in a queue
+  // (one 526 KB frame).
+  ViewParams big = view({1, 0, 0}, 1024, 1);
+  big.interacting = true;
+  const size_t big_compute = 3 * size_t{1024} * 513 * 8;
+  Gate gate;
+  std::atomic<bool> hold{false};  // the next compute task waits at the gate
   StreamServerOptions o;
-  o.memory_budget_bytes = 2 << 20;  // 2 MiB
-  o.queue_cap_bytes = 2 << 20;
+  o.memory_budget_bytes = big_compute + (256 << 10);
+  o.queue_cap_bytes = 4 << 20;  // a 2048^2 view's 1024^2 bands whole (2.1 MB) fit it: the budget refuses that view
   o.socket_send_buffer = 4096;
-  o.max_image_size = 512;
-  TestServer s(o);
-  const auto refused_for_memory = [&](StreamClient& c, const ViewParams& p) {
-    const uint64_t id = c.request_view(p);
-    for (int k = 0; k < 100; ++k) {
-      auto m = c.read_message(100ms);
-      if (!m) continue;
-      if (m->has_error() && m->error().request_id() == id) {
-        CHECK_FALSE(m->error().fatal());
-        CHECK(v1::ErrorCode_Name(m->error().code()) == "ERROR_RATE_LIMITED");
-        CHECK(std::string(m->error().message()).find("memory budget") != std::string::npos);
-        return true;
-      }
-      if (m->has_view_done() && m->view_done().request_id() == id) return false;
-    }
-    FAIL("neither an error nor the view");
-    return false;
+  o.chunk_bytes = 0;  // whole bands: big's band is one frame
+  o.pool_hook = [&](const char* what, uint64_t) {
+    if (std::string(what) == "compute" && hold.exchange(false)) gate.wait_here();
   };
+  TestServer s(o);
+  OpenAtExit open_at_exit{gate};
+  const auto wait_in_use = [&](size_t bytes) { return wait_memory_in_use(s, bytes); };
   StreamClient c(s.client());
   c.connect();
   c.open_dataset("phantom");
-  // 512^2: 3 x 512 x 257 x 8 bytes = 3.2 MB of compute buffers > 2 MiB.
-  CHECK(refused_for_memory(c, view({1, 0, 0}, 512, 4)));
-  // 256^2: 0.8 MB fits.
-  CHECK_FALSE(refused_for_memory(c, view({1, 0, 0}, 256, 3)));
+  // Compute buffers alone: 2048^2 needs 3 x 2048 x 1025 x 8 = 50 MB.
+  CHECK(refused_for_memory(c, view({1, 0, 0}, 2048, 1)));
+  CHECK_FALSE(refused_for_memory(c, big));
 
-  // A client that does not read holds ~1.6 MB of queue: then 256^2 no longer fits.
-  auto sleeper = std::make_unique<StreamClient>(s.sleeper_client());
-  sleeper->connect();
-  REQUIRE(fill_queue(s, *sleeper, o.queue_cap_bytes, 400 * 1024));
-  CHECK(s.server->memory_in_use() >= 1500 * 1024);
-  CHECK(refused_for_memory(c, view({0, 1, 0}, 256, 3)));
-  sleeper.reset();  // its queue goes with it
-  bool admitted = false;
-  for (int i = 0; i < 50 && !admitted; ++i) {
-    admitted = !refused_for_memory(c, view({0, 0, 1}, 256, 3));
-    if (!admitted) std::this_thread::sleep_for(100ms);
+  {  // another session's view while it computes
+    StreamClient other(s.client());
+    other.connect();
+    other.open_dataset("phantom");
+    hold = true;
+    auto rendered = std::async(std::launch::async, [&] { return other.render(view({0, 1, 0}, 256, 3)); });
+    gate.wait_entered();  // its lease is held
+    CHECK(s.server->memory_in_use() >= 3 * size_t{256} * 129 * 8);
+    CHECK(refused_for_memory(c, big));
+    gate.release();
+    CHECK(rendered.get().stages.size() == 4);
   }
-  CHECK(admitted);
+  {  // another session's send queue
+    // A client that does not read: big's band, one frame the socket buffers
+    // cannot take (SO_SNDBUF and SO_RCVBUF 4096, doubled by the kernel),
+    // stays queued, counted until its last byte is written.
+    auto sleeper = std::make_unique<StreamClient>(s.sleeper_client());
+    sleeper->connect();
+    sleeper->open_dataset("phantom");
+    size_t bands = 0;
+    const size_t band_bytes = band_frames_bytes(big, 1, 0, 0, o.queue_cap_bytes, &bands);
+    REQUIRE(bands == 1);
+    REQUIRE(sleeper->request_view(big) == 1);
+    // Until its view is done (lease given back, ViewDone queued): then only its queue counts.
+    std::optional<SessionStats> st;
+    for (int i = 0; i < 6000; ++i) {  // 60 s
+      st = newest_session(s);
+      REQUIRE(st);
+      if (st->queued_bytes >= band_bytes && s.server->memory_in_use() == st->queued_bytes) break;
+      std::this_thread::sleep_for(10ms);
+    }
+    REQUIRE(st->queued_bytes >= band_bytes);
+    REQUIRE(s.server->memory_in_use() == st->queued_bytes);
+    CHECK(refused_for_memory(c, big));
+    sleeper.reset();  // its queue goes with it
+    CHECK(wait_in_use(0) == 0);
+    CHECK_FALSE(refused_for_memory(c, big));
+  }
   c.close();
   // Every lease and queue byte is given back.
-  size_t in_use = 1;
-  for (int i = 0; i < 200 && in_use != 0; ++i) {
-    in_use = s.server->memory_in_use();
-    if (in_use) std::this_thread::sleep_for(10ms);
-  }
-  CHECK(in_use == 0);
+  CHECK(wait_in_use(0) == 0);
 }
+
