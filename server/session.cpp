@@ -102,6 +102,10 @@ Session::Session(tcp::socket socket, Strand strand, SessionContext& context, uin
       uplink_timer_(strand_),
       hello_timer_(strand_) {
   transport_ready_ = !transport_.tls();
+  if (transport_.tls()) {
+    tls_charge_ = kTlsSessionBytes;
+    ctx_.memory_used.fetch_add(tls_charge_);
+  }
   tcp::socket& sock = transport_.socket();
   boost::system::error_code ec;
   const auto ep = sock.remote_endpoint(ec);
@@ -1018,6 +1022,12 @@ void Session::close() {
   queue_.clear();
   queued_bytes_ = 0;
   note_queued();
+  // The SSL stream itself goes with the session, once its coroutines have
+  // seen the close (a moment later); given back here since every session
+  // passes here, while the context may be gone by the time the last
+  // handler holding the session is destroyed (a server stopped with no grace).
+  ctx_.memory_used.fetch_sub(tls_charge_);
+  tls_charge_ = 0;
   stat_open_ = false;
 }
 

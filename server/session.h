@@ -84,6 +84,20 @@ struct SessionContext {
 struct ViewJob;
 struct CodedStream;
 
+// What one TLS connection holds for its whole life, charged against the
+// memory budget (SessionContext::memory_used) from the session's
+// construction to its close(): Asio's SSL stream (stream_core's two
+// 17 KiB record buffers, the engine's BIO pair with its two 17 KiB
+// buffers), OpenSSL's SSL object with its read and write record buffers
+// (about 16.7 KiB + 16.6 KiB, kept: SSL_MODE_RELEASE_BUFFERS is off) and
+// the session state. Measured on OpenSSL 3.0 and Boost 1.74 (glibc
+// mallinfo2 of an in-process server, 200 connections each after hello,
+// open and one 64^2 view, the clients in another process): 95,960 bytes of
+// heap per TLS session against 11,040 per plaintext one, so 84,920 bytes
+// for TLS, rounded up to 85 KiB. A closed session leaves nothing behind
+// (1.9 kB per session either way: Asio's recycled handler memory).
+inline constexpr size_t kTlsSessionBytes = 85 * 1024;
+
 class Session : public std::enable_shared_from_this<Session> {
  public:
   using Clock = std::chrono::steady_clock;
@@ -252,6 +266,7 @@ class Session : public std::enable_shared_from_this<Session> {
   std::atomic<bool> stat_refused_{false};
   std::atomic<bool> stat_read_closed_{false};
   std::string address_;           // peer IP address, for the per-address cap
+  size_t tls_charge_ = 0;         // kTlsSessionBytes when TLS, given back by close()
   Clock::time_point first_view_deadline_ = Clock::time_point::max();
 };
 

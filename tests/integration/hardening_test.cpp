@@ -24,7 +24,10 @@
 #include "server/quantiser.h"
 #include "server/stream_server.h"
 #include "server/view_plan.h"
+#include "server/session.h"
+#include "tests/support/program_run.h"
 #include "tests/support/stream_fixture.h"
+#include "tests/support/test_certificates.h"
 
 using namespace fwvr;
 using namespace std::chrono_literals;
@@ -894,3 +897,43 @@ TEST_CASE("memory budget: compute buffers and send queues of all sessions count,
   CHECK(wait_in_use(0) == 0);
 }
 
+// A TLS session holds its SSL stream's buffers for its whole life
+// (kTlsSessionBytes, server/session.h), counted against the budget as
+// queues and compute buffers are. The budget admits a 64^2 view beside
+// three idle plaintext sessions but beside only two TLS ones: 2.5 sessions'
+// buffers besides the view's compute buffers.
+TEST_CASE("memory budget: TLS sessions' buffers count, a view that fits beside plaintext sessions is refused beside TLS ones",
+          "[stream][hardening][memory][tls]") {
+  REQUIRE(kTlsSessionBytes > 0);
+  const auto certs =
+      fwvr::testing::make_test_certificates(fwvr::testing::temp_path("fwvr_hardening_test", "certs"));
+  const ViewParams p = view({1, 0, 0}, 64, 1);
+  const size_t compute = 3 * size_t{64} * 33 * 8;  // 3 M (M/2 + 1) x 8 bytes, as the session estimates
+  for (const bool tls : {false, true}) {
+    INFO("TLS: " << tls);
+    StreamServerOptions o;
+    o.memory_budget_bytes = compute + 2 * kTlsSessionBytes + kTlsSessionBytes / 2;
+    if (tls) {
+      o.tls_cert_file = certs.server_cert;
+      o.tls_key_file = certs.server_key;
+    }
+    TestServer s(o);
+    std::vector<std::unique_ptr<StreamClient>> clients;
+    for (int i = 0; i < 3; ++i) {
+      StreamClientOptions c = s.client();
+      c.tls.enabled = tls;
+      c.tls.ca_file = certs.ca_cert;
+      clients.push_back(std::make_unique<StreamClient>(c));
+      clients.back()->connect();
+      clients.back()->open_dataset("phantom");
+    }
+    const size_t per_session = tls ? kTlsSessionBytes : 0;
+    CHECK(wait_memory_in_use(s, 3 * per_session) == 3 * per_session);  // idle: nothing else is held
+    CHECK(refused_for_memory(*clients[0], p) == tls);
+    clients.pop_back();
+    CHECK(wait_memory_in_use(s, 2 * per_session) == 2 * per_session);
+    CHECK_FALSE(refused_for_memory(*clients[0], p));
+    clients.clear();
+    CHECK(wait_memory_in_use(s, 0) == 0);
+  }
+}
