@@ -27,6 +27,14 @@ bool retryable(const std::exception& e) {
   return dynamic_cast<const Error*>(&e) != nullptr;  // connect, send, receive, timeouts
 }
 
+std::chrono::duration<double, std::milli> retry_delay(const RetryPolicy& policy, int attempt, std::mt19937& rng) {
+  const double base = std::min<double>(static_cast<double>(policy.max_delay.count()),
+                                       static_cast<double>(policy.initial_delay.count()) *
+                                           static_cast<double>(1u << std::min(attempt, 20)));
+  const double jitter = std::uniform_real_distribution<double>(0.5, 1.0)(rng);
+  return std::chrono::duration<double, std::milli>(base * jitter);
+}
+
 ReconnectingClient::ReconnectingClient(StreamClientOptions options, std::string dataset, RetryPolicy policy,
                                        unsigned seed)
     : options_(std::move(options)), dataset_(std::move(dataset)), policy_(policy), rng_(seed) {
@@ -64,11 +72,7 @@ ViewSummary ReconnectingClient::render(const ViewParams& params,
       if (attempt + 1 >= policy_.attempts) {
         throw Error("view failed after " + std::to_string(attempt + 1) + " tries: " + e.what());
       }
-      const double base = std::min<double>(static_cast<double>(policy_.max_delay.count()),
-                                           static_cast<double>(policy_.initial_delay.count()) *
-                                               static_cast<double>(1u << std::min(attempt, 20)));
-      const double jitter = std::uniform_real_distribution<double>(0.5, 1.0)(rng_);
-      std::this_thread::sleep_for(std::chrono::duration<double, std::milli>(base * jitter));
+      std::this_thread::sleep_for(retry_delay(policy_, attempt, rng_));
     }
   }
 }

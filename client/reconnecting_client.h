@@ -62,4 +62,9 @@ class ReconnectingClient {
 // a transport failure or a server that is stopping, full or timed us out.
 bool retryable(const std::exception& e);
 
+// The wait after failed try `attempt` (0-based): min(max_delay,
+// initial_delay 2^attempt) x U[0.5, 1), U drawn from `rng`. Shared by
+// ReconnectingClient and the viewer's link (client/viewer/stream_view_source.h).
+std::chrono::duration<double, std::milli> retry_delay(const RetryPolicy& policy, int attempt, std::mt19937& rng);
+
 }  // namespace fwvr

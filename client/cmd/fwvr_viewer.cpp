@@ -26,6 +26,11 @@ void add_options(CLI::App& app, StreamSourceOptions& link, ViewerOptions& o, Vec
   app.add_option("--dataset", link.dataset, "Dataset to open")->type_name("NAME")->group(conn);
   app.add_option("--token", link.token, "Access token, if the server wants one")->group(conn);
   add_tls_client_options(app, link.tls, conn);
+  app.add_option("--retries", link.retries,
+                 "When the connection fails or the server is busy or stopping (not when it refuses the "
+                 "request): connect again after 50 ms doubling to 2 s (jittered), open the dataset and ask for "
+                 "the view again, up to N times per view, the first connection included (as fwvr-client)")
+      ->type_name("N")->check(CLI::Range(0, 1000))->group(conn);
 
   const std::string view = "View";
   add_vec3_option(app, "--direction", direction, "Start (and reset) viewing direction, patient LPS")->group(view);

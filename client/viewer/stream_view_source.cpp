@@ -5,9 +5,11 @@
 #include <cstdio>
 #include <mutex>
 #include <optional>
+#include <random>
 #include <set>
 #include <thread>
 
+#include "client/reconnecting_client.h"
 #include "client/stream_client.h"
 #include "common/error.h"
 #include "common/wire.h"
@@ -32,9 +34,16 @@ int stage_count(const v1::ViewHeader& h) {
 }  // namespace
 
 struct StreamViewSource::Impl {
-  explicit Impl(StreamClientOptions options) : client(std::move(options)) {}
+  Impl(StreamClientOptions client_options, std::string name, int retries)
+      : options(std::move(client_options)), dataset(std::move(name)), rng(std::random_device{}()) {
+    policy.attempts = retries + 1;
+  }
 
-  StreamClient client;  // owned by `thread` once it runs
+  const StreamClientOptions options;
+  const std::string dataset;
+  RetryPolicy policy;
+  std::mt19937 rng;
+  std::unique_ptr<StreamClient> client;  // owned by `thread` once it runs
   std::thread thread;
   std::atomic<bool> stop{false};
   double resend_ms = kMinResendMs;
@@ -54,6 +63,58 @@ struct StreamViewSource::Impl {
   ViewParams sent;
   std::optional<v1::ViewHeader> header;
   std::optional<std::chrono::steady_clock::time_point> resend_at;
+  int failed_tries = 0;    // since the last view that ended
+
+  // A new connection: hello, then the dataset opened.
+  v1::DatasetInfo open_link() {
+    client.reset();
+    auto c = std::make_unique<StreamClient>(options);
+    c->connect();
+    v1::DatasetInfo info = c->open_dataset(dataset);
+    client = std::move(c);
+    return info;
+  }
+
+  // After the link failed with `error`: true once a new link is open (the
+  // view in flight, if any, to be sent again), false when the link is dead
+  // (`failure` set) or the source is stopping.
+  bool reconnect(const std::exception& error) {
+    client.reset();
+    std::string why = error.what();
+    bool retry = retryable(error);
+    while (retry && failed_tries + 1 < policy.attempts) {
+      note("link lost (" + why + "): connecting again, try " + std::to_string(failed_tries + 2) + " of " +
+           std::to_string(policy.attempts));
+      const auto until = std::chrono::steady_clock::now() +
+                         std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                             retry_delay(policy, failed_tries, rng));
+      ++failed_tries;
+      while (std::chrono::steady_clock::now() < until) {
+        if (stop.load()) return false;
+        std::this_thread::sleep_for(kPollSlice);
+      }
+      try {
+        open_link();
+        note("reconnected to " + options.host + ":" + std::to_string(options.port));
+        bool in_flight = false;
+        {
+          std::lock_guard<std::mutex> lock(mutex);
+          in_flight = ticket != 0 && done_ticket < ticket;
+        }
+        request_id = 0;
+        header.reset();
+        if (in_flight) resend_at = std::chrono::steady_clock::now();  // send_newest sends it again
+        return true;
+      } catch (const std::exception& e) {
+        why = e.what();
+        retry = retryable(e);
+      }
+    }
+    std::lock_guard<std::mutex> lock(mutex);
+    failure = policy.attempts > 1 && retry ? "link lost after " + std::to_string(policy.attempts) + " tries: " + why
+                                           : why;
+    return false;
+  }
 
   void note(const std::string& text) {
     std::lock_guard<std::mutex> lock(mutex);
@@ -61,6 +122,7 @@ struct StreamViewSource::Impl {
   }
 
   void finish_ticket() {
+    failed_tries = 0;
     std::lock_guard<std::mutex> lock(mutex);
     done_ticket = std::max(done_ticket, ticket);
   }
@@ -77,7 +139,7 @@ struct StreamViewSource::Impl {
     ticket = next->first;
     sent = next->second;
     header.reset();
-    request_id = client.request_view(sent);
+    request_id = client->request_view(sent);
   }
 
   void on_stage(const StageEvent& e) {
@@ -107,6 +169,7 @@ struct StreamViewSource::Impl {
       s.view.levels = levels;
     }
     if (e.image) s.image = *e.image;
+    if (e.last) failed_tries = 0;
     std::lock_guard<std::mutex> lock(mutex);
     outbox.stages.push_back(std::move(s));
     if (e.last) done_ticket = std::max(done_ticket, ticket);
@@ -119,7 +182,8 @@ struct StreamViewSource::Impl {
     if (!m.has_error()) return;
     const v1::ErrorReply& e = m.error();
     const std::string text = v1::ErrorCode_Name(e.code()) + ": " + e.message();
-    if (e.fatal()) throw Error("server ended the session: " + text);
+    // As a ProtocolError, so that reconnect() tells a server stopping from a token refused.
+    if (e.fatal()) throw ProtocolError(e.code(), "server ended the session: " + text, true, e.request_id());
     if (e.request_id() != request_id || request_id == 0) {
       note("server: " + text);
       return;
@@ -136,21 +200,20 @@ struct StreamViewSource::Impl {
   }
 
   void run() {
-    try {
-      while (!stop.load()) {
+    while (!stop.load()) {
+      try {
         send_newest();
         try {
-          if (auto m = client.poll(kPollSlice, [this](const StageEvent& e) { on_stage(e); })) handle(*m);
+          if (auto m = client->poll(kPollSlice, [this](const StageEvent& e) { on_stage(e); })) handle(*m);
         } catch (const ProtocolError& e) {
           if (e.fatal()) throw;
           // A coded view the decoder refused: that view ends, the link goes on.
           note(std::string("view failed: ") + e.what());
           if (e.request_id() == request_id) finish_ticket();
         }
+      } catch (const std::exception& e) {
+        if (!reconnect(e)) return;
       }
-    } catch (const std::exception& e) {
-      std::lock_guard<std::mutex> lock(mutex);
-      failure = e.what();
     }
   }
 };
@@ -164,10 +227,21 @@ StreamViewSource::StreamViewSource(const StreamSourceOptions& options) {
   c.token = options.token;
   c.tls = options.tls;
   c.client_name = options.client_name;
-  impl_ = std::make_unique<Impl>(c);
-  impl_->client.connect();
-  const v1::ServerHello& hello = impl_->client.server_hello();
-  const v1::DatasetInfo dataset = impl_->client.open_dataset(options.dataset);
+  require(options.retries >= 0, "viewer link: retries must be >= 0");
+  impl_ = std::make_unique<Impl>(c, options.dataset, options.retries);
+  // The first connection under the same policy (as fwvr-client --retries):
+  // a server that is still starting is waited for.
+  std::optional<v1::DatasetInfo> opened;
+  for (int attempt = 0; !opened; ++attempt) {
+    try {
+      opened = impl_->open_link();
+    } catch (const std::exception& e) {
+      if (!retryable(e) || attempt + 1 >= impl_->policy.attempts) throw;
+      std::this_thread::sleep_for(retry_delay(impl_->policy, attempt, impl_->rng));
+    }
+  }
+  const v1::ServerHello& hello = impl_->client->server_hello();
+  const v1::DatasetInfo& dataset = *opened;
 
   info_.server = options.host + ":" + std::to_string(options.port);
   info_.dataset = dataset.name();

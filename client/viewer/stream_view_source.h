@@ -8,6 +8,17 @@
 // 5 ms slices so a new request waits at most that long, copies each stage
 // image into the outbox, and resends a request the server rate-limited. The
 // window thread only touches the two mutex-guarded queues.
+//
+// Reconnecting (options.retries > 0, fwvr-viewer --retries N): the policy of
+// ReconnectingClient (client/reconnecting_client.h), with the same back-off
+// and the same errors retried (a lost connection; a server stopping, full,
+// timing out or rate-limiting the session), the first connection included.
+// When the link fails, the network thread connects again, opens the dataset
+// again and asks again for the view in flight (same ticket), each failure
+// and the reconnection told in a note for the HUD. A view gets retries + 1
+// tries in all, counted from the last view that ended; when they are used
+// up, or the error is not retried (wrong token, a certificate that does not
+// verify), the link fails as it does with retries 0.
 
 #include <memory>
 #include <string>
@@ -26,6 +37,7 @@ struct StreamSourceOptions {
   std::string client_name = "fwvr-viewer";
   int viewport_width = 0;       // first viewport, told in the hello
   int viewport_height = 0;
+  int retries = 0;              // reconnections per view; 0: the first failure ends the link
 };
 
 class StreamViewSource : public ViewSource {
