@@ -43,8 +43,5 @@ xvfb-run -a -s "-screen 0 1280x1024x24" ctest --test-dir build-fuzz -j "$(nproc)
 t2=$(date +%s)
 echo "test.sh: ASan + UBSan build and suite: $(( t2 - t1 )) s"
 
-# volume_nifti is left out until a long run comes back clean after the last
-# fix (huge srow values on which ITK 5.2's vnl_svd never ended are now refused
-# before ITK reads them; docs/testing.md).
-scripts/fuzz.sh --seconds "${FWVR_CI_FUZZ_SECONDS:-20}" frame_decoder session coded_payload volume_nrrd volume_mha
+scripts/fuzz.sh --seconds "${FWVR_CI_FUZZ_SECONDS:-20}"
 echo "test.sh: fuzz harnesses: $(( $(date +%s) - t2 )) s; total $(( $(date +%s) - t0 )) s (after install_deps)"
