@@ -26,7 +26,7 @@
 // stream_bytes_adaptive: the same bands without lazy refinement), the full
 // decode, the mean and max decode + refine + c2r per packet refresh, stream bytes, final PSNR, lossless JPEG 2000 bytes, the JPEG 2000
 // main + tile header bytes at its lowest rate, OpenJPEG's in-process decode
-// of the whole r25 and r6 codestreams; encode_2k_ms: a 2 KB budget; load1:
+// of the whole r25 and r6 codestreams; encode_2k_ms: the prefix the session codes for a 2 KB budget; load1:
 // the 1-minute load average when the view's timings began, from /proc/loadavg).
 // Options: --data DIR (default ../shared/data), --out PREFIX, --quick (CT head
 // and phantom at 256^2, one direction), --tmp DIR, --dataset NAME (repeatable:
@@ -61,6 +61,7 @@
 #include "server/phantom.h"
 #include "server/volume_io.h"
 #include "server/band_encoder.h"
+#include "server/coded_view.h"
 #include "server/fourier_wavelet_decomposition.h"
 #include "server/method_choice.h"
 #include "server/quantiser.h"
@@ -400,11 +401,12 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codec
       final_db = psnr16(ref, mapped(pic, map));
       row("fwvr_coded", wn, "est" + std::to_string(p.psnr_db), static_cast<double>(p.offset + p.length), final_db);
     }
-    // Encode with a small budget (an interacting request's 2 KB).
+    // What the session codes for an interacting request with a 2 KB budget:
+    // the prefix prefix_bytes_for(0, 2048) (server/coded_view.h).
     double encode_2k_ms = 1e300;
     for (int rep = 0; rep < 3; ++rep) {
       CodingOptions small;
-      small.byte_budget = 2048;
+      small.code_bytes = prefix_bytes_for(0, 2048);
       const double t0 = cpu_ms();
       const EncodedView cut = encode_view(bands, bank, small);
       encode_2k_ms = std::min(encode_2k_ms, cpu_ms() - t0);

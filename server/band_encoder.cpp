@@ -221,12 +221,26 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   auto psnr = [&](double e) { return psnr_of(range, mse_per_unit * std::max(e, 0.0)); };
 
   // Code until the selected prefix's bytes are final (or the stream ends).
-  uint64_t stop_bytes = o.byte_budget ? o.start_byte + o.byte_budget : std::numeric_limits<uint64_t>::max();
+  require(o.code_bytes == 0 || (o.byte_budget == 0 && o.target_psnr_db == 0 && o.start_byte == 0),
+          "band encoder: prefix coding (code_bytes) takes no budget, target or start byte");
+  uint64_t stop_bytes = o.byte_budget ? o.start_byte + o.byte_budget
+                        : o.code_bytes ? o.code_bytes
+                                       : std::numeric_limits<uint64_t>::max();
   // Marks hold the error sum while coding; it becomes a PSNR at the end.
   view.marks.reserve(1024);
   view.marks.push_back({4, 0, coder.error_sum()});
   if (target_error >= 0 && coder.error_sum() <= target_error) stop_bytes = std::min<uint64_t>(stop_bytes, 4);
-  while (!coder.finished() && encoder.final_bytes() < stop_bytes) {
+  // Prefix coding goes on until a usable mark (one at or below the final
+  // bytes) reaches code_bytes: a single long step may end past it while its
+  // mark is not final yet.
+  size_t usable = 0;
+  auto more = [&] {
+    if (!o.code_bytes) return encoder.final_bytes() < stop_bytes;
+    const uint64_t final_bytes = encoder.final_bytes();
+    while (usable + 1 < view.marks.size() && view.marks[usable + 1].bytes <= final_bytes) ++usable;
+    return view.marks[usable].bytes < o.code_bytes;
+  };
+  while (!coder.finished() && more()) {
     coder.code_step();
     const uint64_t at = encoder.decoder_position();
     if (at != view.marks.back().bytes) view.marks.push_back({at, coder.steps_done(), coder.error_sum()});
@@ -257,6 +271,9 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   }
   uint64_t pos = o.start_byte;
   while (pos < end) {
+    // A prefix stops before the first packet whose limit the prefix's end
+    // would cut (the whole stream's packet there may be longer).
+    if (o.code_bytes && !view.complete && pos + o.max_payload > end) break;
     const uint64_t limit = std::min<uint64_t>(pos + o.max_payload, end);
     auto it = std::upper_bound(view.marks.begin(), view.marks.end(), limit,
                                [](uint64_t v, const RateMark& m) { return v < m.bytes; });

@@ -69,6 +69,13 @@ struct CodingOptions {
   int spatial_levels = 2;
   // Largest packet payload in bytes (>= 16; frames must stay small, docs/protocol.md).
   size_t max_payload = 600;
+  // Prefix coding (0 = none; only without byte_budget and target_psnr_db):
+  // code until at least this many bytes of the stream are final, and return
+  // only the packets the whole stream has there (every packet a full
+  // max_payload rule apart, none cut at the prefix's end), so that the
+  // packets, their bytes and PSNRs are the whole stream's first ones. What a
+  // budgeted request needs of a stream the session may resume later.
+  uint64_t code_bytes = 0;
 };
 
 struct CodedPacket {

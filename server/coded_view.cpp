@@ -19,10 +19,16 @@ const std::string& coder_name() {
   return name;
 }
 
-std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const ViewComputation& view) {
+uint64_t prefix_bytes_for(uint64_t held_bytes, uint64_t byte_budget) {
+  return held_bytes + byte_budget + 2 * CodingOptions{}.max_payload;
+}
+
+std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const ViewComputation& view,
+                                                     uint64_t code_bytes) {
   CodingOptions o;
   o.final_psnr_db = kFinalPsnrDb;
   o.finest_level = plan.finest_level;
+  o.code_bytes = code_bytes;
   const EncodedView v = encode_view(view.bands, *shared_filter_bank(plan.wavelet, plan.size), o);
   auto out = std::make_shared<CodedStream>();
   out->key = stream_key(plan, coder_name());
@@ -33,6 +39,8 @@ std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const
   out->packets.reserve(v.packets.size());
   for (const CodedPacket& p : v.packets) out->packets.push_back({p.offset, p.length, p.steps, p.psnr_db});
   out->encode_ms = v.encode_ms;
+  out->complete = v.complete;
+  out->code_bytes = v.complete ? 0 : code_bytes;
   return out;
 }
 

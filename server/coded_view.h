@@ -22,13 +22,26 @@ struct CodedStream {
   std::string bytes;                // the whole stream
   std::vector<PacketInfo> packets;  // consecutive ranges of `bytes`, in order
   double encode_ms = 0;
+  // False for a prefix (encode_coded_view's code_bytes): `packets` are the
+  // whole stream's first ones, ending at or beyond code_bytes.
+  bool complete = true;
+  uint64_t code_bytes = 0;  // what the prefix was coded for (0 = whole stream)
 };
+
+// Bytes a budgeted request needs coded so that the packet selection
+// (select_packets) finds the packet beyond its budget that tells STOP_BUDGET
+// from the stream's end: held + budget plus two packets.
+uint64_t prefix_bytes_for(uint64_t held_bytes, uint64_t byte_budget);
 
 // Name and version of the coder this build streams with.
 const std::string& coder_name();
 
 // Encodes the bands of a computed view (plan_view + compute_view). Throws
 // fwvr::Error when the coder refuses the bands.
-std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const ViewComputation& view);
+// code_bytes > 0 codes only a prefix of at least that many bytes (an
+// interacting request's budget: the whole stream costs 2.5-2.8x the slice at
+// 256², a 2 KB prefix about half of it, docs/results.md).
+std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const ViewComputation& view,
+                                                     uint64_t code_bytes = 0);
 
 }  // namespace fwvr

@@ -692,7 +692,12 @@ void Session::pump() {
 
 void Session::pump_coded(const std::shared_ptr<ViewJob>& job) {
   if (!job->stream) {
-    if (last_stream_ && last_stream_->key == job->key) {
+    // A kept prefix serves a request whose budget it covers; a request
+    // without a budget (or with a target) needs the whole stream.
+    const bool budgeted = job->byte_budget > 0 && job->target_psnr_db <= 0;
+    const uint64_t prefix = budgeted ? prefix_bytes_for(job->held_bytes, job->byte_budget) : 0;
+    if (last_stream_ && last_stream_->key == job->key &&
+        (last_stream_->complete || (budgeted && prefix <= last_stream_->code_bytes))) {
       start_stream(*job, last_stream_);
       job->quantise_ms = 0;  // nothing encoded for this request
       if (closing_ || closed_) return;
@@ -702,13 +707,13 @@ void Session::pump_coded(const std::shared_ptr<ViewJob>& job) {
       const int threads = ctx_.options.job_threads;
       const auto& hook = ctx_.options.pool_hook;
       // Catches everything, as the raw path's pool tasks do.
-      asio::post(*ctx_.pool, [self, job, threads, hook] {
+      asio::post(*ctx_.pool, [self, job, threads, hook, prefix] {
         std::shared_ptr<const CodedStream> stream;
         try {
           if (!job->cancelled) {
             if (hook) hook("compute", job->plan.request_id);
             job->result = compute_view(job->plan, threads);
-            stream = encode_coded_view(job->plan, *job->result);
+            stream = encode_coded_view(job->plan, *job->result, prefix);
             job->result->bands = WaveletBands{};  // the stream is all the session keeps
           }
         } catch (const std::exception& e) {

@@ -102,6 +102,47 @@ TEST_CASE("band encoder: the stream is deterministic, and budget, target and sta
   CHECK(std::equal(t.stream.begin(), t.stream.end(), full.stream.begin()));
 }
 
+TEST_CASE("band encoder: a prefix (code_bytes) has the whole stream's first packets and bytes", "[coding]") {
+  const int M = 128, J = 3;
+  const auto view = testing::coded_test_view(M, Wavelet::kCdf97, J);
+  const FilterBank bank = make_filter_bank(Wavelet::kCdf97, M);
+  CodingOptions o;
+  const EncodedView full = encode_view(view.bands, bank, o);
+  REQUIRE(full.complete);
+  REQUIRE(full.stream.size() > 4000);
+  for (uint64_t want : {uint64_t{600}, uint64_t{700}, uint64_t{2400}, uint64_t{4000}}) {
+    CodingOptions p = o;
+    p.code_bytes = want;
+    const EncodedView pre = encode_view(view.bands, bank, p);
+    INFO("code_bytes " << want);
+    CHECK_FALSE(pre.complete);
+    REQUIRE(!pre.packets.empty());
+    REQUIRE(pre.packets.size() <= full.packets.size());
+    for (size_t k = 0; k < pre.packets.size(); ++k) {
+      CHECK(pre.packets[k].offset == full.packets[k].offset);
+      CHECK(pre.packets[k].length == full.packets[k].length);
+      CHECK(pre.packets[k].steps == full.packets[k].steps);
+      CHECK(pre.packets[k].psnr_db == full.packets[k].psnr_db);
+    }
+    const CodedPacket& last = pre.packets.back();
+    // Covered: the first want bytes less at most one packet (the one the
+    // prefix's end would have cut is left out).
+    CHECK(last.offset + last.length + o.max_payload >= want);
+    REQUIRE(pre.stream.size() >= last.offset + last.length);
+    CHECK(std::equal(pre.stream.begin(), pre.stream.begin() + (last.offset + last.length), full.stream.begin()));
+  }
+  CodingOptions all = o;
+  all.code_bytes = full.stream.size() + 1;  // beyond the end: the whole stream
+  const EncodedView whole = encode_view(view.bands, bank, all);
+  CHECK(whole.complete);
+  CHECK(whole.stream == full.stream);
+  CHECK(whole.packets.size() == full.packets.size());
+  CodingOptions both = o;
+  both.code_bytes = 1000;
+  both.byte_budget = 1000;
+  CHECK_THROWS_AS(encode_view(view.bands, bank, both), Error);
+}
+
 TEST_CASE("band encoder: its PSNR estimate follows the measured one", "[coding]") {
   // The estimate sums (u - u')^2 per coefficient, exact for haar (orthonormal
   // synthesis); for cdf97 and spline2 the bases are not orthogonal and the
