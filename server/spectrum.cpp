@@ -191,6 +191,9 @@ double store_with_ghosts(const cfloat* out, int row, const std::array<int, 3>& P
   const int hw = px / 2 + 1;
   const bool in_place = stored.storage() == SpectrumStorage::kFloat32;
   const int right_ghosts = stored.row_len() - StoredSpectrum::kGhostLeft - hw;
+  // Every ghost column lies in (P_x/2, P_x) after wrapping (all but tiny P_x):
+  // each is a conjugate from the mirrored row, no index wraps per element.
+  const bool mirrored_ghosts = px / 2 + std::max(StoredSpectrum::kGhostLeft, right_ghosts) < px;
   auto full = [&](int kx, int ky, int kz) -> cfloat {  // F at any index, from the r2c half
     kx = wrap(kx, px);
     ky = wrap(ky, py);
@@ -219,8 +222,16 @@ double store_with_ghosts(const cfloat* out, int row, const std::array<int, 3>& P
           h += 2 * row_held - std::norm(std::complex<double>(src[0])) -
                (px % 2 == 0 ? std::norm(std::complex<double>(src[hw - 1])) : 0.0);
         }
-        for (int g = 1; g <= StoredSpectrum::kGhostLeft; ++g) stored.encode(e - g, full(-g, ky, kz));
-        for (int g = 1; g <= right_ghosts; ++g) stored.encode(e + px / 2 + g, full(px / 2 + g, ky, kz));
+        if (mirrored_ghosts) {
+          // F(-g) = conj F(g, -ky, -kz), F(P_x/2 + g) = conj F(P_x - P_x/2 - g, -ky, -kz):
+          // both from the one mirrored row.
+          const cfloat* mirror = out + (static_cast<size_t>((pz - kz) % pz) * py + (py - ky) % py) * row;
+          for (int g = 1; g <= StoredSpectrum::kGhostLeft; ++g) stored.encode(e - g, std::conj(mirror[g]));
+          for (int g = 1; g <= right_ghosts; ++g) stored.encode(e + px / 2 + g, std::conj(mirror[px - px / 2 - g]));
+        } else {
+          for (int g = 1; g <= StoredSpectrum::kGhostLeft; ++g) stored.encode(e - g, full(-g, ky, kz));
+          for (int g = 1; g <= right_ghosts; ++g) stored.encode(e + px / 2 + g, full(px / 2 + g, ky, kz));
+        }
       }
     std::lock_guard<std::mutex> lock(mu);
     lost += l;

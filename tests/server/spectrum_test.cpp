@@ -94,6 +94,39 @@ TEST_CASE("Spectrum::at equals the direct DFT of the weighted, centred volume", 
   }
 }
 
+TEST_CASE("ghost columns hold the spectrum at their kx, by Hermitian symmetry and periodicity", "[spectrum]") {
+  // P_x = 24: every ghost is a conjugate from the mirrored row (the build's
+  // fast path); P_x = 8: ghosts beyond P_x/2 + 4 wrap back into [0, P_x/2]
+  // (the general path).
+  for (const std::array<int, 3> n : {std::array<int, 3>{20, 9, 7}, std::array<int, 3>{6, 5, 4}}) {
+    const Volume v = random_volume(n, {1, 1, 1}, 9);
+    for (SpectrumStorage st : {SpectrumStorage::kFloat32, SpectrumStorage::kInt16, SpectrumStorage::kHalf}) {
+      const Spectrum sp = Spectrum::build(v, options_for("cubic", 0.2, st, 2));
+      const StoredSpectrum& s = sp.stored();
+      const auto P = sp.padded_dims();
+      const int first = -StoredSpectrum::kGhostLeft, last = s.row_len() - StoredSpectrum::kGhostLeft - 1;
+      INFO("P_x " << P[0] << " storage " << storage_name(st));
+      size_t bad = 0, ghosts = 0;
+      for (int kz = 0; kz < P[2]; ++kz)
+        for (int ky = 0; ky < P[1]; ++ky)
+          for (int kx = first; kx <= last; ++kx) {
+            if (kx >= 0 && kx <= P[0] / 2) continue;
+            ++ghosts;
+            // Spectrum::at reads only columns [0, P_x/2]; the ghost holds
+            // the encoding of the value at its kx, at() the conjugate of an
+            // encoded one: equal for float and half (sign-symmetric), within
+            // one step per component for int16 (an affine map: encode(-x)
+            // and -encode(x) may round apart).
+            const cfloat d = s.decode(s.element(kx, ky, kz)) - sp.at(kx, ky, kz);
+            const float tol = st == SpectrumStorage::kInt16 ? 1.001f * s.scale() : 0.f;
+            if (std::abs(d.real()) > tol || std::abs(d.imag()) > tol) ++bad;
+          }
+      CHECK(ghosts == size_t(s.row_len() - (P[0] / 2 + 1)) * P[1] * P[2]);
+      CHECK(bad == 0);
+    }
+  }
+}
+
 TEST_CASE("threads do not change the spectrum", "[spectrum]") {
   const Volume v = random_volume({21, 16, 11}, {1, 1, 1}, 4);
   const Spectrum a = Spectrum::build(v, options_for("kb6", 0.2, SpectrumStorage::kFloat32, 1));
