@@ -32,7 +32,7 @@ if [ -n "${DISPLAY:-}" ] && [ -z "${FWVR_HEADLESS:-}" ]; then
   echo "== fwvr-viewer on port $PORT (drag to rotate, Q to quit) =="
   build/client/viewer/fwvr-viewer --port "$PORT" --levels 3 --invert
 else
-  echo "== fwvr-client --headless on port $PORT: 256^2 view (the volume fitted), Haar J = 3, coded stream =="
+  echo "== fwvr-client --headless on port $PORT: 256^2 view (the volume fitted), cdf97 J = 3 (the client's default wavelet), coded stream =="
   build/client/fwvr-client --headless --port "$PORT" --direction 1,0.4,0.25 --size 256 --levels 3 \
     --coding embedded --refresh-ms 250 --out-prefix out/stream --format png --log out/stages.jsonl
   echo "refresh     bytes  est. PSNR dB  ms since request  reconstruction ms"
