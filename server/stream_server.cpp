@@ -23,13 +23,18 @@
 namespace fwvr {
 
 struct StreamServer::Impl {
+  // First, so destroyed last: sessions hold a reference to the context (its
+  // memory count, loggers, TLS context, the throttle), and the io_context
+  // and the pool destroy the handlers and tasks that still own sessions and
+  // their views' memory leases when they go; with the context declared after
+  // them, those releases wrote into a destroyed context.
+  std::unique_ptr<HelloThrottle> hello_throttle;
+  SessionContext context;
   asio::io_context io;
   std::optional<asio::executor_work_guard<asio::io_context::executor_type>> guard;
   std::unique_ptr<asio::thread_pool> pool;
   std::optional<tcp::acceptor> acceptor;
   std::vector<std::thread> threads;
-  SessionContext context;
-  std::unique_ptr<HelloThrottle> hello_throttle;
   mutable std::mutex mutex;
   std::vector<std::weak_ptr<Session>> sessions;
   asio::ip::address bound;
