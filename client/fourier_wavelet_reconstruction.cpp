@@ -4,10 +4,46 @@
 #include <cassert>
 #include <complex>
 
+#include <immintrin.h>
+
 #include "common/error.h"
 
 namespace fwvr {
 namespace {
+
+// a[c] += s[c] f[c] over n complex values (interleaved re, im), the
+// nonpyramidal add's inner loop. AVX2 + FMA: four complex per step,
+// re = sr fr - si fi and im = sr fi + si fr by one fmaddsub of
+// (sr, sr) * (fr, fi) with (si, si) * (fi, fr); chosen at run time (the
+// project's baseline ISA is x86-64-v2). The scalar loop is the reference;
+// the two differ by FMA's single rounding (tests compare the images to the
+// pyramidal reconstruction with float tolerances).
+void mac_scalar(float* a, const float* s, const float* f, int n) {
+  for (int c = 0; c < n; ++c) {
+    const float sr = s[2 * c], si = s[2 * c + 1], fr = f[2 * c], fi = f[2 * c + 1];
+    a[2 * c] += sr * fr - si * fi;
+    a[2 * c + 1] += sr * fi + si * fr;
+  }
+}
+
+[[gnu::target("avx2,fma")]] void mac_avx2(float* a, const float* s, const float* f, int n) {
+  int c = 0;
+  for (; c + 4 <= n; c += 4) {
+    const __m256 sv = _mm256_loadu_ps(s + 2 * c), fv = _mm256_loadu_ps(f + 2 * c);
+    const __m256 sr = _mm256_moveldup_ps(sv), si = _mm256_movehdup_ps(sv);
+    const __m256 fswap = _mm256_permute_ps(fv, 0xB1);  // (fi, fr)
+    const __m256 prod = _mm256_fmaddsub_ps(sr, fv, _mm256_mul_ps(si, fswap));
+    _mm256_storeu_ps(a + 2 * c, _mm256_add_ps(_mm256_loadu_ps(a + 2 * c), prod));
+  }
+  mac_scalar(a + 2 * c, s + 2 * c, f + 2 * c, n - c);
+}
+
+using MacFn = void (*)(float*, const float*, const float*, int);
+
+MacFn pick_mac() {
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") ? mac_avx2 : mac_scalar;
+}
 
 // Full row r of a half array (see HalfSpectrum::full): out[c] = X[c, r], c in [0, L).
 void full_row(const HalfSpectrum& x, int r, cfloat* out) {
@@ -127,6 +163,7 @@ void NonpyramidalReconstructor::add(HalfSpectrum& acc, int level, BandKind kind,
   const std::vector<cfloat>& f2 = high_v ? psi_[level] : phi_[level];
   const int half = M / 2;
 
+  static const MacFn mac = pick_mac();
   std::vector<cfloat> scaled(L);
   const float* pf1 = reinterpret_cast<const float*>(f1.data());
   const int band_half = L / 2;
@@ -142,13 +179,7 @@ void NonpyramidalReconstructor::add(HalfSpectrum& acc, int level, BandKind kind,
     float* pa = reinterpret_cast<float*>(acc.row(k2));
     for (int base = 0; base <= half; base += L) {
       const int n = std::min(L, half + 1 - base);
-      float* a = pa + 2 * base;
-      const float* f = pf1 + 2 * base;
-      for (int c = 0; c < n; ++c) {
-        const float sr = ps[2 * c], si = ps[2 * c + 1], fr = f[2 * c], fi = f[2 * c + 1];
-        a[2 * c] += sr * fr - si * fi;
-        a[2 * c + 1] += sr * fi + si * fr;
-      }
+      mac(pa + 2 * base, ps, pf1 + 2 * base, n);
     }
   }
 }
