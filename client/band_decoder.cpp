@@ -86,6 +86,19 @@ const FftPlan& BandDecoder::r2c_plan(int L) {
 
 int BandDecoder::refine(const std::function<void(int, BandKind, const HalfSpectrum&)>& sink) {
   int changed = 0;
+  // The change of an L x L band's spatial values since the last refine
+  // (`last` becomes `values`), to the Fourier domain, into the sink.
+  auto send_change = [&](AlignedVector<float>& values, std::vector<float>& last, int L, int level, BandKind kind) {
+    for (size_t i = 0; i < values.size(); ++i) {
+      const float now = values[i];
+      values[i] = now - last[i];
+      last[i] = now;
+    }
+    HalfSpectrum change(L);
+    r2c_plan(L).execute_r2c(values.data(), change.data());
+    sink(level, kind, change);
+    ++changed;
+  };
   auto& states = coder_.bands();
   size_t first = 0;
   const int K = layout_.spatial_levels;
@@ -110,16 +123,7 @@ int BandDecoder::refine(const std::function<void(int, BandKind, const HalfSpectr
                       &a[static_cast<size_t>(rect.row + r) * LJ + rect.col]);
       }
       coding::spatial_dwt_inverse(a.data(), LJ, K);
-      std::vector<float>& last = sent_[0];
-      for (size_t i = 0; i < a.size(); ++i) {
-        const float now = a[i];
-        a[i] = now - last[i];
-        last[i] = now;
-      }
-      HalfSpectrum change(LJ);
-      r2c_plan(LJ).execute_r2c(a.data(), change.data());
-      sink(J, BandKind::kApproximation, change);
-      ++changed;
+      send_change(a, sent_[0], LJ, J, BandKind::kApproximation);
     }
   }
   for (size_t b = first; b < states.size(); ++b) {
@@ -128,16 +132,7 @@ int BandDecoder::refine(const std::function<void(int, BandKind, const HalfSpectr
     const int L = layout_.bands[b].size;
     AlignedVector<float> delta(static_cast<size_t>(L) * L);
     current(static_cast<int>(b), delta.data());
-    std::vector<float>& last = sent_[b];
-    for (size_t i = 0; i < delta.size(); ++i) {
-      const float now = delta[i];
-      delta[i] = now - last[i];
-      last[i] = now;
-    }
-    HalfSpectrum change(L);
-    r2c_plan(L).execute_r2c(delta.data(), change.data());
-    sink(layout_.bands[b].level, layout_.bands[b].kind, change);
-    ++changed;
+    send_change(delta, sent_[b], L, layout_.bands[b].level, layout_.bands[b].kind);
   }
   return changed;
 }
