@@ -82,17 +82,6 @@ FftPlan FftPlan::r2c_3d(int n0, int n1, int n2, FftEffort effort, int threads) {
                          "r2c 3-D"));
 }
 
-FftPlan FftPlan::r2c_3d_in_place(int n0, int n1, int n2, FftEffort effort, int threads) {
-  require(n0 > 0 && n1 > 0 && n2 > 0, "FFT sizes must be positive");
-  AlignedVector<cfloat> a(static_cast<size_t>(n0) * n1 * (n2 / 2 + 1));
-  std::lock_guard<std::mutex> lock(planner_mutex());
-  ensure_threads_locked();
-  fftwf_plan_with_nthreads(threads);
-  return FftPlan(checked(fftwf_plan_dft_r2c_3d(n0, n1, n2, reinterpret_cast<float*>(a.data()),
-                                               reinterpret_cast<fftwf_complex*>(a.data()), flags_for(effort)),
-                         "in-place r2c 3-D"));
-}
-
 FftPlan FftPlan::r2c_3d_in_place_rows(int n0, int n1, int n2, int row, int offset, FftEffort effort, int threads) {
   require(n0 > 0 && n1 > 0 && n2 > 0, "FFT sizes must be positive");
   require(offset >= 0 && row >= offset + n2 / 2 + 1, "in-place r2c: rows too short for their offset");

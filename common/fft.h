@@ -75,16 +75,13 @@ class FftPlan {
 
   // Real-to-complex 3-D, out of place: in n0*n1*n2 floats, out n0*n1*(n2/2+1).
   static FftPlan r2c_3d(int n0, int n1, int n2, FftEffort effort, int threads = 1);
-  // Real-to-complex 3-D in place: one array of n0*n1*(n2/2+1) complex values,
-  // its real input rows n2 floats long at a stride of 2 (n2/2 + 1) floats;
-  // execute_r2c(reinterpret_cast<float*>(a), a).
-  static FftPlan r2c_3d_in_place(int n0, int n1, int n2, FftEffort effort, int threads = 1);
-  // The same in place on padded rows: row r's complex output occupies
-  // elements [r row + offset, r row + offset + n2/2 + 1) of the array, its
-  // real input the same bytes; execute_r2c(reinterpret_cast<float*>(a +
-  // offset), a + offset). The array's start and offset must keep the
-  // alignment fftwf_malloc gives (offset and row multiples of 4 elements
-  // keep 32 bytes).
+  // Real-to-complex 3-D in place on padded rows: one array of n0*n1*row
+  // complex values; row r's complex output occupies elements
+  // [r row + offset, r row + offset + n2/2 + 1), its real input (n2 floats)
+  // the same bytes; execute_r2c(reinterpret_cast<float*>(a + offset),
+  // a + offset). row = n2/2 + 1, offset 0 is FFTW's plain in-place layout.
+  // The array's start and offset must keep the alignment fftwf_malloc gives
+  // (offset and row multiples of 4 elements keep 32 bytes).
   static FftPlan r2c_3d_in_place_rows(int n0, int n1, int n2, int row, int offset, FftEffort effort,
                                       int threads = 1);
   // Complex-to-real 2-D, out of place: in n0*(n1/2+1) complex (destroyed), out n0*n1.
