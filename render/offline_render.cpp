@@ -74,8 +74,12 @@ void render_coded(const WaveletBands& bands, const FilterBank& bank, const Rende
 
 }  // namespace
 
-std::vector<std::string> render_steps() {
+std::vector<std::string> render_steps(bool analytic) {
   std::vector<std::string> steps{"load"};
+  if (analytic) {
+    steps.emplace_back("analytic");
+    return steps;
+  }
   steps.insert(steps.end(), std::begin(kSpectrumBuildSteps), std::end(kSpectrumBuildSteps));
   steps.emplace_back("view");
   return steps;

@@ -71,8 +71,9 @@ struct RenderOptions {
   std::function<void(const char* step)> progress;
 };
 
-// The steps `progress` names, in order (without "analytic").
-std::vector<std::string> render_steps();
+// The steps `progress` names, in order: load, the spectrum's build steps,
+// view; with the analytic projection only load and analytic.
+std::vector<std::string> render_steps(bool analytic = false);
 
 struct RenderStage {
   int level = 0;          // finest level whose details are included (J + 1: approximation only)

@@ -224,7 +224,7 @@ int run(int argc, char** argv) {
   const std::string input = !o.volume_path.empty() ? o.volume_path
                             : o.phantom_size > 0   ? "phantom " + std::to_string(o.phantom_size) + "^3"
                                                    : "render";
-  StepProgress progress(log, input, render_steps());
+  StepProgress progress(log, input, render_steps(o.analytic));
   o.progress = [&progress](const char* step) { progress.step(step); };
   RenderResult r = render_offline(o);
   progress.done();

@@ -189,6 +189,12 @@ TEST_CASE("fwvr-render logs each preprocessing step at info, --log-level filters
     CHECK(q.status == 0);
     CHECK(q.output.find("step 6/6 view") != std::string::npos);
   }
+  // --analytic builds no spectrum: its two steps are numbered out of two.
+  const Run a = run_render("--phantom 16 --analytic" + out);
+  INFO(a.output);
+  REQUIRE(a.status == 0);
+  CHECK(a.output.find("info [render] phantom 16^3: step 2/2 analytic (load took") != std::string::npos);
+  CHECK(a.output.find("?/") == std::string::npos);
 }
 
 TEST_CASE("fwvr-render --tolerance prints the method it chose and refuses what the memory cannot reach", "[cmd]") {
