@@ -407,19 +407,19 @@ int run(int argc, char** argv) {
                  calibration_at[f].c_str());
     std::fprintf(stderr, "calibration: %s c_f >= %.4f (%s)\n", f.c_str(), ratio, calibration_at[f].c_str());
   }
-  // Cost model fit: ms = k_volume (W^2 + a + c W (D + 1)) spread^g, least
+  // Cost model fit: ms = k_volume (W^2 + a + c (D + 1)) spread^g, least
   // squares in log with one free scale per volume (sizes differ), a, c and g
   // on a grid; the two largest residuals per volume dropped (the shared VM).
   double best_err = HUGE_VAL, best_a = 0, best_c = 0, best_g = 0;
-  for (int ia = 0; ia <= 40; ++ia)
-    for (int ic = 0; ic <= 20; ++ic)
+  for (int ia = 0; ia <= 120; ++ia)
+    for (int ic = 0; ic <= 40; ++ic)
     for (int ig = 0; ig <= 20; ++ig) {
-      const double a = 0.5 * ia, cw = 0.05 * ic, gexp = 0.1 * ig;
+      const double a = 0.5 * ia, cw = 0.1 * ic, gexp = 0.1 * ig;
       double err = 0;
       std::map<std::string, std::vector<double>> logs;
       for (const CostPoint& c : cost_points)
         logs[c.volume].push_back(std::log(
-            c.ms / ((c.width * c.width + a + cw * c.width * (c.degree + 1)) * std::pow(c.spread, gexp))));
+            c.ms / ((c.width * c.width + a + cw * (c.degree + 1)) * std::pow(c.spread, gexp))));
       for (auto& [v, l] : logs) {
         double mean = 0;
         for (double x : l) mean += x;

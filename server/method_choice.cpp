@@ -29,9 +29,9 @@ constexpr double kKaiserBesselConstant = 0.19;
 constexpr double kExpSemicircleConstant = 0.20;
 // Cost model (header): fixed per-sample work in units of one gathered row,
 // and the exponent of the padding's effect; fitted by the same bench.
-constexpr double kCostFixedRows = 7;
-constexpr double kCostPerTapTerm = 0.45;
-constexpr double kCostPadExponent = 0.2;
+constexpr double kCostFixedRows = 16;
+constexpr double kCostPerDegree = 1.5;
+constexpr double kCostPadExponent = 0.4;
 
 // Degree of the tap polynomials (server/interpolation_kernel.h, make_tap_polynomials).
 int tap_degree(const KernelSpec& k) {
@@ -220,7 +220,7 @@ double predicted_storage_error(SpectrumStorage storage, const std::array<int, 3>
 double view_cost(const KernelSpec& kernel, const std::array<int, 3>& dims, const std::array<int, 3>& padded) {
   const double spread = std::cbrt(double(padded[0]) / dims[0] * padded[1] / dims[1] * padded[2] / dims[2]);
   const double w = kernel.width;
-  return (w * w + kCostFixedRows + kCostPerTapTerm * w * (tap_degree(kernel) + 1)) * std::pow(spread, kCostPadExponent);
+  return (w * w + kCostFixedRows + kCostPerDegree * (tap_degree(kernel) + 1)) * std::pow(spread, kCostPadExponent);
 }
 
 MethodChoice evaluate_method(const std::array<int, 3>& dims, const KernelSpec& kernel, double pad,

@@ -49,12 +49,13 @@
 // Cost model (per view): the slice extractor's gather (server/slice_extractor.h)
 // sums W^3 taps per slice sample, but as W^2 rows of W contiguous x taps,
 // one or two vector loads each (4 complex floats per AVX2 load), so the
-// measured time per view grows like W^2, not W^3 (fwvr-tolerance-bench, grid
-// rows, thread CPU ms at 128^2: linear 0.18, W = 4 0.4, W = 6 0.9), plus a
-// fixed part, the tap weights (degree D = W + 4 for KB / ES, 3 for cubic and
-// bspline: W (D + 1) multiply-adds per axis) and a little with the padding:
-//   cost = (W^2 + a + c W (D + 1)) (prod_i P_i / N_i)^(g / 3),
-// a = 7, c = 0.45, g = 0.2: the least-squares fit of log time less the bare c2r
+// measured time per view grows like W^2, not W^3, plus a fixed part per
+// sample (coordinates, the kernel's finish, the store) and the tap weights:
+// one vector Horner step per degree and axis for all W <= 8 taps at once
+// (degree D = W + 4 for KB / ES, 3 for cubic and bspline), so D + 1 steps,
+// not W (D + 1) multiply-adds; and a little with the padding:
+//   cost = (W^2 + a + c (D + 1)) (prod_i P_i / N_i)^(g / 3),
+// a = 16, c = 1.5, g = 0.4: the least-squares fit of log time less the bare c2r
 // over the grid rows (the bench's "cost_fit" line). Only the order matters.
 //
 // Rule: over the candidates (every kernel family and width, premultiplied
@@ -119,7 +120,7 @@ double predicted_interpolation_error(const KernelSpec& kernel, const std::array<
 // fp16's rounding 2^-11 / sqrt(8 ln 2) = 2.07e-4 (round to nearest with a 10-bit
 // mantissa, values spread evenly in log); -1 (unknown) for int16.
 double predicted_storage_error(SpectrumStorage storage, const std::array<int, 3>& padded);
-// (W^2 + a + c W (D + 1)) (prod P_i / N_i)^(g/3).
+// (W^2 + a + c (D + 1)) (prod P_i / N_i)^(g/3).
 double view_cost(const KernelSpec& kernel, const std::array<int, 3>& dims, const std::array<int, 3>& padded);
 
 struct MethodRequest {
