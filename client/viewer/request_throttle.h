@@ -15,7 +15,8 @@ namespace fwvr {
 // the mouse stops (bench/bandwidth_bench "interaction": 1 image in 3 s of
 // drag with a request per move, 20 with this rule). A new interacting
 // request may go out when the last request sent was a settled one (which it
-// simply supersedes), when that view is complete (`busy` false), or when it
+// simply supersedes), when that view is complete or, pipelined, about to be
+// (`busy` false: ViewSource::next_view_due), or when it
 // has gone unanswered for `stall_ms`, so a lost reply does not block the
 // drag for good.
 bool interacting_request_may_go(bool last_sent_interacting, bool busy, double now_ms, double last_sent_ms,

@@ -3,6 +3,7 @@
 #include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <map>
 #include <mutex>
 #include <optional>
 #include <random>
@@ -53,15 +54,26 @@ struct StreamViewSource::Impl {
   uint64_t next_ticket = 1;
   uint64_t newest_ticket = 0;  // last ticket handed out
   uint64_t done_ticket = 0;    // newest ticket known to be finished (or failed)
+  uint64_t due_ticket = 0;     // the ticket in flight while StreamClient::next_view_due() holds, else 0
+  uint64_t shown_ticket = 0;   // newest ticket of a stage put into the outbox
   std::optional<std::pair<uint64_t, ViewParams>> inbox;
   SourceUpdate outbox;
   std::string failure;  // set once; the link is dead
 
   // Network thread only.
-  uint64_t ticket = 0;     // of the view in flight
+  uint64_t ticket = 0;     // of the newest view sent
   uint64_t request_id = 0;
   ViewParams sent;
-  std::optional<v1::ViewHeader> header;
+  // What stages are labelled with, by request id: the newest request and
+  // the one before it (a pipelined request queues behind the view still
+  // arriving, whose stages keep coming under its own id; the stream client
+  // ignores frames of anything older).
+  struct SentView {
+    uint64_t ticket = 0;
+    ViewParams params;
+    std::optional<v1::ViewHeader> header;
+  };
+  std::map<uint64_t, SentView> views;
   std::optional<std::chrono::steady_clock::time_point> resend_at;
   int failed_tries = 0;    // since the last view that ended
 
@@ -102,7 +114,7 @@ struct StreamViewSource::Impl {
           in_flight = ticket != 0 && done_ticket < ticket;
         }
         request_id = 0;
-        header.reset();
+        views.clear();
         if (in_flight) resend_at = std::chrono::steady_clock::now();  // send_newest sends it again
         return true;
       } catch (const std::exception& e) {
@@ -138,17 +150,30 @@ struct StreamViewSource::Impl {
     resend_at.reset();
     ticket = next->first;
     sent = next->second;
-    header.reset();
     request_id = client->request_view(sent);
+    while (views.size() > 1) views.erase(views.begin());
+    views[request_id] = SentView{ticket, sent, std::nullopt};
+  }
+
+  // After every send and poll: may the window thread's next interacting
+  // request go out (ViewSource::next_view_due)?
+  void update_due() {
+    const bool due = client && client->next_view_due();
+    std::lock_guard<std::mutex> lock(mutex);
+    due_ticket = due ? ticket : 0;
   }
 
   void on_stage(const StageEvent& e) {
+    const auto it = views.find(e.request_id);
+    if (it == views.end()) return;  // not a request of this connection's views (cannot happen: the client filters)
+    const SentView& from = it->second;
+    const std::optional<v1::ViewHeader>& header = from.header;
     StageImage s;
-    s.ticket = ticket;
-    s.view = sent;
+    s.ticket = from.ticket;
+    s.view = from.params;
     s.stats.request_id = e.request_id;
     s.stats.stage = e.stage;
-    s.stats.interacting = sent.interacting;
+    s.stats.interacting = from.params.interacting;
     s.stats.final = e.last;
     s.stats.bytes = e.bytes_received;
     s.stats.latency_ms = e.ms_since_request;
@@ -171,12 +196,18 @@ struct StreamViewSource::Impl {
     if (e.image) s.image = *e.image;
     if (e.last) failed_tries = 0;
     std::lock_guard<std::mutex> lock(mutex);
+    // A newer view's stage has gone out: an older one would paint over it.
+    if (s.ticket < shown_ticket) return;
+    shown_ticket = s.ticket;
+    if (e.last) done_ticket = std::max(done_ticket, s.ticket);
     outbox.stages.push_back(std::move(s));
-    if (e.last) done_ticket = std::max(done_ticket, ticket);
   }
 
   void handle(const v1::ServerMessage& m) {
-    if (m.has_view_header() && m.view_header().request_id() == request_id) header = m.view_header();
+    if (m.has_view_header()) {
+      const auto it = views.find(m.view_header().request_id());
+      if (it != views.end()) it->second.header = m.view_header();
+    }
     if (m.has_view_done() && m.view_done().request_id() == request_id && m.view_done().bands_sent() == 0)
       finish_ticket();
     if (!m.has_error()) return;
@@ -203,6 +234,7 @@ struct StreamViewSource::Impl {
     while (!stop.load()) {
       try {
         send_newest();
+        update_due();
         try {
           if (auto m = client->poll(kPollSlice, [this](const StageEvent& e) { on_stage(e); })) handle(*m);
         } catch (const ProtocolError& e) {
@@ -211,6 +243,7 @@ struct StreamViewSource::Impl {
           note(std::string("view failed: ") + e.what());
           if (e.request_id() == request_id) finish_ticket();
         }
+        update_due();
       } catch (const std::exception& e) {
         if (!reconnect(e)) return;
       }
@@ -285,6 +318,13 @@ SourceUpdate StreamViewSource::poll() {
 bool StreamViewSource::busy() const {
   std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->failure.empty() && impl_->done_ticket < impl_->newest_ticket;
+}
+
+bool StreamViewSource::next_view_due() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  if (!impl_->failure.empty()) return true;  // request() then reports the failure
+  if (impl_->inbox) return false;            // not sent yet
+  return impl_->done_ticket >= impl_->newest_ticket || impl_->due_ticket == impl_->newest_ticket;
 }
 
 }  // namespace fwvr

@@ -9,6 +9,16 @@
 // image into the outbox, and resends a request the server rate-limited. The
 // window thread only touches the two mutex-guarded queues.
 //
+// Pipelined drags (ViewParams.pipelined, docs/protocol.md section 6.1): after
+// every send and poll the network thread records whether the stream client
+// would have the next interacting request go now (StreamClient::
+// next_view_due: the view in flight is complete, or its remaining bytes
+// drain in about a round trip); next_view_due() reports that for the newest
+// ticket. Such a request queues behind the view still arriving, so stages
+// are labelled by the request id they answer, not by the newest ticket: the
+// kept view's last stages come under its own ticket and view, and a stage
+// older than one already delivered is dropped.
+//
 // Reconnecting (options.retries > 0, fwvr-viewer --retries N): the policy of
 // ReconnectingClient (client/reconnecting_client.h), with the same back-off
 // and the same errors retried (a lost connection; a server stopping, full,
@@ -51,6 +61,7 @@ class StreamViewSource : public ViewSource {
   uint64_t request(const ViewParams& request) override;
   SourceUpdate poll() override;
   bool busy() const override;
+  bool next_view_due() const override;
 
  private:
   struct Impl;

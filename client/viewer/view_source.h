@@ -60,6 +60,9 @@ struct SourceUpdate {
   // Oldest first. A stage that arrived just before a newer request was made
   // is still delivered (showing it beats showing nothing on a slow link);
   // the stream client drops bands of requests it has already superseded.
+  // Each stage carries the ticket and view of the request it answers, so
+  // the late stages of a pipelined view come under their own ticket, and
+  // tickets never decrease from one stage to the next.
   std::vector<StageImage> stages;
   std::vector<std::string> notes;  // non-fatal server replies ("rate limited, resent")
 };
@@ -76,6 +79,13 @@ class ViewSource {
   virtual SourceUpdate poll() = 0;
   // True while the newest request has not delivered its final stage.
   virtual bool busy() const = 0;
+  // The drag rule: true when the next interacting request may go out now.
+  // That is when nothing is open (busy() false), and also, for a pipelined
+  // interacting view (ViewParams.pipelined), once its remaining bytes drain
+  // in about a round trip (StreamClient::next_view_due): the next request
+  // then queues behind it and the round trip is hidden. False while a
+  // request is queued but not yet sent.
+  virtual bool next_view_due() const { return !busy(); }
 };
 
 }  // namespace fwvr

@@ -183,10 +183,16 @@ class Viewer {
     p.interacting = interacting;
     p.viewport_width = f.area_width();
     p.viewport_height = f.area_height();
-    // Coded views: an interacting request is sized by the server from the
-    // client's measured rate and round trip for one picture per 100 ms (the
-    // drag's 10 Hz); the settled one resumes the same stream.
-    if (interacting) p.frame_interval_ms = 100;
+    // Coded views: an interacting request asks for one picture per 100 ms
+    // (the drag's 10 Hz) and is pipelined (docs/protocol.md section 6.1):
+    // it goes out once the previous picture's last bytes take about a round
+    // trip (ViewSource::next_view_due) and queues behind them, its budget the
+    // bytes of a whole interval at the measured rate. The settled one
+    // supersedes and resumes the same stream.
+    if (interacting) {
+      p.frame_interval_ms = 100;
+      p.pipelined = true;
+    }
     return p;
   }
 
@@ -215,9 +221,10 @@ class Viewer {
   }
 
   void send_requests(double now) {
-    // While dragging, one interacting request at a time (request_throttle.h).
+    // While dragging, one interacting request at a time (request_throttle.h),
+    // the next one due shortly before the previous ends (pipelined).
     const bool previous_answered =
-        interacting_request_may_go(last_sent_interacting_, source_.busy(), now, last_sent_ms_, kStallMs);
+        interacting_request_may_go(last_sent_interacting_, !source_.next_view_due(), now, last_sent_ms_, kStallMs);
     if (drag_ && previous_answered && throttle_.take_due(now)) send(true, now);
     if (settled_pending_ && !drag_) {
       settled_pending_ = false;

@@ -3,12 +3,18 @@
 // ticket with a note and leaves the link usable, so the viewer's next request
 // is served (issue: "after any refusal the viewer recovers on the next
 // request"); with retries it reconnects after a lost server (fwvr-viewer
-// --retries); over TLS it verifies the server's certificate.
+// --retries); over TLS it verifies the server's certificate; during a
+// pipelined drag on a slow link the next view goes out before the previous
+// one ends, and every stage comes under the ticket of its own request.
 
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <chrono>
+#include <map>
+#include <set>
 #include <thread>
+#include <vector>
 
 #include "client/viewer/stream_view_source.h"
 #include "common/tls.h"
@@ -187,4 +193,87 @@ TEST_CASE("viewer link over TLS: served with the right CA, refused with another 
   o.tls.enabled = false;  // plaintext against the TLS port: refused, not retried into a hang
   o.retries = 0;
   CHECK_THROWS_AS(fwvr::StreamViewSource(o), fwvr::Error);
+}
+
+namespace {
+
+// Step k of a scripted drag: 128^2, J = 3, haar (as pipelining_test), the
+// direction turning a little per step; interacting and pipelined, 100 ms a
+// picture, as fwvr-viewer asks while dragging.
+fwvr::ViewParams drag_view(int k) {
+  fwvr::ViewParams p = fwvr::testing::fit_view({1, 0.3 + 0.02 * k, 0.2}, 128, 3, "haar");
+  p.interacting = true;
+  p.pipelined = true;
+  p.frame_interval_ms = 100;
+  return p;
+}
+
+}  // namespace
+
+// The viewer's drag over the server's shaper (128 kbit/s, 25 ms each way),
+// each request sent as soon as the source says the next one is due (the
+// viewer's rule without its throttle). A request goes out while the previous
+// view is still arriving (its final stage not yet delivered) and that view
+// still completes, under its own ticket and view: with one request in flight
+// at a time, or late stages labelled with the newest ticket, this fails. On
+// this line a picture is ~1300 bytes (~85 ms) against a ~60 ms round trip,
+// so after the first packet the rest drains within a round trip; only the
+// first views (rate and round trip unmeasured) wait for their end. No time
+// is bounded but the 60 s of the whole drag.
+TEST_CASE("viewer link, pipelined drag at 128 kbit/s: the next view goes out before the previous ends, each stage under its own ticket",
+          "[viewer][shaping][pipelining]") {
+  fwvr::StreamServerOptions so;
+  so.link.kbps = 128;
+  so.link.latency_ms = 25;
+  TestServer server(so);
+  fwvr::StreamSourceOptions o;
+  o.port = server.server->port();
+  fwvr::StreamViewSource source(o);
+
+  constexpr int kRequests = 16;
+  std::map<uint64_t, double> direction_y;  // ticket -> the direction it asked for
+  std::set<uint64_t> finished;             // tickets whose final stage arrived
+  std::set<uint64_t> overlapped;           // tickets whose successor was requested before their final stage
+  std::vector<uint64_t> order;             // ticket of every stage, as delivered
+  uint64_t newest = 0;
+  int sent = 0;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (!(sent == kRequests && finished.count(newest)) && std::chrono::steady_clock::now() < deadline) {
+    // Due is read before the poll: a final stage delivered before it held
+    // is in this update, so `overlapped` counts only requests that left
+    // while their predecessor's last bytes were still to come.
+    const bool due = source.next_view_due();
+    const fwvr::SourceUpdate u = source.poll();
+    for (const std::string& n : u.notes) FAIL("note: " << n);
+    for (const fwvr::StageImage& s : u.stages) {
+      order.push_back(s.ticket);
+      REQUIRE(direction_y.count(s.ticket));
+      CHECK(s.view.direction.y == direction_y.at(s.ticket));
+      CHECK(s.stats.interacting);
+      CHECK(s.image.width == 128);
+      if (s.stats.final) finished.insert(s.ticket);
+    }
+    if (due && sent < kRequests) {
+      if (newest != 0 && !finished.count(newest)) overlapped.insert(newest);
+      const fwvr::ViewParams p = drag_view(sent++);
+      newest = source.request(p);
+      direction_y[newest] = p.direction.y;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  REQUIRE(sent == kRequests);
+  REQUIRE_FALSE(source.busy());
+  std::string unfinished;
+  for (const auto& [t, y] : direction_y)
+    if (!finished.count(t)) unfinished += " " + std::to_string(t) + (overlapped.count(t) ? " (overlapped)" : "");
+  INFO("overlapped " << overlapped.size() << " of " << kRequests - 1 << ", finished " << finished.size()
+                     << ", unfinished:" << unfinished);
+  // Every view completed, the overlapped ones included: nothing was superseded.
+  CHECK(finished.size() == static_cast<size_t>(kRequests));
+  CHECK(overlapped.size() >= (kRequests - 2) / 2);
+  // No stage of an older request after a newer one's.
+  CHECK(std::is_sorted(order.begin(), order.end()));
+  const auto stats = server.server->session_stats();
+  REQUIRE(stats.size() == 1);
+  CHECK(stats.front().max_stale_frames == 0);
 }
