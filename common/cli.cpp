@@ -8,6 +8,7 @@
 #include <map>
 #include <sstream>
 
+#include "common/allocator.h"
 #include "common/error.h"
 #include "common/tls.h"
 
@@ -123,6 +124,7 @@ CLI::Option* add_vec3_option(CLI::App& app, const std::string& name, Vec3& targe
 }
 
 int run_program(const char* program, int (*body)(int, char**), int argc, char** argv) {
+  configure_allocator();  // a refusal only costs speed
   try {
     return body(argc, argv);
   } catch (const Error& e) {

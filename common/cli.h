@@ -73,7 +73,8 @@ void add_tls_client_options(CLI::App& app, TlsClientOptions& tls, const std::str
 
 // The error edge of every fwvr program: runs body(argc, argv) and returns its
 // exit code; fwvr::Error (bad input) prints "<program>: message" and gives 2,
-// any other exception "<program>: internal error: ..." and 1.
+// any other exception "<program>: internal error: ..." and 1. Applies
+// configure_allocator (common/allocator.h) first.
 int run_program(const char* program, int (*body)(int, char**), int argc, char** argv);
 
 // "a, b, c" (for --help texts listing kernel, wavelet and storage names).
