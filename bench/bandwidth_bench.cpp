@@ -41,7 +41,7 @@
 //   (The sections above stream the raw int16 bands, CODING_RAW; "latency" in
 //   them is the shaper's delay each way since protocol v3.)
 //   ttq, ttq_curve  protocol v3 coded stream vs raw bands, one settled view per
-//                 dataset (phantom, CT head) and size (--coded-sizes) at
+//                 dataset (phantom, CT head; --dataset) and size (--coded-sizes) at
 //                 128 kbit/s and 1 Mbit/s with a 50 ms round trip: PSNR against
 //                 the server's float render of every picture as it arrives, the
 //                 time to 30..60 dB, and JPEG 2000's bytes for that PSNR (quality
@@ -52,7 +52,8 @@
 //                 median PSNR of the pictures against the float render of
 //                 their own direction.
 // The coded sections (ttq, drag) add the CT head from --data (CMake's
-// FWVR_DATA_DIR), skipped with a notice when it is absent.
+// FWVR_DATA_DIR), skipped with a notice when it is absent; --dataset picks
+// their datasets instead (phantom, cthead, mr, iguana; repeatable).
 // Options: --phantom N (256; with M = N the pixel is one voxel), --size M (256), --levels J (3), --wavelet W
 // (haar), --drag-s S (3), --quick (phantom 128, M 128, 1 s drag, fewer runs),
 // --csv PREFIX, --tmp DIR (JPEG 2000 scratch, default /tmp), --dump DIR (reference
@@ -1037,6 +1038,7 @@ int run(int argc, char** argv) {
   double drag_s = 3.0;
   std::string prefix, tmp = "/tmp", dump, only, data = FWVR_DATA_DIR;
   std::vector<int> coded_sizes;
+  std::vector<std::string> coded_names;
   CLI::App app{"fwvr-bandwidth-bench: progressive streaming over simulated slow links.", "fwvr-bandwidth-bench"};
   setup_app(app);
   app.add_flag("--quick", quick, "Smoke run: 128^3 phantom, 128^2 views, 1 s drag");
@@ -1050,9 +1052,13 @@ int run(int argc, char** argv) {
   app.add_option("--csv", prefix, "CSV file prefix (default: stdout)")->type_name("PREFIX");
   app.add_option("--tmp", tmp, "Folder for temporary files")->type_name("DIR");
   app.add_option("--dump", dump, "Write the stage images with this prefix")->type_name("PREFIX");
-  app.add_option("--data", data, "Folder of the real volumes: the coded sections add the CT head "
-                 "(cthead_stanford/CThead.nhdr), skipped with a notice when absent; \"\": none")
+  app.add_option("--data", data, "Folder of the real volumes of the coded sections (cthead, mr, iguana), "
+                 "each skipped with a notice when absent; \"\": none")
       ->type_name("DIR")->default_str("CMake's FWVR_DATA_DIR");
+  app.add_option("--dataset", coded_names, "Datasets of the coded sections (repeatable): phantom, cthead "
+                 "(cthead_stanford/CThead.nhdr), mr (chris_t1_mr/chris_t1.nii.gz), iguana (iguana_ct/Iguana.nii.gz)")
+      ->check(CLI::IsMember(std::vector<std::string>{"phantom", "cthead", "mr", "iguana"}))
+      ->default_str("phantom cthead, phantom with --quick");
   app.add_option("--coded-sizes", coded_sizes, "View sizes of the ttq section")->check(CLI::Range(16, 2048))
       ->default_str("256 512, --size with --quick");
   app.add_option("--only", only, "That section alone (coded = ttq + drag)")
@@ -1070,18 +1076,29 @@ int run(int argc, char** argv) {
   auto registry = std::make_shared<DatasetRegistry>();
   registry->add("phantom", voxelise_phantom({s.phantom, s.phantom, s.phantom}), SpectrumOptions{});
   const References ref = make_references(s);
-  // The coded sections' datasets: the phantom, and the CT head when present
-  // (not with --quick).
+  // The coded sections' datasets: --dataset, else the phantom and the CT
+  // head (the phantom alone with --quick); a real volume missing from --data
+  // is left out with a notice.
   const auto coded_datasets = [&] {
-    std::vector<std::string> names = {"phantom"};
-    const std::string ct = data + "/cthead_stanford/CThead.nhdr";
-    if (quick || data.empty()) return names;
-    if (!std::filesystem::exists(ct)) {
-      std::fprintf(stderr, "notice: %s missing, the CT head is left out of the coded sections\n", ct.c_str());
-      return names;
+    const std::map<std::string, std::string> files = {{"cthead", "cthead_stanford/CThead.nhdr"},
+                                                      {"mr", "chris_t1_mr/chris_t1.nii.gz"},
+                                                      {"iguana", "iguana_ct/Iguana.nii.gz"}};
+    std::vector<std::string> wanted = coded_names;
+    if (wanted.empty()) wanted = quick ? std::vector<std::string>{"phantom"} : std::vector<std::string>{"phantom", "cthead"};
+    std::vector<std::string> names;
+    for (const std::string& name : wanted) {
+      if (name == "phantom") {
+        names.push_back(name);
+        continue;
+      }
+      const std::string path = data + "/" + files.at(name);
+      if (data.empty() || !std::filesystem::exists(path)) {
+        std::fprintf(stderr, "notice: %s missing, %s is left out of the coded sections\n", path.c_str(), name.c_str());
+        continue;
+      }
+      if (!registry->find(name)) registry->add(name, read_volume(path), SpectrumOptions{});
+      names.push_back(name);
     }
-    if (!registry->find("cthead")) registry->add("cthead", read_volume(ct), SpectrumOptions{});
-    names.push_back("cthead");
     return names;
   };
 

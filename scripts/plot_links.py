@@ -199,14 +199,19 @@ def plot_peers(out_dir):
     save(fig, out_dir, "peers")
 
 
-def plot_ttq(out_dir):
+def plot_ttq(out_dir, files="", chart="ttq"):
     """Time to quality (protocol v3): PSNR against time since the request for
     the coded stream and the raw bands, one row per dataset and view size,
     one column per rate, with JPEG 2000's model time (its bytes for that PSNR
     / rate + round trip + 20 ms) as markers. CSVs from before the dataset
-    columns are the phantom at 256^2."""
-    curve = read_csv(os.path.join(out_dir, "ttq_curve.csv"))
-    summary = read_csv(os.path.join(out_dir, "ttq.csv"))
+    columns are the phantom at 256^2. `files`: a file name prefix of another
+    run (e.g. "bandwidth_mr_iguana_"), drawn as `chart`."""
+    if files:
+        curve_path = os.path.join(out_dir, files + "ttq_curve.csv")
+        if not os.path.exists(curve_path):
+            return  # that run is optional
+    curve = read_csv(os.path.join(out_dir, files + "ttq_curve.csv"))
+    summary = read_csv(os.path.join(out_dir, files + "ttq.csv"))
     if not curve or not summary:
         return
 
@@ -236,7 +241,7 @@ def plot_ttq(out_dir):
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=7)
     fig.tight_layout()
-    save(fig, out_dir, "ttq")
+    save(fig, out_dir, chart)
 
 
 def plot_all(out_dir="docs/results"):
@@ -247,6 +252,9 @@ def plot_all(out_dir="docs/results"):
         PREFIX = "bandwidth_"
     for f in (plot_link_stages, plot_table1, plot_rd, plot_interaction, plot_peers, plot_ttq):
         f(out_dir)
+    # The MR and the iguana, a run of their own (docs/results.md, "Coded
+    # stream over a slow link": --dataset mr --dataset iguana).
+    plot_ttq(out_dir, "bandwidth_mr_iguana_", "ttq_mr_iguana")
 
 
 if __name__ == "__main__":
