@@ -2,6 +2,9 @@
 
 #include <fftw3.h>
 
+#include <sys/mman.h>
+
+#include <algorithm>
 #include <mutex>
 #include <utility>
 
@@ -32,6 +35,25 @@ fftwf_plan checked(fftwf_plan p, const char* what) {
   if (!p) throw Error(std::string("FFTW could not plan ") + what);
   return p;
 }
+
+// Anonymous memory for a planner: zero pages until written, no huge pages
+// (a measuring planner writes a few elements per page of a strided span).
+class ScratchMapping {
+ public:
+  explicit ScratchMapping(size_t bytes) : bytes_(std::max<size_t>(bytes, 1)) {
+    p_ = mmap(nullptr, bytes_, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
+    if (p_ == MAP_FAILED) throw Error("cannot map " + std::to_string(bytes_ >> 20) + " MiB of FFT planning scratch");
+    madvise(p_, bytes_, MADV_NOHUGEPAGE);  // advice only
+  }
+  ~ScratchMapping() { munmap(p_, bytes_); }
+  ScratchMapping(const ScratchMapping&) = delete;
+  ScratchMapping& operator=(const ScratchMapping&) = delete;
+  void* data() const { return p_; }
+
+ private:
+  size_t bytes_;
+  void* p_;
+};
 
 unsigned flags_for(FftEffort effort) {
   return effort == FftEffort::kMeasure ? FFTW_MEASURE : FFTW_ESTIMATE;
@@ -82,20 +104,29 @@ FftPlan FftPlan::r2c_3d(int n0, int n1, int n2, FftEffort effort, int threads) {
                          "r2c 3-D"));
 }
 
-FftPlan FftPlan::r2c_3d_in_place_rows(int n0, int n1, int n2, int row, int offset, FftEffort effort, int threads) {
-  require(n0 > 0 && n1 > 0 && n2 > 0, "FFT sizes must be positive");
-  require(offset >= 0 && row >= offset + n2 / 2 + 1, "in-place r2c: rows too short for their offset");
-  AlignedVector<cfloat> a(static_cast<size_t>(n0) * n1 * row);
-  const int n[3] = {n0, n1, n2};
-  const int in_embed[3] = {n0, n1, 2 * row}, out_embed[3] = {n0, n1, row};
-  cfloat* out = a.data() + offset;
+FftPlan FftPlan::r2c_1d_in_place(int n, FftEffort effort) {
+  require(n > 0, "FFT sizes must be positive");
+  ScratchMapping scratch(static_cast<size_t>(n / 2 + 1) * sizeof(cfloat));
+  cfloat* a = static_cast<cfloat*>(scratch.data());
   std::lock_guard<std::mutex> lock(planner_mutex());
   ensure_threads_locked();
-  fftwf_plan_with_nthreads(threads);
-  return FftPlan(checked(fftwf_plan_many_dft_r2c(3, n, 1, reinterpret_cast<float*>(out), in_embed, 1, 0,
-                                                 reinterpret_cast<fftwf_complex*>(out), out_embed, 1, 0,
-                                                 flags_for(effort)),
-                         "in-place r2c 3-D on padded rows"));
+  fftwf_plan_with_nthreads(1);
+  return FftPlan(checked(fftwf_plan_dft_r2c_1d(n, reinterpret_cast<float*>(a), reinterpret_cast<fftwf_complex*>(a),
+                                               flags_for(effort)),
+                         "in-place r2c 1-D"));
+}
+
+FftPlan FftPlan::c2c_1d_many_in_place(int n, int howmany, int stride, int dist, int sign, FftEffort effort) {
+  require(n > 0 && howmany > 0 && stride > 0 && dist > 0, "FFT sizes and strides must be positive");
+  const size_t span = static_cast<size_t>(n - 1) * stride + static_cast<size_t>(howmany - 1) * dist + 1;
+  ScratchMapping scratch(span * sizeof(cfloat));
+  auto* a = static_cast<fftwf_complex*>(scratch.data());
+  std::lock_guard<std::mutex> lock(planner_mutex());
+  ensure_threads_locked();
+  fftwf_plan_with_nthreads(1);
+  return FftPlan(checked(fftwf_plan_many_dft(1, &n, howmany, a, nullptr, stride, dist, a, nullptr, stride, dist,
+                                             sign < 0 ? FFTW_FORWARD : FFTW_BACKWARD, flags_for(effort)),
+                         "in-place c2c 1-D (many)"));
 }
 
 FftPlan FftPlan::c2r_2d(int n0, int n1, FftEffort effort, int threads) {

@@ -75,15 +75,19 @@ class FftPlan {
 
   // Real-to-complex 3-D, out of place: in n0*n1*n2 floats, out n0*n1*(n2/2+1).
   static FftPlan r2c_3d(int n0, int n1, int n2, FftEffort effort, int threads = 1);
-  // Real-to-complex 3-D in place on padded rows: one array of n0*n1*row
-  // complex values; row r's complex output occupies elements
-  // [r row + offset, r row + offset + n2/2 + 1), its real input (n2 floats)
-  // the same bytes; execute_r2c(reinterpret_cast<float*>(a + offset),
-  // a + offset). row = n2/2 + 1, offset 0 is FFTW's plain in-place layout.
-  // The array's start and offset must keep the alignment fftwf_malloc gives
-  // (offset and row multiples of 4 elements keep 32 bytes).
-  static FftPlan r2c_3d_in_place_rows(int n0, int n1, int n2, int row, int offset, FftEffort effort,
-                                      int threads = 1);
+  // The pieces of a 3-D transform done axis by axis (Spectrum::build prunes
+  // and fuses them), one thread each, in place, sizes in complex elements:
+  // * r2c_1d_in_place: one real-to-complex transform of length n; its real
+  //   input is floats [0, n) of the array, its output elements [0, n/2 + 1)
+  //   the same bytes (execute_r2c(reinterpret_cast<float*>(a), a)).
+  // * c2c_1d_many_in_place: `howmany` complex transforms of length n, the
+  //   elements of transform t at a[t dist + j stride], j in [0, n)
+  //   (execute_c2c(a, a)); sign -1 forward, +1 backward.
+  // Planned on a scratch mapping of the same span in which only the pages a
+  // measuring planner writes get memory (a z-axis plan over a 1 GiB array
+  // costs a few MiB); executed on arrays whose start is 32-byte aligned.
+  static FftPlan r2c_1d_in_place(int n, FftEffort effort);
+  static FftPlan c2c_1d_many_in_place(int n, int howmany, int stride, int dist, int sign, FftEffort effort);
   // Complex-to-real 2-D, out of place: in n0*(n1/2+1) complex (destroyed), out n0*n1.
   static FftPlan c2r_2d(int n0, int n1, FftEffort effort, int threads = 1);
   // Complex-to-complex 2-D, out of place; sign -1 forward (FFTW_FORWARD), +1 backward.

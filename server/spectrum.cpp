@@ -3,11 +3,13 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cassert>
 #include <chrono>
 #include <cmath>
 #include <complex>
 #include <cstring>
+#include <functional>
 #include <limits>
 #include <mutex>
 
@@ -24,7 +26,7 @@ struct Spectrum::Impl {
   SpectrumOptions options;       // kernel resolved
   double sigma = 1;              // min_i P_i / N_i
   StoredSpectrum stored;
-  double storage_error = 0;      // measured by store_with_ghosts
+  double storage_error = 0;      // measured by encode_rows
 };
 
 namespace {
@@ -87,6 +89,16 @@ void check_memory(const std::array<int, 3>& P, SpectrumStorage storage) {
                              " MiB, over the limit of " + std::to_string(limit >> 20) + " MiB");
 }
 
+// Source index of padded index x along an axis of N voxels padded to P
+// (voxel i sits at centred index c = i - N/2, c in [-N/2, N - N/2), i.e. at
+// x = c mod P), -1 where the padded grid holds zeros. For P = N (pad 0) and
+// even N, x = P/2 holds c = -N/2 (a test of the signed index c in
+// (-P/2, P/2] would drop that plane).
+int source_index(int x, int n, int p) {
+  const int i = static_cast<int>((static_cast<long long>(x) + n / 2) % p);
+  return i < n ? i : -1;
+}
+
 // Per-axis spatial weight w_a(x) at padded index x, t = (centred index) / P,
 // over the volume's support (the weight of a voxel that exists); empty
 // when the kernel needs none (unit weight).
@@ -98,110 +110,181 @@ std::array<std::vector<float>, 3> axis_weights(const KernelSpec& kernel, const s
   for (int a = 0; a < 3; ++a) {
     w[a].resize(P[a]);
     for (int x = 0; x < P[a]; ++x) {
-      const int c = x <= P[a] / 2 ? x : x - P[a];  // signed centred index
-      const bool inside = c >= -(N[a] / 2) && c < N[a] - N[a] / 2;
-      w[a][x] = inside ? static_cast<float>(spatial_weight(kernel, double(c) / P[a])) : 0.f;
+      const int i = source_index(x, N[a], P[a]);
+      w[a][x] = i >= 0 ? static_cast<float>(spatial_weight(kernel, double(i - N[a] / 2) / P[a])) : 0.f;
     }
   }
   return w;
 }
 
-// Steps 1-3 in one pass over the FFT's own array, which is also its first
-// touch (every float of every row written once, rows spread over threads):
-// pad, centre (voxel (i, j, k) -> ((i - Nx/2) mod Px, ...)) and weight
-// (value f w_x w_y w_z, formed as f (w_y w_z w_x)). Rows are `stride`
-// floats apart (2 row_len of the stored layout), x = 0 `offset` floats into
-// its row (2 kGhostLeft); what is not volume is 0, the ghost columns too.
-void pad_centre_weight(const Volume& volume, const std::array<std::vector<float>, 3>& w,
-                       const std::array<int, 3>& P, size_t stride, size_t offset, float* grid, int threads) {
+// Runs body(i) for every i in [0, n), indices handed out one at a time
+// from a shared counter (planes cost unequal work: empty ones only a
+// memset), on up to `threads` threads.
+void for_each_index(int n, int threads, const std::function<void(int)>& body) {
+  std::atomic<int> next{0};
+  const int workers = std::clamp(threads, 1, std::max(n, 1));
+  parallel_for(0, workers, [&](int, int) {
+    for (int i; (i = next.fetch_add(1, std::memory_order_relaxed)) < n;) body(i);
+  }, workers);
+}
+
+// The 3-D r2c of step 4 axis by axis, pruned to where the input is nonzero
+// and fused with steps 1-3 and 5 so that each pass over the array does all
+// it can while a plane or slab is in cache. The array has the stored layout:
+// rows (z, y) of `row` elements, x = 0 at element L (floats 2 row and 2 L),
+// the r2c in place (real row in the bytes of its complex output).
+//   pass A (per z-plane): a plane whose z holds no voxel is zeroed (its
+//     first touch; the z-transforms then read its zeros); otherwise every
+//     row is written (pad, centre, weight) and the rows that hold voxels
+//     are r2c-transformed along x while in L1, the others are zeros (their
+//     transform), then the plane is c2c-transformed along y (the plane,
+//     P_y row elements, is L2-sized at P = 320).
+//   pass B (per pair of y-slabs ky, -ky): c2c along z, then each row's
+//     ghost columns from its mirrored row (-kz, -ky), which lies in the
+//     other slab of the pair, and the component range two-byte storage
+//     needs.
+// Against FFTW's 3-D r2c on the whole padded grid this skips the x
+// transforms of the (1 - (N/P)^2) zero rows and the y transforms of the
+// (1 - N/P) zero planes, and walks the array twice instead of the pad's
+// pass plus the FFT's passes plus the ghost pass. The sums are FFTW's 1-D
+// ones in another grouping than its 3-D plan's: equal to float rounding.
+struct PrunedR2c {
+  FftPlan x, y, z;
+  PrunedR2c(const std::array<int, 3>& P, int row, FftEffort effort)
+      : x(FftPlan::r2c_1d_in_place(P[0], effort)),
+        y(FftPlan::c2c_1d_many_in_place(P[1], P[0] / 2 + 1, row, 1, -1, effort)),
+        z(FftPlan::c2c_1d_many_in_place(P[2], P[0] / 2 + 1, P[1] * row, 1, -1, effort)) {}
+};
+
+// Pass A: steps 1-3 (pad, centre: voxel (i, j, k) -> ((i - Nx/2) mod Px,
+// ...), weight: value f w_x w_y w_z, formed as f (w_y w_z w_x)) and the
+// x and y transforms. Every float of the array is written here once (its
+// first touch), the ghost columns as zeros (pass B fills them).
+void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>, 3>& w, const std::array<int, 3>& P,
+                      int row, const PrunedR2c& fft, cfloat* grid, int threads) {
   const auto& N = volume.dims;
   const int px = P[0], py = P[1], pz = P[2];
-  const int hx = N[0] / 2;
+  const int L = StoredSpectrum::kGhostLeft;
+  const int hx = N[0] / 2, right = N[0] - hx;
   const bool weighted = !w[0].empty();
-  // Source index of padded index x along axis a, -1 outside the volume.
-  auto source = [&](int a, int x) {
-    const int c = x <= P[a] / 2 ? x : x - P[a];
-    return c >= -(N[a] / 2) && c < N[a] - N[a] / 2 ? c + N[a] / 2 : -1;
-  };
-  parallel_for(0, pz, [&](int lo, int hi) {
-    for (int z = lo; z < hi; ++z) {
-      const int k = source(2, z);
-      for (int y = 0; y < py; ++y) {
-        float* line = grid + (static_cast<size_t>(z) * py + y) * stride;
-        const int j = k < 0 ? -1 : source(1, y);
-        if (j < 0) {
-          std::memset(line, 0, sizeof(float) * stride);
-          continue;
-        }
-        std::memset(line, 0, sizeof(float) * offset);
-        float* row = line + offset;
-        const float* src = volume.data.data() + volume.index(0, j, k);
-        // i in [hx, Nx) -> i - hx; zeros; i in [0, hx) -> px - hx + i.
-        const int right = N[0] - hx;
-        if (!weighted) {
-          std::memcpy(row, src + hx, sizeof(float) * right);
-          std::memcpy(row + px - hx, src, sizeof(float) * hx);
-        } else {
-          const float wyz = w[1][y] * w[2][z];
-          const float* wx = w[0].data();
-          for (int x = 0; x < right; ++x) row[x] = src[hx + x] * (wyz * wx[x]);
-          for (int x = px - hx; x < px; ++x) row[x] = src[x - (px - hx)] * (wyz * wx[x]);
-        }
-        std::memset(row + right, 0, sizeof(float) * (px - hx - right));
-        std::memset(row + px, 0, sizeof(float) * (stride - offset - px));
-      }
+  const size_t plane = static_cast<size_t>(py) * row;
+  for_each_index(pz, threads, [&](int z) {
+    cfloat* pl = grid + z * plane;
+    const int k = source_index(z, N[2], pz);
+    if (k < 0) {
+      std::memset(static_cast<void*>(pl), 0, sizeof(cfloat) * plane);
+      return;
     }
-  }, threads);
+    for (int y = 0; y < py; ++y) {
+      cfloat* line = pl + static_cast<size_t>(y) * row;
+      const int j = source_index(y, N[1], py);
+      if (j < 0) {
+        std::memset(static_cast<void*>(line), 0, sizeof(cfloat) * row);
+        continue;
+      }
+      float* f = reinterpret_cast<float*>(line);
+      std::memset(f, 0, sizeof(float) * 2 * L);
+      float* r = f + 2 * L;
+      const float* src = volume.data.data() + volume.index(0, j, k);
+      // i in [hx, Nx) -> i - hx; zeros; i in [0, hx) -> px - hx + i.
+      if (!weighted) {
+        std::memcpy(r, src + hx, sizeof(float) * right);
+        std::memcpy(r + px - hx, src, sizeof(float) * hx);
+      } else {
+        const float wyz = w[1][y] * w[2][z];
+        const float* wx = w[0].data();
+        for (int x = 0; x < right; ++x) r[x] = src[hx + x] * (wyz * wx[x]);
+        for (int x = px - hx; x < px; ++x) r[x] = src[x - (px - hx)] * (wyz * wx[x]);
+      }
+      std::memset(r + right, 0, sizeof(float) * (px - hx - right));
+      std::memset(r + px, 0, sizeof(float) * (2 * row - 2 * L - px));
+      fft.x.execute_r2c(r, line + L);
+    }
+    fft.y.execute_c2c(pl + L, pl + L);
+  });
 }
 
 // [lo, hi] over every component the store will hold: the r2c half's real
-// and imaginary parts, and -im (the ghost columns hold conjugates). `rows`
-// rows of `hw` elements, `row` apart.
-std::pair<float, float> component_range(const cfloat* out, size_t rows, int row, int hw, int threads) {
-  float lo_c = std::numeric_limits<float>::max(), hi_c = -lo_c;
-  std::mutex mu;
-  const int chunks = 256;
-  parallel_for(0, chunks, [&](int lo, int hi) {
-    float l = std::numeric_limits<float>::max(), h = -l;
-    for (size_t r = rows * lo / chunks; r < rows * hi / chunks; ++r)
-      for (int x = 0; x < hw; ++x) {
-        const cfloat c = out[r * row + x];
-        const float re = c.real(), im = std::abs(c.imag());
-        l = std::min({l, re, -im});
-        h = std::max({h, re, im});
-      }
-    std::lock_guard<std::mutex> lock(mu);
-    lo_c = std::min(lo_c, l);
-    hi_c = std::max(hi_c, h);
-  }, threads);
-  return {lo_c, hi_c};
+// and imaginary parts, and -im (the ghost columns hold conjugates), of the
+// n elements from `c`; merged into lo, hi.
+void extend_range(const cfloat* c, int n, float& lo, float& hi) {
+  for (int x = 0; x < n; ++x) {
+    const float re = c[x].real(), im = std::abs(c[x].imag());
+    lo = std::min({lo, re, -im});
+    hi = std::max({hi, re, im});
+  }
 }
 
-// Step 5: the r2c half (P_z x P_y rows of P_x/2 + 1, `row` elements apart
-// from `out` on: the stored layout) into `stored` with its ghost columns,
-// F(-g) and F(P_x/2 + g) from Hermitian symmetry. A float32 `stored` is
-// the FFT's own array (its interior is already in place): only the ghosts
-// are written, from the interior, which nothing writes. For two-byte
-// storage it also measures what the encoding lost: returns
-// sqrt(sum |decode(encode(F)) - F|^2 / sum |F|^2) over the full spectrum
-// (interior kx counted twice: they stand for F(k) and F(-k)); 0 for float32.
-double store_with_ghosts(const cfloat* out, int row, const std::array<int, 3>& P, StoredSpectrum& stored,
-                         int threads) {
+// Pass B: the z transforms, the ghost columns (step 5's symmetric part:
+// F(-g) and F(P_x/2 + g) from Hermitian symmetry, in the FFT's array) and,
+// when `range` is set, the component range of the interior. Ghosts that wrap
+// back into [0, P_x/2] (only for tiny P_x) are left for fill_wrapped_ghosts.
+void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2c& fft, cfloat* grid, int threads,
+                            std::pair<float, float>* range) {
   const int px = P[0], py = P[1], pz = P[2];
-  const int hw = px / 2 + 1;
-  const bool in_place = stored.storage() == SpectrumStorage::kFloat32;
-  const int right_ghosts = stored.row_len() - StoredSpectrum::kGhostLeft - hw;
-  // Every ghost column lies in (P_x/2, P_x) after wrapping (all but tiny P_x):
-  // each is a conjugate from the mirrored row, no index wraps per element.
-  const bool mirrored_ghosts = px / 2 + std::max(StoredSpectrum::kGhostLeft, right_ghosts) < px;
+  const int L = StoredSpectrum::kGhostLeft, hw = px / 2 + 1;
+  const int right_ghosts = row - L - hw;
+  const bool mirrored_ghosts = px / 2 + std::max(L, right_ghosts) < px;
+  auto row_at = [&](int kz, int ky) { return grid + (static_cast<size_t>(kz) * py + ky) * row + L; };
+  std::mutex mu;
+  float lo_all = std::numeric_limits<float>::max(), hi_all = -lo_all;
+  for_each_index(py / 2 + 1, threads, [&](int y) {
+    const int slabs[2] = {y, (py - y) % py};
+    const int count = slabs[1] == y ? 1 : 2;
+    for (int s = 0; s < count; ++s) fft.z.execute_c2c(row_at(0, slabs[s]), row_at(0, slabs[s]));
+    float lo = std::numeric_limits<float>::max(), hi = -lo;
+    for (int s = 0; s < count; ++s) {
+      const int ky = slabs[s];
+      for (int kz = 0; kz < pz; ++kz) {
+        cfloat* own = row_at(kz, ky);
+        if (range) extend_range(own, hw, lo, hi);
+        if (!mirrored_ghosts) continue;
+        // F(-g) = conj F(g, -ky, -kz), F(P_x/2 + g) = conj F(P_x - P_x/2 - g, -ky, -kz).
+        const cfloat* mirror = row_at((pz - kz) % pz, (py - ky) % py);
+        for (int g = 1; g <= L; ++g) own[-g] = std::conj(mirror[g]);
+        for (int g = 1; g <= right_ghosts; ++g) own[px / 2 + g] = std::conj(mirror[px - px / 2 - g]);
+      }
+    }
+    if (range) {
+      std::lock_guard<std::mutex> lock(mu);
+      lo_all = std::min(lo_all, lo);
+      hi_all = std::max(hi_all, hi);
+    }
+  });
+  if (range) *range = {lo_all, hi_all};
+}
+
+// The ghost columns of tiny P_x (some wrap back into [0, P_x/2]), from the
+// interior of the finished transform, which nothing here writes.
+void fill_wrapped_ghosts(const std::array<int, 3>& P, int row, cfloat* grid) {
+  const int px = P[0], py = P[1], pz = P[2];
+  const int L = StoredSpectrum::kGhostLeft, hw = px / 2 + 1;
+  const int right_ghosts = row - L - hw;
+  if (px / 2 + std::max(L, right_ghosts) < px) return;  // pass B filled them
   auto full = [&](int kx, int ky, int kz) -> cfloat {  // F at any index, from the r2c half
     kx = wrap(kx, px);
     ky = wrap(ky, py);
     kz = wrap(kz, pz);
-    if (kx <= px / 2) return out[(static_cast<size_t>(kz) * py + ky) * row + kx];
-    return std::conj(out[(static_cast<size_t>((pz - kz) % pz) * py + (py - ky) % py) * row + (px - kx)]);
+    if (kx <= px / 2) return grid[(static_cast<size_t>(kz) * py + ky) * row + L + kx];
+    return std::conj(grid[(static_cast<size_t>((pz - kz) % pz) * py + (py - ky) % py) * row + L + (px - kx)]);
   };
-  const bool measure = stored.storage() != SpectrumStorage::kFloat32;
+  for (int kz = 0; kz < pz; ++kz)
+    for (int ky = 0; ky < py; ++ky) {
+      cfloat* own = grid + (static_cast<size_t>(kz) * py + ky) * row + L;
+      for (int g = 1; g <= L; ++g) own[-g] = full(-g, ky, kz);
+      for (int g = 1; g <= right_ghosts; ++g) own[px / 2 + g] = full(px / 2 + g, ky, kz);
+    }
+}
+
+// Step 5 for two-byte storage: every row of the finished float array, ghost
+// columns included (they are conjugates in float, so each ghost gets the
+// bits encode(conj F) gives), encoded into `stored` in one pass. Returns
+// what the encoding lost, sqrt(sum |decode(encode(F)) - F|^2 / sum |F|^2)
+// over the full spectrum (interior kx counted twice: they stand for F(k)
+// and F(-k)).
+double encode_rows(const cfloat* grid, int row, const std::array<int, 3>& P, StoredSpectrum& stored, int threads) {
+  const int px = P[0], py = P[1], pz = P[2];
+  const int L = StoredSpectrum::kGhostLeft, hw = px / 2 + 1;
   std::mutex mu;
   double lost = 0, held = 0;
   parallel_for(0, pz, [&](int lo, int hi) {
@@ -209,29 +292,19 @@ double store_with_ghosts(const cfloat* out, int row, const std::array<int, 3>& P
     for (int kz = lo; kz < hi; ++kz)
       for (int ky = 0; ky < py; ++ky) {
         const size_t e = stored.element(0, ky, kz);
-        const cfloat* src = out + (static_cast<size_t>(kz) * py + ky) * row;
-        const double row_lost = in_place ? 0.0 : stored.encode_row(e, src, hw);
-        if (measure) {
-          // Interior kx twice; kx = 0 and (even P_x) kx = P_x / 2 once.
-          auto err = [&](int kx) {
-            return std::norm(std::complex<double>(stored.decode(e + kx)) - std::complex<double>(src[kx]));
-          };
-          l += 2 * row_lost - err(0) - (px % 2 == 0 ? err(hw - 1) : 0.0);
-          double row_held = 0;
-          for (int kx = 0; kx < hw; ++kx) row_held += std::norm(std::complex<double>(src[kx]));
-          h += 2 * row_held - std::norm(std::complex<double>(src[0])) -
-               (px % 2 == 0 ? std::norm(std::complex<double>(src[hw - 1])) : 0.0);
-        }
-        if (mirrored_ghosts) {
-          // F(-g) = conj F(g, -ky, -kz), F(P_x/2 + g) = conj F(P_x - P_x/2 - g, -ky, -kz):
-          // both from the one mirrored row.
-          const cfloat* mirror = out + (static_cast<size_t>((pz - kz) % pz) * py + (py - ky) % py) * row;
-          for (int g = 1; g <= StoredSpectrum::kGhostLeft; ++g) stored.encode(e - g, std::conj(mirror[g]));
-          for (int g = 1; g <= right_ghosts; ++g) stored.encode(e + px / 2 + g, std::conj(mirror[px - px / 2 - g]));
-        } else {
-          for (int g = 1; g <= StoredSpectrum::kGhostLeft; ++g) stored.encode(e - g, full(-g, ky, kz));
-          for (int g = 1; g <= right_ghosts; ++g) stored.encode(e + px / 2 + g, full(px / 2 + g, ky, kz));
-        }
+        const cfloat* src = grid + (static_cast<size_t>(kz) * py + ky) * row + L;
+        stored.encode_row(e - L, src - L, L);
+        const double row_lost = stored.encode_row(e, src, hw);
+        stored.encode_row(e + hw, src + hw, row - L - hw);
+        // Interior kx twice; kx = 0 and (even P_x) kx = P_x / 2 once.
+        auto err = [&](int kx) {
+          return std::norm(std::complex<double>(stored.decode(e + kx)) - std::complex<double>(src[kx]));
+        };
+        l += 2 * row_lost - err(0) - (px % 2 == 0 ? err(hw - 1) : 0.0);
+        double row_held = 0;
+        for (int kx = 0; kx < hw; ++kx) row_held += std::norm(std::complex<double>(src[kx]));
+        h += 2 * row_held - std::norm(std::complex<double>(src[0])) -
+             (px % 2 == 0 ? std::norm(std::complex<double>(src[hw - 1])) : 0.0);
       }
     std::lock_guard<std::mutex> lock(mu);
     lost += l;
@@ -358,8 +431,6 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   check_voxel_count(volume);
 
   const auto& P = m->padded;
-  const int hw = P[0] / 2 + 1;
-  const int L = StoredSpectrum::kGhostLeft;
   const int row = StoredSpectrum::row_length(P[0]);
   const size_t elements = static_cast<size_t>(row) * P[1] * P[2];
   const int threads = options.threads > 0 ? options.threads : default_thread_count();
@@ -368,41 +439,42 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
     if (options.progress) options.progress(name);
   };
 
-  // Plan first: FftPlan plans on its own scratch array, freed before ours
-  // exists. With a wisdom file the plan is read from it when it holds one
-  // for this size and effort, and the file is rewritten after.
+  // Plan first (on sparse scratch mappings, not our array). With a wisdom
+  // file the plans are read from it when it holds them for these sizes and
+  // effort, and the file is rewritten after.
   step("plan");
   if (!options.fft_wisdom.empty()) init_fft(options.fft_wisdom);
-  const FftPlan plan = FftPlan::r2c_3d_in_place_rows(P[2], P[1], P[0], row, L, options.effort, threads);
+  const PrunedR2c fft(P, row, options.effort);
   if (!options.fft_wisdom.empty()) save_fft_wisdom();
 
-  // Steps 1-3 into the FFT's array, which has the stored layout (rows of
-  // `row` elements, x = 0 at element L: 2 row and 2 L floats).
+  // Steps 1-3 and the x, y transforms (pass A) into the FFT's array, which
+  // has the stored layout; its allocation and first touch are in this step.
   step("pad");
   auto t0 = Clock::now();
-  HugeArray<float> grid(2 * elements);
-  pad_centre_weight(volume, axis_weights(m->options.kernel, m->dims, P), P, 2 * static_cast<size_t>(row),
-                    2 * static_cast<size_t>(L), grid.data(), threads);
+  HugeArray<float> array(2 * elements);
+  cfloat* grid = reinterpret_cast<cfloat*>(array.data());
+  pad_transform_xy(volume, axis_weights(m->options.kernel, m->dims, P), P, row, fft, grid, threads);
   st.pad_ms = ms_since(t0);
 
-  // Step 4: r2c in place on the padded rows, FFTW dims (Pz, Py, Px).
+  // Step 4's z transforms with the ghost columns (pass B).
   step("fft");
   t0 = Clock::now();
-  cfloat* out = reinterpret_cast<cfloat*>(grid.data()) + L;
-  plan.execute_r2c(reinterpret_cast<float*>(out), out);
+  const bool in_place = options.storage == SpectrumStorage::kFloat32;
+  std::pair<float, float> range{0.f, 0.f};
+  transform_z_and_ghosts(P, row, fft, grid, threads, in_place ? nullptr : &range);
   st.fft_ms = ms_since(t0);
 
-  // Step 5: float keeps the FFT's array (ghosts filled in place); two-byte
-  // storage encodes it into its own, and the FFT's array goes.
+  // Step 5: float keeps the FFT's array; two-byte storage encodes it, ghosts
+  // and all, into its own, and the FFT's array goes.
   step("store");
   t0 = Clock::now();
-  if (options.storage == SpectrumStorage::kFloat32) {
-    m->stored = StoredSpectrum(P, std::move(grid));
+  fill_wrapped_ghosts(P, row, grid);
+  if (in_place) {
+    m->stored = StoredSpectrum(P, std::move(array));
   } else {
-    const auto range = component_range(out, static_cast<size_t>(P[1]) * P[2], row, hw, threads);
     m->stored = StoredSpectrum(P, options.storage, range.first, range.second);
+    m->storage_error = encode_rows(grid, row, P, m->stored, threads);
   }
-  m->storage_error = store_with_ghosts(out, row, P, m->stored, threads);
   st.store_ms = ms_since(t0);
   if (stats) *stats = st;
   return Spectrum(std::move(m));

@@ -51,12 +51,16 @@ struct SpectrumOptions {
 
 inline constexpr const char* kSpectrumBuildSteps[] = {"plan", "pad", "fft", "store"};
 
-// Times of one build (ms), for the tool's report and the benchmarks. pad_ms
-// covers allocating the in-place FFT array and the one pass that pads,
-// centres and weights the volume into it (its first touch); weight_ms is 0
-// (the weight is fused into that pass; kept for the reports' columns);
-// fft_ms is the r2c execution alone (the plan is made before, untimed);
-// store_ms covers the range scan, quantisation and the ghost columns.
+// Times of one build (ms), for the tool's report and the benchmarks. The
+// FFT is pruned and fused with the other steps (server/spectrum.cpp), so the
+// steps share its work: pad_ms covers allocating the in-place FFT array and
+// the pass that pads, centres and weights the volume into it (its first
+// touch) and transforms each plane along x and y; fft_ms the pass of the
+// z transforms, which also fills the ghost columns and, for two-byte
+// storage, measures the component range; store_ms the encoding into
+// two-byte storage (near 0 for float32). weight_ms is 0 (the weight is
+// fused into the pad; kept for the reports' columns). Plans are made
+// before, untimed.
 struct SpectrumBuildStats {
   double pad_ms = 0, weight_ms = 0, fft_ms = 0, store_ms = 0;
 };

@@ -216,6 +216,48 @@ bool cpu_has_f16c() {
   return lost;
 }
 
+bool cpu_has_avx2() {
+  static const bool has = __builtin_cpu_supports("avx2");
+  return has;
+}
+
+// clamp(round_to_nearest_even((d - off) inv), qlo, qhi), 4 lanes.
+[[gnu::target("avx2")]] inline __m256d quantise_int16(__m256d d, __m256d off, __m256d inv, __m256d qlo, __m256d qhi) {
+  const __m256d r = _mm256_round_pd(_mm256_mul_pd(_mm256_sub_pd(d, off), inv),
+                                    _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  return _mm256_min_pd(_mm256_max_pd(r, qlo), qhi);
+}
+
+// encode_int16 over n components, 8 at a time by AVX2 in double, as the
+// scalar code computes it: (x - offset) inv_scale rounded to nearest even
+// (nearbyint in the default rounding mode), clamped, the decoded value
+// v scale + offset_f in float (no FMA in this target: two roundings, as
+// the scalar build at x86-64-v2).
+[[gnu::target("avx2")]] double encode_int16_avx2(const float* x, size_t n, double offset, double inv_scale,
+                                                   float scale, float offset_f, int16_t* q) {
+  const __m256d off = _mm256_set1_pd(offset), inv = _mm256_set1_pd(inv_scale);
+  const __m256d qlo = _mm256_set1_pd(-32768.0), qhi = _mm256_set1_pd(32767.0);
+  const __m256 sc = _mm256_set1_ps(scale), of = _mm256_set1_ps(offset_f);
+  __m256d acc = _mm256_setzero_pd();
+  size_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256 xf = _mm256_loadu_ps(x + i);
+    const __m256d lo = _mm256_cvtps_pd(_mm256_castps256_ps128(xf)), hi = _mm256_cvtps_pd(_mm256_extractf128_ps(xf, 1));
+    const __m256d vlo = quantise_int16(lo, off, inv, qlo, qhi), vhi = quantise_int16(hi, off, inv, qlo, qhi);
+    const __m128i packed = _mm_packs_epi32(_mm256_cvtpd_epi32(vlo), _mm256_cvtpd_epi32(vhi));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(q + i), packed);
+    const __m256 d = _mm256_add_ps(_mm256_mul_ps(_mm256_set_m128(_mm256_cvtpd_ps(vhi), _mm256_cvtpd_ps(vlo)), sc), of);
+    const __m256d elo = _mm256_sub_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(d)), lo);
+    const __m256d ehi = _mm256_sub_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(d, 1)), hi);
+    acc = _mm256_add_pd(acc, _mm256_add_pd(_mm256_mul_pd(elo, elo), _mm256_mul_pd(ehi, ehi)));
+  }
+  alignas(32) double a[4];
+  _mm256_store_pd(a, acc);
+  double lost = (a[0] + a[1]) + (a[2] + a[3]);
+  for (; i < n; ++i) lost += encode_int16(x[i], offset, inv_scale, scale, offset_f, q[i]);
+  return lost;
+}
+
 }  // namespace
 
 double StoredSpectrum::encode_row(size_t e, const cfloat* src, int n) {
@@ -229,6 +271,8 @@ double StoredSpectrum::encode_row(size_t e, const cfloat* src, int n) {
       return 0;
     case SpectrumStorage::kInt16: {
       int16_t* q = i16_.data() + 2 * e;
+      if (cpu_has_avx2())
+        return encode_int16_avx2(x, count, static_cast<double>(offset_), inv_scale_, scale_, offset_, q);
       for (size_t i = 0; i < count; ++i)
         lost += encode_int16(x[i], static_cast<double>(offset_), inv_scale_, scale_, offset_, q[i]);
       return lost;

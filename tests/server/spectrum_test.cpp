@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "common/error.h"
+#include "common/fft.h"
 #include "common/geometry.h"
 #include "server/slice_extractor.h"
 #include "server/spectrum.h"
@@ -91,6 +92,73 @@ TEST_CASE("Spectrum::at equals the direct DFT of the weighted, centred volume", 
           worst = std::max(worst, std::abs(cdouble(s.at(kx, ky, kz)) - exact));
         }
     CHECK(worst < 1e-6 * scale);
+  }
+}
+
+TEST_CASE("the pruned build equals FFTW's plain 3-D r2c of the whole padded grid", "[spectrum]") {
+  // The build transforms along x only the rows that hold voxels and along y
+  // only the planes that do (server/spectrum.cpp); the reference pads,
+  // centres and weights the volume into the full P_z x P_y x P_x grid and
+  // runs one FFTW r2c_3d over all of it. Odd and even N, pad 0 (no zero row;
+  // for even N the plane at P/2 holds the voxels at c = -N/2, which builds
+  // before this test dropped), 0.2 and 1 (most rows zero), unweighted and
+  // weighted kernels, 1 to 3 threads. Tolerance: both are float FFTs of the same values, their sums
+  // grouped differently: 1e-6 of sum |f w| (a few ulps times log2 of the
+  // size). Skipping one plane of voxels, the smallest mistake a pruning
+  // can make, moves the spectrum by that plane's sum, about 1/N of the
+  // whole: checked below to exceed the tolerance by far.
+  struct Case {
+    std::array<int, 3> n;
+    double pad;
+    const char* kernel;
+    int threads;
+  };
+  for (const Case& c : {Case{{21, 16, 11}, 0.2, "kb6", 3}, Case{{7, 6, 5}, 1.0, "cubic", 1},
+                        Case{{12, 10, 8}, 0.0, "bspline", 2}, Case{{12, 10, 8}, 0.0, "cubic", 2},
+                        Case{{16, 9, 13}, 0.5, "es4", 3}}) {
+    INFO("N " << c.n[0] << " x " << c.n[1] << " x " << c.n[2] << " pad " << c.pad << " " << c.kernel);
+    const Volume v = random_volume(c.n, {1, 1, 1}, 11);
+    const Spectrum s = Spectrum::build(v, options_for(c.kernel, c.pad, SpectrumStorage::kFloat32, c.threads));
+    const auto P = s.padded_dims();
+    const KernelSpec kernel = s.options().kernel;
+    const int hw = P[0] / 2 + 1;
+    auto reference = [&](int skip_k) {
+      AlignedVector<float> in(static_cast<size_t>(P[0]) * P[1] * P[2], 0.f);
+      for (int k = 0; k < c.n[2]; ++k) {
+        if (k == skip_k) continue;
+        for (int j = 0; j < c.n[1]; ++j)
+          for (int i = 0; i < c.n[0]; ++i) {
+            const int cx = i - c.n[0] / 2, cy = j - c.n[1] / 2, cz = k - c.n[2] / 2;
+            const double w = spatial_weight(kernel, double(cx) / P[0]) * spatial_weight(kernel, double(cy) / P[1]) *
+                             spatial_weight(kernel, double(cz) / P[2]);
+            const size_t x = (cx + P[0]) % P[0], y = (cy + P[1]) % P[1], z = (cz + P[2]) % P[2];
+            in[(z * P[1] + y) * P[0] + x] = static_cast<float>(v.at(i, j, k) * w);
+          }
+      }
+      AlignedVector<cfloat> out(static_cast<size_t>(P[2]) * P[1] * hw);
+      FftPlan::r2c_3d(P[2], P[1], P[0], FftEffort::kEstimate).execute_r2c(in.data(), out.data());
+      return out;
+    };
+    double scale = 0;  // sum |f w|
+    for (int k = 0; k < c.n[2]; ++k)
+      for (int j = 0; j < c.n[1]; ++j)
+        for (int i = 0; i < c.n[0]; ++i)
+          scale += std::abs(v.at(i, j, k) * spatial_weight(kernel, double(i - c.n[0] / 2) / P[0]) *
+                            spatial_weight(kernel, double(j - c.n[1] / 2) / P[1]) *
+                            spatial_weight(kernel, double(k - c.n[2] / 2) / P[2]));
+    auto worst_against = [&](const AlignedVector<cfloat>& ref) {
+      double worst = 0;
+      for (int kz = 0; kz < P[2]; ++kz)
+        for (int ky = 0; ky < P[1]; ++ky)
+          for (int kx = 0; kx < hw; ++kx)
+            worst = std::max(worst, double(std::abs(s.at(kx, ky, kz) - ref[(size_t(kz) * P[1] + ky) * hw + kx])));
+      return worst;
+    };
+    CHECK(worst_against(reference(-1)) < 1e-6 * scale);
+    // The check's power: the edge planes of the volume (first and last z),
+    // each left out of the reference, are seen.
+    CHECK(worst_against(reference(0)) > 1e3 * 1e-6 * scale);
+    CHECK(worst_against(reference(c.n[2] - 1)) > 1e3 * 1e-6 * scale);
   }
 }
 
