@@ -1,8 +1,13 @@
 #include "common/parallel.h"
 
 #include <algorithm>
+#include <atomic>
+#include <condition_variable>
 #include <cstdlib>
+#include <deque>
 #include <exception>
+#include <memory>
+#include <mutex>
 #include <thread>
 #include <vector>
 
@@ -16,6 +21,86 @@ int default_thread_count() {
   return std::max(1u, std::thread::hardware_concurrency());
 }
 
+namespace {
+
+// One parallel_for call: `chunks` chunks claimed from `next` by whoever runs
+// them (the caller and any pool worker that picks up one of its tickets).
+struct Job {
+  const std::function<void(int, int)>* body = nullptr;
+  int begin = 0, n = 0, chunks = 0;
+  std::atomic<int> next{0};
+  std::vector<std::exception_ptr> errors;
+  std::mutex mu;
+  std::condition_variable finished;
+  int done = 0;  // under mu
+
+  // Claims and runs one chunk; false when none is left (then `body` may
+  // already be gone with its caller: not touched).
+  bool run_one() {
+    const int t = next.fetch_add(1, std::memory_order_relaxed);
+    if (t >= chunks) return false;
+    const int lo = begin + static_cast<int>(static_cast<long long>(n) * t / chunks);
+    const int hi = begin + static_cast<int>(static_cast<long long>(n) * (t + 1) / chunks);
+    try {
+      (*body)(lo, hi);
+    } catch (...) {
+      errors[t] = std::current_exception();
+    }
+    std::lock_guard<std::mutex> lock(mu);
+    if (++done == chunks) finished.notify_one();
+    return true;
+  }
+};
+
+// Worker threads kept for the process's life, so a call costs a wake-up,
+// not a thread start (~50 us here, a noticeable share of a 1 ms view).
+// A call queues one ticket per chunk beyond the first; the caller claims
+// chunks itself too and waits only for chunks already running elsewhere, so
+// nested or concurrent calls never wait on a busy pool.
+class Pool {
+ public:
+  static Pool& instance() {
+    static Pool* pool = new Pool;  // never destroyed: workers may outlive static destructors
+    return *pool;
+  }
+
+  void submit(const std::shared_ptr<Job>& job, int tickets) {
+    std::lock_guard<std::mutex> lock(mu_);
+    // Grow to the largest number of helpers any call asked for, capped.
+    const int want = std::min(tickets, kMaxWorkers);
+    while (static_cast<int>(workers_) < want) {
+      std::thread([this] { work(); }).detach();
+      ++workers_;
+    }
+    for (int i = 0; i < tickets; ++i) queue_.push_back(job);
+    if (tickets == 1) wake_.notify_one();
+    else wake_.notify_all();
+  }
+
+ private:
+  static constexpr int kMaxWorkers = 256;
+
+  void work() {
+    for (;;) {
+      std::shared_ptr<Job> job;
+      {
+        std::unique_lock<std::mutex> lock(mu_);
+        wake_.wait(lock, [this] { return !queue_.empty(); });
+        job = std::move(queue_.front());
+        queue_.pop_front();
+      }
+      job->run_one();
+    }
+  }
+
+  std::mutex mu_;
+  std::condition_variable wake_;
+  std::deque<std::shared_ptr<Job>> queue_;
+  size_t workers_ = 0;
+};
+
+}  // namespace
+
 void parallel_for(int begin, int end, const std::function<void(int, int)>& body, int threads,
                   int min_chunk) {
   if (end <= begin) return;
@@ -26,22 +111,20 @@ void parallel_for(int begin, int end, const std::function<void(int, int)>& body,
     body(begin, end);
     return;
   }
-  std::vector<std::exception_ptr> errors(threads);
-  std::vector<std::thread> workers;
-  workers.reserve(threads - 1);
-  auto run = [&](int t) {
-    const int lo = begin + static_cast<int>(static_cast<long long>(n) * t / threads);
-    const int hi = begin + static_cast<int>(static_cast<long long>(n) * (t + 1) / threads);
-    try {
-      body(lo, hi);
-    } catch (...) {
-      errors[t] = std::current_exception();
-    }
-  };
-  for (int t = 1; t < threads; ++t) workers.emplace_back(run, t);
-  run(0);
-  for (auto& w : workers) w.join();
-  for (auto& e : errors)
+  auto job = std::make_shared<Job>();
+  job->body = &body;
+  job->begin = begin;
+  job->n = n;
+  job->chunks = threads;
+  job->errors.resize(threads);
+  Pool::instance().submit(job, threads - 1);
+  while (job->run_one()) {
+  }
+  {
+    std::unique_lock<std::mutex> lock(job->mu);
+    job->finished.wait(lock, [&] { return job->done == job->chunks; });
+  }
+  for (auto& e : job->errors)
     if (e) std::rethrow_exception(e);
 }
 

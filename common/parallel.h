@@ -1,7 +1,11 @@
 #pragma once
 // parallel_for: split [begin, end) into contiguous chunks run on worker
-// threads. Re-entrant (each call owns its threads), so server workers may call
-// it at the same time. The body gets half-open ranges [lo, hi).
+// threads. The body gets half-open ranges [lo, hi). The threads are a
+// process-wide pool started on first use (a call wakes them instead of
+// starting threads); the calling thread runs chunks too and claims any that
+// no worker has taken, so calls may nest or come from many threads at once
+// (server workers) without waiting on a busy pool. Chunks are not
+// guaranteed to run at the same time: a body must not wait for another.
 
 #include <functional>
 

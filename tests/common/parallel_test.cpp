@@ -1,0 +1,62 @@
+#include <catch2/catch.hpp>
+
+#include <atomic>
+#include <stdexcept>
+#include <thread>
+#include <vector>
+
+#include "common/parallel.h"
+
+using namespace fwvr;
+
+TEST_CASE("parallel_for runs every index once, in contiguous chunks", "[parallel]") {
+  for (int threads : {1, 2, 3, 7}) {
+    for (int n : {0, 1, 5, 100}) {
+      INFO("threads " << threads << " n " << n);
+      std::vector<std::atomic<int>> hits(n + 10);
+      std::atomic<int> calls{0};
+      parallel_for(10, 10 + n, [&](int lo, int hi) {
+        ++calls;
+        for (int i = lo; i < hi; ++i) ++hits[i];
+      }, threads);
+      int wrong = 0;
+      for (int i = 0; i < n + 10; ++i) wrong += hits[i] != (i >= 10 ? 1 : 0);
+      CHECK(wrong == 0);
+      CHECK(calls <= std::max(1, std::min(threads, n)));
+    }
+  }
+}
+
+TEST_CASE("parallel_for rethrows a body's exception on the caller", "[parallel]") {
+  std::atomic<int> ran{0};
+  CHECK_THROWS_AS(parallel_for(0, 8, [&](int lo, int) {
+    ++ran;
+    if (lo == 4) throw std::runtime_error("chunk");
+  }, 4), std::runtime_error);
+  CHECK(ran == 4);  // the other chunks still ran to their end
+  // The pool is usable afterwards.
+  std::atomic<int> sum{0};
+  parallel_for(0, 100, [&](int lo, int hi) { sum += hi - lo; }, 3);
+  CHECK(sum == 100);
+}
+
+TEST_CASE("parallel_for calls may nest and come from many threads at once", "[parallel]") {
+  // Nested: each outer chunk runs an inner parallel_for; with the pool busy
+  // the callers claim the inner chunks themselves (no deadlock).
+  std::atomic<long> total{0};
+  parallel_for(0, 6, [&](int lo, int hi) {
+    for (int o = lo; o < hi; ++o)
+      parallel_for(0, 50, [&](int a, int b) { total += b - a; }, 3);
+  }, 6);
+  CHECK(total == 300);
+  // Concurrent callers (as server sessions): counted after join (Catch2
+  // assertions are not thread-safe).
+  std::atomic<long> sum{0};
+  std::vector<std::thread> callers;
+  for (int t = 0; t < 4; ++t)
+    callers.emplace_back([&] {
+      for (int r = 0; r < 200; ++r) parallel_for(0, 64, [&](int lo, int hi) { sum += hi - lo; }, 2 + r % 3);
+    });
+  for (auto& c : callers) c.join();
+  CHECK(sum == 4L * 200 * 64);
+}
