@@ -9,6 +9,8 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <memory>
+#include <new>
 #include <type_traits>
 #include <vector>
 
@@ -409,6 +411,11 @@ template <int W, int D, SpectrumStorage S>
 
 #undef FWVR_AVX2
 
+// Frees the uninitialised sample buffer of extract_slice.
+struct RawFree {
+  void operator()(cfloat* p) const { ::operator delete(p); }
+};
+
 using TileFn = void (*)(const Context&, int, const double*, const double*, int, int, cfloat*);
 using SampleFn = cfloat (*)(const Context&, const double*);
 
@@ -511,17 +518,33 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
     b[i] = f * v[i];
   }
   const int cols = M / 2 + 1, rows = M + 1;
-  std::vector<cfloat> raw(static_cast<size_t>(rows) * cols);
+  // Every sample is written by the tile walk (zero outside the band limit):
+  // no zero fill (1 MiB at M = 512, on one thread, before the threads start).
+  const std::unique_ptr<cfloat[], RawFree> raw_owner(
+      static_cast<cfloat*>(::operator new(sizeof(cfloat) * static_cast<size_t>(rows) * cols)));
+  cfloat* const raw = raw_owner.get();
   // Tile rows handed out one at a time: their cost varies (rows beyond the
   // band limit are nearly free), so a static split would leave a thread idle.
-  // Each sample is computed by the same code whatever thread takes it, so
-  // the result does not depend on the thread count.
+  // They go from the centre row (m2 = 0) outwards: the in-cell part of the
+  // plane, where samples cost a gather, is widest there, so the costly rows
+  // go first and the cheap outer ones even out the end. Each sample is
+  // computed by the same code whatever thread takes it, so the result does
+  // not depend on the thread count.
   const int tile_rows = (rows + kTile - 1) / kTile;
+  const int centre = (M / 2) / kTile;
+  auto nth_row = [&](int i) {  // centre, centre + 1, centre - 1, ..., then the rest of the longer side
+    const int below = centre, above = tile_rows - 1 - centre, d = (i + 1) / 2;
+    if (d <= std::min(below, above)) return i & 1 ? centre + d : centre - d;
+    const int j = i - 2 * std::min(below, above) - 1;  // past the shorter side: one side only
+    return above > below ? centre + below + 1 + j : centre - above - 1 - j;
+  };
   std::atomic<int> next{0};
   const int workers = std::clamp(threads > 0 ? threads : default_thread_count(), 1, tile_rows);
   parallel_for(0, workers, [&](int, int) {
-    for (int ty; (ty = next.fetch_add(1, std::memory_order_relaxed)) < tile_rows;)
-      tf(c, M, a, b, ty, ty + 1, raw.data());
+    for (int i; (i = next.fetch_add(1, std::memory_order_relaxed)) < tile_rows;) {
+      const int ty = nth_row(i);
+      tf(c, M, a, b, ty, ty + 1, raw);
+    }
   }, workers);
 
   // Assemble A_0 = (sx sy sz / s^2) (-1)^(m1 + m2) S(m) with the Nyquist
