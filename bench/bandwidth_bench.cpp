@@ -45,7 +45,9 @@
 //                 128 kbit/s and 1 Mbit/s with a 50 ms round trip: PSNR against
 //                 the server's float render of every picture as it arrives, the
 //                 time to 30..60 dB, and JPEG 2000's bytes for that PSNR (quality
-//                 layers of the same render, interpolated) / rate + round trip + 20 ms;
+//                 layers of the same render, interpolated) / rate + round trip + 20 ms,
+//                 with the view's first picture and the server's slice, FWD and
+//                 encode times (ViewDone);
 //   drag, drag_events  the 10 Hz scripted drag at 128 kbit/s + 50 ms round trip,
 //                 coded (policies pipelined and one_in_flight) and raw
 //                 (one_in_flight) in one run: pictures per second and the
@@ -863,7 +865,8 @@ void ttq_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& 
   Csv curve(prefix, "ttq_curve",
             "dataset,size,kbps,rtt_ms,mode,ms,wire_bytes,stream_bytes,psnr_estimate_db,psnr_render_db,refresh_ms");
   Csv summary(prefix, "ttq",
-              "dataset,size,kbps,rtt_ms,mode,target_db,ms,wire_bytes,j2k_bytes,j2k_model_ms,ratio_to_j2k_model");
+              "dataset,size,kbps,rtt_ms,mode,target_db,ms,wire_bytes,j2k_bytes,j2k_model_ms,ratio_to_j2k_model,"
+              "server_slice_ms,server_fwd_ms,server_encode_ms,first_picture_ms");
   const double rtt = 50;
   const std::vector<double> targets = {30, 35, 40, 45, 50, 60};
   for (const std::string& dataset : datasets) {
@@ -884,7 +887,9 @@ void ttq_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& 
                                    std::chrono::milliseconds(120000), dataset, co);
           p.coding = mode;
           std::map<double, std::pair<double, uint64_t>> first;  // target -> (ms, wire bytes)
-          link.client().render(p, [&](const StageEvent& e) {
+          double first_picture_ms = NAN;
+          const ViewSummary v = link.client().render(p, [&](const StageEvent& e) {
+            if (std::isnan(first_picture_ms)) first_picture_ms = e.ms_since_request;
             const double q = psnr(*e.image, render);
             curve.row("%s,%d,%.0f,%.0f,%s,%.1f,%llu,%llu,%.2f,%.2f,%.3f", dataset.c_str(), size, kbps, rtt,
                       mode.c_str(), e.ms_since_request, static_cast<unsigned long long>(e.bytes_received),
@@ -897,10 +902,11 @@ void ttq_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& 
             const double model = jb * 8 / kbps + rtt + 20;
             const auto it = first.find(target);
             const double ms = it == first.end() ? NAN : it->second.first;
-            summary.row("%s,%d,%.0f,%.0f,%s,%.0f,%.1f,%llu,%.0f,%.1f,%.2f", dataset.c_str(), size, kbps, rtt,
-                        mode.c_str(), target, ms,
+            // The server's own times of the view (ViewDone; encode = quantise_ms).
+            summary.row("%s,%d,%.0f,%.0f,%s,%.0f,%.1f,%llu,%.0f,%.1f,%.2f,%.2f,%.2f,%.2f,%.1f", dataset.c_str(), size,
+                        kbps, rtt, mode.c_str(), target, ms,
                         static_cast<unsigned long long>(it == first.end() ? 0 : it->second.second), jb, model,
-                        ms / model);
+                        ms / model, v.done.slice_ms(), v.done.fwd_ms(), v.done.quantise_ms(), first_picture_ms);
           }
           std::fprintf(stderr, "ttq: %s %d^2 %.0f kbit/s %s done\n", dataset.c_str(), size, kbps, mode.c_str());
         }
