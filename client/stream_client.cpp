@@ -265,8 +265,9 @@ uint64_t StreamClient::request_view(const ViewParams& p) {
                             view_id_ == current_id_ && !view_complete_ && view_interacting_;
   if (p.pipelined && p.interacting) r.set_after_current(true);
   // An interacting picture's header without what the client derives (band
-  // list, frame) or does not need (coder, dataset): ~225 bytes less per picture.
-  if (p.interacting) r.set_compact_header(true);
+  // list, frame) or does not need (coder, dataset): ~225 bytes less per
+  // picture; settled ones too when the options say so.
+  if (p.interacting || options_.compact_headers) r.set_compact_header(true);
   // JPIP-like cache model: the stream the client holds, whatever the view;
   // the server resumes only when the new view has the same key.
   if (p.resume && band_decoder_ && decoder_key_ != 0 && band_decoder_->bytes_held() > 0) {

@@ -90,6 +90,12 @@ struct StreamClientOptions {
   FftEffort effort = FftEffort::kEstimate;
   int receive_buffer = 0;           // SO_RCVBUF before connecting; 0 = OS default
   double refresh_ms = 40;           // coded views: at most one picture per this many ms (25 Hz) while packets arrive
+  // Settled requests ask for the compact coded header as interacting ones
+  // always do (ViewRequest.compact_header: no band list, coder, dataset or
+  // frame; ~225 bytes less before the first picture, 14 ms at 128 kbit/s).
+  // For clients that read none of those (the viewer); ViewSummary.header
+  // then lacks them.
+  bool compact_headers = false;
 };
 
 // The ViewRequest that carries `params` (negative sizes and levels sent as 0).

@@ -260,6 +260,7 @@ StreamViewSource::StreamViewSource(const StreamSourceOptions& options) {
   c.token = options.token;
   c.tls = options.tls;
   c.client_name = options.client_name;
+  c.compact_headers = true;  // the viewer reads size, pixel size and levels of a coded header, nothing else
   require(options.retries >= 0, "viewer link: retries must be >= 0");
   impl_ = std::make_unique<Impl>(c, options.dataset, options.retries);
   // The first connection under the same policy (as fwvr-client --retries):

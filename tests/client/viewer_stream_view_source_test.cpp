@@ -277,3 +277,49 @@ TEST_CASE("viewer link, pipelined drag at 128 kbit/s: the next view goes out bef
   REQUIRE(stats.size() == 1);
   CHECK(stats.front().max_stale_frames == 0);
 }
+
+// The viewer's settled coded views ask for the compact header too
+// (StreamClientOptions::compact_headers): the first picture costs ~225
+// bytes less than the stream client's default gets for the same view, and
+// the picture is the same. Bytes, not times: no shaping.
+TEST_CASE("viewer link: a settled coded view comes with the compact header, the same picture in fewer bytes",
+          "[viewer][coded]") {
+  TestServer server;
+  const fwvr::ViewParams view = fwvr::testing::fit_view({1, 0.3, 0.2}, 128, 3, "haar");
+  fwvr::StreamClient client(server.client());
+  client.connect();
+  client.open_dataset("phantom");
+  uint64_t client_first_bytes = 0;
+  const fwvr::ViewSummary full = client.render(view, [&](const fwvr::StageEvent& e) {
+    if (client_first_bytes == 0) client_first_bytes = e.bytes_received;
+  });
+  REQUIRE(full.header.coding() == fwvr::v1::CODING_EMBEDDED);
+  REQUIRE(full.header.bands_size() > 0);  // the whole header
+
+  fwvr::StreamSourceOptions o;
+  o.port = server.server->port();
+  fwvr::StreamViewSource source(o);
+  const uint64_t t = source.request(view);
+  std::vector<fwvr::StageImage> stages;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while ((stages.empty() || !stages.back().stats.final) && std::chrono::steady_clock::now() < deadline) {
+    fwvr::SourceUpdate u = source.poll();
+    for (const std::string& n : u.notes) FAIL("note: " << n);
+    for (fwvr::StageImage& s : u.stages) stages.push_back(std::move(s));
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  REQUIRE(!stages.empty());
+  REQUIRE(stages.back().stats.final);
+  const fwvr::StageImage& first = stages.front();
+  const fwvr::StageImage& last = stages.back();
+  CHECK(first.ticket == t);
+  CHECK(first.stats.coded);
+  // Both first pictures are the header and the first packet, whatever the refresh rate.
+  INFO("first picture: " << first.stats.bytes << " bytes in the viewer, " << client_first_bytes << " by default");
+  CHECK(first.stats.bytes + 150 <= client_first_bytes);
+  // What the viewer reads of the header is there.
+  CHECK(last.size == static_cast<int>(full.header.size()));
+  CHECK(last.pixel_size == full.header.pixel_size());
+  CHECK(last.view.levels == static_cast<int>(full.header.levels()));
+  CHECK(last.image.pixels == full.final_image.pixels);
+}
