@@ -1,5 +1,6 @@
 #include "server/spectrum.h"
 
+#include <immintrin.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -133,10 +134,10 @@ void for_each_index(int n, int threads, const std::function<void(int)>& body) {
 // it can while a plane or slab is in cache. The array has the stored layout:
 // rows (z, y) of `row` elements, x = 0 at element L (floats 2 row and 2 L),
 // the r2c in place (real row in the bytes of its complex output).
-//   pass A (per z-plane): a plane whose z holds no voxel is zeroed (its
-//     first touch; the z-transforms then read its zeros); otherwise every
-//     row is written (pad, centre, weight) and the rows that hold voxels
-//     are r2c-transformed along x while in L1, the others are zeros (their
+//   pass A (per z-plane, on a zero array): a plane whose z holds no voxel
+//     is left zero (its pages touched; the z-transforms read its zeros);
+//     otherwise the rows that hold voxels are written (pad, centre, weight)
+//     and r2c-transformed along x while in L1, the others stay zero (their
 //     transform), then the plane is c2c-transformed along y (the plane,
 //     P_y row elements, is L2-sized at P = 320).
 //   pass B (per pair of y-slabs ky, -ky): c2c along z, then each row's
@@ -149,17 +150,23 @@ void for_each_index(int n, int threads, const std::function<void(int)>& body) {
 // pass plus the FFT's passes plus the ghost pass. The sums are FFTW's 1-D
 // ones in another grouping than its 3-D plan's: equal to float rounding.
 struct PrunedR2c {
-  FftPlan x, y, z;
+  // y-slabs z-transformed together by z_block_plan: kZBlock consecutive ky share
+  // each z-plane's contiguous run of kZBlock rows (fewer, longer streams
+  // through memory than one slab at a time).
+  static constexpr int kZBlock = 4;
+  FftPlan x, y, z, z_block_plan;
   PrunedR2c(const std::array<int, 3>& P, int row, FftEffort effort)
       : x(FftPlan::r2c_1d_in_place(P[0], effort)),
         y(FftPlan::c2c_1d_many_in_place(P[1], P[0] / 2 + 1, row, 1, -1, effort)),
-        z(FftPlan::c2c_1d_many_in_place(P[2], P[0] / 2 + 1, P[1] * row, 1, -1, effort)) {}
+        z(FftPlan::c2c_1d_many_in_place(P[2], P[0] / 2 + 1, P[1] * row, 1, -1, effort)),
+        z_block_plan(FftPlan::c2c_1d_many_in_place(P[2], P[0] / 2 + 1, P[1] * row, 1, kZBlock, row, -1, effort)) {}
 };
 
 // Pass A: steps 1-3 (pad, centre: voxel (i, j, k) -> ((i - Nx/2) mod Px,
 // ...), weight: value f w_x w_y w_z, formed as f (w_y w_z w_x)) and the
-// x and y transforms. Every float of the array is written here once (its
-// first touch), the ghost columns as zeros (pass B fills them).
+// x and y transforms, on an array that is zero (HugeFill::kZero): only the
+// voxels are written; every page is first touched here by a write (the
+// zero rows and planes by touch_pages), in parallel.
 void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>, 3>& w, const std::array<int, 3>& P,
                       int row, const PrunedR2c& fft, cfloat* grid, int threads) {
   const auto& N = volume.dims;
@@ -172,21 +179,19 @@ void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>,
     cfloat* pl = grid + z * plane;
     const int k = source_index(z, N[2], pz);
     if (k < 0) {
-      std::memset(static_cast<void*>(pl), 0, sizeof(cfloat) * plane);
+      touch_pages(pl, sizeof(cfloat) * plane);  // zero already (HugeFill::kZero)
       return;
     }
     for (int y = 0; y < py; ++y) {
       cfloat* line = pl + static_cast<size_t>(y) * row;
       const int j = source_index(y, N[1], py);
       if (j < 0) {
-        std::memset(static_cast<void*>(line), 0, sizeof(cfloat) * row);
+        touch_pages(line, sizeof(cfloat) * row);
         continue;
       }
-      float* f = reinterpret_cast<float*>(line);
-      std::memset(f, 0, sizeof(float) * 2 * L);
-      float* r = f + 2 * L;
+      float* r = reinterpret_cast<float*>(line) + 2 * L;
       const float* src = volume.data.data() + volume.index(0, j, k);
-      // i in [hx, Nx) -> i - hx; zeros; i in [0, hx) -> px - hx + i.
+      // i in [hx, Nx) -> i - hx; zeros (already); i in [0, hx) -> px - hx + i.
       if (!weighted) {
         std::memcpy(r, src + hx, sizeof(float) * right);
         std::memcpy(r + px - hx, src, sizeof(float) * hx);
@@ -196,8 +201,6 @@ void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>,
         for (int x = 0; x < right; ++x) r[x] = src[hx + x] * (wyz * wx[x]);
         for (int x = px - hx; x < px; ++x) r[x] = src[x - (px - hx)] * (wyz * wx[x]);
       }
-      std::memset(r + right, 0, sizeof(float) * (px - hx - right));
-      std::memset(r + px, 0, sizeof(float) * (2 * row - 2 * L - px));
       fft.x.execute_r2c(r, line + L);
     }
     fft.y.execute_c2c(pl + L, pl + L);
@@ -206,21 +209,55 @@ void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>,
 
 // [lo, hi] over every component the store will hold: the r2c half's real
 // and imaginary parts, and -im (the ghost columns hold conjugates), of the
-// n elements from `c`; merged into lo, hi.
-void extend_range(const cfloat* c, int n, float& lo, float& hi) {
-  for (int x = 0; x < n; ++x) {
+// n elements from `c`, merged into lo, hi; and sum |c|^2 in double, added
+// to sum2. SSE over 2 elements: min and max are exact in any order (for
+// finite values), the sum of squares is grouped by lane.
+void extend_range(const cfloat* c, int n, float& lo, float& hi, double& sum2) {
+  const float* f = reinterpret_cast<const float*>(c);
+  const __m128 im_sign = _mm_castsi128_ps(_mm_set_epi32(std::numeric_limits<int>::min(), 0,
+                                                        std::numeric_limits<int>::min(), 0));  // lanes re, im, re, im
+  __m128 vlo = _mm_set1_ps(lo), vhi = _mm_set1_ps(hi);
+  __m128d acc = _mm_setzero_pd();
+  int x = 0;
+  for (; x + 2 <= n; x += 2) {
+    const __m128 v = _mm_loadu_ps(f + 2 * x);
+    const __m128 a = _mm_andnot_ps(im_sign, v);  // re, |im|
+    vhi = _mm_max_ps(vhi, a);
+    vlo = _mm_min_ps(vlo, _mm_or_ps(a, im_sign));  // re, -|im|
+    const __m128d d0 = _mm_cvtps_pd(v), d1 = _mm_cvtps_pd(_mm_movehl_ps(v, v));
+    acc = _mm_add_pd(acc, _mm_add_pd(_mm_mul_pd(d0, d0), _mm_mul_pd(d1, d1)));
+  }
+  alignas(16) float l4[4], h4[4];
+  _mm_store_ps(l4, vlo);
+  _mm_store_ps(h4, vhi);
+  alignas(16) double s2[2];
+  _mm_store_pd(s2, acc);
+  lo = std::min({l4[0], l4[1], l4[2], l4[3]});
+  hi = std::max({h4[0], h4[1], h4[2], h4[3]});
+  double sum = s2[0] + s2[1];
+  for (; x < n; ++x) {
     const float re = c[x].real(), im = std::abs(c[x].imag());
     lo = std::min({lo, re, -im});
     hi = std::max({hi, re, im});
+    sum += std::norm(std::complex<double>(c[x]));
   }
+  sum2 += sum;
 }
+
+// What pass B measures for two-byte storage: the component range and
+// sum |F|^2 over the full spectrum (interior kx counted twice: they stand
+// for F(k) and F(-k); kx = 0 and, even P_x, kx = P_x/2 once).
+struct SpectrumRange {
+  float lo = 0, hi = 0;
+  double norm2 = 0;
+};
 
 // Pass B: the z transforms, the ghost columns (step 5's symmetric part:
 // F(-g) and F(P_x/2 + g) from Hermitian symmetry, in the FFT's array) and,
 // when `range` is set, the component range of the interior. Ghosts that wrap
 // back into [0, P_x/2] (only for tiny P_x) are left for fill_wrapped_ghosts.
 void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2c& fft, cfloat* grid, int threads,
-                            std::pair<float, float>* range) {
+                            SpectrumRange* range) {
   const int px = P[0], py = P[1], pz = P[2];
   const int L = StoredSpectrum::kGhostLeft, hw = px / 2 + 1;
   const int right_ghosts = row - L - hw;
@@ -228,16 +265,46 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
   auto row_at = [&](int kz, int ky) { return grid + (static_cast<size_t>(kz) * py + ky) * row + L; };
   std::mutex mu;
   float lo_all = std::numeric_limits<float>::max(), hi_all = -lo_all;
-  for_each_index(py / 2 + 1, threads, [&](int y) {
-    const int slabs[2] = {y, (py - y) % py};
-    const int count = slabs[1] == y ? 1 : 2;
-    for (int s = 0; s < count; ++s) fft.z.execute_c2c(row_at(0, slabs[s]), row_at(0, slabs[s]));
+  double norm2_all = 0;
+  // Work items: ky = 0 and (even P_y) ky = P_y/2 alone (their own mirrors),
+  // then blocks [y0, y0 + B) of ky in (0, P_y/2) with their mirrored block
+  // (P_y - y0 - B, P_y - y0]; a short last block slab by slab.
+  const int B = PrunedR2c::kZBlock, half = (py + 1) / 2;  // ky in [1, half) pair with P_y - ky
+  const int blocks = (half - 1) / B, singles = 1 + (py % 2 == 0 ? 1 : 0);
+  const int tail = (half - 1) - blocks * B;
+  for_each_index(singles + blocks + tail, threads, [&](int item) {
+    int first = 0, count = 1;
+    if (item == 1 && singles == 2) {
+      first = py / 2;
+    } else if (item >= singles) {
+      const int b = item - singles;
+      first = b < blocks ? 1 + b * B : 1 + blocks * B + (b - blocks);
+      count = b < blocks ? B : 1;
+    }
+    // The slabs of this item: [first, first + count) and their mirrors.
+    int slabs[2 * PrunedR2c::kZBlock];
+    int n_slabs = 0;
+    for (int i = 0; i < count; ++i) slabs[n_slabs++] = first + i;
+    if (first != 0 && 2 * first != py)
+      for (int i = 0; i < count; ++i) slabs[n_slabs++] = py - first - i;
+    if (count == B && B > 1) {
+      fft.z_block_plan.execute_c2c(row_at(0, first), row_at(0, first));
+      fft.z_block_plan.execute_c2c(row_at(0, py - first - B + 1), row_at(0, py - first - B + 1));
+    } else {
+      for (int s = 0; s < n_slabs; ++s) fft.z.execute_c2c(row_at(0, slabs[s]), row_at(0, slabs[s]));
+    }
     float lo = std::numeric_limits<float>::max(), hi = -lo;
-    for (int s = 0; s < count; ++s) {
+    double norm2 = 0;
+    for (int s = 0; s < n_slabs; ++s) {
       const int ky = slabs[s];
       for (int kz = 0; kz < pz; ++kz) {
         cfloat* own = row_at(kz, ky);
-        if (range) extend_range(own, hw, lo, hi);
+        if (range) {
+          double row_norm2 = 0;
+          extend_range(own, hw, lo, hi, row_norm2);
+          norm2 += 2 * row_norm2 - std::norm(std::complex<double>(own[0])) -
+                   (px % 2 == 0 ? std::norm(std::complex<double>(own[hw - 1])) : 0.0);
+        }
         if (!mirrored_ghosts) continue;
         // F(-g) = conj F(g, -ky, -kz), F(P_x/2 + g) = conj F(P_x - P_x/2 - g, -ky, -kz).
         const cfloat* mirror = row_at((pz - kz) % pz, (py - ky) % py);
@@ -249,9 +316,10 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
       std::lock_guard<std::mutex> lock(mu);
       lo_all = std::min(lo_all, lo);
       hi_all = std::max(hi_all, hi);
+      norm2_all += norm2;
     }
   });
-  if (range) *range = {lo_all, hi_all};
+  if (range) *range = {lo_all, hi_all, norm2_all};
 }
 
 // The ghost columns of tiny P_x (some wrap back into [0, P_x/2]), from the
@@ -279,16 +347,17 @@ void fill_wrapped_ghosts(const std::array<int, 3>& P, int row, cfloat* grid) {
 // Step 5 for two-byte storage: every row of the finished float array, ghost
 // columns included (they are conjugates in float, so each ghost gets the
 // bits encode(conj F) gives), encoded into `stored` in one pass. Returns
-// what the encoding lost, sqrt(sum |decode(encode(F)) - F|^2 / sum |F|^2)
+// what the encoding lost, sqrt(sum |decode(encode(F)) - F|^2 / norm2)
 // over the full spectrum (interior kx counted twice: they stand for F(k)
-// and F(-k)).
-double encode_rows(const cfloat* grid, int row, const std::array<int, 3>& P, StoredSpectrum& stored, int threads) {
+// and F(-k)), norm2 = sum |F|^2 the same way (SpectrumRange).
+double encode_rows(const cfloat* grid, int row, const std::array<int, 3>& P, double norm2, StoredSpectrum& stored,
+                   int threads) {
   const int px = P[0], py = P[1], pz = P[2];
   const int L = StoredSpectrum::kGhostLeft, hw = px / 2 + 1;
   std::mutex mu;
-  double lost = 0, held = 0;
+  double lost = 0;
   parallel_for(0, pz, [&](int lo, int hi) {
-    double l = 0, h = 0;
+    double l = 0;
     for (int kz = lo; kz < hi; ++kz)
       for (int ky = 0; ky < py; ++ky) {
         const size_t e = stored.element(0, ky, kz);
@@ -301,16 +370,11 @@ double encode_rows(const cfloat* grid, int row, const std::array<int, 3>& P, Sto
           return std::norm(std::complex<double>(stored.decode(e + kx)) - std::complex<double>(src[kx]));
         };
         l += 2 * row_lost - err(0) - (px % 2 == 0 ? err(hw - 1) : 0.0);
-        double row_held = 0;
-        for (int kx = 0; kx < hw; ++kx) row_held += std::norm(std::complex<double>(src[kx]));
-        h += 2 * row_held - std::norm(std::complex<double>(src[0])) -
-             (px % 2 == 0 ? std::norm(std::complex<double>(src[hw - 1])) : 0.0);
       }
     std::lock_guard<std::mutex> lock(mu);
     lost += l;
-    held += h;
   }, threads);
-  return held > 0 ? std::sqrt(lost / held) : 0.0;
+  return norm2 > 0 ? std::sqrt(lost / norm2) : 0.0;
 }
 
 }  // namespace
@@ -451,7 +515,7 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   // has the stored layout; its allocation and first touch are in this step.
   step("pad");
   auto t0 = Clock::now();
-  HugeArray<float> array(2 * elements);
+  HugeArray<float> array(2 * elements, HugeFill::kZero);
   cfloat* grid = reinterpret_cast<cfloat*>(array.data());
   pad_transform_xy(volume, axis_weights(m->options.kernel, m->dims, P), P, row, fft, grid, threads);
   st.pad_ms = ms_since(t0);
@@ -460,7 +524,7 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   step("fft");
   t0 = Clock::now();
   const bool in_place = options.storage == SpectrumStorage::kFloat32;
-  std::pair<float, float> range{0.f, 0.f};
+  SpectrumRange range;
   transform_z_and_ghosts(P, row, fft, grid, threads, in_place ? nullptr : &range);
   st.fft_ms = ms_since(t0);
 
@@ -472,8 +536,8 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   if (in_place) {
     m->stored = StoredSpectrum(P, std::move(array));
   } else {
-    m->stored = StoredSpectrum(P, options.storage, range.first, range.second);
-    m->storage_error = encode_rows(grid, row, P, m->stored, threads);
+    m->stored = StoredSpectrum(P, options.storage, range.lo, range.hi);
+    m->storage_error = encode_rows(grid, row, P, range.norm2, m->stored, threads);
   }
   st.store_ms = ms_since(t0);
   if (stats) *stats = st;

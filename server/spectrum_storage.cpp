@@ -26,21 +26,50 @@ int wrap(long long n, int p) {
 }  // namespace
 
 template <class T>
-HugeArray<T>::HugeArray(size_t n) : size_(n) {
+HugeArray<T>::HugeArray(size_t n, HugeFill fill) : size_(n) {
   if (n == 0) return;
   if (n > static_cast<size_t>(-1) / sizeof(T)) throw std::bad_array_new_length();
-  data_.reset(static_cast<T*>(fftwf_malloc(n * sizeof(T))));
+  const size_t bytes = n * sizeof(T);
+  constexpr size_t kHuge = static_cast<size_t>(2) << 20;
+  if (fill == HugeFill::kZero && bytes >= 2 * kHuge) {
+    // A mapping of whole 2 MiB pages on a 2 MiB boundary: every page can be
+    // huge, and all are zero until written.
+    const size_t mapped = (bytes + kHuge - 1) / kHuge * kHuge;
+    void* raw = mmap(nullptr, mapped + kHuge, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (raw == MAP_FAILED) throw std::bad_alloc();
+    const uintptr_t begin = (reinterpret_cast<uintptr_t>(raw) + kHuge - 1) / kHuge * kHuge;
+    const size_t head = begin - reinterpret_cast<uintptr_t>(raw);
+    if (head) munmap(raw, head);
+    if (kHuge - head) munmap(reinterpret_cast<void*>(begin + mapped), kHuge - head);
+    madvise(reinterpret_cast<void*>(begin), mapped, MADV_HUGEPAGE);  // advice only: failure is fine
+    data_ = std::unique_ptr<T, Free>(reinterpret_cast<T*>(begin), Free{mapped});
+    return;
+  }
+  data_.reset(static_cast<T*>(fftwf_malloc(bytes)));
   if (!data_) throw std::bad_alloc();
+  if (fill == HugeFill::kZero) {
+    std::memset(static_cast<void*>(data_.get()), 0, bytes);
+    return;
+  }
   const size_t page = static_cast<size_t>(sysconf(_SC_PAGE_SIZE));
   const uintptr_t begin = (reinterpret_cast<uintptr_t>(data_.get()) + page - 1) / page * page;
-  const uintptr_t end = (reinterpret_cast<uintptr_t>(data_.get()) + n * sizeof(T)) / page * page;
-  if (end > begin + (static_cast<size_t>(2) << 20))
-    madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);  // advice only: failure is fine
+  const uintptr_t end = (reinterpret_cast<uintptr_t>(data_.get()) + bytes) / page * page;
+  if (end > begin + kHuge) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);  // advice only
 }
 
 template <class T>
 void HugeArray<T>::Free::operator()(T* p) const {
-  fftwf_free(p);
+  if (mapped_bytes) munmap(p, mapped_bytes);
+  else fftwf_free(p);
+}
+
+void touch_pages(void* p, size_t bytes) {
+  constexpr uintptr_t kPage = 4096;
+  if (bytes == 0) return;
+  char* c = static_cast<char*>(p);
+  *c = 0;
+  const uintptr_t a = reinterpret_cast<uintptr_t>(c);
+  for (uintptr_t q = (a + kPage) / kPage * kPage; q < a + bytes; q += kPage) *reinterpret_cast<char*>(q) = 0;
 }
 
 template class HugeArray<float>;

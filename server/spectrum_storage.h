@@ -63,11 +63,16 @@ struct RawView {
 // touch, with transparent huge pages asked for: on this project's VMs a
 // first touch of fresh 4 KiB pages costs ~3 us each (360 ms for the 131 MB
 // input of a 256^3 volume, on one thread), with huge pages 14 ms.
+// HugeArray(n, kZero): zeros, the kernel's (fresh anonymous pages, 2 MiB
+// aligned, never written by us) for large n, so a writer may skip the
+// regions it wants zero and only touch their pages (touch_pages).
+enum class HugeFill { kUninitialised, kZero };
+
 template <class T>
 class HugeArray {
  public:
   HugeArray() = default;
-  explicit HugeArray(size_t n);
+  explicit HugeArray(size_t n, HugeFill fill = HugeFill::kUninitialised);
   T* data() { return data_.get(); }
   const T* data() const { return data_.get(); }
   size_t size() const { return size_; }
@@ -76,11 +81,19 @@ class HugeArray {
 
  private:
   struct Free {
+    size_t mapped_bytes = 0;  // > 0: a mapping of this size, else fftwf_malloc's
     void operator()(T* p) const;
   };
   std::unique_ptr<T, Free> data_;
   size_t size_ = 0;
 };
+
+// Writes a zero at `p` and at every 4 KiB boundary in [p, p + bytes): the
+// first touch of those pages without writing the rest of them (for memory
+// known to be zero, HugeFill::kZero). A page first touched by a read would
+// be the kernel's shared zero page, and a write after it a second fault (on
+// a huge zero page: a split into 4 KiB faults).
+void touch_pages(void* p, size_t bytes);
 
 class StoredSpectrum {
  public:
