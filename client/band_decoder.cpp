@@ -45,12 +45,13 @@ void BandDecoder::feed(uint64_t offset, std::span<const uint8_t> bytes, uint64_t
                                              std::to_string(coder_.total_steps()));
   if (steps > coder_.steps_done()) {
     require(decoder_.start(), "coded view: steps claimed decodable before the first 4 bytes");
-    while (coder_.steps_done() < steps) {
-      coder_.code_step();
-      if (decoder_.overrun())  // (not require(): its message would be built every step)
-        throw Error("coded view: step " + std::to_string(coder_.steps_done()) + " needs more than the " +
-                    std::to_string(decoder_.bytes_held()) + " bytes held");
-    }
+    // Stops after the first step that read past the bytes held.
+    const uint64_t held_now = decoder_.bytes_held();
+    coder_.run(steps - coder_.steps_done(),
+               [held_now](uint64_t position, uint64_t, double) { return position <= held_now; });
+    if (decoder_.overrun())  // (not require(): its message would be built every step)
+      throw Error("coded view: step " + std::to_string(coder_.steps_done()) + " needs more than the " +
+                  std::to_string(decoder_.bytes_held()) + " bytes held");
   }
   failed_ = false;
 }
@@ -60,14 +61,14 @@ void BandDecoder::current(int band, float* out) const {
   const float step = layout_.bands[band].step;
   for (int r = 0; r < s.size; ++r)
     for (int c = 0; c < s.size; ++c) {
-      const size_t i = static_cast<size_t>(r) * s.size + c;
+      const size_t i = s.coef_index(r, c);
       const uint16_t f = s.flags[s.flag_index(r, c)];
       float v = 0.f;
       if (f & coding::kSig) {
         v = (static_cast<float>(s.value[i]) + 0.5f * static_cast<float>(1u << s.known[i])) * step;
         if (f & coding::kNeg) v = -v;
       }
-      out[i] = v;
+      out[static_cast<size_t>(r) * s.size + c] = v;
     }
 }
 

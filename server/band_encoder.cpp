@@ -153,7 +153,7 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   BitplaneCoder<EncoderSide> coder(layout);
   coder.side.coder = &encoder;
   uint32_t max_mag = 0;
-  const double limit = std::ldexp(1.0, coding::kMaxPlanes);
+  const double max_u = std::ldexp(1.0, coding::kMaxPlanes);
   std::vector<float> own, approx_dwt;
   if (K > 0) {
     approx_dwt = approx;
@@ -174,9 +174,10 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
     const std::vector<float>& c = b == 0 && K == 0 ? approx : own;
     const double inv = 1.0 / static_cast<double>(layout.bands[b].step);
     const int L = s.size;
-    s.mag.resize(c.size());
-    s.absu.resize(c.size());
-    s.block_top.assign(static_cast<size_t>(s.blocks) * s.blocks, 0);
+    const size_t nblocks = static_cast<size_t>(s.blocks) * s.blocks;
+    s.mag.resize(nblocks * 64);  // block-major (BandCodingState::coef_index)
+    s.absu.resize(nblocks * 64);
+    s.block_top.assign(nblocks, 0);
     bool ok = true;
     for (int r = 0; r < L; ++r) {
       uint16_t* flags = &s.flags[s.flag_index(r, 0)];
@@ -184,16 +185,18 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
       for (int c0 = 0; c0 < L; c0 += coding::kBlockSide) {
         // One block row: the OR of the q has the bit width of their maximum.
         const int c1 = std::min(c0 + coding::kBlockSide, L);
+        uint32_t* mag = &s.mag[s.coef_index(r, c0)];
+        double* absu = &s.absu[s.coef_index(r, c0)];
         uint32_t any = 0;
         double e = 0;
         for (int col = c0; col < c1; ++col) {
           const size_t i = static_cast<size_t>(r) * L + col;
           const double u = c[i] * inv;
           const double a = std::fabs(u);
-          ok &= a < limit;  // false for NaN too
-          const uint32_t q = a < limit ? static_cast<uint32_t>(a) : 0;
-          s.absu[i] = a;
-          s.mag[i] = q;
+          ok &= a < max_u;  // false for NaN too
+          const uint32_t q = a < max_u ? static_cast<uint32_t>(a) : 0;
+          absu[col - c0] = a;
+          mag[col - c0] = q;
           if (u < 0) flags[col] |= coding::kNeg;
           e += a * a;
           any |= q;
@@ -234,18 +237,19 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   // bytes) reaches code_bytes: a single long step may end past it while its
   // mark is not final yet.
   size_t usable = 0;
-  auto more = [&] {
-    if (!o.code_bytes) return encoder.final_bytes() < stop_bytes;
-    const uint64_t final_bytes = encoder.final_bytes();
+  auto more = [&](uint64_t final_bytes) {
+    if (!o.code_bytes) return final_bytes < stop_bytes;
     while (usable + 1 < view.marks.size() && view.marks[usable + 1].bytes <= final_bytes) ++usable;
     return view.marks[usable].bytes < o.code_bytes;
   };
-  while (!coder.finished() && more()) {
-    coder.code_step();
-    const uint64_t at = encoder.decoder_position();
-    if (at != view.marks.back().bytes) view.marks.push_back({at, coder.steps_done(), coder.error_sum()});
-    else view.marks.back().steps = coder.steps_done(), view.marks.back().psnr_db = coder.error_sum();
-    if (target_error >= 0 && coder.error_sum() <= target_error) stop_bytes = std::min(stop_bytes, at);
+  // Step by step: a mark after each, and more() before the next.
+  if (!coder.finished() && more(encoder.final_bytes())) {
+    coder.run(std::numeric_limits<uint64_t>::max(), [&](uint64_t at, uint64_t final_bytes, double err) {
+      if (at != view.marks.back().bytes) view.marks.push_back({at, coder.steps_done(), err});
+      else view.marks.back().steps = coder.steps_done(), view.marks.back().psnr_db = err;
+      if (target_error >= 0 && err <= target_error) stop_bytes = std::min(stop_bytes, at);
+      return more(final_bytes);
+    });
   }
   for (RateMark& m : view.marks) m.psnr_db = psnr(m.psnr_db);
   view.complete = coder.finished();

@@ -50,6 +50,7 @@
 // codes; the contexts still come from the per-coefficient flags.
 
 #include <algorithm>
+#include <array>
 #include <cassert>
 #include <cstdint>
 #include <vector>
@@ -59,18 +60,26 @@
 
 namespace fwvr::coding {
 
+// A side codes through a cursor (common/coding/range_coder.h): a local copy
+// of the range coder's state for the length of one step.
 struct EncoderSide {
   static constexpr bool kEncode = true;
+  using Cursor = RangeEncoder::Cursor;
   RangeEncoder* coder = nullptr;
-  int bit(AdaptiveBit& m, int b) { coder->encode(m, b); return b; }
-  int raw(int b) { coder->encode_raw(b); return b; }
+  Cursor open() const { return coder->cursor(); }
+  void close(const Cursor& c) const { coder->commit(c); }
+  [[gnu::always_inline]] static int bit(Cursor& c, AdaptiveBit& m, int b) { c.encode(m, b); return b; }
+  [[gnu::always_inline]] static int raw(Cursor& c, int b) { c.encode_raw(b); return b; }
 };
 
 struct DecoderSide {
   static constexpr bool kEncode = false;
+  using Cursor = RangeDecoder::Cursor;
   RangeDecoder* coder = nullptr;
-  int bit(AdaptiveBit& m, int) { return coder->decode(m); }
-  int raw(int) { return coder->decode_raw(); }
+  Cursor open() const { return coder->cursor(); }
+  void close(const Cursor& c) const { coder->commit(c); }
+  [[gnu::always_inline]] static int bit(Cursor& c, AdaptiveBit& m, int) { return c.decode(m); }
+  [[gnu::always_inline]] static int raw(Cursor& c, int) { return c.decode_raw(); }
 };
 
 struct StepPosition {
@@ -85,19 +94,29 @@ struct BandCodingState {
   int cls = 0;       // context class: 0 approximation, 1..3 detail kind
   int parent = -1;   // index of the parent band in the layout, -1 for none
   bool dirty = false;             // changed since the decoder last took it
-  std::vector<uint16_t> flags;    // (L+2)^2: kSig, kNeg, the kNb* neighbour bits
-  std::vector<uint32_t> value;    // L^2: known bits of q
-  std::vector<uint8_t> known;     // L^2: lowest known plane
+  std::vector<uint16_t> flags;    // (L+2)^2, row-major: kSig, kNeg, the kNb* neighbour bits
+  // Per coefficient, block-major (coef_index: the 64 of a block together, bit
+  // k of the block at block * 64 + k, so a pass indexes them by k alone):
+  std::vector<uint32_t> value;    // blocks^2 x 64: known bits of q
+  std::vector<uint8_t> known;     // blocks^2 x 64: lowest known plane
   std::vector<uint8_t> active;    // blocks^2
   std::vector<uint64_t> sig;      // blocks^2: significant, bit 8 r + c of the block
   std::vector<uint64_t> visited;  // blocks^2: coded in pass 0 of the current plane
   std::vector<uint64_t> valid;    // blocks^2: inside the band
-  // Encoder only:
-  std::vector<uint32_t> mag;      // L^2: q
-  std::vector<double> absu;       // L^2: |u| (double, as the error sum that starts from sum |u|^2)
+  // Offsets of bit k of a block from the block's first coefficient in
+  // `flags` ((k / 8) stride + k % 8) and from its parent in the parent band's
+  // flags ((k / 16) parent stride + (k % 8) / 2; 0 without a parent).
+  std::array<int32_t, 64> flag_offset{};
+  std::array<int32_t, 64> parent_offset{};
+  // Encoder only (block-major as value):
+  std::vector<uint32_t> mag;      // blocks^2 x 64: q
+  std::vector<double> absu;       // blocks^2 x 64: |u| (double, as the error sum that starts from sum |u|^2)
   std::vector<uint8_t> block_top; // blocks^2: floor(log2(max q)) + 1 over the block (0: all zero)
 
   size_t flag_index(int r, int c) const { return static_cast<size_t>(r + 1) * stride + (c + 1); }
+  size_t coef_index(int r, int c) const {
+    return (static_cast<size_t>(r / 8) * blocks + c / 8) * 64 + static_cast<size_t>(r % 8) * 8 + c % 8;
+  }
 };
 
 // Per-coefficient flags: significant, negative, and which of the 8
@@ -158,11 +177,15 @@ class BitplaneCoder {
       s.cls = static_cast<int>(info.kind);
       // Parent: same kind, one level coarser (detail bands below the top level J + K).
       if (info.kind != BandKind::kApproximation && info.level < layout.levels + layout.spatial_levels) s.parent = b - 3;
-      const size_t n = static_cast<size_t>(info.size) * info.size;
-      s.flags.assign(static_cast<size_t>(s.stride) * s.stride, 0);
-      s.value.assign(n, 0);
-      s.known.assign(n, 0);
       const size_t nblocks = static_cast<size_t>(s.blocks) * s.blocks;
+      s.flags.assign(static_cast<size_t>(s.stride) * s.stride, 0);
+      s.value.assign(nblocks * 64, 0);
+      s.known.assign(nblocks * 64, 0);
+      const int parent_stride = s.parent >= 0 ? layout.bands[s.parent].size + 2 : 0;
+      for (int k = 0; k < 64; ++k) {
+        s.flag_offset[k] = (k >> 3) * s.stride + (k & 7);
+        s.parent_offset[k] = s.parent >= 0 ? (k >> 4) * parent_stride + ((k & 7) >> 1) : 0;
+      }
       s.active.assign(nblocks, 0);
       s.sig.assign(nblocks, 0);
       s.visited.assign(nblocks, 0);
@@ -206,20 +229,59 @@ class BitplaneCoder {
   // Codes the next step of the schedule.
   void code_step() {
     assert(!finished());
-    BandCodingState& s = bands_[pos_.band];
-    switch (pos_.pass) {
-      case 0: propagation(s, pos_.plane, pos_.block); break;
-      case 1: refinement(s, pos_.plane, pos_.block); break;
-      default: cleanup(s, pos_.plane, pos_.block); break;
+    run(1, [](uint64_t, uint64_t, double) { return true; });
+  }
+
+  // Codes at most n steps (fewer at the end of the schedule), calling
+  // after(position, final_bytes, error_sum) after each one: position the
+  // coder's byte position (encoder: the decoder's position after the step,
+  // RangeEncoder::decoder_position; decoder: bytes read, more than held on
+  // an overrun), final_bytes the encoder's RangeEncoder::final_bytes (0 on
+  // the decoder), error_sum as error_sum(). Stops after a step where after()
+  // returns false. The range coder's state and the error sum live in locals
+  // for the whole run (the same operations in the same order as step by
+  // step, so the same bytes and sums), and the schedule is walked by nested
+  // loops instead of a position advanced per step.
+  template <class After>
+  void run(uint64_t n, After&& after) {
+    n = std::min(n, total_steps_ - steps_done_);
+    if (n == 0) return;
+    Cursor c = side.open();
+    double err = error_sum_;
+    bool go = true;
+    while (go) {
+      BandCodingState& s = bands_[pos_.band];
+      const int blocks = s.blocks * s.blocks, p = pos_.plane;
+      int block = pos_.block;
+      // One band of one pass: its blocks from pos_.block on.
+      auto band = [&](auto pass) {
+        while (block < blocks) {
+          pass(block);
+          ++block;
+          ++steps_done_;
+          if (!after(c.position(), c.final_bytes(), err) || --n == 0) {
+            go = false;
+            return;
+          }
+        }
+      };
+      switch (pos_.pass) {
+        case 0: band([&](int blk) { propagation(c, err, s, p, blk); }); break;
+        case 1: band([&](int blk) { refinement(c, err, s, p, blk); }); break;
+        default: band([&](int blk) { cleanup(c, err, s, p, blk); }); break;
+      }
+      pos_.block = block;
+      if (block == blocks) advance();  // pos_.block = blocks - 1 + 1: the next band
     }
-    ++steps_done_;
-    advance();
+    side.close(c);
+    error_sum_ = err;
   }
 
  private:
+  using Cursor = typename Side::Cursor;
+
+  // From the end of a band (pos_.block == its block count) to the next band.
   void advance() {
-    const BandCodingState& s = bands_[pos_.band];
-    if (++pos_.block < s.blocks * s.blocks) return;
     pos_.block = 0;
     if (++pos_.band < static_cast<int>(bands_.size())) return;
     pos_.band = 0;
@@ -231,7 +293,9 @@ class BitplaneCoder {
   // h = #significant W/E, v = #N/S, d = #diagonal (clamped to 2): h * 9 + v * 3 + d.
   static int neighbourhood(uint16_t f) { return kNeighbourContexts.ctx[(f >> 2) & 0xFF]; }
 
-  static int sign_state(uint16_t f) { return (f & kSig) ? 1 + ((f & kNeg) ? 1 : 0) : 0; }
+  // 0 insignificant, 1 positive, 2 negative, from kSig | kNeg (the encoder
+  // pre-sets kNeg on insignificant coefficients: state 0 all the same).
+  static int sign_state(uint16_t f) { return (0x2010 >> (4 * (f & 3))) & 3; }
 
   // f became significant: tell its 8 neighbours (padding cells included, never read as coefficients).
   static void mark_neighbours(uint16_t* f, int st) {
@@ -245,59 +309,80 @@ class BitplaneCoder {
     f[-st - 1] |= kNbSE;
   }
 
-  // A block's first coefficient (r0, c0): its flags, its index, and the
-  // parent band's flags at (r0 / 2, c0 / 2) (null without a parent), so that
-  // bit k of the block is f + (k / 8) stride + k % 8 and its parent
-  // parent + (k / 16) parent_stride + (k % 8) / 2.
-  struct BlockBase {
+  // One block, as the passes see it: bit k of the block is f[flag_offset[k]],
+  // value[k], known[k] (mag[k], absu[k]), its parent parent[parent_offset[k]]
+  // (kNoParent for a band without one: offsets 0); the block's significance
+  // mask. All of it in locals of the pass, which the compiler keeps in registers.
+  struct Block {
     uint16_t* f = nullptr;
+    int stride = 0;
+    const int32_t* flag_offset = nullptr;
+    const int32_t* parent_offset = nullptr;
+    uint32_t* value = nullptr;
+    uint8_t* known = nullptr;
+    const uint32_t* mag = nullptr;  // encoder
+    const double* absu = nullptr;   // encoder
     const uint16_t* parent = nullptr;
-    int parent_stride = 0;
-    size_t i = 0;
+    AdaptiveBit* sig_ctx = nullptr;   // ctx_.sig[cls]: [parent][neighbourhood]
+    AdaptiveBit* sign_ctx = nullptr;  // ctx_.sign[cls]
+    uint64_t sig = 0;
   };
 
-  BlockBase block_base(BandCodingState& s, int block) const {
+  static constexpr uint16_t kNoParent[1] = {0};
+
+  Block block_of(BandCodingState& s, int block) {
     const int r0 = (block / s.blocks) * kBlockSide, c0 = (block % s.blocks) * kBlockSide;
-    BlockBase b;
+    Block b;
     b.f = &s.flags[s.flag_index(r0, c0)];
-    b.i = static_cast<size_t>(r0) * s.size + c0;
-    if (s.parent >= 0) {
-      const BandCodingState& ps = bands_[s.parent];
-      b.parent = &ps.flags[ps.flag_index(r0 >> 1, c0 >> 1)];
-      b.parent_stride = ps.stride;
+    b.stride = s.stride;
+    b.flag_offset = s.flag_offset.data();
+    b.parent_offset = s.parent_offset.data();
+    const size_t i = static_cast<size_t>(block) * 64;
+    b.value = s.value.data() + i;
+    b.known = s.known.data() + i;
+    if constexpr (Side::kEncode) {
+      b.mag = s.mag.data() + i;
+      b.absu = s.absu.data() + i;
     }
+    if (s.parent >= 0) {
+      BandCodingState& ps = bands_[s.parent];
+      b.parent = &ps.flags[ps.flag_index(r0 >> 1, c0 >> 1)];
+    } else {
+      b.parent = kNoParent;
+    }
+    b.sig_ctx = &ctx_.sig[s.cls][0][0];
+    b.sign_ctx = &ctx_.sign[s.cls][0];
+    b.sig = s.sig[block];
     return b;
   }
 
-  // Significance of bit k of block `block` (base: block_base) at plane p,
-  // with its sign if 1. forced >= 0: the bit is known (inferred) and not coded.
-  [[gnu::always_inline]] int code_significance(BandCodingState& s, int block, const BlockBase& base, int k, int p,
-                                               int forced = -1) {
-    const int row = k >> 3, col = k & 7;
-    uint16_t* f = base.f + row * s.stride + col;
-    const size_t i = base.i + static_cast<size_t>(row) * s.size + col;
+  // Significance of bit k of block b at plane p, with its sign if 1 (then b.sig
+  // gets bit k). forced >= 0: the bit is known (inferred) and not coded.
+  [[gnu::always_inline]] static int code_significance(Cursor& c, double& err, Block& b, int k, int p,
+                                                      int forced = -1) {
+    uint16_t* f = b.f + b.flag_offset[k];
+    const int i = k;
     int bit = 0;
-    if constexpr (Side::kEncode) bit = (s.mag[i] >> p) != 0;
     if (forced >= 0) {
       bit = forced;
     } else {
-      const int parent = base.parent ? base.parent[(row >> 1) * base.parent_stride + (col >> 1)] & kSig : 0;
-      bit = side.bit(ctx_.sig[s.cls][parent][neighbourhood(*f)], bit);
+      if constexpr (Side::kEncode) bit = (b.mag[i] >> p) != 0;
+      const int parent = b.parent[b.parent_offset[k]] & kSig;
+      bit = Side::bit(c, b.sig_ctx[parent * 27 + neighbourhood(*f)], bit);
     }
     if (!bit) return 0;
-    const int sctx = sign_state(f[-1]) * 3 + sign_state(f[-s.stride]);
+    const int sctx = sign_state(f[-1]) * 3 + sign_state(f[-b.stride]);
     int neg = 0;
     if constexpr (Side::kEncode) neg = (*f & kNeg) ? 1 : 0;  // the encoder pre-sets kNeg
-    neg = side.bit(ctx_.sign[s.cls][sctx], neg);
+    neg = Side::bit(c, b.sign_ctx[sctx], neg);
     *f = static_cast<uint16_t>((*f & ~kNeg) | kSig | (neg ? kNeg : 0));
-    mark_neighbours(f, s.stride);
-    s.value[i] = 1u << p;
-    s.known[i] = static_cast<uint8_t>(p);
-    s.dirty = true;
-    s.sig[block] |= 1ull << k;
+    mark_neighbours(f, b.stride);
+    b.value[i] = 1u << p;
+    b.known[i] = static_cast<uint8_t>(p);
+    b.sig |= 1ull << k;
     if constexpr (Side::kEncode) {
-      const double u = s.absu[i], r1 = 1.5 * static_cast<double>(1u << p);
-      error_sum_ += (u - r1) * (u - r1) - u * u;
+      const double u = b.absu[i], r1 = 1.5 * static_cast<double>(1u << p);
+      err += (u - r1) * (u - r1) - u * u;
     }
     return 1;
   }
@@ -329,55 +414,60 @@ class BitplaneCoder {
     return h;
   }
 
-  void propagation(BandCodingState& s, int p, int block) {
+  [[gnu::always_inline]] void propagation(Cursor& c, double& err, BandCodingState& s, int p, int block) {
     if (!s.active[block]) return;
     const uint64_t valid = s.valid[block];
     const uint64_t sig0 = s.sig[block];
     if (sig0 == valid) return;  // every coefficient significant: nothing for passes 0 and 2
     uint64_t cand = (dilate(sig0) | halo(s, block)) & valid & ~sig0;
     if (!cand) return;
-    const BlockBase base = block_base(s, block);
+    Block b = block_of(s, block);
     uint64_t visited = 0;
     while (cand) {
       const int k = lowest_bit(cand);
       const uint64_t bit = 1ull << k;
       visited |= bit;
-      const uint64_t later = k == 63 ? 0 : ~0ull << (k + 1);
-      cand &= later;
-      if (code_significance(s, block, base, k, p))
-        cand |= dilate(bit) & valid & ~s.sig[block] & later;
+      cand &= cand - 1;  // (cand holds no bit below k)
+      if (code_significance(c, err, b, k, p)) {
+        const uint64_t later = ~((bit << 1) - 1);  // bits above k (none for k = 63)
+        cand |= dilate(bit) & valid & ~b.sig & later;
+      }
     }
+    if (b.sig != sig0) s.dirty = true;
+    s.sig[block] = b.sig;
     s.visited[block] = visited;
   }
 
-  void refinement(BandCodingState& s, int p, int block) {
+  [[gnu::always_inline]] void refinement(Cursor& c, double& err, BandCodingState& s, int p, int block) {
     if (!s.active[block]) return;
     uint64_t m = s.sig[block] & ~s.visited[block];
     if (!m) return;
-    const BlockBase base = block_base(s, block);
+    const Block b = block_of(s, block);
     s.dirty = true;
+    AdaptiveBit* const ctx = &ctx_.refine[s.cls][0];
+    const bool lazy = lazy_;
     for (; m; m &= m - 1) {
       const int k = lowest_bit(m);
-      const int row = k >> 3, col = k & 7;
-      const uint16_t f = base.f[row * s.stride + col];
-      const size_t i = base.i + static_cast<size_t>(row) * s.size + col;
-      const int first = (s.value[i] >> (p + 1)) == 1 ? 1 : 0;
+      const uint16_t f = b.f[b.flag_offset[k]];
+      const int i = k;
+      const uint32_t value = b.value[i];
+      const int first = (value >> (p + 1)) == 1 ? 1 : 0;
       int bit = 0;
-      if constexpr (Side::kEncode) bit = (s.mag[i] >> p) & 1;
-      if (lazy_ && !first) {
-        bit = side.raw(bit);
+      if constexpr (Side::kEncode) bit = (b.mag[i] >> p) & 1;
+      if (lazy && !first) {
+        bit = Side::raw(c, bit);
       } else {
         const int any = (f & kNb4) ? 1 : 0;
-        bit = side.bit(ctx_.refine[s.cls][first * 2 + any], bit);
+        bit = Side::bit(c, ctx[first * 2 + any], bit);
       }
       if constexpr (Side::kEncode) {
-        const double u = s.absu[i];
-        const double before = s.value[i] + 0.5 * static_cast<double>(1u << s.known[i]);
-        const double after = (s.value[i] | (static_cast<uint32_t>(bit) << p)) + 0.5 * static_cast<double>(1u << p);
-        error_sum_ += (u - after) * (u - after) - (u - before) * (u - before);
+        const double u = b.absu[i];
+        const double before = value + 0.5 * static_cast<double>(1u << b.known[i]);
+        const double after = (value | (static_cast<uint32_t>(bit) << p)) + 0.5 * static_cast<double>(1u << p);
+        err += (u - after) * (u - after) - (u - before) * (u - before);
       }
-      s.value[i] |= static_cast<uint32_t>(bit) << p;
-      s.known[i] = static_cast<uint8_t>(p);
+      b.value[i] = value | (static_cast<uint32_t>(bit) << p);
+      b.known[i] = static_cast<uint8_t>(p);
     }
   }
 
@@ -394,32 +484,37 @@ class BitplaneCoder {
     return (nbr ? 2 : 0) + parent;
   }
 
-  void cleanup(BandCodingState& s, int p, int block) {
+  [[gnu::always_inline]] void cleanup(Cursor& c, double& err, BandCodingState& s, int p, int block) {
     const uint64_t valid = s.valid[block];
     if (!s.active[block]) {
       int bit = 0;
       if constexpr (Side::kEncode) bit = s.block_top[block] > p;
-      bit = side.bit(ctx_.block[s.cls][block_context(s, block)], bit);
+      bit = Side::bit(c, ctx_.block[s.cls][block_context(s, block)], bit);
       if (!bit) return;
       s.active[block] = 1;
       // No coefficient of the block is significant or visited; at least one becomes significant.
-      const BlockBase base = block_base(s, block);
+      Block b = block_of(s, block);
       const int last = highest_bit(valid);
       int found = 0;
       for (uint64_t m = valid; m; m &= m - 1) {
         const int k = lowest_bit(m);
-        found |= code_significance(s, block, base, k, p, (k == last && !found) ? 1 : -1);
+        found |= code_significance(c, err, b, k, p, (k == last && !found) ? 1 : -1);
       }
+      s.sig[block] = b.sig;
+      s.dirty = true;
       return;
     }
     uint64_t m = valid & ~s.sig[block] & ~s.visited[block];
     s.visited[block] = 0;
     if (!m) return;
-    const BlockBase base = block_base(s, block);
+    Block b = block_of(s, block);
+    const uint64_t sig0 = b.sig;
     for (; m; m &= m - 1) {
       const int k = lowest_bit(m);
-      code_significance(s, block, base, k, p);
+      code_significance(c, err, b, k, p);
     }
+    if (b.sig != sig0) s.dirty = true;
+    s.sig[block] = b.sig;
   }
 
   const CodedLayout& layout_;

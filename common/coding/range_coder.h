@@ -41,9 +41,9 @@ namespace fwvr::coding {
 struct AdaptiveBit {
   uint16_t fast = 32768;
   uint16_t slow = 32768;
-  uint32_t p0() const { return (static_cast<uint32_t>(fast) + slow) >> 1; }
+  [[gnu::always_inline]] uint32_t p0() const { return (static_cast<uint32_t>(fast) + slow) >> 1; }
   // Both outcomes computed, one kept (a select, not a branch on the bit).
-  void update(int bit) {
+  [[gnu::always_inline]] void update(int bit) {
     const uint16_t f1 = static_cast<uint16_t>(fast - (fast >> 4));
     const uint16_t s1 = static_cast<uint16_t>(slow - (slow >> 7));
     const uint16_t f0 = static_cast<uint16_t>(fast + ((65536u - fast) >> 4));
@@ -53,65 +53,114 @@ struct AdaptiveBit {
   }
 };
 
+// Cursors. The coding state of either side is a few words (a Cursor). The
+// bit-plane coder's passes copy it into a local for the length of a step
+// (cursor() ... commit()) so that the compiler can keep it in registers: held
+// in the coder object, every store of the passes through a uint8_t pointer
+// (which may alias anything) forced a reload and a store of range and low per
+// symbol, a store-to-load chain on the critical path. encode() / decode() on
+// the coder objects themselves do the same through a temporary cursor.
 class RangeEncoder {
  public:
-  void encode(AdaptiveBit& model, int bit) {
-    const uint32_t bound = (range_ >> 16) * model.p0();
-    low_ += bound & (0u - static_cast<uint32_t>(bit != 0));
-    range_ = bit ? range_ - bound : bound;
-    model.update(bit);
-    while (range_ < (1u << 24)) {
-      range_ <<= 8;
-      shift_low();
-      ++normalisations_;
+  class Cursor {
+   public:
+    [[gnu::always_inline]] void encode(AdaptiveBit& model, int bit) {
+      const uint32_t bound = (range_ >> 16) * model.p0();
+      low_ += bound & (0u - static_cast<uint32_t>(bit != 0));
+      range_ = bit ? range_ - bound : bound;
+      model.update(bit);
+      while (range_ < (1u << 24)) {
+        range_ <<= 8;
+        shift_low();
+        ++normalisations_;
+      }
     }
+
+    [[gnu::always_inline]] void encode_raw(int bit) {
+      range_ >>= 1;
+      low_ += range_ & (0u - static_cast<uint32_t>(bit));
+      if (range_ < (1u << 24)) {  // range >= 2^23 here: one byte at most
+        range_ <<= 8;
+        shift_low();
+        ++normalisations_;
+      }
+    }
+
+    uint64_t decoder_position() const { return 4 + normalisations_; }
+    // The bit-plane coder's run() reports these two (RangeDecoder::Cursor too).
+    uint64_t position() const { return decoder_position(); }
+    uint64_t final_bytes() const { return out_->size(); }
+
+   private:
+    friend class RangeEncoder;
+    [[gnu::always_inline]] void shift_low() {
+      if (static_cast<uint32_t>(low_) < 0xFF000000u || (low_ >> 32) != 0) {
+        const uint8_t carry = static_cast<uint8_t>(low_ >> 32);
+        uint8_t temp = cache_;
+        do {
+          if (started_) out_->push_back(static_cast<uint8_t>(temp + carry));
+          else assert(temp + carry == 0);  // the LZMA leading zero, never stored
+          started_ = true;
+          temp = 0xFF;
+        } while (--cache_size_ != 0);
+        cache_ = static_cast<uint8_t>(low_ >> 24);
+      }
+      ++cache_size_;
+      low_ = (low_ & 0x00FFFFFFu) << 8;
+    }
+
+    uint64_t low_ = 0;
+    uint32_t range_ = 0xFFFFFFFFu;
+    uint8_t cache_ = 0;
+    bool started_ = false;
+    uint64_t cache_size_ = 1;
+    uint64_t normalisations_ = 0;
+    std::vector<uint8_t>* out_ = nullptr;
+  };
+
+  RangeEncoder() = default;
+  RangeEncoder(const RangeEncoder&) = delete;  // (a cursor points to out_)
+  RangeEncoder& operator=(const RangeEncoder&) = delete;
+
+  // The state, for a loop that codes many symbols; commit() puts it back.
+  // Nothing may be coded through the encoder itself in between.
+  Cursor cursor() {
+    Cursor c = state_;
+    c.out_ = &out_;
+    return c;
+  }
+  void commit(const Cursor& c) { state_ = c; }
+
+  void encode(AdaptiveBit& model, int bit) {
+    Cursor c = cursor();
+    c.encode(model, bit);
+    commit(c);
   }
 
   void encode_raw(int bit) {
-    range_ >>= 1;
-    low_ += range_ & (0u - static_cast<uint32_t>(bit));
-    if (range_ < (1u << 24)) {  // range >= 2^23 here: one byte at most
-      range_ <<= 8;
-      shift_low();
-      ++normalisations_;
-    }
+    Cursor c = cursor();
+    c.encode_raw(bit);
+    commit(c);
   }
 
   // Bytes the decoder has read after everything encoded so far: 4 + n.
-  uint64_t decoder_position() const { return 4 + normalisations_; }
+  uint64_t decoder_position() const { return state_.decoder_position(); }
   // Bytes of out() that can no longer change (a later carry reaches only the
   // cached byte and the run of 0xFF bytes behind it, which are not in out() yet).
   size_t final_bytes() const { return out_.size(); }
   const std::vector<uint8_t>& out() const { return out_; }
+  // Capacity for the stream's bytes (no reallocation up to n).
+  void reserve(size_t n) { out_.reserve(n); }
 
   // Emits the last 4 bytes; nothing may be encoded afterwards.
   void flush() {
-    for (int i = 0; i < 5; ++i) shift_low();
+    Cursor c = cursor();
+    for (int i = 0; i < 5; ++i) c.shift_low();
+    commit(c);
   }
 
  private:
-  void shift_low() {
-    if (static_cast<uint32_t>(low_) < 0xFF000000u || (low_ >> 32) != 0) {
-      const uint8_t carry = static_cast<uint8_t>(low_ >> 32);
-      uint8_t temp = cache_;
-      do {
-        if (started_) out_.push_back(static_cast<uint8_t>(temp + carry));
-        else assert(temp + carry == 0);  // the LZMA leading zero, never stored
-        started_ = true;
-        temp = 0xFF;
-      } while (--cache_size_ != 0);
-      cache_ = static_cast<uint8_t>(low_ >> 24);
-    }
-    ++cache_size_;
-    low_ = (low_ & 0x00FFFFFFu) << 8;
-  }
-
-  uint64_t low_ = 0;
-  uint32_t range_ = 0xFFFFFFFFu;
-  uint8_t cache_ = 0;
-  uint64_t cache_size_ = 1;
-  bool started_ = false;
-  uint64_t normalisations_ = 0;
+  Cursor state_;
   std::vector<uint8_t> out_;
 };
 
@@ -121,60 +170,99 @@ class RangeEncoder {
 // packet that claims more steps than its bytes hold).
 class RangeDecoder {
  public:
+  class Cursor {
+   public:
+    [[gnu::always_inline]] int decode(AdaptiveBit& model) {
+      const uint32_t bound = (range_ >> 16) * model.p0();
+      const int bit = code_ >= bound ? 1 : 0;
+      code_ -= bound & (0u - static_cast<uint32_t>(bit));
+      range_ = bit ? range_ - bound : bound;
+      model.update(bit);
+      while (range_ < (1u << 24)) {
+        range_ <<= 8;
+        code_ = (code_ << 8) | next_byte();
+      }
+      return bit;
+    }
+
+    [[gnu::always_inline]] int decode_raw() {
+      range_ >>= 1;
+      const uint32_t bit = code_ >= range_ ? 1u : 0u;
+      code_ -= range_ & (0u - bit);
+      if (range_ < (1u << 24)) {
+        range_ <<= 8;
+        code_ = (code_ << 8) | next_byte();
+      }
+      return static_cast<int>(bit);
+    }
+
+    // Bytes read (more than held after an overrun), and 0 (see RangeEncoder::Cursor).
+    uint64_t position() const { return pos_; }
+    uint64_t final_bytes() const { return 0; }
+
+   private:
+    friend class RangeDecoder;
+    [[gnu::always_inline]] uint32_t next_byte() {
+      if (pos_ < size_) return data_[pos_++];
+      overrun_ = true;
+      ++pos_;
+      return 0;
+    }
+
+    uint64_t pos_ = 0;
+    uint32_t range_ = 0xFFFFFFFFu;
+    uint32_t code_ = 0;
+    bool overrun_ = false;
+    const uint8_t* data_ = nullptr;
+    uint64_t size_ = 0;
+  };
+
   // Needs the first 4 bytes of the stream (the initial code value).
   bool started() const { return started_; }
   void append(std::span<const uint8_t> bytes) { buf_.insert(buf_.end(), bytes.begin(), bytes.end()); }
   size_t bytes_held() const { return buf_.size(); }
-  uint64_t position() const { return pos_; }
-  bool overrun() const { return overrun_; }
+  uint64_t position() const { return state_.pos_; }
+  bool overrun() const { return state_.overrun_; }
 
   // Reads the initial 4 bytes (returns false, reading nothing, while fewer are held).
   bool start() {
     if (started_) return true;
     if (buf_.size() < 4) return false;
-    for (int i = 0; i < 4; ++i) code_ = (code_ << 8) | next_byte();
+    Cursor c = cursor();
+    for (int i = 0; i < 4; ++i) c.code_ = (c.code_ << 8) | c.next_byte();
+    commit(c);
     started_ = true;
     return true;
   }
 
+  // The state over the bytes held now, for a loop; commit() puts it back.
+  // Nothing may be appended or decoded through the decoder itself in between.
+  Cursor cursor() const {
+    Cursor c = state_;
+    c.data_ = buf_.data();
+    c.size_ = buf_.size();
+    return c;
+  }
+  void commit(const Cursor& c) { state_ = c; }
+
   int decode(AdaptiveBit& model) {
-    const uint32_t bound = (range_ >> 16) * model.p0();
-    const int bit = code_ >= bound ? 1 : 0;
-    code_ -= bound & (0u - static_cast<uint32_t>(bit));
-    range_ = bit ? range_ - bound : bound;
-    model.update(bit);
-    while (range_ < (1u << 24)) {
-      range_ <<= 8;
-      code_ = (code_ << 8) | next_byte();
-    }
+    Cursor c = cursor();
+    const int bit = c.decode(model);
+    commit(c);
     return bit;
   }
 
   int decode_raw() {
-    range_ >>= 1;
-    const uint32_t bit = code_ >= range_ ? 1u : 0u;
-    code_ -= range_ & (0u - bit);
-    if (range_ < (1u << 24)) {
-      range_ <<= 8;
-      code_ = (code_ << 8) | next_byte();
-    }
-    return static_cast<int>(bit);
+    Cursor c = cursor();
+    const int bit = c.decode_raw();
+    commit(c);
+    return bit;
   }
 
  private:
-  uint32_t next_byte() {
-    if (pos_ < buf_.size()) return buf_[pos_++];
-    overrun_ = true;
-    ++pos_;
-    return 0;
-  }
-
   std::vector<uint8_t> buf_;
-  uint64_t pos_ = 0;
-  uint32_t range_ = 0xFFFFFFFFu;
-  uint32_t code_ = 0;
+  Cursor state_;
   bool started_ = false;
-  bool overrun_ = false;
 };
 
 }  // namespace fwvr::coding

@@ -58,16 +58,19 @@ RandomBands random_bands(unsigned seed, bool lazy) {
 void fill(BitplaneCoder<EncoderSide>& coder, const RandomBands& r) {
   for (size_t b = 0; b < r.q.size(); ++b) {
     BandCodingState& s = coder.bands()[b];
-    s.mag = r.q[b];
-    s.absu.resize(s.mag.size());
+    // Block-major (BandCodingState::coef_index); the entries outside the band stay 0.
+    s.mag.assign(static_cast<size_t>(s.blocks) * s.blocks * 64, 0);
+    s.absu.assign(s.mag.size(), 0.0);
     s.block_top.assign(static_cast<size_t>(s.blocks) * s.blocks, 0);
     for (int row = 0; row < s.size; ++row)
       for (int c = 0; c < s.size; ++c) {
         const size_t i = static_cast<size_t>(row) * s.size + c;
-        s.absu[i] = static_cast<float>(s.mag[i]) + 0.5f;
+        const size_t j = s.coef_index(row, c);
+        s.mag[j] = r.q[b][i];
+        s.absu[j] = static_cast<float>(s.mag[j]) + 0.5f;
         if (r.neg[b][i]) s.flags[s.flag_index(row, c)] |= kNeg;
         uint8_t& t = s.block_top[static_cast<size_t>(row / kBlockSide) * s.blocks + c / kBlockSide];
-        t = std::max<uint8_t>(t, static_cast<uint8_t>(std::bit_width(s.mag[i])));
+        t = std::max<uint8_t>(t, static_cast<uint8_t>(std::bit_width(s.mag[j])));
       }
   }
 }
@@ -128,7 +131,7 @@ TEST_CASE("bit-plane coder: encoder and decoder hold the same state after every 
         for (int c = 0; c < s.size; ++c) {
           const size_t i = static_cast<size_t>(row) * s.size + c;
           INFO("lazy " << lazy << " band " << b << " (" << row << ", " << c << ")");
-          REQUIRE(s.value[i] == r.q[b][i]);
+          REQUIRE(s.value[s.coef_index(row, c)] == r.q[b][i]);
           const uint16_t f = s.flags[s.flag_index(row, c)];
           REQUIRE(((f & kSig) != 0) == (r.q[b][i] != 0));
           if (r.q[b][i]) REQUIRE(((f & kNeg) != 0) == (r.neg[b][i] != 0));
