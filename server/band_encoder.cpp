@@ -177,6 +177,7 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
     const size_t nblocks = static_cast<size_t>(s.blocks) * s.blocks;
     s.mag.resize(nblocks * 64);  // block-major (BandCodingState::coef_index)
     s.absu.resize(nblocks * 64);
+    s.top.resize(nblocks * 64);
     s.block_top.assign(nblocks, 0);
     bool ok = true;
     for (int r = 0; r < L; ++r) {
@@ -187,6 +188,7 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
         const int c1 = std::min(c0 + coding::kBlockSide, L);
         uint32_t* mag = &s.mag[s.coef_index(r, c0)];
         double* absu = &s.absu[s.coef_index(r, c0)];
+        uint8_t* qtop = &s.top[s.coef_index(r, c0)];
         uint32_t any = 0;
         double e = 0;
         for (int col = c0; col < c1; ++col) {
@@ -197,6 +199,7 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
           const uint32_t q = a < max_u ? static_cast<uint32_t>(a) : 0;
           absu[col - c0] = a;
           mag[col - c0] = q;
+          qtop[col - c0] = static_cast<uint8_t>(std::bit_width(q));
           if (u < 0) flags[col] |= coding::kNeg;
           e += a * a;
           any |= q;

@@ -55,6 +55,10 @@
 #include <cstdint>
 #include <vector>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include "common/coding/coded_layout.h"
 #include "common/coding/range_coder.h"
 
@@ -103,13 +107,11 @@ struct BandCodingState {
   std::vector<uint64_t> sig;      // blocks^2: significant, bit 8 r + c of the block
   std::vector<uint64_t> visited;  // blocks^2: coded in pass 0 of the current plane
   std::vector<uint64_t> valid;    // blocks^2: inside the band
-  // Offsets of bit k of a block from the block's first coefficient in
-  // `flags` ((k / 8) stride + k % 8) and from its parent in the parent band's
-  // flags ((k / 16) parent stride + (k % 8) / 2; 0 without a parent).
+  // Offset of bit k of a block from the block's first coefficient in `flags`: (k / 8) stride + k % 8.
   std::array<int32_t, 64> flag_offset{};
-  std::array<int32_t, 64> parent_offset{};
   // Encoder only (block-major as value):
   std::vector<uint32_t> mag;      // blocks^2 x 64: q
+  std::vector<uint8_t> top;       // blocks^2 x 64: bit_width(q), so q >= 2^p is top > p (above_plane)
   std::vector<double> absu;       // blocks^2 x 64: |u| (double, as the error sum that starts from sum |u|^2)
   std::vector<uint8_t> block_top; // blocks^2: floor(log2(max q)) + 1 over the block (0: all zero)
 
@@ -160,6 +162,40 @@ inline uint64_t dilate(uint64_t m) {
 inline uint64_t dilate_row(uint64_t row) { return (row | (row << 1) | (row >> 1)) & 0xFFull; }
 
 inline int lowest_bit(uint64_t m) { return __builtin_ctzll(m); }
+
+// The 4 x 4 quadrant (qr, qc) of an 8 x 8 mask, each bit doubled along both
+// axes into a whole 8 x 8 mask: a parent block's significance as seen by
+// the child block that covers that quadrant (child (r, c) has parent (r / 2, c / 2)).
+inline uint64_t upsample_quadrant(uint64_t m, int qr, int qc) {
+  // Spread of a nibble: bit i to bits 2i and 2i + 1.
+  static constexpr uint8_t kSpread[16] = {0x00, 0x03, 0x0C, 0x0F, 0x30, 0x33, 0x3C, 0x3F,
+                                          0xC0, 0xC3, 0xCC, 0xCF, 0xF0, 0xF3, 0xFC, 0xFF};
+  const uint64_t q = m >> (32 * qr + 4 * qc);
+  uint64_t out = 0;
+  for (int j = 0; j < 4; ++j) {
+    const uint64_t row = kSpread[(q >> (8 * j)) & 0xF];
+    out |= (row | (row << 8)) << (16 * j);
+  }
+  return out;
+}
+
+// Bit k set where top[k] > p, for the 64 bytes of a block (the encoder's
+// "q >= 2^p" test of every coefficient at once).
+inline uint64_t above_plane(const uint8_t* top, int p) {
+#if defined(__SSE2__)
+  const __m128i t = _mm_set1_epi8(static_cast<char>(p));
+  uint64_t m = 0;
+  for (int i = 0; i < 4; ++i) {
+    const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(top + 16 * i));
+    m |= static_cast<uint64_t>(static_cast<uint16_t>(_mm_movemask_epi8(_mm_cmpgt_epi8(v, t)))) << (16 * i);
+  }
+  return m;
+#else
+  uint64_t m = 0;
+  for (int k = 0; k < 64; ++k) m |= static_cast<uint64_t>(top[k] > p) << k;
+  return m;
+#endif
+}
 inline int highest_bit(uint64_t m) { return 63 - __builtin_clzll(m); }
 
 template <class Side>
@@ -181,11 +217,7 @@ class BitplaneCoder {
       s.flags.assign(static_cast<size_t>(s.stride) * s.stride, 0);
       s.value.assign(nblocks * 64, 0);
       s.known.assign(nblocks * 64, 0);
-      const int parent_stride = s.parent >= 0 ? layout.bands[s.parent].size + 2 : 0;
-      for (int k = 0; k < 64; ++k) {
-        s.flag_offset[k] = (k >> 3) * s.stride + (k & 7);
-        s.parent_offset[k] = s.parent >= 0 ? (k >> 4) * parent_stride + ((k & 7) >> 1) : 0;
-      }
+      for (int k = 0; k < 64; ++k) s.flag_offset[k] = (k >> 3) * s.stride + (k & 7);
       s.active.assign(nblocks, 0);
       s.sig.assign(nblocks, 0);
       s.visited.assign(nblocks, 0);
@@ -310,45 +342,44 @@ class BitplaneCoder {
   }
 
   // One block, as the passes see it: bit k of the block is f[flag_offset[k]],
-  // value[k], known[k] (mag[k], absu[k]), its parent parent[parent_offset[k]]
-  // (kNoParent for a band without one: offsets 0); the block's significance
-  // mask. All of it in locals of the pass, which the compiler keeps in registers.
+  // value[k], known[k] (mag[k], absu[k]); bit k of parent_sig says whether its
+  // parent is significant (0 for a band without parents; the parent band is
+  // coded before the child in every pass, so this holds for the whole pass);
+  // the block's significance mask; encoder: bit k of `above` is q >= 2^p. All
+  // of it in locals of the pass, which the compiler keeps in registers.
   struct Block {
     uint16_t* f = nullptr;
     int stride = 0;
     const int32_t* flag_offset = nullptr;
-    const int32_t* parent_offset = nullptr;
     uint32_t* value = nullptr;
     uint8_t* known = nullptr;
     const uint32_t* mag = nullptr;  // encoder
     const double* absu = nullptr;   // encoder
-    const uint16_t* parent = nullptr;
     AdaptiveBit* sig_ctx = nullptr;   // ctx_.sig[cls]: [parent][neighbourhood]
     AdaptiveBit* sign_ctx = nullptr;  // ctx_.sign[cls]
+    uint64_t parent_sig = 0;
     uint64_t sig = 0;
+    uint64_t above = 0;             // encoder
   };
 
-  static constexpr uint16_t kNoParent[1] = {0};
-
-  Block block_of(BandCodingState& s, int block) {
+  Block block_of(BandCodingState& s, int block, int p) {
     const int r0 = (block / s.blocks) * kBlockSide, c0 = (block % s.blocks) * kBlockSide;
     Block b;
     b.f = &s.flags[s.flag_index(r0, c0)];
     b.stride = s.stride;
     b.flag_offset = s.flag_offset.data();
-    b.parent_offset = s.parent_offset.data();
     const size_t i = static_cast<size_t>(block) * 64;
     b.value = s.value.data() + i;
     b.known = s.known.data() + i;
     if constexpr (Side::kEncode) {
       b.mag = s.mag.data() + i;
       b.absu = s.absu.data() + i;
+      b.above = above_plane(s.top.data() + i, p);
     }
     if (s.parent >= 0) {
-      BandCodingState& ps = bands_[s.parent];
-      b.parent = &ps.flags[ps.flag_index(r0 >> 1, c0 >> 1)];
-    } else {
-      b.parent = kNoParent;
+      const BandCodingState& ps = bands_[s.parent];
+      const int by = r0 / kBlockSide, bx = c0 / kBlockSide;
+      b.parent_sig = upsample_quadrant(ps.sig[static_cast<size_t>(by >> 1) * ps.blocks + (bx >> 1)], by & 1, bx & 1);
     }
     b.sig_ctx = &ctx_.sig[s.cls][0][0];
     b.sign_ctx = &ctx_.sign[s.cls][0];
@@ -358,6 +389,8 @@ class BitplaneCoder {
 
   // Significance of bit k of block b at plane p, with its sign if 1 (then b.sig
   // gets bit k). forced >= 0: the bit is known (inferred) and not coded.
+  // kMostlyZero: a hint for the branch layout (the cleanup pass).
+  template <bool kMostlyZero = false>
   [[gnu::always_inline]] static int code_significance(Cursor& c, double& err, Block& b, int k, int p,
                                                       int forced = -1) {
     uint16_t* f = b.f + b.flag_offset[k];
@@ -366,25 +399,34 @@ class BitplaneCoder {
     if (forced >= 0) {
       bit = forced;
     } else {
-      if constexpr (Side::kEncode) bit = (b.mag[i] >> p) != 0;
-      const int parent = b.parent[b.parent_offset[k]] & kSig;
+      if constexpr (Side::kEncode) bit = static_cast<int>((b.above >> k) & 1);
+      const int parent = static_cast<int>((b.parent_sig >> k) & 1);
       bit = Side::bit(c, b.sig_ctx[parent * 27 + neighbourhood(*f)], bit);
     }
-    if (!bit) return 0;
+    if (kMostlyZero ? __builtin_expect(!bit, 1) : !bit) return 0;
     const int sctx = sign_state(f[-1]) * 3 + sign_state(f[-b.stride]);
     int neg = 0;
     if constexpr (Side::kEncode) neg = (*f & kNeg) ? 1 : 0;  // the encoder pre-sets kNeg
     neg = Side::bit(c, b.sign_ctx[sctx], neg);
-    *f = static_cast<uint16_t>((*f & ~kNeg) | kSig | (neg ? kNeg : 0));
-    mark_neighbours(f, b.stride);
-    b.value[i] = 1u << p;
-    b.known[i] = static_cast<uint8_t>(p);
     b.sig |= 1ull << k;
-    if constexpr (Side::kEncode) {
-      const double u = b.absu[i], r1 = 1.5 * static_cast<double>(1u << p);
-      err += (u - r1) * (u - r1) - u * u;
-    }
+    const double u = Side::kEncode ? b.absu[i] : 0.0;
+    const double change = set_significant(f, b.stride, b.value + i, b.known + i, p, neg, u);
+    if constexpr (Side::kEncode) err += change;
     return 1;
+  }
+
+  // The bookkeeping of a coefficient that became significant at plane p,
+  // out of line (and given no reference to the pass's locals) so that the
+  // loops over the zeros keep their values in registers. Returns the change
+  // of the encoder's error sum, (u - 1.5 2^p)^2 - u^2.
+  [[gnu::noinline]] static double set_significant(uint16_t* f, int stride, uint32_t* value, uint8_t* known, int p,
+                                                  int neg, double u) {
+    *f = static_cast<uint16_t>((*f & ~kNeg) | kSig | (neg ? kNeg : 0));
+    mark_neighbours(f, stride);
+    *value = 1u << p;
+    *known = static_cast<uint8_t>(p);
+    const double r1 = 1.5 * static_cast<double>(1u << p);
+    return (u - r1) * (u - r1) - u * u;
   }
 
   // The significant coefficients of the 8 neighbour blocks that touch
@@ -414,14 +456,26 @@ class BitplaneCoder {
     return h;
   }
 
+  // Each pass: an inline test of whether the block codes anything in it,
+  // then a separate (noinline) function for the block's symbols, which
+  // copies the cursor and the error sum into its own locals: in one function
+  // with the whole run() the compiler spilled range and low to the stack.
   [[gnu::always_inline]] void propagation(Cursor& c, double& err, BandCodingState& s, int p, int block) {
     if (!s.active[block]) return;
     const uint64_t valid = s.valid[block];
     const uint64_t sig0 = s.sig[block];
     if (sig0 == valid) return;  // every coefficient significant: nothing for passes 0 and 2
-    uint64_t cand = (dilate(sig0) | halo(s, block)) & valid & ~sig0;
+    const uint64_t cand = (dilate(sig0) | halo(s, block)) & valid & ~sig0;
     if (!cand) return;
-    Block b = block_of(s, block);
+    propagation_block(c, err, s, p, block, cand);
+  }
+
+  [[gnu::noinline]] void propagation_block(Cursor& cursor, double& error, BandCodingState& s, int p, int block,
+                                           uint64_t cand) {
+    Cursor c = cursor;
+    double err = error;
+    Block b = block_of(s, block, p);
+    const uint64_t valid = s.valid[block], sig0 = b.sig;
     uint64_t visited = 0;
     while (cand) {
       const int k = lowest_bit(cand);
@@ -436,13 +490,22 @@ class BitplaneCoder {
     if (b.sig != sig0) s.dirty = true;
     s.sig[block] = b.sig;
     s.visited[block] = visited;
+    cursor = c;
+    error = err;
   }
 
   [[gnu::always_inline]] void refinement(Cursor& c, double& err, BandCodingState& s, int p, int block) {
     if (!s.active[block]) return;
-    uint64_t m = s.sig[block] & ~s.visited[block];
+    const uint64_t m = s.sig[block] & ~s.visited[block];
     if (!m) return;
-    const Block b = block_of(s, block);
+    refinement_block(c, err, s, p, block, m);
+  }
+
+  [[gnu::noinline]] void refinement_block(Cursor& cursor, double& error, BandCodingState& s, int p, int block,
+                                          uint64_t m) {
+    Cursor c = cursor;
+    double err = error;
+    const Block b = block_of(s, block, p);
     s.dirty = true;
     AdaptiveBit* const ctx = &ctx_.refine[s.cls][0];
     const bool lazy = lazy_;
@@ -469,6 +532,8 @@ class BitplaneCoder {
       b.value[i] = value | (static_cast<uint32_t>(bit) << p);
       b.known[i] = static_cast<uint8_t>(p);
     }
+    cursor = c;
+    error = err;
   }
 
   int block_context(const BandCodingState& s, int block) const {
@@ -485,36 +550,44 @@ class BitplaneCoder {
   }
 
   [[gnu::always_inline]] void cleanup(Cursor& c, double& err, BandCodingState& s, int p, int block) {
-    const uint64_t valid = s.valid[block];
     if (!s.active[block]) {
       int bit = 0;
       if constexpr (Side::kEncode) bit = s.block_top[block] > p;
       bit = Side::bit(c, ctx_.block[s.cls][block_context(s, block)], bit);
       if (!bit) return;
       s.active[block] = 1;
-      // No coefficient of the block is significant or visited; at least one becomes significant.
-      Block b = block_of(s, block);
-      const int last = highest_bit(valid);
+      cleanup_block(c, err, s, p, block, s.valid[block], true);
+      return;
+    }
+    const uint64_t m = s.valid[block] & ~s.sig[block] & ~s.visited[block];
+    s.visited[block] = 0;
+    if (!m) return;
+    cleanup_block(c, err, s, p, block, m, false);
+  }
+
+  // activated: the block has just become active (nothing significant or
+  // visited in it; at least one coefficient becomes significant, so the last
+  // is inferred when all others stayed insignificant).
+  [[gnu::noinline]] void cleanup_block(Cursor& cursor, double& error, BandCodingState& s, int p, int block,
+                                       uint64_t m, bool activated) {
+    Cursor c = cursor;
+    double err = error;
+    Block b = block_of(s, block, p);
+    const uint64_t sig0 = b.sig;
+    if (activated) {
+      const int last = highest_bit(m);
       int found = 0;
-      for (uint64_t m = valid; m; m &= m - 1) {
+      for (; m; m &= m - 1) {
         const int k = lowest_bit(m);
         found |= code_significance(c, err, b, k, p, (k == last && !found) ? 1 : -1);
       }
-      s.sig[block] = b.sig;
-      s.dirty = true;
-      return;
-    }
-    uint64_t m = valid & ~s.sig[block] & ~s.visited[block];
-    s.visited[block] = 0;
-    if (!m) return;
-    Block b = block_of(s, block);
-    const uint64_t sig0 = b.sig;
-    for (; m; m &= m - 1) {
-      const int k = lowest_bit(m);
-      code_significance(c, err, b, k, p);
+    } else {
+      for (; m; m &= m - 1) code_significance<true>(c, err, b, lowest_bit(m), p);
     }
     if (b.sig != sig0) s.dirty = true;
     s.sig[block] = b.sig;
+    cursor = c;
+    error = err;
   }
 
   const CodedLayout& layout_;

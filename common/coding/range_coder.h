@@ -51,28 +51,47 @@ struct AdaptiveBit {
     fast = bit ? f1 : f0;
     slow = bit ? s1 : s0;
   }
+  // The same update for a bit known to be 0 / 1 (the encoder's branches).
+  [[gnu::always_inline]] void update0() {
+    fast = static_cast<uint16_t>(fast + ((65536u - fast) >> 4));
+    slow = static_cast<uint16_t>(slow + ((65536u - slow) >> 7));
+  }
+  [[gnu::always_inline]] void update1() {
+    fast = static_cast<uint16_t>(fast - (fast >> 4));
+    slow = static_cast<uint16_t>(slow - (slow >> 7));
+  }
 };
 
-// Cursors. The coding state of either side is a few words (a Cursor). The
-// bit-plane coder's passes copy it into a local for the length of a step
-// (cursor() ... commit()) so that the compiler can keep it in registers: held
-// in the coder object, every store of the passes through a uint8_t pointer
-// (which may alias anything) forced a reload and a store of range and low per
-// symbol, a store-to-load chain on the critical path. encode() / decode() on
+// Cursors. The hot part of either side's state (range and low or code) is
+// a Cursor, with a pointer to the coder for the rest (the byte output and
+// its carry cache, the input buffer), which only a renormalisation touches.
+// The bit-plane coder's passes copy the cursor into a local for the length
+// of a block's symbols (cursor() ... commit()) so that the compiler keeps
+// range and low in registers: held in the coder object, every store of the
+// passes through a uint8_t pointer (which may alias anything) forced a
+// reload and a store of both per symbol, and a cursor holding the cold
+// fields too took four more registers from the loops. encode() / decode() on
 // the coder objects themselves do the same through a temporary cursor.
 class RangeEncoder {
  public:
   class Cursor {
    public:
+    // A branch on the bit: the encoder knows it, and its callers branch on
+    // it right after (the decoder's select is for a bit it does not know yet).
     [[gnu::always_inline]] void encode(AdaptiveBit& model, int bit) {
       const uint32_t bound = (range_ >> 16) * model.p0();
-      low_ += bound & (0u - static_cast<uint32_t>(bit != 0));
-      range_ = bit ? range_ - bound : bound;
-      model.update(bit);
+      if (bit) {
+        low_ += bound;
+        range_ -= bound;
+        model.update1();
+      } else {
+        range_ = bound;
+        model.update0();
+      }
       while (range_ < (1u << 24)) {
         range_ <<= 8;
-        shift_low();
-        ++normalisations_;
+        enc_->shift_low(low_);
+        ++enc_->normalisations_;
       }
     }
 
@@ -81,55 +100,40 @@ class RangeEncoder {
       low_ += range_ & (0u - static_cast<uint32_t>(bit));
       if (range_ < (1u << 24)) {  // range >= 2^23 here: one byte at most
         range_ <<= 8;
-        shift_low();
-        ++normalisations_;
+        enc_->shift_low(low_);
+        ++enc_->normalisations_;
       }
     }
 
-    uint64_t decoder_position() const { return 4 + normalisations_; }
+    uint64_t decoder_position() const { return enc_->decoder_position(); }
     // The bit-plane coder's run() reports these two (RangeDecoder::Cursor too).
     uint64_t position() const { return decoder_position(); }
-    uint64_t final_bytes() const { return out_->size(); }
+    uint64_t final_bytes() const { return enc_->final_bytes(); }
 
    private:
     friend class RangeEncoder;
-    [[gnu::always_inline]] void shift_low() {
-      if (static_cast<uint32_t>(low_) < 0xFF000000u || (low_ >> 32) != 0) {
-        const uint8_t carry = static_cast<uint8_t>(low_ >> 32);
-        uint8_t temp = cache_;
-        do {
-          if (started_) out_->push_back(static_cast<uint8_t>(temp + carry));
-          else assert(temp + carry == 0);  // the LZMA leading zero, never stored
-          started_ = true;
-          temp = 0xFF;
-        } while (--cache_size_ != 0);
-        cache_ = static_cast<uint8_t>(low_ >> 24);
-      }
-      ++cache_size_;
-      low_ = (low_ & 0x00FFFFFFu) << 8;
-    }
-
     uint64_t low_ = 0;
     uint32_t range_ = 0xFFFFFFFFu;
-    uint8_t cache_ = 0;
-    bool started_ = false;
-    uint64_t cache_size_ = 1;
-    uint64_t normalisations_ = 0;
-    std::vector<uint8_t>* out_ = nullptr;
+    RangeEncoder* enc_ = nullptr;
   };
 
   RangeEncoder() = default;
-  RangeEncoder(const RangeEncoder&) = delete;  // (a cursor points to out_)
+  RangeEncoder(const RangeEncoder&) = delete;  // (a cursor points to it)
   RangeEncoder& operator=(const RangeEncoder&) = delete;
 
   // The state, for a loop that codes many symbols; commit() puts it back.
   // Nothing may be coded through the encoder itself in between.
   Cursor cursor() {
-    Cursor c = state_;
-    c.out_ = &out_;
+    Cursor c;
+    c.low_ = low_;
+    c.range_ = range_;
+    c.enc_ = this;
     return c;
   }
-  void commit(const Cursor& c) { state_ = c; }
+  void commit(const Cursor& c) {
+    low_ = c.low_;
+    range_ = c.range_;
+  }
 
   void encode(AdaptiveBit& model, int bit) {
     Cursor c = cursor();
@@ -144,7 +148,7 @@ class RangeEncoder {
   }
 
   // Bytes the decoder has read after everything encoded so far: 4 + n.
-  uint64_t decoder_position() const { return state_.decoder_position(); }
+  uint64_t decoder_position() const { return 4 + normalisations_; }
   // Bytes of out() that can no longer change (a later carry reaches only the
   // cached byte and the run of 0xFF bytes behind it, which are not in out() yet).
   size_t final_bytes() const { return out_.size(); }
@@ -154,13 +158,32 @@ class RangeEncoder {
 
   // Emits the last 4 bytes; nothing may be encoded afterwards.
   void flush() {
-    Cursor c = cursor();
-    for (int i = 0; i < 5; ++i) c.shift_low();
-    commit(c);
+    for (int i = 0; i < 5; ++i) shift_low(low_);
   }
 
  private:
-  Cursor state_;
+  [[gnu::always_inline]] void shift_low(uint64_t& low) {
+    if (static_cast<uint32_t>(low) < 0xFF000000u || (low >> 32) != 0) {
+      const uint8_t carry = static_cast<uint8_t>(low >> 32);
+      uint8_t temp = cache_;
+      do {
+        if (started_) out_.push_back(static_cast<uint8_t>(temp + carry));
+        else assert(temp + carry == 0);  // the LZMA leading zero, never stored
+        started_ = true;
+        temp = 0xFF;
+      } while (--cache_size_ != 0);
+      cache_ = static_cast<uint8_t>(low >> 24);
+    }
+    ++cache_size_;
+    low = (low & 0x00FFFFFFu) << 8;
+  }
+
+  uint64_t low_ = 0;
+  uint32_t range_ = 0xFFFFFFFFu;
+  uint8_t cache_ = 0;
+  bool started_ = false;
+  uint64_t cache_size_ = 1;
+  uint64_t normalisations_ = 0;
   std::vector<uint8_t> out_;
 };
 
@@ -180,7 +203,7 @@ class RangeDecoder {
       model.update(bit);
       while (range_ < (1u << 24)) {
         range_ <<= 8;
-        code_ = (code_ << 8) | next_byte();
+        code_ = (code_ << 8) | dec_->next_byte();
       }
       return bit;
     }
@@ -191,59 +214,55 @@ class RangeDecoder {
       code_ -= range_ & (0u - bit);
       if (range_ < (1u << 24)) {
         range_ <<= 8;
-        code_ = (code_ << 8) | next_byte();
+        code_ = (code_ << 8) | dec_->next_byte();
       }
       return static_cast<int>(bit);
     }
 
     // Bytes read (more than held after an overrun), and 0 (see RangeEncoder::Cursor).
-    uint64_t position() const { return pos_; }
+    uint64_t position() const { return dec_->position(); }
     uint64_t final_bytes() const { return 0; }
 
    private:
     friend class RangeDecoder;
-    [[gnu::always_inline]] uint32_t next_byte() {
-      if (pos_ < size_) return data_[pos_++];
-      overrun_ = true;
-      ++pos_;
-      return 0;
-    }
-
-    uint64_t pos_ = 0;
     uint32_t range_ = 0xFFFFFFFFu;
     uint32_t code_ = 0;
-    bool overrun_ = false;
-    const uint8_t* data_ = nullptr;
-    uint64_t size_ = 0;
+    RangeDecoder* dec_ = nullptr;
   };
+
+  RangeDecoder() = default;
+  RangeDecoder(const RangeDecoder&) = delete;  // (a cursor points to it)
+  RangeDecoder& operator=(const RangeDecoder&) = delete;
 
   // Needs the first 4 bytes of the stream (the initial code value).
   bool started() const { return started_; }
   void append(std::span<const uint8_t> bytes) { buf_.insert(buf_.end(), bytes.begin(), bytes.end()); }
   size_t bytes_held() const { return buf_.size(); }
-  uint64_t position() const { return state_.pos_; }
-  bool overrun() const { return state_.overrun_; }
+  uint64_t position() const { return pos_; }
+  bool overrun() const { return overrun_; }
 
   // Reads the initial 4 bytes (returns false, reading nothing, while fewer are held).
   bool start() {
     if (started_) return true;
     if (buf_.size() < 4) return false;
-    Cursor c = cursor();
-    for (int i = 0; i < 4; ++i) c.code_ = (c.code_ << 8) | c.next_byte();
-    commit(c);
+    for (int i = 0; i < 4; ++i) code_ = (code_ << 8) | next_byte();
     started_ = true;
     return true;
   }
 
-  // The state over the bytes held now, for a loop; commit() puts it back.
-  // Nothing may be appended or decoded through the decoder itself in between.
-  Cursor cursor() const {
-    Cursor c = state_;
-    c.data_ = buf_.data();
-    c.size_ = buf_.size();
+  // The state, for a loop; commit() puts it back. Nothing may be appended or
+  // decoded through the decoder itself in between.
+  Cursor cursor() {
+    Cursor c;
+    c.range_ = range_;
+    c.code_ = code_;
+    c.dec_ = this;
     return c;
   }
-  void commit(const Cursor& c) { state_ = c; }
+  void commit(const Cursor& c) {
+    range_ = c.range_;
+    code_ = c.code_;
+  }
 
   int decode(AdaptiveBit& model) {
     Cursor c = cursor();
@@ -260,9 +279,19 @@ class RangeDecoder {
   }
 
  private:
+  [[gnu::always_inline]] uint32_t next_byte() {
+    if (pos_ < buf_.size()) return buf_[pos_++];
+    overrun_ = true;
+    ++pos_;
+    return 0;
+  }
+
   std::vector<uint8_t> buf_;
-  Cursor state_;
+  uint64_t pos_ = 0;
+  uint32_t range_ = 0xFFFFFFFFu;
+  uint32_t code_ = 0;
   bool started_ = false;
+  bool overrun_ = false;
 };
 
 }  // namespace fwvr::coding

@@ -61,6 +61,7 @@ void fill(BitplaneCoder<EncoderSide>& coder, const RandomBands& r) {
     // Block-major (BandCodingState::coef_index); the entries outside the band stay 0.
     s.mag.assign(static_cast<size_t>(s.blocks) * s.blocks * 64, 0);
     s.absu.assign(s.mag.size(), 0.0);
+    s.top.assign(s.mag.size(), 0);
     s.block_top.assign(static_cast<size_t>(s.blocks) * s.blocks, 0);
     for (int row = 0; row < s.size; ++row)
       for (int c = 0; c < s.size; ++c) {
@@ -68,6 +69,7 @@ void fill(BitplaneCoder<EncoderSide>& coder, const RandomBands& r) {
         const size_t j = s.coef_index(row, c);
         s.mag[j] = r.q[b][i];
         s.absu[j] = static_cast<float>(s.mag[j]) + 0.5f;
+        s.top[j] = static_cast<uint8_t>(std::bit_width(s.mag[j]));
         if (r.neg[b][i]) s.flags[s.flag_index(row, c)] |= kNeg;
         uint8_t& t = s.block_top[static_cast<size_t>(row / kBlockSide) * s.blocks + c / kBlockSide];
         t = std::max<uint8_t>(t, static_cast<uint8_t>(std::bit_width(s.mag[j])));
@@ -167,5 +169,29 @@ TEST_CASE("bit-plane coder: lazy and adaptive refinement take the same decisions
     require_same_state(ca, cz);
     REQUIRE_FALSE(da.overrun());
     REQUIRE_FALSE(dz.overrun());
+  }
+}
+
+TEST_CASE("bit-plane coder: the parent and plane masks against a per-coefficient loop", "[coding]") {
+  std::mt19937_64 rng(99);
+  for (int trial = 0; trial < 200; ++trial) {
+    // upsample_quadrant: bit 8 r + c of the result is bit 8 (4 qr + r / 2) + 4 qc + c / 2 of m.
+    const uint64_t m = rng() & rng();
+    for (int qr = 0; qr < 2; ++qr)
+      for (int qc = 0; qc < 2; ++qc) {
+        uint64_t want = 0;
+        for (int r = 0; r < 8; ++r)
+          for (int c = 0; c < 8; ++c)
+            want |= ((m >> (8 * (4 * qr + r / 2) + 4 * qc + c / 2)) & 1ull) << (8 * r + c);
+        REQUIRE(upsample_quadrant(m, qr, qc) == want);
+      }
+    // above_plane: bit k is top[k] > p, tops 0..30 as bit widths of q < 2^30.
+    uint8_t top[64];
+    for (uint8_t& t : top) t = static_cast<uint8_t>(rng() % 31);
+    for (int p = 0; p < 31; ++p) {
+      uint64_t want = 0;
+      for (int k = 0; k < 64; ++k) want |= static_cast<uint64_t>(top[k] > p) << k;
+      REQUIRE(above_plane(top, p) == want);
+    }
   }
 }
