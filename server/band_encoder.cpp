@@ -200,7 +200,7 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
           absu[col - c0] = a;
           mag[col - c0] = q;
           qtop[col - c0] = static_cast<uint8_t>(std::bit_width(q));
-          if (u < 0) flags[col] |= coding::kNeg;
+          flags[col] |= u < 0 ? coding::kNeg : uint16_t{0};  // a store either way: no branch on the sign
           e += a * a;
           any |= q;
         }
