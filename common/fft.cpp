@@ -129,24 +129,6 @@ FftPlan FftPlan::c2c_1d_many_in_place(int n, int howmany, int stride, int dist, 
                          "in-place c2c 1-D (many)"));
 }
 
-FftPlan FftPlan::c2c_1d_many_in_place(int n, int howmany, int stride, int dist, int blocks, int block_dist, int sign,
-                                      FftEffort effort) {
-  require(n > 0 && howmany > 0 && stride > 0 && dist > 0 && blocks > 0 && block_dist > 0,
-          "FFT sizes and strides must be positive");
-  const size_t span = static_cast<size_t>(n - 1) * stride + static_cast<size_t>(howmany - 1) * dist +
-                      static_cast<size_t>(blocks - 1) * block_dist + 1;
-  ScratchMapping scratch(span * sizeof(cfloat));
-  auto* a = static_cast<fftwf_complex*>(scratch.data());
-  const fftwf_iodim dim{n, stride, stride};
-  const fftwf_iodim loops[2] = {{blocks, block_dist, block_dist}, {howmany, dist, dist}};
-  std::lock_guard<std::mutex> lock(planner_mutex());
-  ensure_threads_locked();
-  fftwf_plan_with_nthreads(1);
-  return FftPlan(checked(fftwf_plan_guru_dft(1, &dim, 2, loops, a, a, sign < 0 ? FFTW_FORWARD : FFTW_BACKWARD,
-                                             flags_for(effort)),
-                         "in-place c2c 1-D (blocks of many)"));
-}
-
 FftPlan FftPlan::c2r_2d(int n0, int n1, FftEffort effort, int threads) {
   require(n0 > 0 && n1 > 0, "FFT sizes must be positive");
   AlignedVector<cfloat> in(static_cast<size_t>(n0) * (n1 / 2 + 1));

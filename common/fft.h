@@ -88,10 +88,6 @@ class FftPlan {
   // costs a few MiB); executed on arrays whose start is 32-byte aligned.
   static FftPlan r2c_1d_in_place(int n, FftEffort effort);
   static FftPlan c2c_1d_many_in_place(int n, int howmany, int stride, int dist, int sign, FftEffort effort);
-  // The same over `blocks` such sets, set b starting b block_dist elements
-  // after the first (FFTW's guru interface, two vector loops).
-  static FftPlan c2c_1d_many_in_place(int n, int howmany, int stride, int dist, int blocks, int block_dist, int sign,
-                                      FftEffort effort);
   // Complex-to-real 2-D, out of place: in n0*(n1/2+1) complex (destroyed), out n0*n1.
   static FftPlan c2r_2d(int n0, int n1, FftEffort effort, int threads = 1);
   // Complex-to-complex 2-D, out of place; sign -1 forward (FFTW_FORWARD), +1 backward.

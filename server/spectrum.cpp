@@ -150,16 +150,11 @@ void for_each_index(int n, int threads, const std::function<void(int)>& body) {
 // pass plus the FFT's passes plus the ghost pass. The sums are FFTW's 1-D
 // ones in another grouping than its 3-D plan's: equal to float rounding.
 struct PrunedR2c {
-  // y-slabs z-transformed together by z_block_plan: kZBlock consecutive ky share
-  // each z-plane's contiguous run of kZBlock rows (fewer, longer streams
-  // through memory than one slab at a time).
-  static constexpr int kZBlock = 4;
-  FftPlan x, y, z, z_block_plan;
+  FftPlan x, y, z;
   PrunedR2c(const std::array<int, 3>& P, int row, FftEffort effort)
       : x(FftPlan::r2c_1d_in_place(P[0], effort)),
         y(FftPlan::c2c_1d_many_in_place(P[1], P[0] / 2 + 1, row, 1, -1, effort)),
-        z(FftPlan::c2c_1d_many_in_place(P[2], P[0] / 2 + 1, P[1] * row, 1, -1, effort)),
-        z_block_plan(FftPlan::c2c_1d_many_in_place(P[2], P[0] / 2 + 1, P[1] * row, 1, kZBlock, row, -1, effort)) {}
+        z(FftPlan::c2c_1d_many_in_place(P[2], P[0] / 2 + 1, P[1] * row, 1, -1, effort)) {}
 };
 
 // Pass A: steps 1-3 (pad, centre: voxel (i, j, k) -> ((i - Nx/2) mod Px,
@@ -266,33 +261,13 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
   std::mutex mu;
   float lo_all = std::numeric_limits<float>::max(), hi_all = -lo_all;
   double norm2_all = 0;
-  // Work items: ky = 0 and (even P_y) ky = P_y/2 alone (their own mirrors),
-  // then blocks [y0, y0 + B) of ky in (0, P_y/2) with their mirrored block
-  // (P_y - y0 - B, P_y - y0]; a short last block slab by slab.
-  const int B = PrunedR2c::kZBlock, half = (py + 1) / 2;  // ky in [1, half) pair with P_y - ky
-  const int blocks = (half - 1) / B, singles = 1 + (py % 2 == 0 ? 1 : 0);
-  const int tail = (half - 1) - blocks * B;
-  for_each_index(singles + blocks + tail, threads, [&](int item) {
-    int first = 0, count = 1;
-    if (item == 1 && singles == 2) {
-      first = py / 2;
-    } else if (item >= singles) {
-      const int b = item - singles;
-      first = b < blocks ? 1 + b * B : 1 + blocks * B + (b - blocks);
-      count = b < blocks ? B : 1;
-    }
-    // The slabs of this item: [first, first + count) and their mirrors.
-    int slabs[2 * PrunedR2c::kZBlock];
-    int n_slabs = 0;
-    for (int i = 0; i < count; ++i) slabs[n_slabs++] = first + i;
-    if (first != 0 && 2 * first != py)
-      for (int i = 0; i < count; ++i) slabs[n_slabs++] = py - first - i;
-    if (count == B && B > 1) {
-      fft.z_block_plan.execute_c2c(row_at(0, first), row_at(0, first));
-      fft.z_block_plan.execute_c2c(row_at(0, py - first - B + 1), row_at(0, py - first - B + 1));
-    } else {
-      for (int s = 0; s < n_slabs; ++s) fft.z.execute_c2c(row_at(0, slabs[s]), row_at(0, slabs[s]));
-    }
+  // Work items: ky in [0, P_y/2] with its mirror P_y - ky (ky = 0 and, even
+  // P_y, P_y/2 are their own). Blocks of 4 slabs per plan were measured no
+  // faster (one thread: 40.0 against 40.3 ms for the z transforms at P = 320).
+  for_each_index(py / 2 + 1, threads, [&](int y) {
+    const int slabs[2] = {y, (py - y) % py};
+    const int n_slabs = slabs[1] == y ? 1 : 2;
+    for (int s = 0; s < n_slabs; ++s) fft.z.execute_c2c(row_at(0, slabs[s]), row_at(0, slabs[s]));
     float lo = std::numeric_limits<float>::max(), hi = -lo;
     double norm2 = 0;
     for (int s = 0; s < n_slabs; ++s) {
