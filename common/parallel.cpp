@@ -1,5 +1,7 @@
 #include "common/parallel.h"
 
+#include <pthread.h>
+
 #include <algorithm>
 #include <atomic>
 #include <condition_variable>
@@ -60,7 +62,24 @@ struct Job {
 class Pool {
  public:
   static Pool& instance() {
-    static Pool* pool = new Pool;  // never destroyed: workers may outlive static destructors
+    // Never destroyed: workers may outlive static destructors. A forked
+    // child has none of the workers and maybe a lock some worker held at
+    // the fork: it starts from a fresh pool (the old one is left alone).
+    static const bool registered = [] {
+      pthread_atfork(nullptr, nullptr, [] { current().store(nullptr); });
+      return true;
+    }();
+    (void)registered;
+    Pool* pool = current().load();
+    if (!pool) {
+      static std::mutex create;
+      std::lock_guard<std::mutex> lock(create);
+      pool = current().load();
+      if (!pool) {
+        pool = new Pool;
+        current().store(pool);
+      }
+    }
     return *pool;
   }
 
@@ -79,6 +98,11 @@ class Pool {
 
  private:
   static constexpr int kMaxWorkers = 256;
+
+  static std::atomic<Pool*>& current() {
+    static std::atomic<Pool*> pool{nullptr};
+    return pool;
+  }
 
   void work() {
     for (;;) {

@@ -1,5 +1,8 @@
 #include <catch2/catch.hpp>
 
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <atomic>
 #include <stdexcept>
 #include <thread>
@@ -59,4 +62,25 @@ TEST_CASE("parallel_for calls may nest and come from many threads at once", "[pa
     });
   for (auto& c : callers) c.join();
   CHECK(sum == 4L * 200 * 64);
+}
+
+TEST_CASE("parallel_for works in a forked child of a process that used the pool", "[parallel]") {
+  std::atomic<int> sum{0};
+  parallel_for(0, 16, [&](int lo, int hi) { sum += hi - lo; }, 3);  // the pool exists now
+  REQUIRE(sum == 16);
+  const pid_t pid = ::fork();
+  REQUIRE(pid >= 0);
+  if (pid == 0) {
+    // The child has none of the parent's workers: its calls must still
+    // finish every chunk (the caller claims what no worker takes). The
+    // fresh pool a child starts from also guards against a pool lock held
+    // by a worker at the fork, which this test cannot provoke.
+    std::atomic<int> child_sum{0};
+    parallel_for(0, 100, [&](int lo, int hi) { child_sum += hi - lo; }, 4);
+    ::_exit(child_sum == 100 ? 0 : 1);
+  }
+  int status = 0;
+  REQUIRE(::waitpid(pid, &status, 0) == pid);
+  CHECK(WIFEXITED(status));
+  CHECK(WEXITSTATUS(status) == 0);
 }
