@@ -7,7 +7,9 @@
 // bytes, its FNV-1a hash (to check that a change of the coder's code keeps
 // the bytes), the thread CPU ms of the best encode and decode, and the step
 // count. Options: --size M (256), --levels J (3), --reps N (5), --adaptive
-// (no lazy refinement), --spatial-levels K (2), --wavelet NAME (all three).
+// (no lazy refinement), --spatial-levels K (2), --wavelet NAME (all three),
+// --code-bytes N (0: the whole stream; N: the prefix a budgeted request
+// codes, CodingOptions::code_bytes; the decode then runs the steps it holds).
 
 #include <time.h>
 
@@ -40,6 +42,7 @@ uint64_t fnv1a(const std::vector<uint8_t>& bytes) {
 
 int run(int argc, char** argv) {
   int M = 256, J = 3, reps = 5, spatial = 2;
+  uint64_t code_bytes = 0;
   bool adaptive = false;
   std::string only;
   CLI::App app{"fwvr-coder-profile-bench: the band encoder and decoder alone, for a profiler.",
@@ -52,6 +55,7 @@ int run(int argc, char** argv) {
   app.add_flag("--adaptive", adaptive, "Adaptive refinement bits instead of lazy ones");
   app.add_option("--spatial-levels", spatial, "Spatial DWT levels of A_J (CodingOptions::spatial_levels)")
       ->check(CLI::Range(0, coding::kMaxSpatialLevels));
+  app.add_option("--code-bytes", code_bytes, "Prefix coding: CodingOptions::code_bytes (0: whole stream)");
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
 
   std::printf("wavelet,size,levels,lazy,spatial_levels,stream_bytes,hash,steps,encode_ms,decode_ms\n");
@@ -63,6 +67,7 @@ int run(int argc, char** argv) {
     CodingOptions o;
     o.lazy_refinement = !adaptive;
     o.spatial_levels = spatial;
+    o.code_bytes = code_bytes;
     EncodedView e;
     double encode_ms = 1e300, decode_ms = 1e300;
     for (int r = 0; r < reps; ++r) {
@@ -73,7 +78,7 @@ int run(int argc, char** argv) {
     for (int r = 0; r < reps; ++r) {
       const double t0 = cpu_ms();
       BandDecoder d(e.layout);
-      d.feed(0, e.stream, e.layout.total_steps());
+      d.feed(0, e.stream, e.complete ? e.layout.total_steps() : e.packets.empty() ? 0 : e.packets.back().steps);
       decode_ms = std::min(decode_ms, cpu_ms() - t0);
     }
     std::printf("%s,%d,%d,%d,%d,%zu,%016llx,%llu,%.3f,%.3f\n", wavelet_name(w).c_str(), M, levels, adaptive ? 0 : 1,

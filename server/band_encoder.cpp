@@ -31,17 +31,25 @@ const FftPlan& c2r_plan(int size) {
   return it->second;
 }
 
-// c = c2r(X) / L^2, row-major L x L, into `out` (the input copy and the
-// output buffer are the thread's, reused across bands and views).
-void spatial_coefficients(const HalfSpectrum& band, std::vector<float>& out) {
+// c2r(X), row-major L x L, in the thread's buffer (valid until the next
+// call; the input copy and the output buffer are reused across bands and views).
+const float* spatial_unscaled(const HalfSpectrum& band) {
   const int L = band.size();
   thread_local AlignedVector<cfloat> scratch;
   thread_local AlignedVector<float> real;
   scratch.assign(band.data(), band.data() + band.count());
   real.resize(static_cast<size_t>(L) * L);
   c2r_plan(L).execute_c2r(scratch.data(), real.data());
-  const float inv = 1.f / (static_cast<float>(L) * static_cast<float>(L));
-  out.resize(real.size());
+  return real.data();
+}
+
+float unscaled_factor(int L) { return 1.f / (static_cast<float>(L) * static_cast<float>(L)); }
+
+// c = c2r(X) / L^2, row-major L x L, into `out`.
+void spatial_coefficients(const HalfSpectrum& band, std::vector<float>& out) {
+  const float* real = spatial_unscaled(band);
+  const float inv = unscaled_factor(band.size());
+  out.resize(static_cast<size_t>(band.size()) * band.size());
   for (size_t i = 0; i < out.size(); ++i) out[i] = real[i] * inv;
 }
 
@@ -161,8 +169,15 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   }
   for (size_t b = 0; b < layout.bands.size(); ++b) {
     BandCodingState& s = coder.bands()[b];
+    // c[i] * c_scale is the coefficient: a Fourier band's c2r is scaled by
+    // 1 / L^2 here, in the same float multiply as spatial_coefficients,
+    // instead of in a pass of its own.
+    const float* c = nullptr;
+    float c_scale = 1.f;
     if (b > ext) {
-      spatial_coefficients(band_of(bands, all[b - ext].level, all[b - ext].kind), own);
+      const HalfSpectrum& x = band_of(bands, all[b - ext].level, all[b - ext].kind);
+      c = spatial_unscaled(x);
+      c_scale = unscaled_factor(x.size());
     } else if (K > 0) {
       const coding::SpatialBandRect rect =
           coding::spatial_band_rect(LJ, layout.bands[b].level - J, layout.bands[b].kind);
@@ -171,7 +186,7 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
         std::copy_n(&approx_dwt[static_cast<size_t>(rect.row + r) * LJ + rect.col], rect.size,
                     &own[static_cast<size_t>(r) * rect.size]);
     }
-    const std::vector<float>& c = b == 0 && K == 0 ? approx : own;
+    if (b <= ext) c = b == 0 && K == 0 ? approx.data() : own.data();
     const double inv = 1.0 / static_cast<double>(layout.bands[b].step);
     const int L = s.size;
     const size_t nblocks = static_cast<size_t>(s.blocks) * s.blocks;
@@ -193,7 +208,7 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
         double e = 0;
         for (int col = c0; col < c1; ++col) {
           const size_t i = static_cast<size_t>(r) * L + col;
-          const double u = c[i] * inv;
+          const double u = static_cast<float>(c[i] * c_scale) * inv;
           const double a = std::fabs(u);
           ok &= a < max_u;  // false for NaN too
           const uint32_t q = a < max_u ? static_cast<uint32_t>(a) : 0;
@@ -211,7 +226,8 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
       }
     }
     if (!ok) {
-      for (float v : c) require(std::isfinite(v), "band encoder: a band has a non-finite coefficient");
+      for (size_t i = 0; i < static_cast<size_t>(L) * L; ++i)
+        require(std::isfinite(c[i]), "band encoder: a band has a non-finite coefficient");
       throw Error("band encoder: final PSNR too high for 30 bit-planes");
     }
   }

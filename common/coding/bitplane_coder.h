@@ -53,6 +53,8 @@
 #include <array>
 #include <cassert>
 #include <cstdint>
+#include <memory>
+#include <utility>
 #include <vector>
 
 #if defined(__SSE2__)
@@ -86,6 +88,30 @@ struct DecoderSide {
   [[gnu::always_inline]] static int raw(Cursor& c, int) { return c.decode_raw(); }
 };
 
+// An allocator whose resize() leaves new elements uninitialised (the
+// encoder's per-coefficient arrays are written in full before they are read;
+// zeroing them first cost a memset of the whole view).
+template <class T>
+struct UninitialisedAllocator : std::allocator<T> {
+  template <class U>
+  struct rebind {
+    using other = UninitialisedAllocator<U>;
+  };
+  UninitialisedAllocator() = default;
+  template <class U>
+  UninitialisedAllocator(const UninitialisedAllocator<U>&) {}
+  template <class U>
+  void construct(U* p) {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <class U, class... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+  }
+};
+template <class T>
+using UninitialisedVector = std::vector<T, UninitialisedAllocator<T>>;
+
 struct StepPosition {
   int plane = 0, pass = 0, band = 0, block = 0;
 };
@@ -110,9 +136,10 @@ struct BandCodingState {
   // Offset of bit k of a block from the block's first coefficient in `flags`: (k / 8) stride + k % 8.
   std::array<int32_t, 64> flag_offset{};
   // Encoder only (block-major as value):
-  std::vector<uint32_t> mag;      // blocks^2 x 64: q
-  std::vector<uint8_t> top;       // blocks^2 x 64: bit_width(q), so q >= 2^p is top > p (above_plane)
-  std::vector<double> absu;       // blocks^2 x 64: |u| (double, as the error sum that starts from sum |u|^2)
+  // (resize() leaves them uninitialised; entries outside the band are never read)
+  UninitialisedVector<uint32_t> mag;  // blocks^2 x 64: q
+  UninitialisedVector<uint8_t> top;   // blocks^2 x 64: bit_width(q), so q >= 2^p is top > p (above_plane)
+  UninitialisedVector<double> absu;   // blocks^2 x 64: |u| (double, as the error sum that starts from sum |u|^2)
   std::vector<uint8_t> block_top; // blocks^2: floor(log2(max q)) + 1 over the block (0: all zero)
 
   size_t flag_index(int r, int c) const { return static_cast<size_t>(r + 1) * stride + (c + 1); }
