@@ -14,6 +14,19 @@
 
 #include "common/allocator.h"
 
+// GCC defines __SANITIZE_ADDRESS__; clang (the fuzz and sanitizer build)
+// answers __has_feature(address_sanitizer).
+#if defined(__SANITIZE_ADDRESS__)
+#define FWVR_TEST_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define FWVR_TEST_ASAN 1
+#endif
+#endif
+#ifndef FWVR_TEST_ASAN
+#define FWVR_TEST_ASAN 0
+#endif
+
 namespace fwvr {
 namespace {
 
@@ -62,7 +75,7 @@ long child_faults(bool configure) {
 
 TEST_CASE("configure_allocator: repeated views take their buffers from the heap, not from fresh pages",
           "[allocator]") {
-#if defined(__SANITIZE_ADDRESS__)
+#if FWVR_TEST_ASAN
   WARN("skipped: AddressSanitizer has its own allocator (mallopt is not glibc's)");
   return;
 #endif
