@@ -9,7 +9,9 @@
 // (the toggle counts only the gather's tile walk, not the build). Prints the
 // view's size, the samples inside the spectrum's cell and the extraction's
 // thread CPU ms (meaningless under valgrind; a check that it ran).
-// Options: --n N (256), --kernel K (cubic), --storage S (float), --reps R (1).
+// Options: --n N (256), --kernel K (cubic), --storage S (float), --reps R (1),
+// --threads T (1; with T > 1 the printed ms is the calling thread's CPU time,
+// not the view's).
 
 #include <time.h>
 
@@ -35,7 +37,7 @@ double cpu_ms() {
 }
 
 int run(int argc, char** argv) {
-  int n = 256, reps = 1;
+  int n = 256, reps = 1, threads = 1;
   std::string kernel = "cubic", storage = "float";
   CLI::App app{"fwvr-gather-profile-bench: one build and slice of fwvr-slice-bench's geometry, for a cache simulator.",
                "fwvr-gather-profile-bench"};
@@ -44,6 +46,7 @@ int run(int argc, char** argv) {
   app.add_option("--kernel", kernel, "Interpolation kernel");
   app.add_option("--storage", storage, "Spectrum storage: float, int16, half");
   app.add_option("--reps", reps, "Extractions")->check(CLI::Range(1, 1000));
+  app.add_option("--threads", threads, "Threads of the extraction (the build uses all)")->check(CLI::Range(1, 256));
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
 
   const Volume volume = voxelise_phantom(head_phantom(), {n, n, n});
@@ -72,7 +75,7 @@ int run(int argc, char** argv) {
   double best = 1e300;
   for (int r = 0; r < reps; ++r) {
     const double t0 = cpu_ms();
-    const HalfSpectrum slice = extract_slice(spectrum, rq, 1);
+    const HalfSpectrum slice = extract_slice(spectrum, rq, threads);
     best = std::min(best, cpu_ms() - t0);
     if (slice.count() == 0) return 1;
   }
