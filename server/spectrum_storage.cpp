@@ -219,6 +219,25 @@ bool cpu_has_f16c() {
   return has;
 }
 
+// The two AVX encode loops below share these: 8 floats widened to double
+// (lanes 0-3, 4-7), the squared error of their decoded values added in
+// double, and the lanes' sum in a fixed order.
+[[gnu::target("avx")]] inline void widen8(const float* x, __m256d& lo, __m256d& hi) {
+  const __m256 xf = _mm256_loadu_ps(x);
+  lo = _mm256_cvtps_pd(_mm256_castps256_ps128(xf));
+  hi = _mm256_cvtps_pd(_mm256_extractf128_ps(xf, 1));
+}
+[[gnu::target("avx")]] inline __m256d add_squared_error(__m256d acc, __m256 decoded, __m256d lo, __m256d hi) {
+  const __m256d elo = _mm256_sub_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(decoded)), lo);
+  const __m256d ehi = _mm256_sub_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(decoded, 1)), hi);
+  return _mm256_add_pd(acc, _mm256_add_pd(_mm256_mul_pd(elo, elo), _mm256_mul_pd(ehi, ehi)));
+}
+[[gnu::target("avx")]] inline double lane_sum(__m256d acc) {
+  alignas(32) double a[4];
+  _mm256_store_pd(a, acc);
+  return (a[0] + a[1]) + (a[2] + a[3]);
+}
+
 // encode_half over n components, 8 at a time by F16C (vcvtps2ph with
 // round-to-nearest-even, what Imath's half(float) does).
 [[gnu::target("avx,f16c")]] double encode_half_f16c(const float* x, size_t n, double inv_scale, float scale,
@@ -228,19 +247,14 @@ bool cpu_has_f16c() {
   __m256d acc = _mm256_setzero_pd();
   size_t i = 0;
   for (; i + 8 <= n; i += 8) {
-    const __m256 xf = _mm256_loadu_ps(x + i);
-    const __m256d lo = _mm256_cvtps_pd(_mm256_castps256_ps128(xf)), hi = _mm256_cvtps_pd(_mm256_extractf128_ps(xf, 1));
+    __m256d lo, hi;
+    widen8(x + i, lo, hi);
     const __m256 f = _mm256_set_m128(_mm256_cvtpd_ps(_mm256_mul_pd(hi, inv)), _mm256_cvtpd_ps(_mm256_mul_pd(lo, inv)));
     const __m128i bits = _mm256_cvtps_ph(f, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
     _mm_storeu_si128(reinterpret_cast<__m128i*>(h + i), bits);
-    const __m256 d = _mm256_mul_ps(_mm256_cvtph_ps(bits), sc);
-    const __m256d elo = _mm256_sub_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(d)), lo);
-    const __m256d ehi = _mm256_sub_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(d, 1)), hi);
-    acc = _mm256_add_pd(acc, _mm256_add_pd(_mm256_mul_pd(elo, elo), _mm256_mul_pd(ehi, ehi)));
+    acc = add_squared_error(acc, _mm256_mul_ps(_mm256_cvtph_ps(bits), sc), lo, hi);
   }
-  alignas(32) double a[4];
-  _mm256_store_pd(a, acc);
-  double lost = (a[0] + a[1]) + (a[2] + a[3]);
+  double lost = lane_sum(acc);
   for (; i < n; ++i) lost += encode_half(x[i], inv_scale, scale, h[i]);
   return lost;
 }
@@ -270,19 +284,15 @@ bool cpu_has_avx2() {
   __m256d acc = _mm256_setzero_pd();
   size_t i = 0;
   for (; i + 8 <= n; i += 8) {
-    const __m256 xf = _mm256_loadu_ps(x + i);
-    const __m256d lo = _mm256_cvtps_pd(_mm256_castps256_ps128(xf)), hi = _mm256_cvtps_pd(_mm256_extractf128_ps(xf, 1));
+    __m256d lo, hi;
+    widen8(x + i, lo, hi);
     const __m256d vlo = quantise_int16(lo, off, inv, qlo, qhi), vhi = quantise_int16(hi, off, inv, qlo, qhi);
     const __m128i packed = _mm_packs_epi32(_mm256_cvtpd_epi32(vlo), _mm256_cvtpd_epi32(vhi));
     _mm_storeu_si128(reinterpret_cast<__m128i*>(q + i), packed);
     const __m256 d = _mm256_add_ps(_mm256_mul_ps(_mm256_set_m128(_mm256_cvtpd_ps(vhi), _mm256_cvtpd_ps(vlo)), sc), of);
-    const __m256d elo = _mm256_sub_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(d)), lo);
-    const __m256d ehi = _mm256_sub_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(d, 1)), hi);
-    acc = _mm256_add_pd(acc, _mm256_add_pd(_mm256_mul_pd(elo, elo), _mm256_mul_pd(ehi, ehi)));
+    acc = add_squared_error(acc, d, lo, hi);
   }
-  alignas(32) double a[4];
-  _mm256_store_pd(a, acc);
-  double lost = (a[0] + a[1]) + (a[2] + a[3]);
+  double lost = lane_sum(acc);
   for (; i < n; ++i) lost += encode_int16(x[i], offset, inv_scale, scale, offset_f, q[i]);
   return lost;
 }
