@@ -19,6 +19,7 @@
 #include <cstdio>
 #include <string>
 
+#include "bench/in_cell.h"
 #include "common/cli.h"
 #include "common/geometry.h"
 #include "server/interpolation_kernel.h"
@@ -63,15 +64,7 @@ int run(int argc, char** argv) {
   rq.pixel = 1.0;
   rq.kernel = o.kernel;
   const auto& P = spectrum.padded_dims();
-  const int M = rq.size;
-  double in_cell = 0;  // samples with |kappa_i| <= P_i / 2, as the slice bench counts them
-  for (int r = 0; r <= M; ++r)
-    for (int m1 = 0; m1 <= M / 2; ++m1) {
-      bool in = true;
-      for (int i = 0; i < 3; ++i)
-        in = in && std::abs(P[i] * (m1 * rq.basis.u[i] + (r - M / 2) * rq.basis.v[i]) / (M * rq.pixel)) <= 0.5 * P[i];
-      in_cell += in;
-    }
+  const double in_cell = in_cell_samples(P, rq);
   double best = 1e300;
   for (int r = 0; r < reps; ++r) {
     const double t0 = cpu_ms();
@@ -79,7 +72,7 @@ int run(int argc, char** argv) {
     best = std::min(best, cpu_ms() - t0);
     if (slice.count() == 0) return 1;
   }
-  std::printf("n,P,M,kernel,storage,in_cell_samples,extract_cpu_ms\n%d,%d,%d,%s,%s,%.0f,%.3f\n", n, P[0], M,
+  std::printf("n,P,M,kernel,storage,in_cell_samples,extract_cpu_ms\n%d,%d,%d,%s,%s,%.0f,%.3f\n", n, P[0], rq.size,
               kernel.c_str(), storage.c_str(), in_cell, best);
   return 0;
 }

@@ -29,6 +29,7 @@
 
 #include <sys/resource.h>
 
+#include "bench/in_cell.h"
 #include "common/cli.h"
 #include "common/error.h"
 #include "common/fft.h"
@@ -228,20 +229,7 @@ void run(int repeats, int max_n) {
       o.storage = c.storage;
       o.effort = FftEffort::kEstimate;  // the build is not timed here
       const Spectrum sp = Spectrum::build(vol, o);
-      // Samples inside the cell |kappa_i| <= P_i / 2 (the others cost no gather).
-      double in_cell = 0;
-      {
-        const auto& Pd = sp.padded_dims();
-        for (int r = 0; r <= M; ++r)
-          for (int m1 = 0; m1 <= M / 2; ++m1) {
-            bool in = true;
-            for (int i = 0; i < 3; ++i) {
-              const double kappa = Pd[i] * (m1 * rq.basis.u[i] + (r - M / 2) * rq.basis.v[i]) / (M * rq.pixel);
-              in = in && std::abs(kappa) <= 0.5 * Pd[i];
-            }
-            in_cell += in;
-          }
-      }
+      const double in_cell = in_cell_samples(sp.padded_dims(), rq);
       for (const char* kname : c.kernels) {
         rq.kernel = parse_kernel(kname);
         for (GatherPath path : {GatherPath::kAvx2, GatherPath::kPortable}) {
