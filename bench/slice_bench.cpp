@@ -6,7 +6,10 @@
 // 3-D r2c of P^3 alone; "bare_c2r": FFTW's 2-D c2r of M^2 alone; "slice":
 // extract_slice of an M x M view (oblique direction), ns_per_sample over the
 // (M + 1)(M/2 + 1) samples computed. ratio_c2r / ratio_r2c divide median_ms
-// by the bare transforms measured in the same run. Medians of repeats.
+// by the bare transforms measured in the same run: a pre_ row by the r2c
+// timed between its builds, a slice row by the one-thread c2r timed between
+// its runs (slice rows with one and all threads are interleaved too).
+// Medians of repeats.
 // Column gather (slice rows): "avx2" or "portable" (server/slice_extractor.h),
 // "-" elsewhere; in_cell: the samples inside the spectrum's cell (the rest
 // are zero without a gather), ns_per_cell_sample = median_ms over those.
@@ -139,13 +142,20 @@ void run(int repeats, int max_n) {
     base.effort = FftEffort::kMeasure;
     // Bare transforms of the same sizes, same threads and planner effort.
     const int P = next_fast_size(static_cast<int>(std::ceil(1.2 * n - 1e-9)));
+    // The rows' units are timed again between the rows' own runs (bare_r2c
+    // between builds, bare_c2r between slices), and each row divides by the
+    // median of its own interleaved unit: on this shared VM the speed drifts
+    // by up to 2x over tens of seconds, and a unit timed once at the start
+    // moved the ratios by as much (2026-12-25: cubic 5.4x-14x the c2r in
+    // three runs of the same binary).
     double r2c_ms = 0, c2r_ms = 0;
+    const FftPlan r2c_plan = FftPlan::r2c_3d(P, P, P, FftEffort::kMeasure, all);
+    AlignedVector<float> r2c_in(size_t(P) * P * P, 0.f);
+    AlignedVector<cfloat> r2c_out(size_t(P) * P * (P / 2 + 1));
+    auto time_r2c = [&] { return time_ms([&] { r2c_plan.execute_r2c(r2c_in.data(), r2c_out.data()); }); };
     {
-      const FftPlan plan = FftPlan::r2c_3d(P, P, P, FftEffort::kMeasure, all);
-      AlignedVector<float> in(size_t(P) * P * P, 0.f);
-      AlignedVector<cfloat> out(size_t(P) * P * (P / 2 + 1));
       std::vector<double> t;
-      for (int r = 0; r < repeats; ++r) t.push_back(time_ms([&] { plan.execute_r2c(in.data(), out.data()); }));
+      for (int r = 0; r < repeats; ++r) t.push_back(time_r2c());
       r2c_ms = median(t);
     }
     for (int threads : {1, all}) {
@@ -162,6 +172,13 @@ void run(int repeats, int max_n) {
       row("bare_c2r", n, P, M, "-", "-", threads, ms, 0, ms, r2c_ms);
     }
     row("bare_r2c", n, P, 0, "-", "-", all, r2c_ms, 0, c2r_ms, r2c_ms);
+    const FftPlan c2r_plan = FftPlan::c2r_2d(M, M, FftEffort::kMeasure, 1);
+    AlignedVector<cfloat> c2r_in(size_t(M) * (M / 2 + 1), cfloat(0, 0)), c2r_scratch(c2r_in.size());
+    AlignedVector<float> c2r_out(size_t(M) * M);
+    auto time_c2r = [&] {
+      std::copy(c2r_in.begin(), c2r_in.end(), c2r_scratch.begin());
+      return time_ms([&] { c2r_plan.execute_c2r(c2r_scratch.data(), c2r_out.data()); });
+    };
     // Preprocessing steps (cubic: no weight; kb6: premultiplication weight).
     // Two-byte storages first, so that the peak RSS of the 512^3 rows grows
     // with the storage (see "memory").
@@ -171,9 +188,10 @@ void run(int repeats, int max_n) {
         SpectrumOptions o = base;
         o.kernel = parse_kernel(kname);
         o.storage = st;
-        std::vector<double> pad, weight, fft, store, total;
+        std::vector<double> pad, weight, fft, store, total, unit;
         double held_mib = 0;
         for (int r = 0; r < std::max(3, repeats / 2); ++r) {
+          unit.push_back(time_r2c());
           SpectrumBuildStats s;
           held_mib = Spectrum::build(vol, o, &s).bytes_held() / 1048576.0;
           pad.push_back(s.pad_ms);
@@ -183,11 +201,12 @@ void run(int repeats, int max_n) {
           total.push_back(s.pad_ms + s.weight_ms + s.fft_ms + s.store_ms);
         }
         const std::string sn = storage_name(st);
-        row("pre_pad", n, P, 0, kname, sn, all, median(pad), 0, c2r_ms, r2c_ms);
-        row("pre_weight", n, P, 0, kname, sn, all, median(weight), 0, c2r_ms, r2c_ms);
-        row("pre_fft", n, P, 0, kname, sn, all, median(fft), 0, c2r_ms, r2c_ms);
-        row("pre_store", n, P, 0, kname, sn, all, median(store), 0, c2r_ms, r2c_ms);
-        row("pre_total", n, P, 0, kname, sn, all, median(total), 0, c2r_ms, r2c_ms);
+        const double r2c_here = median(unit);
+        row("pre_pad", n, P, 0, kname, sn, all, median(pad), 0, c2r_ms, r2c_here);
+        row("pre_weight", n, P, 0, kname, sn, all, median(weight), 0, c2r_ms, r2c_here);
+        row("pre_fft", n, P, 0, kname, sn, all, median(fft), 0, c2r_ms, r2c_here);
+        row("pre_store", n, P, 0, kname, sn, all, median(store), 0, c2r_ms, r2c_here);
+        row("pre_total", n, P, 0, kname, sn, all, median(total), 0, c2r_ms, r2c_here);
         if (large && std::string(kname) == "cubic") row("memory", n, P, 0, "-", sn, all, held_mib, peak_rss_mib(), 0, 0);
       }
     }
@@ -236,14 +255,22 @@ void run(int repeats, int max_n) {
           if (!gather_available(path)) continue;
           rq.gather = path;
           const char* gname = path == GatherPath::kAvx2 ? "avx2" : "portable";
-          for (int threads : {1, all}) {
-            if (path == GatherPath::kPortable && threads != 1) continue;
-            std::vector<double> t;
-            (void)extract_slice(sp, rq, threads);  // warm the caches and pages
-            for (int r = 0; r < repeats; ++r) t.push_back(time_ms([&] { (void)extract_slice(sp, rq, threads); }));
-            const double ms = median(t);
-            row("slice", n, sp.padded_dims()[0], M, kname, storage_name(c.storage), threads, ms,
-                ms * 1e6 / samples, c2r_ms, r2c_ms, gname, ms * 1e6 / in_cell);
+          // One thread, all threads and the c2r unit in turn, so that their
+          // ratios come from the same seconds of the run.
+          std::vector<int> counts = {1};
+          if (path == GatherPath::kAvx2 && all > 1) counts.push_back(all);
+          std::vector<std::vector<double>> t(counts.size());
+          std::vector<double> unit;
+          for (int threads : counts) (void)extract_slice(sp, rq, threads);  // warm the caches and pages
+          for (int r = 0; r < repeats; ++r) {
+            unit.push_back(time_c2r());
+            for (size_t i = 0; i < counts.size(); ++i)
+              t[i].push_back(time_ms([&] { (void)extract_slice(sp, rq, counts[i]); }));
+          }
+          for (size_t i = 0; i < counts.size(); ++i) {
+            const double ms = median(t[i]);
+            row("slice", n, sp.padded_dims()[0], M, kname, storage_name(c.storage), counts[i], ms,
+                ms * 1e6 / samples, median(unit), r2c_ms, gname, ms * 1e6 / in_cell);
           }
         }
       }
