@@ -69,7 +69,8 @@ double psnr_of(double range, double mse) {
 
 }  // namespace
 
-EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const CodingOptions& o) {
+EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const CodingOptions& o,
+                        const PacketSink& sink) {
   const auto t0 = std::chrono::steady_clock::now();
   const int M = bands.size, J = bands.levels;
   require(J >= 1, "band encoder: needs J >= 1");
@@ -83,6 +84,8 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   require(std::isfinite(o.target_psnr_db) && o.target_psnr_db >= 0, "band encoder: target PSNR must be >= 0");
   require(o.spatial_levels >= 0 && o.spatial_levels <= coding::kMaxSpatialLevels,
           "band encoder: spatial levels outside 0.." + std::to_string(coding::kMaxSpatialLevels));
+  require(!sink || (o.byte_budget == 0 && o.target_psnr_db == 0 && o.code_bytes == 0 && o.start_byte == 0),
+          "band encoder: a packet sink takes the whole stream (no budget, target, prefix or start byte)");
 
   EncodedView view;
   CodedLayout& layout = view.layout;
@@ -261,12 +264,44 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
     while (usable + 1 < view.marks.size() && view.marks[usable + 1].bytes <= final_bytes) ++usable;
     return view.marks[usable].bytes < o.code_bytes;
   };
+  // The packet that starts at `pos` and may end at `limit`: up to the last
+  // mark <= limit (inside the step when one step alone is longer), labelled
+  // with the last mark <= its end; mark_psnr turns a mark into its PSNR.
+  const auto cut = [&](uint64_t pos, uint64_t limit, auto&& mark_psnr) {
+    const auto last_mark_at_or_below = [&](uint64_t v) {
+      return *std::prev(std::upper_bound(view.marks.begin(), view.marks.end(), v,
+                                         [](uint64_t x, const RateMark& m) { return x < m.bytes; }));
+    };
+    const RateMark& m = last_mark_at_or_below(limit);
+    const uint64_t stop = m.bytes > pos ? m.bytes : limit;  // one step longer than a packet: cut inside it
+    const RateMark& at = last_mark_at_or_below(stop);
+    return CodedPacket{pos, static_cast<uint32_t>(stop - pos), at.steps, static_cast<float>(mark_psnr(at))};
+  };
+  // Streamed (sink): the packet at `next` is the whole stream's as soon as
+  // its bytes are final and the marks up to its limit next + max_payload
+  // can no longer change (a later mark exists: the one at `at`, the
+  // decoder's position after the step just coded, is always beyond the final
+  // bytes). The end of the stream is farther still, so the whole-stream loop
+  // below would cut it with the same limit: the same packet.
+  uint64_t next = 0;
+  bool stopped = false;
+  const auto stream_packets = [&](uint64_t at, uint64_t final_bytes) {
+    const size_t before = view.packets.size();
+    while (next + o.max_payload <= final_bytes && next + o.max_payload < at) {
+      view.packets.push_back(cut(next, next + o.max_payload, [&](const RateMark& m) { return psnr(m.psnr_db); }));
+      next += view.packets.back().length;
+    }
+    if (view.packets.size() == before) return true;
+    stopped = !sink(layout, std::span<const uint8_t>(encoder.out()), std::span<const CodedPacket>(view.packets));
+    return !stopped;
+  };
   // Step by step: a mark after each, and more() before the next.
   if (!coder.finished() && more(encoder.final_bytes())) {
     coder.run(std::numeric_limits<uint64_t>::max(), [&](uint64_t at, uint64_t final_bytes, double err) {
       if (at != view.marks.back().bytes) view.marks.push_back({at, coder.steps_done(), err});
       else view.marks.back().steps = coder.steps_done(), view.marks.back().psnr_db = err;
       if (target_error >= 0 && err <= target_error) stop_bytes = std::min(stop_bytes, at);
+      if (sink && final_bytes >= next + o.max_payload && !stream_packets(at, final_bytes)) return false;
       return more(final_bytes);
     });
   }
@@ -286,28 +321,20 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   require(o.start_byte <= total || !view.complete, "band encoder: start byte beyond the end of the stream");
   uint64_t end = view.complete ? total : view.marks.back().bytes;
   if (o.byte_budget || target_error >= 0) {
-    uint64_t cut = std::min(end, stop_bytes);
+    const uint64_t cut_at = std::min(end, stop_bytes);
     // Largest mark at or below the cut.
-    auto it = std::upper_bound(view.marks.begin(), view.marks.end(), cut,
+    auto it = std::upper_bound(view.marks.begin(), view.marks.end(), cut_at,
                                [](uint64_t v, const RateMark& m) { return v < m.bytes; });
     end = it == view.marks.begin() ? 0 : std::prev(it)->bytes;
   }
-  uint64_t pos = o.start_byte;
-  while (pos < end) {
+  // (A stopped stream keeps the packets it streamed: nothing after them is final.)
+  uint64_t pos = sink ? next : o.start_byte;
+  while (pos < end && !(stopped && !view.complete)) {
     // A prefix stops before the first packet whose limit the prefix's end
     // would cut (the whole stream's packet there may be longer).
     if (o.code_bytes && !view.complete && pos + o.max_payload > end) break;
-    const uint64_t limit = std::min<uint64_t>(pos + o.max_payload, end);
-    auto it = std::upper_bound(view.marks.begin(), view.marks.end(), limit,
-                               [](uint64_t v, const RateMark& m) { return v < m.bytes; });
-    // it - 1: the last mark <= limit.
-    const RateMark& m = *std::prev(it);
-    const uint64_t stop = m.bytes > pos ? m.bytes : limit;  // one step longer than a packet: cut inside it
-    auto jt = std::upper_bound(view.marks.begin(), view.marks.end(), stop,
-                               [](uint64_t v, const RateMark& mk) { return v < mk.bytes; });
-    const RateMark& at = *std::prev(jt);
-    view.packets.push_back({pos, static_cast<uint32_t>(stop - pos), at.steps, static_cast<float>(at.psnr_db)});
-    pos = stop;
+    view.packets.push_back(cut(pos, std::min<uint64_t>(pos + o.max_payload, end), [](const RateMark& m) { return m.psnr_db; }));
+    pos += view.packets.back().length;
   }
   view.encode_ms = ms_since(t0);
   return view;

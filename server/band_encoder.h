@@ -36,6 +36,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <span>
 #include <vector>
 
@@ -106,9 +107,23 @@ struct EncodedView {
   }
 };
 
+// Streamed coding: a whole stream sent while it is coded. Called from
+// encode_view's coding loop each time more packets have become final, with
+// the stream's final bytes so far and every packet cut so far (the same
+// packets, bytes and PSNRs as the whole stream's first ones: a packet is cut
+// once its bytes are final and no later step can change a mark up to its
+// limit). Returns false to stop coding: encode_view then returns at once,
+// with complete = false, the packets streamed and the final bytes.
+// layout is the view's (complete: planes known), as EncodedView.layout.
+using PacketSink = std::function<bool(const coding::CodedLayout& layout, std::span<const uint8_t> bytes,
+                                      std::span<const CodedPacket> packets)>;
+
 // Throws fwvr::Error for bands that do not fit the bank (sizes, J), a non-finite
 // coefficient, options out of range (finest_level, final_psnr_db not in
-// (0, 200], max_payload < 16, start_byte beyond the stream).
-EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const CodingOptions& options);
+// (0, 200], max_payload < 16, start_byte beyond the stream), or a sink with
+// a budget, target, prefix (code_bytes) or start byte. One encode either
+// way: with a sink the stream's bytes and packets are those without.
+EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const CodingOptions& options,
+                        const PacketSink& sink = {});
 
 }  // namespace fwvr
