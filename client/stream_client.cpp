@@ -4,6 +4,7 @@
 #include <boost/asio/write.hpp>
 
 #include <algorithm>
+#include <limits>
 
 #include "common/coding/coded_layout.h"
 #include "common/error.h"
@@ -311,6 +312,7 @@ void StreamClient::begin_view() {
   bands_received_ = 0;
   assembler_.clear();  // a partial band of the superseded view is abandoned
   coded_ = false;
+  stream_open_ = false;
   view_failed_ = false;
   refresh_pending_ = false;
   refreshes_ = 0;
@@ -396,9 +398,13 @@ void StreamClient::handle_coded_header(const v1::ViewHeader& h) {
                 layout.wavelet == parse_wavelet(h.wavelet()) &&
                 layout.finest_level == static_cast<int>(h.finest_level()),
             "coded view: the layout does not match the view header");
-    require(h.resume_offset() <= h.stop_offset() && h.stop_offset() <= h.stream_bytes(),
+    // An open header (version 5) names no length yet: packets run to the
+    // ViewDone, which says where the stream ended.
+    require(h.stream_open() ? h.stream_bytes() == 0 && h.stream_packets() == 0 && h.stop_offset() == 0
+                            : h.resume_offset() <= h.stop_offset() && h.stop_offset() <= h.stream_bytes(),
             "coded view: resume " + std::to_string(h.resume_offset()) + " / stop " + std::to_string(h.stop_offset()) +
-                " / stream " + std::to_string(h.stream_bytes()) + " bytes out of order");
+                " / stream " + std::to_string(h.stream_bytes()) + " bytes out of order" +
+                (h.stream_open() ? " in an open header" : ""));
     ProgressiveImage* image = image_for(layout.wavelet, layout.size, layout.levels);
     if (h.resume_offset() > 0) {
       require(band_decoder_ && decoder_key_ == h.stream_key() && decoder_image_ == image &&
@@ -422,7 +428,8 @@ void StreamClient::handle_coded_header(const v1::ViewHeader& h) {
   header_ = h;
   have_header_ = true;
   coded_ = true;
-  stop_offset_ = h.stop_offset();
+  stream_open_ = h.stream_open();
+  stop_offset_ = stream_open_ ? std::numeric_limits<uint64_t>::max() : h.stop_offset();
   // The first packet is shown at once.
   last_refresh_ = Clock::now() - std::chrono::hours(1);
 }
@@ -454,19 +461,24 @@ void StreamClient::handle_packet(const v1::CodedPacket& packet, const std::funct
   view_payload_ += packet.payload().size();
   psnr_db_ = packet.psnr_db();
   refresh_pending_ = true;
+  last_packet_at_ = now;
+  last_packet_bytes_ = view_bytes_;
   const bool last = band_decoder_->bytes_held() >= stop_offset_;
-  if (last && packets_ > 1) {
-    // Downlink rate: bytes after the first packet over the time they took,
-    // accumulated over views with a decay (so long views weigh more).
-    const double dt = std::chrono::duration<double>(now - first_packet_at_).count();
-    if (dt > 1e-3) {
-      rate_bytes_ = 0.7 * rate_bytes_ + static_cast<double>(view_bytes_ - first_packet_bytes_);
-      rate_seconds_ = 0.7 * rate_seconds_ + dt;
-      rate_bps_ = rate_bytes_ / rate_seconds_;
-    }
-  }
+  if (last) measure_rate();
   if (last || ms_between(last_refresh_, now) >= options_.refresh_ms) {
     refresh(last, on_stage);
+  }
+}
+
+void StreamClient::measure_rate() {
+  if (packets_ <= 1) return;
+  // Downlink rate: bytes after the first packet over the time they took,
+  // accumulated over views with a decay (so long views weigh more).
+  const double dt = std::chrono::duration<double>(last_packet_at_ - first_packet_at_).count();
+  if (dt > 1e-3) {
+    rate_bytes_ = 0.7 * rate_bytes_ + static_cast<double>(last_packet_bytes_ - first_packet_bytes_);
+    rate_seconds_ = 0.7 * rate_seconds_ + dt;
+    rate_bps_ = rate_bytes_ / rate_seconds_;
   }
 }
 
@@ -602,6 +614,27 @@ std::optional<v1::ServerMessage> StreamClient::poll(std::chrono::milliseconds ti
         }
         assembler_.clear();
         if (coded_ && !view_failed_ && !m->view_done().cancelled()) {
+          const v1::ViewDone& done = m->view_done();
+          if (stream_open_) {
+            // The stream's length arrives now: every byte up to it must be held.
+            const uint64_t held = band_decoder_->bytes_held();
+            if (done.stream_end() != done.stream_bytes() || held != done.stream_end()) {
+              view_failed_ = true;
+              band_decoder_.reset();
+              decoder_key_ = 0;
+              throw ProtocolError(v1::ERROR_BAD_FRAME,
+                                  "view " + std::to_string(view_id_) + ": open stream done at " +
+                                      std::to_string(done.stream_end()) + " of " + std::to_string(done.stream_bytes()) +
+                                      " bytes with " + std::to_string(held) +
+                                      " held: packets missing",
+                                  false, view_id_);
+            }
+            stop_offset_ = done.stream_end();
+            header_.set_stream_bytes(done.stream_bytes());
+            header_.set_stream_packets(done.stream_packets());
+            header_.set_stop_offset(done.stream_end());
+            measure_rate();
+          }
           // The view's last picture: at once if packets are waiting, or the
           // held picture when nothing was left to send (everything held, or
           // the target already reached).
@@ -660,6 +693,12 @@ ViewSummary StreamClient::receive_view(uint64_t id, const std::function<void(con
     if (m->has_view_header() && m->view_header().request_id() == id) summary.header = m->view_header();
     if (m->has_view_done() && m->view_done().request_id() == id) {
       summary.done = m->view_done();
+      if (summary.header.stream_open() && !summary.done.cancelled()) {
+        // An open header's length, as the ViewDone says (stream_open stays set).
+        summary.header.set_stream_bytes(summary.done.stream_bytes());
+        summary.header.set_stream_packets(summary.done.stream_packets());
+        summary.header.set_stop_offset(summary.done.stream_end());
+      }
       break;
     }
   }

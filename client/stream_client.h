@@ -26,7 +26,11 @@
 // BandDecoder (client/band_decoder.h) as they arrive; the picture is refined
 // (decoder changes into the ProgressiveImage, one c2r) at most once per
 // options.refresh_ms while packets keep coming, and at once for the view's
-// last packet, each refresh a StageEvent (stage = refresh number). The client
+// last packet, each refresh a StageEvent (stage = refresh number). With
+// version 5 a header may be open (ViewHeader.stream_open: the server sends
+// it before the stream is coded to its end): the view's last picture then
+// comes with its ViewDone, which must end at the bytes held, and
+// ViewSummary.header gets the stream's length from it. The client
 // keeps the decoder of its last coded view and, unless ViewParams.resume is
 // false, tells the server in each request what it holds of that stream
 // (CacheState): a request for the same view (e.g. the settled one after an
@@ -197,6 +201,8 @@ class StreamClient {
   void handle_packet(const v1::CodedPacket& packet, const std::function<void(const StageEvent&)>& on_stage);
   // Coded: refine the picture and report it (last: the view's final one).
   void refresh(bool last, const std::function<void(const StageEvent&)>& on_stage);
+  // The downlink rate from the current view's packets (at its last one).
+  void measure_rate();
   ProgressiveImage* image_for(Wavelet wavelet, int size, int levels);
   // Frames of request `id` are handled when it is the current request (its
   // first frame starts the view: begin_view) or, while a pipelined request
@@ -248,7 +254,8 @@ class StreamClient {
   std::unique_ptr<BandDecoder> band_decoder_;
   uint64_t decoder_key_ = 0;        // stream key of band_decoder_'s bytes
   ProgressiveImage* decoder_image_ = nullptr;  // the picture band_decoder_ refines
-  uint64_t stop_offset_ = 0;
+  uint64_t stop_offset_ = 0;       // open header: no limit until the ViewDone
+  bool stream_open_ = false;        // the header was open (version 5): the ViewDone ends the view
   bool refresh_pending_ = false;
   int refreshes_ = 0;
   int packets_ = 0;
@@ -256,6 +263,8 @@ class StreamClient {
   Clock::time_point last_refresh_;
   Clock::time_point first_packet_at_;
   uint64_t first_packet_bytes_ = 0; // view bytes when the first packet arrived
+  Clock::time_point last_packet_at_;
+  uint64_t last_packet_bytes_ = 0;  // view bytes when the latest packet arrived
   bool header_seen_ = false;        // for the round-trip measurement
   double rate_bps_ = 0;
   double rate_bytes_ = 0, rate_seconds_ = 0;  // decayed sums behind rate_bps_

@@ -1,5 +1,7 @@
 #include "server/coded_view.h"
 
+#include <algorithm>
+
 #include "common/coding/coded_layout.h"
 #include "server/band_encoder.h"
 
@@ -24,12 +26,31 @@ uint64_t prefix_bytes_for(uint64_t held_bytes, uint64_t byte_budget) {
 }
 
 std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const ViewComputation& view,
-                                                     uint64_t code_bytes) {
+                                                     uint64_t code_bytes, const CodedBatchSink& sink) {
   CodingOptions o;
   o.final_psnr_db = kFinalPsnrDb;
   o.finest_level = plan.finest_level;
   o.code_bytes = code_bytes;
-  const EncodedView v = encode_view(view.bands, *shared_filter_bank(plan.wavelet, plan.size), o);
+  PacketSink packet_sink;
+  size_t batched = 0, batch = 1;  // packets handed on, size of the next batch
+  if (sink) {
+    packet_sink = [&](const coding::CodedLayout& layout, std::span<const uint8_t> bytes,
+                      std::span<const CodedPacket> packets) {
+      if (packets.size() - batched < batch) return true;
+      CodedBatch b;
+      const std::vector<uint8_t> l = coding::serialise_layout(layout);
+      b.layout.assign(l.begin(), l.end());
+      b.offset = packets[batched].offset;
+      const uint64_t end = packets.back().offset + packets.back().length;
+      b.bytes.assign(reinterpret_cast<const char*>(bytes.data()) + b.offset, end - b.offset);
+      b.packets.reserve(packets.size() - batched);
+      for (const CodedPacket& p : packets.subspan(batched)) b.packets.push_back({p.offset, p.length, p.steps, p.psnr_db});
+      batched = packets.size();
+      batch = std::min(2 * batch, kMaxBatchPackets);
+      return sink(std::move(b));
+    };
+  }
+  const EncodedView v = encode_view(view.bands, *shared_filter_bank(plan.wavelet, plan.size), o, packet_sink);
   auto out = std::make_shared<CodedStream>();
   out->key = stream_key(plan, coder_name());
   out->coder = coder_name();

@@ -5,7 +5,9 @@
 // session keeps its last one and serves a resumed or repeated request of the
 // same view from it without computing again.
 
+#include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -36,12 +38,34 @@ uint64_t prefix_bytes_for(uint64_t held_bytes, uint64_t byte_budget);
 // Name and version of the coder this build streams with.
 const std::string& coder_name();
 
+// Packets of a streamed encode that became final, in stream order: the
+// batches of one encode, concatenated, are the whole stream's first packets
+// and bytes (protocol v5, docs/protocol.md section 5.2: the header leaves
+// with the first batch).
+struct CodedBatch {
+  std::string layout;               // as CodedStream.layout (every batch)
+  uint64_t offset = 0;              // stream offset of bytes[0]: the end of the previous batch
+  std::string bytes;                // stream bytes [offset, end of the last packet)
+  std::vector<PacketInfo> packets;  // consecutive, the first at `offset`
+};
+// Called from the encode (the pool thread) with each batch; false stops the
+// encode (the stream returned is then a prefix: complete = false,
+// code_bytes = 0, its packets those batched). Batches: the first packet at
+// once, then 2, 4, ... up to kMaxBatchPackets packets each (a batch is one
+// post to the session's strand; 16 packets are ~10 kB, a few ms of coding
+// at 512^2), so a cancel stops the encode within one batch.
+using CodedBatchSink = std::function<bool(CodedBatch batch)>;
+inline constexpr size_t kMaxBatchPackets = 16;
+
 // Encodes the bands of a computed view (plan_view + compute_view). Throws
 // fwvr::Error when the coder refuses the bands.
 // code_bytes > 0 codes only a prefix of at least that many bytes (an
 // interacting request's budget: the whole stream costs 2.5-2.8x the slice at
 // 256², a 2 KB prefix about half of it, docs/results.md).
+// With a sink (code_bytes = 0 only) the whole stream is streamed: the same
+// bytes and packets, handed on in batches while the rest is coded; the
+// packets after the last batch are only in the returned stream.
 std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const ViewComputation& view,
-                                                     uint64_t code_bytes = 0);
+                                                     uint64_t code_bytes = 0, const CodedBatchSink& sink = {});
 
 }  // namespace fwvr

@@ -63,6 +63,13 @@ struct ViewJob {
   PacketRange range;
   size_t next_packet = 0;
   uint32_t packets_sent = 0;
+  // Streamed (version 5): the pool task posts batches of packets while it
+  // codes. `growing` is the stream so far (job.stream points to it until the
+  // whole one arrives); open_header: the header left before the end.
+  bool streaming = false;     // batches arrive and the task is still coding
+  bool open_header = false;
+  bool header_sent = false;
+  std::shared_ptr<CodedStream> growing;
 };
 
 namespace {
@@ -353,12 +360,12 @@ void Session::on_hello(const v1::Hello& hello) {
   if (hello_done_) throw ProtocolError(v1::ERROR_PROTOCOL_STATE, "hello sent twice", true);
   const uint32_t max = hello.max_version();
   const uint32_t min = hello.min_version() ? hello.min_version() : max;
-  const uint32_t chosen = std::min(max, kProtocolVersion);
+  const uint32_t chosen = std::min(max, kServerProtocolVersion);
   if (max == 0 || min > max || chosen < std::max(min, kMinProtocolVersion)) {
     throw ProtocolError(v1::ERROR_UNSUPPORTED_VERSION,
                         "client speaks protocol versions " + std::to_string(min) + ".." + std::to_string(max) +
                             ", this server " + std::to_string(kMinProtocolVersion) + ".." +
-                            std::to_string(kProtocolVersion),
+                            std::to_string(kServerProtocolVersion),
                         true);
   }
   if (!ctx_.options.token.empty()) {
@@ -579,10 +586,14 @@ v1::ServerMessage Session::view_header(const ViewJob& job) const {
   h->set_coding(v1::CODING_EMBEDDED);
   h->set_stream_key(job.key);
   if (!compact) h->set_coder(s.coder);
-  h->set_stream_bytes(s.bytes.size());
-  h->set_stream_packets(static_cast<uint32_t>(s.packets.size()));
   h->set_resume_offset(job.range.resume_offset);
-  h->set_stop_offset(job.range.stop_offset);
+  if (job.open_header) {
+    h->set_stream_open(true);  // length, packets and stop offset follow in the ViewDone
+  } else {
+    h->set_stream_bytes(s.bytes.size());
+    h->set_stream_packets(static_cast<uint32_t>(s.packets.size()));
+    h->set_stop_offset(job.range.stop_offset);
+  }
   h->set_byte_budget(job.byte_budget);
   h->set_target_psnr_db(job.target_psnr_db);
   h->set_layout(s.layout);
@@ -608,7 +619,13 @@ void Session::on_cancel(const v1::Cancel& cancel) {
 // ------------------------------------------------------------------ producing
 
 void Session::pump() {
-  if (closed_ || closing_ || producing_ || !job_ || job_->finished) return;
+  if (closed_ || closing_ || !job_ || job_->finished) return;
+  if (producing_) {
+    // The task in flight may be the current view's streamed encode: its
+    // packets so far are queued meanwhile (a superseding view waits).
+    if (job_->streaming) queue_packets(*job_);
+    return;
+  }
   auto job = job_;
   auto self = shared_from_this();
   if (job->coded) {
@@ -706,14 +723,29 @@ void Session::pump_coded(const std::shared_ptr<ViewJob>& job) {
       auto self = shared_from_this();
       const int threads = ctx_.options.job_threads;
       const auto& hook = ctx_.options.pool_hook;
+      // Version 5 streams a whole-stream request (no budget, no target) as
+      // it is coded; budgeted and target requests, and older clients, get
+      // the header once the stream (or prefix) is coded.
+      const bool streamed = version_ >= kFirstStreamedVersion && job->byte_budget == 0 && job->target_psnr_db <= 0;
       // Catches everything, as the raw path's pool tasks do.
-      asio::post(*ctx_.pool, [self, job, threads, hook, prefix] {
+      asio::post(*ctx_.pool, [self, job, threads, hook, prefix, streamed] {
         std::shared_ptr<const CodedStream> stream;
         try {
           if (!job->cancelled) {
             if (hook) hook("compute", job->plan.request_id);
             job->result = compute_view(job->plan, threads);
-            stream = encode_coded_view(job->plan, *job->result, prefix);
+            CodedBatchSink sink;
+            if (streamed) {
+              sink = [&](CodedBatch batch) {
+                if (job->cancelled) return false;
+                if (hook) hook("coded_batch", job->plan.request_id);
+                asio::post(self->strand_, self->guarded([self, job, batch = std::move(batch)]() mutable {
+                  self->on_coded_batch(job, std::move(batch));
+                }));
+                return !job->cancelled.load();
+              };
+            }
+            stream = encode_coded_view(job->plan, *job->result, prefix, sink);
             job->result->bands = WaveletBands{};  // the stream is all the session keeps
           }
         } catch (const std::exception& e) {
@@ -731,28 +763,75 @@ void Session::pump_coded(const std::shared_ptr<ViewJob>& job) {
       return;
     }
   }
+  if (!queue_packets(*job) || job->streaming || !job->header_sent) return;
+  finish_view(*job, false);
+}
+
+bool Session::queue_packets(ViewJob& job) {
+  if (!job.header_sent) return false;
   // Packets are small (the coder's <= ~600 bytes), so they are queued one by
   // one while they fit under the cap; the writer calls pump() again.
-  const CodedStream& s = *job->stream;
+  const CodedStream& s = *job.stream;
   const size_t cap = ctx_.options.queue_cap_bytes;
   v1::ServerMessage m;
-  while (job->next_packet < job->range.end) {
-    const PacketInfo& info = s.packets[job->next_packet];
-    if (queued_bytes_ + info.size + 64 > band_budget_) return;
+  while (job.next_packet < job.range.end) {
+    const PacketInfo& info = s.packets[job.next_packet];
+    if (queued_bytes_ + info.size + 64 > band_budget_) return false;
     auto* p = m.mutable_packet();
-    p->set_request_id(job->plan.request_id);
-    p->set_index(static_cast<uint32_t>(job->next_packet));
+    p->set_request_id(job.plan.request_id);
+    p->set_index(static_cast<uint32_t>(job.next_packet));
     p->set_offset(info.offset);
     p->set_payload(s.bytes.data() + info.offset, info.size);
     p->set_steps(info.steps);
     p->set_psnr_db(info.psnr_db);
     std::string frame = encode_frame(m, cap);
-    job->bytes_sent += frame.size();
-    push_frame(std::move(frame), job->plan.request_id);
-    job->next_packet++;
-    job->packets_sent++;
+    job.bytes_sent += frame.size();
+    push_frame(std::move(frame), job.plan.request_id);
+    job.next_packet++;
+    job.packets_sent++;
   }
-  finish_view(*job, false);
+  return true;
+}
+
+void Session::on_coded_batch(const std::shared_ptr<ViewJob>& job, CodedBatch batch) {
+  if (job != job_ || job->cancelled || job->finished || closed_ || closing_) return;  // stale: dropped
+  if (!job->growing) {
+    auto g = std::make_shared<CodedStream>();
+    g->key = job->key;
+    g->coder = coder_name();
+    g->layout = std::move(batch.layout);
+    g->complete = false;
+    job->growing = g;
+    job->stream = g;
+    job->streaming = true;
+    job->computed = true;
+  }
+  CodedStream& g = *job->growing;
+  if (batch.offset != g.bytes.size()) {  // a broken invariant of the coder's batches
+    fail(v1::ERROR_INTERNAL, "streamed view: batch at byte " + std::to_string(batch.offset) + " after " +
+                                 std::to_string(g.bytes.size()));
+    return;
+  }
+  g.bytes += batch.bytes;
+  g.packets.insert(g.packets.end(), batch.packets.begin(), batch.packets.end());
+  if (!job->header_sent) {
+    // select_packets' rule for the first packet: the first one the client
+    // does not hold whole. Until it exists, nothing is sent.
+    size_t i = 0;
+    while (i < g.packets.size() && g.packets[i].offset + g.packets[i].size <= job->held_bytes) ++i;
+    if (i == g.packets.size()) return;
+    job->range.first = i;
+    job->range.resume_offset = g.packets[i].offset;
+    job->range.stop = v1::STOP_END;
+    job->next_packet = i;
+    job->open_header = true;
+    const v1::ServerMessage header = view_header(*job);
+    if (!enqueue(header, job->plan.request_id)) return;
+    job->bytes_sent += frame_size(header.ByteSizeLong());
+    job->header_sent = true;
+  }
+  job->range.end = g.packets.size();
+  queue_packets(*job);
 }
 
 // As on_computed, for the coded stream. The handler calls pump() after it
@@ -761,8 +840,18 @@ void Session::pump_coded(const std::shared_ptr<ViewJob>& job) {
 // that left the newer view unstarted, and a client that had half-closed held
 // its session until the idle timeout (found by tests/fuzz session).
 void Session::on_coded_computed(const std::shared_ptr<ViewJob>& job, std::shared_ptr<const CodedStream> stream) {
+  job->streaming = false;
+  job->growing.reset();
   if (!take_computed(job)) return;
   last_stream_ = stream;
+  if (job->header_sent) {
+    // Streamed: the whole stream, whose first packets (and bytes) are those
+    // of the batches; the packets after them are selected now.
+    job->stream = std::move(stream);
+    job->quantise_ms = job->stream->encode_ms;
+    job->range = select_packets(job->stream->packets, job->held_bytes, 0, 0);
+    return;
+  }
   start_stream(*job, std::move(stream));
 }
 
@@ -774,6 +863,7 @@ void Session::start_stream(ViewJob& job, std::shared_ptr<const CodedStream> stre
   job.next_packet = job.range.first;
   const v1::ServerMessage header = view_header(job);
   if (enqueue(header, job.plan.request_id)) job.bytes_sent += frame_size(header.ByteSizeLong());
+  job.header_sent = true;
 }
 
 bool Session::take_computed(const std::shared_ptr<ViewJob>& job) {
@@ -859,6 +949,10 @@ void Session::finish_view(ViewJob& job, bool cancelled) {
     done->set_packets_sent(job.packets_sent);
     done->set_stop(cancelled ? v1::STOP_UNSPECIFIED : job.range.stop);
     done->set_psnr_db(sent_end > 0 ? packets[sent_end - 1].psnr_db : 0.f);
+    if (job.open_header && !cancelled) {
+      done->set_stream_bytes(job.stream->bytes.size());
+      done->set_stream_packets(static_cast<uint32_t>(packets.size()));
+    }
   }
   enqueue(m, job.plan.request_id);
   if (!cancelled) stat_views_++;

@@ -18,7 +18,16 @@
 // A new request supersedes the current one: its job is flagged, its queued
 // frames (chunks) are purged (the frame being written completes; frames are
 // never cut; a band left incomplete is discarded by the client), and no
-// further band of it is produced. Errors: request-level errors
+// further band of it is produced.
+// Streamed coded views (version 5, a request with no budget and no target
+// that no kept stream serves): the pool task that computes and encodes the
+// view posts its packets to the strand in batches as they become final
+// (server/coded_view.h; the pool hook is called with "coded_batch" before
+// each), the first batch sends the header, open (its stream length not
+// known yet), and pump() queues packets under the same cap while the task
+// codes the rest; the ViewDone carries the stream's length. The task checks
+// the job's cancelled flag at every batch, so a superseding request or a
+// cancel ends the encode within one batch. Errors: request-level errors
 // (ProtocolError, not fatal) get an ErrorReply and the session goes on; every
 // other failure, in the reader, a coroutine, a worker-pool task or a handler
 // posted back to the strand, ends in fail(): a fatal ErrorReply when the
@@ -41,6 +50,7 @@
 #include <boost/asio/strand.hpp>
 #include <boost/asio/thread_pool.hpp>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <deque>
@@ -63,6 +73,13 @@
 
 namespace fwvr {
 
+// Protocol version 5 (docs/protocol.md section 5.2): a coded view's header
+// may leave "open", before the stream is coded to its end. The server speaks
+// up to kServerProtocolVersion; common/wire.h's kProtocolVersion, the
+// version clients ask for by default, stays below it until it is raised there.
+inline constexpr uint32_t kFirstStreamedVersion = 5;
+inline constexpr uint32_t kServerProtocolVersion = std::max<uint32_t>(kProtocolVersion, kFirstStreamedVersion);
+
 namespace asio = boost::asio;
 using tcp = asio::ip::tcp;
 
@@ -83,6 +100,7 @@ struct SessionContext {
 
 struct ViewJob;
 struct CodedStream;
+struct CodedBatch;
 
 // What one TLS connection holds for its whole life, charged against the
 // memory budget (SessionContext::memory_used) from the session's
@@ -153,6 +171,10 @@ class Session : public std::enable_shared_from_this<Session> {
   // then queue the selected packets.
   void pump_coded(const std::shared_ptr<ViewJob>& job);
   void on_coded_computed(const std::shared_ptr<ViewJob>& job, std::shared_ptr<const CodedStream> stream);
+  // A streamed view's batch of final packets (server/coded_view.h CodedBatch).
+  void on_coded_batch(const std::shared_ptr<ViewJob>& job, CodedBatch batch);
+  // Queues the job's selected packets while they fit; true when all are queued.
+  bool queue_packets(ViewJob& job);
   void start_stream(ViewJob& job, std::shared_ptr<const CodedStream> stream);
   v1::ServerMessage view_header(const ViewJob& job) const;
   void on_band_encoded(const std::shared_ptr<ViewJob>& job, std::vector<std::string> frames, double ms);
