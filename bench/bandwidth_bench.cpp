@@ -47,7 +47,8 @@
 //                 time to 30..60 dB, and JPEG 2000's bytes for that PSNR (quality
 //                 layers of the same render, interpolated) / rate + round trip + 20 ms,
 //                 with the view's first picture and the server's slice, FWD and
-//                 encode times (ViewDone);
+//                 encode times (ViewDone); the client speaks --protocol (default
+//                 5: the header and first packets leave while the stream is coded);
 //   drag, drag_events  the 10 Hz scripted drag at 128 kbit/s + 50 ms round trip,
 //                 coded (policies pipelined and one_in_flight) and raw
 //                 (one_in_flight) in one run: pictures per second and the
@@ -96,6 +97,7 @@
 #include "server/quantiser.h"
 #include "server/slice_extractor.h"
 #include "server/volume_io.h"
+#include "server/session.h"
 #include "server/stream_server.h"
 #include "server/view_plan.h"
 
@@ -861,7 +863,7 @@ double j2k_bytes_for(const std::vector<std::pair<double, double>>& points, doubl
 // of the same render, interpolated in log bytes) / rate + round trip + 20 ms.
 void ttq_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& s,
                  const std::vector<std::string>& datasets, const std::vector<int>& sizes, const std::string& tmp_dir,
-                 const std::string& prefix) {
+                 const std::string& prefix, uint32_t protocol) {
   Csv curve(prefix, "ttq_curve",
             "dataset,size,kbps,rtt_ms,mode,ms,wire_bytes,stream_bytes,psnr_estimate_db,psnr_render_db,refresh_ms");
   Csv summary(prefix, "ttq",
@@ -883,6 +885,7 @@ void ttq_section(const std::shared_ptr<DatasetRegistry>& registry, const Setup& 
         for (const std::string mode : {"embedded", "raw"}) {
           StreamClientOptions co;
           co.refresh_ms = 0;
+          co.max_version = protocol;
           bench::LoopbackLink link(registry, bench::quiet_server_options(kbps, rtt / 2),
                                    std::chrono::milliseconds(120000), dataset, co);
           p.coding = mode;
@@ -1044,6 +1047,7 @@ int run(int argc, char** argv) {
   double drag_s = 3.0;
   std::string prefix, tmp = "/tmp", dump, only, data = FWVR_DATA_DIR;
   std::vector<int> coded_sizes;
+  uint32_t protocol = kServerProtocolVersion;
   std::vector<std::string> coded_names;
   CLI::App app{"fwvr-bandwidth-bench: progressive streaming over simulated slow links.", "fwvr-bandwidth-bench"};
   setup_app(app);
@@ -1067,6 +1071,9 @@ int run(int argc, char** argv) {
       ->default_str("phantom cthead, phantom with --quick");
   app.add_option("--coded-sizes", coded_sizes, "View sizes of the ttq section")->check(CLI::Range(16, 2048))
       ->default_str("256 512, --size with --quick");
+  app.add_option("--protocol", protocol, "Protocol version of the ttq section's client (5: a coded view's header "
+                 "and first packets leave while the stream is coded; 4: after it)")
+      ->check(CLI::Range(3u, kServerProtocolVersion))->default_str(std::to_string(kServerProtocolVersion));
   app.add_option("--only", only, "That section alone (coded = ttq + drag)")
       ->check(CLI::IsMember({"resume", "interaction", "rd", "ttq", "drag", "coded"}));
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
@@ -1112,7 +1119,7 @@ int run(int argc, char** argv) {
     resume_section(registry, s, quick, prefix);
     return 0;
   }
-  if (only == "ttq" || only == "coded") ttq_section(registry, s, coded_datasets(), coded_sizes, tmp, prefix);
+  if (only == "ttq" || only == "coded") ttq_section(registry, s, coded_datasets(), coded_sizes, tmp, prefix, protocol);
   if (only == "drag" || only == "coded") drag_section(registry, s, coded_datasets(), drag_s, prefix);
   if (only == "ttq" || only == "drag" || only == "coded") return 0;
   if (only == "interaction") {
@@ -1135,7 +1142,7 @@ int run(int argc, char** argv) {
   rd_section(*registry, s, ref, runs.at({10000, 0}), tmp, prefix);
   interaction_section(registry, s, drag_s, quick, prefix);
   resume_section(registry, s, quick, prefix);
-  ttq_section(registry, s, coded_datasets(), coded_sizes, tmp, prefix);
+  ttq_section(registry, s, coded_datasets(), coded_sizes, tmp, prefix, protocol);
   drag_section(registry, s, coded_datasets(), drag_s, prefix);
   return 0;
 }
