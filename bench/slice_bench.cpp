@@ -18,7 +18,8 @@
 // RSS in MiB after that build (getrusage; monotone, so the storages are built
 // smallest first).
 // Usage: fwvr-slice-bench [repeats=7] [max_n=256: 128 skips the 256^3 rows,
-// 512 adds 512^3 -> 1024^2 with a shorter list of cases]
+// 512 adds 512^3 -> 1024^2 with a shorter list of cases] [--pre-only: the
+// bare transforms and preprocessing rows, no slices]
 
 #include <algorithm>
 #include <chrono>
@@ -125,7 +126,7 @@ void row(const char* section, int n, int p, int m, const std::string& kernel, co
   std::fflush(stdout);
 }
 
-void run(int repeats, int max_n) {
+void run(int repeats, int max_n, bool pre_only) {
   init_fft();
   const int all = default_thread_count();
   std::printf("section,N,P,M,kernel,storage,threads,median_ms,ns_per_sample,ratio_c2r,ratio_r2c,gather,"
@@ -210,6 +211,7 @@ void run(int repeats, int max_n) {
         if (large && std::string(kname) == "cubic") row("memory", n, P, 0, "-", sn, all, held_mib, peak_rss_mib(), 0, 0);
       }
     }
+    if (pre_only) continue;
     // Slice extraction per kernel; one spectrum per spatial weight.
     struct Case {
       const char* build_kernel;
@@ -282,12 +284,14 @@ void run(int repeats, int max_n) {
 
 int run_bench(int argc, char** argv) {
   int repeats = 7, max_n = 256;
+  bool pre_only = false;
   CLI::App app{"fwvr-slice-bench: preprocessing and slice extraction timings as CSV on stdout.", "fwvr-slice-bench"};
   fwvr::setup_app(app);
   app.add_option("repeats", repeats, "Timed runs per row (median)")->check(CLI::Range(1, 1000));
   app.add_option("max_n", max_n, "Largest volume N")->check(CLI::IsMember({128, 256, 512}));
+  app.add_flag("--pre-only", pre_only, "Only the bare transforms and the preprocessing rows");
   if (const auto code = fwvr::parse_command_line(app, argc, argv)) return *code;
-  run(repeats, max_n);
+  run(repeats, max_n, pre_only);
   return 0;
 }
 

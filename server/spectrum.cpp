@@ -118,15 +118,30 @@ std::array<std::vector<float>, 3> axis_weights(const KernelSpec& kernel, const s
   return w;
 }
 
-// Runs body(i) for every i in [0, n), indices handed out one at a time
-// from a shared counter (planes cost unequal work: empty ones only a
-// memset), on up to `threads` threads.
-void for_each_index(int n, int threads, const std::function<void(int)>& body) {
+// Runs body(i, scratch) for every i in [0, n), indices handed out one at a
+// time from a shared counter (planes cost unequal work: empty ones only a
+// memset), on up to `threads` threads; each thread gets its own `scratch`
+// of scratch_elements elements (FFTW-aligned, allocated once per thread).
+void for_each_index(int n, int threads, size_t scratch_elements,
+                    const std::function<void(int, cfloat* scratch)>& body) {
   std::atomic<int> next{0};
   const int workers = std::clamp(threads, 1, std::max(n, 1));
   parallel_for(0, workers, [&](int, int) {
-    for (int i; (i = next.fetch_add(1, std::memory_order_relaxed)) < n;) body(i);
+    AlignedVector<cfloat> scratch(scratch_elements);
+    for (int i; (i = next.fetch_add(1, std::memory_order_relaxed)) < n;) body(i, scratch.data());
   }, workers);
+}
+
+// Row pitch (elements) of pass B's slab buffers: the P_x/2 + 1 columns
+// rounded up to whole 64-byte lines, an odd number of them, so that the z
+// transforms' walk down a column visits every L1 set. In the array itself
+// the z stride is a plane, P_y row elements: at P = 320 that is 110 x 4 KiB,
+// so a column's 320 elements fall into one L1 set (12 ways) and, in 2 MiB
+// pages, 8 of the L2's sets (128 lines): the transforms ran from memory.
+int slab_pitch(int px) {
+  int s = (px / 2 + 1 + 7) / 8 * 8;
+  if ((s / 8) % 2 == 0) s += 8;
+  return s;
 }
 
 // The 3-D r2c of step 4 axis by axis, pruned to where the input is nonzero
@@ -140,10 +155,11 @@ void for_each_index(int n, int threads, const std::function<void(int)>& body) {
 //     and r2c-transformed along x while in L1, the others stay zero (their
 //     transform), then the plane is c2c-transformed along y (the plane,
 //     P_y row elements, is L2-sized at P = 320).
-//   pass B (per pair of y-slabs ky, -ky): c2c along z, then each row's
-//     ghost columns from its mirrored row (-kz, -ky), which lies in the
-//     other slab of the pair, and the component range two-byte storage
-//     needs.
+//   pass B (per pair of y-slabs ky, -ky): each slab's P_z rows copied
+//     into a buffer of conflict-free pitch (slab_pitch), c2c along z there,
+//     and copied back with each row's ghost columns from its mirrored row
+//     (-kz, -ky), which lies in the other slab's buffer, measuring on the
+//     way the component range two-byte storage needs.
 // Against FFTW's 3-D r2c on the whole padded grid this skips the x
 // transforms of the (1 - (N/P)^2) zero rows and the y transforms of the
 // (1 - N/P) zero planes, and walks the array twice instead of the pad's
@@ -154,7 +170,7 @@ struct PrunedR2c {
   PrunedR2c(const std::array<int, 3>& P, int row, FftEffort effort)
       : x(FftPlan::r2c_1d_in_place(P[0], effort)),
         y(FftPlan::c2c_1d_many_in_place(P[1], P[0] / 2 + 1, row, 1, -1, effort)),
-        z(FftPlan::c2c_1d_many_in_place(P[2], P[0] / 2 + 1, P[1] * row, 1, -1, effort)) {}
+        z(FftPlan::c2c_1d_many_in_place(P[2], P[0] / 2 + 1, slab_pitch(P[0]), 1, -1, effort)) {}
 };
 
 // Pass A: steps 1-3 (pad, centre: voxel (i, j, k) -> ((i - Nx/2) mod Px,
@@ -170,7 +186,7 @@ void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>,
   const int hx = N[0] / 2, right = N[0] - hx;
   const bool weighted = !w[0].empty();
   const size_t plane = static_cast<size_t>(py) * row;
-  for_each_index(pz, threads, [&](int z) {
+  for_each_index(pz, threads, 0, [&](int z, cfloat*) {
     cfloat* pl = grid + z * plane;
     const int k = source_index(z, N[2], pz);
     if (k < 0) {
@@ -251,40 +267,55 @@ struct SpectrumRange {
 // F(-g) and F(P_x/2 + g) from Hermitian symmetry, in the FFT's array) and,
 // when `range` is set, the component range of the interior. Ghosts that wrap
 // back into [0, P_x/2] (only for tiny P_x) are left for fill_wrapped_ghosts.
+// A slab (P_z rows of P_x/2 + 1 elements, 450 KB at P = 320) is transformed
+// in a per-thread buffer: the pair's two buffers stay in L2 from the copy in
+// to the copy back, which reads and writes every row once, in order.
 void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2c& fft, cfloat* grid, int threads,
                             SpectrumRange* range) {
   const int px = P[0], py = P[1], pz = P[2];
   const int L = StoredSpectrum::kGhostLeft, hw = px / 2 + 1;
   const int right_ghosts = row - L - hw;
   const bool mirrored_ghosts = px / 2 + std::max(L, right_ghosts) < px;
+  const int pitch = slab_pitch(px);
+  const size_t slab = static_cast<size_t>(pz) * pitch;
   auto row_at = [&](int kz, int ky) { return grid + (static_cast<size_t>(kz) * py + ky) * row + L; };
   std::mutex mu;
   float lo_all = std::numeric_limits<float>::max(), hi_all = -lo_all;
   double norm2_all = 0;
   // Work items: ky in [0, P_y/2] with its mirror P_y - ky (ky = 0 and, even
-  // P_y, P_y/2 are their own). Blocks of 4 slabs per plan were measured no
-  // faster (one thread: 40.0 against 40.3 ms for the z transforms at P = 320).
-  for_each_index(py / 2 + 1, threads, [&](int y) {
+  // P_y, P_y/2 are their own).
+  for_each_index(py / 2 + 1, threads, 2 * slab, [&](int y, cfloat* buffers) {
     const int slabs[2] = {y, (py - y) % py};
     const int n_slabs = slabs[1] == y ? 1 : 2;
-    for (int s = 0; s < n_slabs; ++s) fft.z.execute_c2c(row_at(0, slabs[s]), row_at(0, slabs[s]));
+    for (int s = 0; s < n_slabs; ++s) {
+      cfloat* buf = buffers + s * slab;
+      for (int kz = 0; kz < pz; ++kz) std::memcpy(buf + kz * pitch, row_at(kz, slabs[s]), sizeof(cfloat) * hw);
+      fft.z.execute_c2c(buf, buf);
+    }
     float lo = std::numeric_limits<float>::max(), hi = -lo;
     double norm2 = 0;
     for (int s = 0; s < n_slabs; ++s) {
       const int ky = slabs[s];
+      const cfloat* buf = buffers + s * slab;
+      const cfloat* mirror_buf = buffers + (n_slabs - 1 - s) * slab;  // slab -ky
       for (int kz = 0; kz < pz; ++kz) {
-        cfloat* own = row_at(kz, ky);
+        const cfloat* own = buf + kz * pitch;
+        cfloat* out = row_at(kz, ky);
         if (range) {
           double row_norm2 = 0;
           extend_range(own, hw, lo, hi, row_norm2);
           norm2 += 2 * row_norm2 - std::norm(std::complex<double>(own[0])) -
                    (px % 2 == 0 ? std::norm(std::complex<double>(own[hw - 1])) : 0.0);
         }
-        if (!mirrored_ghosts) continue;
-        // F(-g) = conj F(g, -ky, -kz), F(P_x/2 + g) = conj F(P_x - P_x/2 - g, -ky, -kz).
-        const cfloat* mirror = row_at((pz - kz) % pz, (py - ky) % py);
-        for (int g = 1; g <= L; ++g) own[-g] = std::conj(mirror[g]);
-        for (int g = 1; g <= right_ghosts; ++g) own[px / 2 + g] = std::conj(mirror[px - px / 2 - g]);
+        if (mirrored_ghosts) {
+          // F(-g) = conj F(g, -ky, -kz), F(P_x/2 + g) = conj F(P_x - P_x/2 - g, -ky, -kz).
+          const cfloat* mirror = mirror_buf + ((pz - kz) % pz) * pitch;
+          for (int g = 1; g <= L; ++g) out[-g] = std::conj(mirror[g]);
+          std::memcpy(out, own, sizeof(cfloat) * hw);
+          for (int g = 1; g <= right_ghosts; ++g) out[px / 2 + g] = std::conj(mirror[px - px / 2 - g]);
+        } else {
+          std::memcpy(out, own, sizeof(cfloat) * hw);
+        }
       }
     }
     if (range) {
