@@ -132,16 +132,19 @@ void for_each_index(int n, int threads, size_t scratch_elements,
   }, workers);
 }
 
-// Row pitch (elements) of pass B's slab buffers: the P_x/2 + 1 columns
-// rounded up to whole 64-byte lines, an odd number of them, so that the z
-// transforms' walk down a column visits every L1 set. In the array itself
-// the z stride is a plane, P_y row elements: at P = 320 that is 110 x 4 KiB,
-// so a column's 320 elements fall into one L1 set (12 ways) and, in 2 MiB
-// pages, 8 of the L2's sets (128 lines): the transforms ran from memory.
-int slab_pitch(int px) {
-  int s = (px / 2 + 1 + 7) / 8 * 8;
-  if ((s / 8) % 2 == 0) s += 8;
-  return s;
+// Pass B's slab buffers are column-major: element (kx, kz) of a slab at
+// buf[kx depth + kz], so each z transform is contiguous (FFTW's contiguous
+// many-plan took 44 us a slab at P = 320, its buffered plan for columns
+// at a row stride 89 us: it copies them out and back in pairs). The depth
+// is P_z rounded up to whole 64-byte lines, an odd number of them, so that
+// the transposing copies' walk across columns visits every L1 set. (In the
+// array the z stride is a plane, P_y row elements: at P = 320 that is
+// 110 x 4 KiB, a column's 320 elements in one L1 set and, in 2 MiB pages,
+// 8 of the L2's sets: in place, the z transforms ran from memory.)
+int slab_depth(int pz) {
+  int d = (pz + 7) / 8 * 8;
+  if ((d / 8) % 2 == 0) d += 8;
+  return d;
 }
 
 // The 3-D r2c of step 4 axis by axis, pruned to where the input is nonzero
@@ -156,8 +159,8 @@ int slab_pitch(int px) {
 //     transform), then the plane is c2c-transformed along y (the plane,
 //     P_y row elements, is L2-sized at P = 320).
 //   pass B (per pair of y-slabs ky, -ky): each slab's P_z rows copied
-//     into a buffer of conflict-free pitch (slab_pitch), c2c along z there,
-//     and copied back with each row's ghost columns from its mirrored row
+//     into a column-major buffer (slab_depth), c2c along z there, and
+//     copied back with each row's ghost columns from its mirrored row
 //     (-kz, -ky), which lies in the other slab's buffer, measuring on the
 //     way the component range two-byte storage needs.
 // Against FFTW's 3-D r2c on the whole padded grid this skips the x
@@ -170,7 +173,7 @@ struct PrunedR2c {
   PrunedR2c(const std::array<int, 3>& P, int row, FftEffort effort)
       : x(FftPlan::r2c_1d_in_place(P[0], effort)),
         y(FftPlan::c2c_1d_many_in_place(P[1], P[0] / 2 + 1, row, 1, -1, effort)),
-        z(FftPlan::c2c_1d_many_in_place(P[2], P[0] / 2 + 1, slab_pitch(P[0]), 1, -1, effort)) {}
+        z(FftPlan::c2c_1d_many_in_place(P[2], P[0] / 2 + 1, 1, slab_depth(P[2]), -1, effort)) {}
 };
 
 // Pass A: steps 1-3 (pad, centre: voxel (i, j, k) -> ((i - Nx/2) mod Px,
@@ -263,6 +266,47 @@ struct SpectrumRange {
   double norm2 = 0;
 };
 
+bool cpu_has_avx() {
+  static const bool has = __builtin_cpu_supports("avx");
+  return has;
+}
+
+// d[j d_step + i] = s[i s_step + j] for i, j < 4 (steps in elements): one
+// 4 x 4 tile of complex floats transposed, as doubles, in registers.
+[[gnu::target("avx")]] inline void transpose_tile_avx(const cfloat* s, size_t s_step, cfloat* d, size_t d_step) {
+  const double* sd = reinterpret_cast<const double*>(s);
+  double* dd = reinterpret_cast<double*>(d);
+  const __m256d r0 = _mm256_loadu_pd(sd), r1 = _mm256_loadu_pd(sd + s_step), r2 = _mm256_loadu_pd(sd + 2 * s_step),
+                r3 = _mm256_loadu_pd(sd + 3 * s_step);
+  const __m256d t0 = _mm256_unpacklo_pd(r0, r1), t1 = _mm256_unpackhi_pd(r0, r1);  // a0 b0 a2 b2, a1 b1 a3 b3
+  const __m256d t2 = _mm256_unpacklo_pd(r2, r3), t3 = _mm256_unpackhi_pd(r2, r3);
+  _mm256_storeu_pd(dd, _mm256_permute2f128_pd(t0, t2, 0x20));
+  _mm256_storeu_pd(dd + d_step, _mm256_permute2f128_pd(t1, t3, 0x20));
+  _mm256_storeu_pd(dd + 2 * d_step, _mm256_permute2f128_pd(t0, t2, 0x31));
+  _mm256_storeu_pd(dd + 3 * d_step, _mm256_permute2f128_pd(t1, t3, 0x31));
+}
+
+// d[j d_step + i] = s[i s_step + j] for i < m, j < n: m rows of s
+// transposed into m columns of d, by 4 x 4 tiles (AVX) where whole.
+[[gnu::target("avx")]] void transpose_block_avx(const cfloat* s, size_t s_step, cfloat* d, size_t d_step, int m,
+                                                int n) {
+  int i = 0;
+  for (; i + 4 <= m; i += 4) {
+    int j = 0;
+    for (; j + 4 <= n; j += 4) transpose_tile_avx(s + i * s_step + j, s_step, d + j * d_step + i, d_step);
+    for (; j < n; ++j)
+      for (int t = i; t < i + 4; ++t) d[j * d_step + t] = s[t * s_step + j];
+  }
+  for (; i < m; ++i)
+    for (int j = 0; j < n; ++j) d[j * d_step + i] = s[i * s_step + j];
+}
+
+void transpose_block(const cfloat* s, size_t s_step, cfloat* d, size_t d_step, int m, int n, bool avx) {
+  if (avx) return transpose_block_avx(s, s_step, d, d_step, m, n);
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < m; ++i) d[j * d_step + i] = s[i * s_step + j];
+}
+
 // Pass B: the z transforms, the ghost columns (step 5's symmetric part:
 // F(-g) and F(P_x/2 + g) from Hermitian symmetry, in the FFT's array) and,
 // when `range` is set, the component range of the interior. Ghosts that wrap
@@ -276,20 +320,25 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
   const int L = StoredSpectrum::kGhostLeft, hw = px / 2 + 1;
   const int right_ghosts = row - L - hw;
   const bool mirrored_ghosts = px / 2 + std::max(L, right_ghosts) < px;
-  const int pitch = slab_pitch(px);
-  const size_t slab = static_cast<size_t>(pz) * pitch;
+  const int depth = slab_depth(pz);
+  const size_t slab = static_cast<size_t>(hw) * depth;
   auto row_at = [&](int kz, int ky) { return grid + (static_cast<size_t>(kz) * py + ky) * row + L; };
   std::mutex mu;
   float lo_all = std::numeric_limits<float>::max(), hi_all = -lo_all;
   double norm2_all = 0;
+  const size_t zstep = static_cast<size_t>(py) * row;  // from row (kz, ky) to (kz + 1, ky)
+  const bool avx = cpu_has_avx();
   // Work items: ky in [0, P_y/2] with its mirror P_y - ky (ky = 0 and, even
-  // P_y, P_y/2 are their own).
+  // P_y, P_y/2 are their own). The copies go by 4 rows kz at a time, across
+  // all columns: full rows of the array, a 32-byte part of each buffer
+  // column (its lines stay in L1 for the next 4 rows).
   for_each_index(py / 2 + 1, threads, 2 * slab, [&](int y, cfloat* buffers) {
     const int slabs[2] = {y, (py - y) % py};
     const int n_slabs = slabs[1] == y ? 1 : 2;
     for (int s = 0; s < n_slabs; ++s) {
       cfloat* buf = buffers + s * slab;
-      for (int kz = 0; kz < pz; ++kz) std::memcpy(buf + kz * pitch, row_at(kz, slabs[s]), sizeof(cfloat) * hw);
+      for (int kz0 = 0; kz0 < pz; kz0 += 4)  // buf[x depth + kz] = row(kz)[x]
+        transpose_block(row_at(kz0, slabs[s]), zstep, buf + kz0, depth, std::min(4, pz - kz0), hw, avx);
       fft.z.execute_c2c(buf, buf);
     }
     float lo = std::numeric_limits<float>::max(), hi = -lo;
@@ -298,23 +347,24 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
       const int ky = slabs[s];
       const cfloat* buf = buffers + s * slab;
       const cfloat* mirror_buf = buffers + (n_slabs - 1 - s) * slab;  // slab -ky
-      for (int kz = 0; kz < pz; ++kz) {
-        const cfloat* own = buf + kz * pitch;
-        cfloat* out = row_at(kz, ky);
-        if (range) {
-          double row_norm2 = 0;
-          extend_range(own, hw, lo, hi, row_norm2);
-          norm2 += 2 * row_norm2 - std::norm(std::complex<double>(own[0])) -
-                   (px % 2 == 0 ? std::norm(std::complex<double>(own[hw - 1])) : 0.0);
-        }
-        if (mirrored_ghosts) {
-          // F(-g) = conj F(g, -ky, -kz), F(P_x/2 + g) = conj F(P_x - P_x/2 - g, -ky, -kz).
-          const cfloat* mirror = mirror_buf + ((pz - kz) % pz) * pitch;
-          for (int g = 1; g <= L; ++g) out[-g] = std::conj(mirror[g]);
-          std::memcpy(out, own, sizeof(cfloat) * hw);
-          for (int g = 1; g <= right_ghosts; ++g) out[px / 2 + g] = std::conj(mirror[px - px / 2 - g]);
-        } else {
-          std::memcpy(out, own, sizeof(cfloat) * hw);
+      for (int kz0 = 0; kz0 < pz; kz0 += 4) {
+        const int kn = std::min(4, pz - kz0);
+        transpose_block(buf + kz0, depth, row_at(kz0, ky), zstep, hw, kn, avx);  // row(kz)[x] = buf[x depth + kz]
+        for (int i = 0; i < kn; ++i) {
+          cfloat* own = row_at(kz0 + i, ky);
+          if (mirrored_ghosts) {
+            // F(-g) = conj F(g, -ky, -kz), F(P_x/2 + g) = conj F(P_x - P_x/2 - g, -ky, -kz).
+            const cfloat* mirror = mirror_buf + (pz - kz0 - i) % pz;  // column kx at mirror[kx depth]
+            for (int g = 1; g <= L; ++g) own[-g] = std::conj(mirror[static_cast<size_t>(g) * depth]);
+            for (int g = 1; g <= right_ghosts; ++g)
+              own[px / 2 + g] = std::conj(mirror[static_cast<size_t>(px - px / 2 - g) * depth]);
+          }
+          if (range) {
+            double row_norm2 = 0;
+            extend_range(own, hw, lo, hi, row_norm2);
+            norm2 += 2 * row_norm2 - std::norm(std::complex<double>(own[0])) -
+                     (px % 2 == 0 ? std::norm(std::complex<double>(own[hw - 1])) : 0.0);
+          }
         }
       }
     }
