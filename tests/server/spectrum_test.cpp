@@ -411,6 +411,46 @@ TEST_CASE("encode_row stores the bits encode() stores and returns their squared 
   }
 }
 
+TEST_CASE("two-byte storage holds encode() of the float build's values, bit for bit", "[spectrum][storage]") {
+  // The build measures the component range in pass B and encodes the
+  // finished float array, ghosts included (server/spectrum.cpp). Reference:
+  // the float build of the same volume (same plans and code, so the same
+  // values), its range taken as pass B takes it (re, -|im|, |im| over
+  // kx in [0, P_x/2]), and every whole row encoded into a separate
+  // StoredSpectrum. 40 x 36 x 32 has an fftwf_malloc array, 80^3 (P = 96,
+  // 4.5 MiB) a 2 MiB-page mapping. A range missing one row, or an element
+  // encoded from a stale or unfinished value, differs by more than a bit.
+  for (const std::array<int, 3> n : {std::array<int, 3>{40, 36, 32}, std::array<int, 3>{80, 80, 80}}) {
+    const Volume v = random_volume(n, {1, 1, 1}, 13);
+    const Spectrum sf = Spectrum::build(v, options_for("kb6", 0.2, SpectrumStorage::kFloat32, 2));
+    const StoredSpectrum& f = sf.stored();
+    const auto P = sf.padded_dims();
+    const int hw = P[0] / 2 + 1;
+    float lo = std::numeric_limits<float>::max(), hi = -lo;
+    for (int kz = 0; kz < P[2]; ++kz)
+      for (int ky = 0; ky < P[1]; ++ky)
+        for (int kx = 0; kx < hw; ++kx) {
+          const cfloat c = f.decode(f.element(kx, ky, kz));
+          lo = std::min({lo, c.real(), -std::abs(c.imag())});
+          hi = std::max({hi, c.real(), std::abs(c.imag())});
+        }
+    for (SpectrumStorage st : {SpectrumStorage::kInt16, SpectrumStorage::kHalf}) {
+      INFO("N " << n[0] << " storage " << storage_name(st));
+      const Spectrum s2 = Spectrum::build(v, options_for("kb6", 0.2, st, 2));
+      StoredSpectrum ref(P, st, lo, hi);
+      CHECK(s2.stored().scale() == ref.scale());
+      CHECK(s2.stored().offset() == ref.offset());
+      const float* values = static_cast<const float*>(f.values());
+      for (int r = 0; r < P[1] * P[2]; ++r)
+        ref.encode_row(static_cast<size_t>(r) * f.row_len(),
+                       reinterpret_cast<const cfloat*>(values) + static_cast<size_t>(r) * f.row_len(), f.row_len());
+      REQUIRE(s2.stored().value_bytes() == ref.value_bytes());
+      CHECK(std::memcmp(s2.stored().values(), ref.values(), ref.value_bytes()) == 0);
+      CHECK(s2.bytes_held() == ref.bytes_held());
+    }
+  }
+}
+
 TEST_CASE("storage names", "[spectrum]") {
   for (const auto& n : storage_names()) CHECK(storage_name(parse_storage(n)) == n);
   CHECK(parse_storage("float32") == SpectrumStorage::kFloat32);
