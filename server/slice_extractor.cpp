@@ -9,8 +9,6 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <memory>
-#include <new>
 #include <type_traits>
 #include <vector>
 
@@ -341,17 +339,54 @@ struct Avx2Gather {
   }
 };
 
-// Samples the tile rows [lo, hi) into raw: raw[(m2 + M/2) * (M/2 + 1) + m1]
-// for m1 in [0, M/2], m2 in [-M/2, M/2]; kappa = m1 a + m2 b. Software
-// pipeline over blocks (one tile row, <= kTile samples): the taps of block j
-// are prepared and their rows prefetched while block j - 1 is gathered, so
-// the cache misses of a block overlap the arithmetic of the previous one.
+// Where the samples S(m1, m2) of the half plane go (m1 in [0, M/2],
+// m2 in [-M/2, M/2]): straight into A_0's rows as (sx sy sz / s^2)
+// (-1)^(m1 + m2) S, row k2 = m2 mod M, for m1 < M/2 and |m2| < M/2; the
+// samples that A_0 holds only as averages of two (the Nyquist row from
+// m2 = -M/2 and +M/2, the Nyquist column m1 = M/2) go unscaled to small
+// side arrays that extract_slice combines after the walk.
+struct SliceOut {
+  int M = 0;
+  float scale = 0;
+  cfloat* a0 = nullptr;      // HalfSpectrum data, rows of M/2 + 1
+  cfloat* col = nullptr;     // col[m2 + M/2] = S(M/2, m2), M + 1 entries
+  cfloat* bottom = nullptr;  // bottom[m1] = S(m1, -M/2), m1 < M/2
+  cfloat* top = nullptr;     // top[m1] = S(m1, +M/2), m1 < M/2
+
+  // The samples m1 in [c0, c0 + n) of plane row r = m2 + M/2.
+  void put(int r, int c0, int n, const cfloat* s) const {
+    const int h = M / 2;
+    const int n_in = std::min(n, h - c0);  // those with m1 < M/2
+    if (n_in < n) col[r] = s[n - 1];       // a block ends at the last column
+    if (r == 0 || r == M) {
+      std::copy(s, s + n_in, (r == 0 ? bottom : top) + c0);
+      return;
+    }
+    const int k2 = r < h ? r + h : r - h;  // (m2 + M) mod M
+    cfloat* row = a0 + static_cast<size_t>(k2) * (h + 1) + c0;
+    // (-1)^(m1 + m2) = (-1)^(m1 + k2), as M is even.
+    const float first = (c0 + k2) & 1 ? -scale : scale;
+    for (int i = 0; i < n_in; ++i) row[i] = (i & 1 ? -first : first) * s[i];
+  }
+};
+
+// Samples the tile rows [lo, hi) into out (SliceOut); kappa = m1 a + m2 b.
+// Software pipeline over blocks (one tile row, <= kTile samples): the taps
+// of block j are prepared and their rows prefetched while block j - 1 is
+// gathered, so the cache misses of a block overlap the arithmetic of the
+// previous one.
 template <int W, int D, SpectrumStorage S, class Gather>
-inline void walk_tiles(const Context& c, int M, const double* a, const double* b, int lo, int hi, cfloat* raw) {
+inline void walk_tiles(const Context& c, int M, const double* a, const double* b, int lo, int hi,
+                       const SliceOut& out) {
   const int cols = M / 2 + 1, rows = M + 1;
   Taps<W> taps[2][kTile];
-  cfloat* pending_out = nullptr;
-  int pending_n = 0, slot = 0;
+  cfloat samples[kTile];
+  int pending_r = 0, pending_c0 = 0, pending_n = 0, slot = 0;
+  auto flush = [&](const Taps<W>* prev) {
+    for (int i = 0; i < pending_n; ++i)
+      samples[i] = prev[i].outside ? cfloat(0.f, 0.f) : Gather::template gather<W, S>(c, prev[i]);
+    out.put(pending_r, pending_c0, pending_n, samples);
+  };
   for (int ty = lo; ty < hi; ++ty) {
     const int r0 = ty * kTile, r1 = std::min(rows, r0 + kTile);
     for (int c0 = 0; c0 < cols; c0 += kTile) {
@@ -366,31 +401,29 @@ inline void walk_tiles(const Context& c, int M, const double* a, const double* b
           prepare_row_avx2<W, D>(c, k0, a, c0, c1, next);
         for (int i = 0; i < c1 - c0; ++i)
           if (!next[i].outside) prefetch<W, S>(c, next[i]);
-        const Taps<W>* prev = taps[slot ^ 1];
-        for (int i = 0; i < pending_n; ++i)
-          pending_out[i] = prev[i].outside ? cfloat(0.f, 0.f) : Gather::template gather<W, S>(c, prev[i]);
-        pending_out = raw + static_cast<size_t>(r) * cols + c0;
+        if (pending_n) flush(taps[slot ^ 1]);
+        pending_r = r;
+        pending_c0 = c0;
         pending_n = c1 - c0;
         slot ^= 1;
       }
     }
   }
-  const Taps<W>* prev = taps[slot ^ 1];
-  for (int i = 0; i < pending_n; ++i)
-    pending_out[i] = prev[i].outside ? cfloat(0.f, 0.f) : Gather::template gather<W, S>(c, prev[i]);
+  if (pending_n) flush(taps[slot ^ 1]);
 }
 
 template <int W, int D, SpectrumStorage S>
-void tiles_portable(const Context& c, int M, const double* a, const double* b, int lo, int hi, cfloat* raw) {
-  walk_tiles<W, D, S, PortableGather>(c, M, a, b, lo, hi, raw);
+void tiles_portable(const Context& c, int M, const double* a, const double* b, int lo, int hi,
+                    const SliceOut& out) {
+  walk_tiles<W, D, S, PortableGather>(c, M, a, b, lo, hi, out);
 }
 
 // flatten: the walk and the gather inlined here, compiled for AVX2
 // (prepare_row stays a call: noinline).
 template <int W, int D, SpectrumStorage S>
 [[FWVR_AVX2, gnu::flatten]] void tiles_avx2(const Context& c, int M, const double* a, const double* b, int lo,
-                                            int hi, cfloat* raw) {
-  walk_tiles<W, D, S, Avx2Gather>(c, M, a, b, lo, hi, raw);
+                                            int hi, const SliceOut& out) {
+  walk_tiles<W, D, S, Avx2Gather>(c, M, a, b, lo, hi, out);
 }
 
 template <int W, int D, SpectrumStorage S>
@@ -411,12 +444,7 @@ template <int W, int D, SpectrumStorage S>
 
 #undef FWVR_AVX2
 
-// Frees the uninitialised sample buffer of extract_slice.
-struct RawFree {
-  void operator()(cfloat* p) const { ::operator delete(p); }
-};
-
-using TileFn = void (*)(const Context&, int, const double*, const double*, int, int, cfloat*);
+using TileFn = void (*)(const Context&, int, const double*, const double*, int, int, const SliceOut&);
 using SampleFn = cfloat (*)(const Context&, const double*);
 
 bool cpu_has_avx2() {
@@ -517,12 +545,20 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
     a[i] = f * u[i];
     b[i] = f * v[i];
   }
-  const int cols = M / 2 + 1, rows = M + 1;
-  // Every sample is written by the tile walk (zero outside the band limit):
-  // no zero fill (1 MiB at M = 512, on one thread, before the threads start).
-  const std::unique_ptr<cfloat[], RawFree> raw_owner(
-      static_cast<cfloat*>(::operator new(sizeof(cfloat) * static_cast<size_t>(rows) * cols)));
-  cfloat* const raw = raw_owner.get();
+  const int rows = M + 1, h = M / 2;
+  // A_0 = (sx sy sz / s^2) (-1)^(m1 + m2) S(m), written by the tile walk
+  // (SliceOut: every sample, zero beyond the band limit), except the
+  // Nyquist row and column, assembled below from the side arrays.
+  const float scale = static_cast<float>(spectrum.voxel_volume() / (request.pixel * request.pixel));
+  HalfSpectrum out(M);
+  std::vector<cfloat> side(static_cast<size_t>(rows) + 2 * h);
+  SliceOut so;
+  so.M = M;
+  so.scale = scale;
+  so.a0 = out.data();
+  so.col = side.data();
+  so.bottom = so.col + rows;
+  so.top = so.bottom + h;
   // Tile rows handed out one at a time: their cost varies (rows beyond the
   // band limit are nearly free), so a static split would leave a thread idle.
   // They go from the centre row (m2 = 0) outwards: the in-cell part of the
@@ -543,32 +579,24 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
   parallel_for(0, workers, [&](int, int) {
     for (int i; (i = next.fetch_add(1, std::memory_order_relaxed)) < tile_rows;) {
       const int ty = nth_row(i);
-      tf(c, M, a, b, ty, ty + 1, raw);
+      tf(c, M, a, b, ty, ty + 1, so);
     }
   }, workers);
 
-  // Assemble A_0 = (sx sy sz / s^2) (-1)^(m1 + m2) S(m) with the Nyquist
-  // averages; S(m) at raw[(m2 + M/2) * cols + m1].
-  // Samples beyond the band limit are already zero in raw.
-  auto S = [&](int m1, int m2) { return raw[static_cast<size_t>(m2 + M / 2) * cols + m1]; };
-  const float scale = static_cast<float>(spectrum.voxel_volume() / (request.pixel * request.pixel));
-  const int h = M / 2;
-  HalfSpectrum out(M);
-  parallel_for(0, M, [&](int lo, int hi) {
-    for (int k2 = lo; k2 < hi; ++k2) {
-      const int m2 = k2 < h ? k2 : k2 - M;
-      cfloat* row = out.row(k2);
-      for (int k1 = 0; k1 < h; ++k1) {
-        const cfloat x = k2 == h ? 0.5f * (S(k1, h) + S(k1, -h)) : S(k1, m2);
-        row[k1] = ((k1 + k2) & 1 ? -scale : scale) * x;
-      }
-      // Column m1 = -M/2: average of S(M/2, m2) and S(-M/2, m2) = conj(S(M/2, -m2)).
-      // The corner (-M/2, -M/2) is its own partner: the average of S(-M/2, -M/2)
-      // and S(M/2, M/2), i.e. Re S(M/2, M/2), as in the full complex array.
-      const cfloat x = k2 == h ? cfloat(S(h, h).real(), 0.f) : 0.5f * (S(h, m2) + std::conj(S(h, -m2)));
-      row[h] = ((h + k2) & 1 ? -scale : scale) * x;
-    }
-  }, threads, 16);
+  // The Nyquist row k2 = M/2: the average of S(m1, -M/2) and S(m1, M/2).
+  // Column m1 = -M/2: average of S(M/2, m2) and S(-M/2, m2) = conj(S(M/2, -m2)).
+  // The corner (-M/2, -M/2) is its own partner: the average of S(-M/2, -M/2)
+  // and S(M/2, M/2), i.e. Re S(M/2, M/2), as in the full complex array.
+  auto col = [&](int m2) { return so.col[m2 + h]; };
+  {
+    cfloat* row = out.row(h);
+    for (int k1 = 0; k1 < h; ++k1) row[k1] = ((k1 + h) & 1 ? -scale : scale) * (0.5f * (so.top[k1] + so.bottom[k1]));
+  }
+  for (int k2 = 0; k2 < M; ++k2) {
+    const int m2 = k2 < h ? k2 : k2 - M;
+    const cfloat x = k2 == h ? cfloat(col(h).real(), 0.f) : 0.5f * (col(m2) + std::conj(col(-m2)));
+    out.row(k2)[h] = ((h + k2) & 1 ? -scale : scale) * x;
+  }
   // Column k1 = 0 is self-conjugate: S(0, m2) and S(0, -m2) were interpolated
   // separately (differences at float rounding); make them exact conjugates.
   for (int k2 = 0; k2 <= h; ++k2) {

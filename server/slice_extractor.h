@@ -21,7 +21,11 @@
 // branch on the taps), then the separable W^3 sum over the ghosted rows:
 // sum_z wz sum_y wy (row of W x taps), the x weights applied once at the end.
 // Software pipeline: the taps of the next 16 samples are prepared and their
-// rows prefetched while the current 16 are gathered. The decoding map of
+// rows prefetched while the current 16 are gathered. Each sample goes into
+// A_0 as soon as it is gathered, sign and scale applied (no buffer of raw
+// samples, no second pass over the plane, one parallel call per view); the
+// Nyquist row and column, averages of two samples, are formed after the
+// walk from small side arrays. The decoding map of
 // int16 / half storage (server/spectrum_storage.h) is applied once per
 // sample, as the sum is linear.
 //

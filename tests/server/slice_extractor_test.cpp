@@ -699,3 +699,75 @@ TEST_CASE("band limit: zero outside the fundamental cell, periodic DFT inside", 
   CHECK(zeros > 100);
   CHECK(kept > 100);
 }
+
+TEST_CASE("every sample lands where the header's formula puts it, bit for bit", "[slice]") {
+  // extract_slice writes A_0 = (sx sy sz / s^2) (-1)^(m1 + m2) S(m) into the
+  // rows as it gathers, with the Nyquist row and column and column 0 as
+  // averages (slice_extractor.h). Rebuilt here from sample_spectrum (the same
+  // tap code, kappa formed by the same double operations m2 b + m1 a, the
+  // band limit applied by the test) with the same float operations, every
+  // element must agree exactly: sizes whose last column block holds m1 = M/2
+  // with others (M = 50, 34) or alone (M = 32), both gathers, 1 and 3 threads.
+  const Volume vol = random_volume({19, 16, 13}, {1.0, 0.9, 1.2}, 41);
+  const Spectrum sp = build_spectrum(vol, "cubic", 0.2);
+  const auto& P = sp.padded_dims();
+  const auto& s = sp.spacing();
+  for (GatherPath path : {GatherPath::kPortable, GatherPath::kAvx2}) {
+    if (!gather_available(path)) continue;
+    for (int M : {32, 34, 50}) {
+      for (bool limit : {false, true}) {
+        SliceRequest rq = request({0.6, -0.5, 1}, M, limit ? 0.6 : 1.1, "linear");
+        rq.band_limit = limit;
+        rq.gather = path;
+        const int h = M / 2;
+        double a[3], b[3];
+        for (int i = 0; i < 3; ++i) {
+          const double f = P[i] * s[i] / (M * rq.pixel);
+          a[i] = f * rq.basis.u[i];
+          b[i] = f * rq.basis.v[i];
+        }
+        int outside = 0;
+        auto S = [&](int m1, int m2) {
+          double k[3];
+          bool in = true;
+          for (int i = 0; i < 3; ++i) {
+            k[i] = double(m2) * b[i] + m1 * a[i];
+            in = in && std::abs(k[i]) <= 0.5 * P[i] * (1 + 1e-9);
+          }
+          if (limit && !in) {
+            ++outside;
+            return cfloat(0.f, 0.f);
+          }
+          return sample_spectrum(sp, rq.kernel, k[0], k[1], k[2], path);
+        };
+        const float scale = static_cast<float>(sp.voxel_volume() / (rq.pixel * rq.pixel));
+        HalfSpectrum want(M);
+        for (int k2 = 0; k2 < M; ++k2) {
+          const int m2 = k2 < h ? k2 : k2 - M;
+          for (int k1 = 0; k1 < h; ++k1) {
+            const cfloat x = k2 == h ? 0.5f * (S(k1, h) + S(k1, -h)) : S(k1, m2);
+            want(k1, k2) = ((k1 + k2) & 1 ? -scale : scale) * x;
+          }
+          const cfloat x = k2 == h ? cfloat(S(h, h).real(), 0.f) : 0.5f * (S(h, m2) + std::conj(S(h, -m2)));
+          want(h, k2) = ((h + k2) & 1 ? -scale : scale) * x;
+        }
+        for (int k2 = 0; k2 <= h; ++k2) {
+          const int p = (M - k2) % M;
+          const cfloat x = 0.5f * (want(0, k2) + std::conj(want(0, p)));
+          want(0, k2) = x;
+          want(0, p) = std::conj(x);
+        }
+        if (limit) CHECK(outside > 50);
+        for (int threads : {1, 3}) {
+          INFO("M " << M << " band limit " << limit << " threads " << threads << " avx2 "
+                    << (path == GatherPath::kAvx2));
+          const HalfSpectrum got = extract_slice(sp, rq, threads);
+          int wrong = 0;
+          for (int k2 = 0; k2 < M; ++k2)
+            for (int k1 = 0; k1 <= h; ++k1) wrong += !(got(k1, k2) == want(k1, k2));
+          CHECK(wrong == 0);
+        }
+      }
+    }
+  }
+}
