@@ -20,6 +20,9 @@
 // Usage: fwvr-slice-bench [repeats=7] [max_n=256: 128 skips the 256^3 rows,
 // 512 adds 512^3 -> 1024^2 with a shorter list of cases] [--pre-only: the
 // bare transforms and preprocessing rows, no slices]
+//   [--only-n N: rows of that N only] [--slice-only: no preprocessing rows]
+//   [--kernels k1,k2: slice rows of these kernels only] [--avx2-only: no
+//   portable-gather rows]
 
 #include <algorithm>
 #include <chrono>
@@ -126,7 +129,19 @@ void row(const char* section, int n, int p, int m, const std::string& kernel, co
   std::fflush(stdout);
 }
 
-void run(int repeats, int max_n, bool pre_only) {
+// Which slice rows to run (--only-n, --slice-only, --avx2-only, --kernels);
+// empty kernels = all.
+struct Filter {
+  int only_n = 0;
+  bool slice_only = false;
+  bool avx2_only = false;
+  std::vector<std::string> kernels;
+  bool kernel(const char* name) const {
+    return kernels.empty() || std::find(kernels.begin(), kernels.end(), name) != kernels.end();
+  }
+};
+
+void run(int repeats, int max_n, bool pre_only, const Filter& filter) {
   init_fft();
   const int all = default_thread_count();
   std::printf("section,N,P,M,kernel,storage,threads,median_ms,ns_per_sample,ratio_c2r,ratio_r2c,gather,"
@@ -137,6 +152,7 @@ void run(int repeats, int max_n, bool pre_only) {
     const bool large = n == 512;
     const int M = 2 * n;
     vol = large ? upsample2(vol) : make_volume(n, 1);
+    if (filter.only_n && n != filter.only_n) continue;
     SpectrumOptions base;
     base.pad = 0.2;
     base.threads = all;
@@ -184,6 +200,7 @@ void run(int repeats, int max_n, bool pre_only) {
     // Two-byte storages first, so that the peak RSS of the 512^3 rows grows
     // with the storage (see "memory").
     for (const char* kname : {"cubic", "kb6"}) {
+      if (filter.slice_only) break;
       for (SpectrumStorage st : {SpectrumStorage::kHalf, SpectrumStorage::kInt16, SpectrumStorage::kFloat32}) {
         if (std::string(kname) == "kb6" && st != SpectrumStorage::kFloat32) continue;
         SpectrumOptions o = base;
@@ -245,6 +262,7 @@ void run(int repeats, int max_n, bool pre_only) {
     rq.pixel = 1.0;
     const double samples = double(M + 1) * (M / 2 + 1);
     for (const Case& c : cases) {
+      if (std::none_of(c.kernels.begin(), c.kernels.end(), [&](const char* k) { return filter.kernel(k); })) continue;
       SpectrumOptions o = base;
       o.kernel = parse_kernel(c.build_kernel);
       o.storage = c.storage;
@@ -252,9 +270,10 @@ void run(int repeats, int max_n, bool pre_only) {
       const Spectrum sp = Spectrum::build(vol, o);
       const double in_cell = in_cell_samples(sp.padded_dims(), rq);
       for (const char* kname : c.kernels) {
+        if (!filter.kernel(kname)) continue;
         rq.kernel = parse_kernel(kname);
         for (GatherPath path : {GatherPath::kAvx2, GatherPath::kPortable}) {
-          if (!gather_available(path)) continue;
+          if (!gather_available(path) || (filter.avx2_only && path != GatherPath::kAvx2)) continue;
           rq.gather = path;
           const char* gname = path == GatherPath::kAvx2 ? "avx2" : "portable";
           // One thread, all threads and the c2r unit in turn, so that their
@@ -285,13 +304,18 @@ void run(int repeats, int max_n, bool pre_only) {
 int run_bench(int argc, char** argv) {
   int repeats = 7, max_n = 256;
   bool pre_only = false;
+  Filter filter;
   CLI::App app{"fwvr-slice-bench: preprocessing and slice extraction timings as CSV on stdout.", "fwvr-slice-bench"};
   fwvr::setup_app(app);
   app.add_option("repeats", repeats, "Timed runs per row (median)")->check(CLI::Range(1, 1000));
   app.add_option("max_n", max_n, "Largest volume N")->check(CLI::IsMember({128, 256, 512}));
   app.add_flag("--pre-only", pre_only, "Only the bare transforms and the preprocessing rows");
+  app.add_option("--only-n", filter.only_n, "Rows of this N only")->check(CLI::IsMember({128, 256, 512}));
+  app.add_flag("--slice-only", filter.slice_only, "No preprocessing rows");
+  app.add_flag("--avx2-only", filter.avx2_only, "No portable-gather slice rows");
+  app.add_option("--kernels", filter.kernels, "Slice rows of these kernels only (comma-separated)")->delimiter(',');
   if (const auto code = fwvr::parse_command_line(app, argc, argv)) return *code;
-  run(repeats, max_n, pre_only);
+  run(repeats, max_n, pre_only, filter);
   return 0;
 }
 
