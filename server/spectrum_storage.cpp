@@ -297,6 +297,90 @@ bool cpu_has_avx2() {
   return lost;
 }
 
+bool cpu_has_avx512() {
+  static const bool has = __builtin_cpu_supports("avx512f") && cpu_has_f16c();
+  return has;
+}
+
+// The AVX-512 loops: 16 components a step, the same double arithmetic as
+// the AVX2 / F16C loops (and the scalar code), every rounding explicit
+// (the _round_ forms, round to nearest, are never fused into an FMA), then
+// the narrower loop for the last 0-15 components. 16 floats as two
+// halves of 8 doubles; two halves of 8 floats joined into one register.
+constexpr int kNearest = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
+// GCC 12's avx512fintrin.h initialises its "undefined" pass-through
+// operands from themselves, which -Wmaybe-uninitialized reports at -O3.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+
+[[gnu::target("avx512f,f16c")]] inline __m512 join8(__m256 lo, __m256 hi) {
+  return _mm512_castpd_ps(_mm512_insertf64x4(_mm512_castps_pd(_mm512_castps256_ps512(lo)), _mm256_castps_pd(hi), 1));
+}
+
+[[gnu::target("avx512f,f16c")]] inline __m512d add_squared_error512(__m512d acc, __m512 decoded, __m512d lo,
+                                                                     __m512d hi) {
+  const __m256 dlo = _mm512_castps512_ps256(decoded);
+  const __m256 dhi = _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(decoded), 1));
+  const __m512d elo = _mm512_sub_round_pd(_mm512_cvtps_pd(dlo), lo, kNearest);
+  const __m512d ehi = _mm512_sub_round_pd(_mm512_cvtps_pd(dhi), hi, kNearest);
+  return _mm512_add_round_pd(acc, _mm512_add_round_pd(_mm512_mul_round_pd(elo, elo, kNearest),
+                                                      _mm512_mul_round_pd(ehi, ehi, kNearest), kNearest),
+                             kNearest);
+}
+
+[[gnu::target("avx512f,f16c")]] double encode_half_avx512(const float* x, size_t n, double inv_scale, float scale,
+                                                          uint16_t* h) {
+  const __m512d inv = _mm512_set1_pd(inv_scale);
+  const __m512 sc = _mm512_set1_ps(scale);
+  __m512d acc = _mm512_setzero_pd();
+  size_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    const __m512d lo = _mm512_cvtps_pd(_mm256_loadu_ps(x + i)), hi = _mm512_cvtps_pd(_mm256_loadu_ps(x + i + 8));
+    const __m256 flo = _mm512_cvtpd_ps(_mm512_mul_round_pd(lo, inv, kNearest));
+    const __m256 fhi = _mm512_cvtpd_ps(_mm512_mul_round_pd(hi, inv, kNearest));
+    const __m128i blo = _mm256_cvtps_ph(flo, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+    const __m128i bhi = _mm256_cvtps_ph(fhi, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(h + i), blo);
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(h + i + 8), bhi);
+    const __m512 decoded = _mm512_mul_round_ps(join8(_mm256_cvtph_ps(blo), _mm256_cvtph_ps(bhi)), sc, kNearest);
+    acc = add_squared_error512(acc, decoded, lo, hi);
+  }
+  alignas(64) double a[8];
+  _mm512_store_pd(a, acc);
+  const double lost = ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
+  return lost + encode_half_f16c(x + i, n - i, inv_scale, scale, h + i);
+}
+
+// clamp(round_to_nearest_even((d - off) inv), qlo, qhi), 8 lanes.
+[[gnu::target("avx512f,f16c")]] inline __m512d quantise_int16_512(__m512d d, __m512d off, __m512d inv, __m512d qlo,
+                                                                  __m512d qhi) {
+  const __m512d t = _mm512_mul_round_pd(_mm512_sub_round_pd(d, off, kNearest), inv, kNearest);
+  return _mm512_min_pd(_mm512_max_pd(_mm512_roundscale_pd(t, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC), qlo), qhi);
+}
+
+[[gnu::target("avx512f,f16c")]] double encode_int16_avx512(const float* x, size_t n, double offset, double inv_scale,
+                                                           float scale, float offset_f, int16_t* q) {
+  const __m512d off = _mm512_set1_pd(offset), inv = _mm512_set1_pd(inv_scale);
+  const __m512d qlo = _mm512_set1_pd(-32768.0), qhi = _mm512_set1_pd(32767.0);
+  const __m512 sc = _mm512_set1_ps(scale), of = _mm512_set1_ps(offset_f);
+  __m512d acc = _mm512_setzero_pd();
+  size_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    const __m512d lo = _mm512_cvtps_pd(_mm256_loadu_ps(x + i)), hi = _mm512_cvtps_pd(_mm256_loadu_ps(x + i + 8));
+    const __m512d vlo = quantise_int16_512(lo, off, inv, qlo, qhi), vhi = quantise_int16_512(hi, off, inv, qlo, qhi);
+    const __m512i v32 = _mm512_inserti64x4(_mm512_castsi256_si512(_mm512_cvtpd_epi32(vlo)), _mm512_cvtpd_epi32(vhi), 1);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(q + i), _mm512_cvtepi32_epi16(v32));  // in range: no saturation needed
+    const __m512 v = join8(_mm512_cvtpd_ps(vlo), _mm512_cvtpd_ps(vhi));
+    const __m512 decoded = _mm512_add_round_ps(_mm512_mul_round_ps(v, sc, kNearest), of, kNearest);
+    acc = add_squared_error512(acc, decoded, lo, hi);
+  }
+  alignas(64) double a[8];
+  _mm512_store_pd(a, acc);
+  const double lost = ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
+  return lost + encode_int16_avx2(x + i, n - i, offset, inv_scale, scale, offset_f, q + i);
+}
+#pragma GCC diagnostic pop
+
 }  // namespace
 
 double StoredSpectrum::encode_row(size_t e, const cfloat* src, int n) {
@@ -310,6 +394,8 @@ double StoredSpectrum::encode_row(size_t e, const cfloat* src, int n) {
       return 0;
     case SpectrumStorage::kInt16: {
       int16_t* q = i16_.data() + 2 * e;
+      if (cpu_has_avx512())
+        return encode_int16_avx512(x, count, static_cast<double>(offset_), inv_scale_, scale_, offset_, q);
       if (cpu_has_avx2())
         return encode_int16_avx2(x, count, static_cast<double>(offset_), inv_scale_, scale_, offset_, q);
       for (size_t i = 0; i < count; ++i)
@@ -318,6 +404,7 @@ double StoredSpectrum::encode_row(size_t e, const cfloat* src, int n) {
     }
     case SpectrumStorage::kHalf: {
       uint16_t* h = f16_.data() + 2 * e;
+      if (cpu_has_avx512()) return encode_half_avx512(x, count, inv_scale_, scale_, h);
       if (cpu_has_f16c()) return encode_half_f16c(x, count, inv_scale_, scale_, h);
       for (size_t i = 0; i < count; ++i) lost += encode_half(x[i], inv_scale_, scale_, h[i]);
       return lost;

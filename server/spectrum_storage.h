@@ -142,7 +142,8 @@ class StoredSpectrum {
   // encode() of src[0, n) into elements e, e + 1, ... (the same bits), one
   // tight loop per storage (half by F16C where the CPU has it: the same
   // round-to-nearest-even as Imath's conversion; int16 by AVX2 in double,
-  // the scalar loop's arithmetic 4 lanes at a time). Returns
+  // the scalar loop's arithmetic 4 lanes at a time; both 8 double lanes at
+  // a time by AVX-512 where the CPU has it). Returns
   // sum_i |decode(e + i) - src[i]|^2 in double: 0 for float32.
   double encode_row(size_t e, const cfloat* src, int n);
 

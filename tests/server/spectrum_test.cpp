@@ -381,7 +381,9 @@ TEST_CASE("int16 storage is unbiased: 0 decodes to 0, tiny components carry no c
 TEST_CASE("encode_row stores the bits encode() stores and returns their squared error", "[spectrum][storage]") {
   // Components over 12 decades and both signs, exact ties of half's
   // rounding (x = 1 + 2^-11: halfway between two halves) and zeros; a row of
-  // 37 elements (74 components: the 8-wide F16C loop and its scalar tail).
+  // 37 elements (74 components: on an AVX-512 CPU four steps of the 16-wide
+  // loop, one of the 8-wide AVX2 / F16C loop and the scalar tail; else the
+  // last two).
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> mant(-1, 1), expo(-12, 0);
   std::vector<cfloat> row(37);
