@@ -221,12 +221,19 @@ void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>,
   });
 }
 
+// GCC 12's avx512fintrin.h initialises its "undefined" pass-through
+// operands from themselves, which -Wmaybe-uninitialized reports at -O3.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+constexpr int kNearest = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;  // explicit rounding: never fused
+
 // [lo, hi] over every component the store will hold: the r2c half's real
 // and imaginary parts, and -im (the ghost columns hold conjugates), of the
 // n elements from `c`, merged into lo, hi; and sum |c|^2 in double, added
 // to sum2. SSE over 2 elements: min and max are exact in any order (for
 // finite values), the sum of squares is grouped by lane.
-void extend_range(const cfloat* c, int n, float& lo, float& hi, double& sum2) {
+void extend_range_sse(const cfloat* c, int n, float& lo, float& hi, double& sum2) {
   const float* f = reinterpret_cast<const float*>(c);
   const __m128 im_sign = _mm_castsi128_ps(_mm_set_epi32(std::numeric_limits<int>::min(), 0,
                                                         std::numeric_limits<int>::min(), 0));  // lanes re, im, re, im
@@ -256,6 +263,40 @@ void extend_range(const cfloat* c, int n, float& lo, float& hi, double& sum2) {
     sum += std::norm(std::complex<double>(c[x]));
   }
   sum2 += sum;
+}
+
+// The same, 8 elements a step by AVX-512 (the sum of squares grouped by
+// 8 lanes, then the SSE loop for the last 0-7 elements).
+[[gnu::target("avx512f")]] void extend_range_avx512(const cfloat* c, int n, float& lo, float& hi, double& sum2) {
+  const float* f = reinterpret_cast<const float*>(c);
+  const __m512i im_sign = _mm512_set1_epi64(static_cast<long long>(0x8000000000000000ull));  // the im lanes
+  __m512 vlo = _mm512_set1_ps(lo), vhi = _mm512_set1_ps(hi);
+  __m512d acc = _mm512_setzero_pd();
+  int x = 0;
+  for (; x + 8 <= n; x += 8) {
+    const __m512 v = _mm512_loadu_ps(f + 2 * x);
+    const __m512 a = _mm512_castsi512_ps(_mm512_andnot_si512(im_sign, _mm512_castps_si512(v)));  // re, |im|
+    vhi = _mm512_max_ps(vhi, a);
+    vlo = _mm512_min_ps(vlo, _mm512_castsi512_ps(_mm512_or_si512(_mm512_castps_si512(a), im_sign)));  // re, -|im|
+    const __m512d d0 = _mm512_cvtps_pd(_mm256_loadu_ps(f + 2 * x)), d1 = _mm512_cvtps_pd(_mm256_loadu_ps(f + 2 * x + 8));
+    acc = _mm512_add_round_pd(acc, _mm512_add_round_pd(_mm512_mul_round_pd(d0, d0, kNearest),
+                                                       _mm512_mul_round_pd(d1, d1, kNearest), kNearest),
+                              kNearest);
+  }
+  lo = _mm512_reduce_min_ps(vlo);
+  hi = _mm512_reduce_max_ps(vhi);
+  alignas(64) double s8[8];
+  _mm512_store_pd(s8, acc);
+  sum2 += ((s8[0] + s8[1]) + (s8[2] + s8[3])) + ((s8[4] + s8[5]) + (s8[6] + s8[7]));
+  extend_range_sse(c + x, n - x, lo, hi, sum2);
+}
+
+#pragma GCC diagnostic pop
+
+void extend_range(const cfloat* c, int n, float& lo, float& hi, double& sum2) {
+  static const bool avx512 = __builtin_cpu_supports("avx512f");
+  if (avx512) extend_range_avx512(c, n, lo, hi, sum2);
+  else extend_range_sse(c, n, lo, hi, sum2);
 }
 
 // What pass B measures for two-byte storage: the component range and
