@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <cstdlib>
 #include <deque>
@@ -25,6 +26,40 @@ int default_thread_count() {
 
 namespace {
 
+using Clock = std::chrono::steady_clock;
+
+// How long a thread that has run out of work polls before it sleeps: a
+// pool worker for the next call's tickets, a caller for its chunks still
+// running elsewhere. A sleeping thread on this VM started 8-20 us (median)
+// and up to milliseconds (the slowest tenth) after the futex wake in a
+// microbenchmark under load, against a 0.5-1.3 ms two-thread view of the
+// short kernels. OpenMP runtimes poll the same way before blocking
+// (libgomp: GOMP_SPINCOUNT).
+// FWVR_POOL_SPIN_US from the environment overrides it (0: never poll).
+constexpr int kDefaultSpinUs = 200;
+
+Clock::duration spin_time() {
+  static const Clock::duration t = [] {
+    int us = kDefaultSpinUs;
+    if (const char* env = std::getenv("FWVR_POOL_SPIN_US")) us = std::clamp(std::atoi(env), 0, 100000);
+    return std::chrono::duration_cast<Clock::duration>(std::chrono::microseconds(us));
+  }();
+  return t;
+}
+
+// Polls ready() (with a pause between reads) until it holds or `deadline`
+// passes; returns ready()'s last value.
+template <class Ready>
+bool spin_until(const Ready& ready, Clock::time_point deadline) {
+  for (;;) {
+    for (int i = 0; i < 64; ++i) {
+      if (ready()) return true;
+      __builtin_ia32_pause();
+    }
+    if (Clock::now() >= deadline) return ready();
+  }
+}
+
 // One parallel_for call: `chunks` chunks claimed from `next` by whoever runs
 // them (the caller and any pool worker that picks up one of its tickets).
 struct Job {
@@ -34,7 +69,7 @@ struct Job {
   std::vector<std::exception_ptr> errors;
   std::mutex mu;
   std::condition_variable finished;
-  int done = 0;  // under mu
+  std::atomic<int> done{0};  // changed under mu; read without it by a polling caller
 
   // Claims and runs one chunk; false when none is left (then `body` may
   // already be gone with its caller: not touched).
@@ -49,7 +84,7 @@ struct Job {
       errors[t] = std::current_exception();
     }
     std::lock_guard<std::mutex> lock(mu);
-    if (++done == chunks) finished.notify_one();
+    if (done.fetch_add(1, std::memory_order_release) + 1 == chunks) finished.notify_one();
     return true;
   }
 };
@@ -92,8 +127,12 @@ class Pool {
       ++workers_;
     }
     for (int i = 0; i < tickets; ++i) queue_.push_back(job);
-    if (tickets == 1) wake_.notify_one();
-    else wake_.notify_all();
+    queued_.store(static_cast<int>(queue_.size()), std::memory_order_release);
+    // A polling worker checks the queue before it sleeps: wake sleepers
+    // only for the tickets beyond those (a wake costs the waker a syscall).
+    const int sleepers = tickets - polling_;
+    if (sleepers == 1) wake_.notify_one();
+    else if (sleepers > 1) wake_.notify_all();
   }
 
  private:
@@ -107,11 +146,25 @@ class Pool {
   void work() {
     for (;;) {
       std::shared_ptr<Job> job;
+      const Clock::time_point deadline = Clock::now() + spin_time();
       {
         std::unique_lock<std::mutex> lock(mu_);
-        wake_.wait(lock, [this] { return !queue_.empty(); });
+        while (queue_.empty()) {
+          // At most one polling worker per core besides the caller's: more
+          // would only take time from threads with work.
+          if (Clock::now() < deadline && polling_ < max_polling_) {
+            ++polling_;
+            lock.unlock();
+            spin_until([this] { return queued_.load(std::memory_order_acquire) > 0; }, deadline);
+            lock.lock();
+            --polling_;
+          } else {
+            wake_.wait(lock);
+          }
+        }
         job = std::move(queue_.front());
         queue_.pop_front();
+        queued_.store(static_cast<int>(queue_.size()), std::memory_order_release);
       }
       job->run_one();
     }
@@ -120,6 +173,9 @@ class Pool {
   std::mutex mu_;
   std::condition_variable wake_;
   std::deque<std::shared_ptr<Job>> queue_;
+  std::atomic<int> queued_{0};  // queue_.size(), written under mu_, polled without it
+  int polling_ = 0;             // workers polling queued_ (under mu_)
+  const int max_polling_ = std::max(1, static_cast<int>(std::thread::hardware_concurrency()) - 1);
   size_t workers_ = 0;
 };
 
@@ -144,12 +200,21 @@ void parallel_for(int begin, int end, const std::function<void(int, int)>& body,
   Pool::instance().submit(job, threads - 1);
   while (job->run_one()) {
   }
-  {
+  const auto all_done = [&] { return job->done.load(std::memory_order_acquire) == job->chunks; };
+  if (!spin_until(all_done, Clock::now() + spin_time())) {
     std::unique_lock<std::mutex> lock(job->mu);
-    job->finished.wait(lock, [&] { return job->done == job->chunks; });
+    job->finished.wait(lock, all_done);
   }
   for (auto& e : job->errors)
     if (e) std::rethrow_exception(e);
+}
+
+void parallel_prewake(int threads) {
+  if (threads <= 0) threads = default_thread_count();
+  if (threads <= 1) return;
+  // Tickets of a call with no chunks: a worker that takes one finds nothing
+  // to run and goes straight to polling for the next call.
+  Pool::instance().submit(std::make_shared<Job>(), threads - 1);
 }
 
 }  // namespace fwvr

@@ -4,7 +4,10 @@
 // process-wide pool started on first use (a call wakes them instead of
 // starting threads); the calling thread runs chunks too and claims any that
 // no worker has taken, so calls may nest or come from many threads at once
-// (server workers) without waiting on a busy pool. Chunks are not
+// (server workers) without waiting on a busy pool. A worker out of work,
+// and a caller waiting for chunks that others run, poll for up to 200 us
+// (FWVR_POOL_SPIN_US from the environment; 0: never) before they sleep,
+// since waking a sleeping thread can cost a share of a short call. Chunks are not
 // guaranteed to run at the same time: a body must not wait for another.
 
 #include <functional>
@@ -21,5 +24,11 @@ int default_thread_count();
 // body are rethrown on the calling thread after all chunks end.
 void parallel_for(int begin, int end, const std::function<void(int lo, int hi)>& body,
                   int threads = 0, int min_chunk = 1);
+
+// Wakes up to threads - 1 pool workers (threads <= 0: default_thread_count())
+// ahead of a parallel_for the caller is about to make, so that an idle
+// core's wake-up overlaps the caller's serial setup; a woken worker polls
+// for the next call for a while (see parallel.cpp), then sleeps again.
+void parallel_prewake(int threads = 0);
 
 }  // namespace fwvr

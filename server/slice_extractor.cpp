@@ -528,6 +528,14 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
               std::abs(norm(v) - 1) < 1e-6 && std::abs(dot(u, v)) < 1e-6,
           "slice extraction: view basis u, v must be orthonormal (use make_view_basis)");
 
+  // The half plane's rows of tiles and the threads that take them, woken
+  // now, so that an idle core's wake-up overlaps the setup below (the zero
+  // fill of A_0 most).
+  const int rows = M + 1, h = M / 2;
+  const int tile_rows = (rows + kTile - 1) / kTile;
+  const int workers = std::clamp(threads > 0 ? threads : default_thread_count(), 1, tile_rows);
+  parallel_prewake(workers);
+
   Context c = make_context(kernel);
   TileFn tf = nullptr;
   SampleFn sf = nullptr;
@@ -545,7 +553,6 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
     a[i] = f * u[i];
     b[i] = f * v[i];
   }
-  const int rows = M + 1, h = M / 2;
   // A_0 = (sx sy sz / s^2) (-1)^(m1 + m2) S(m), written by the tile walk
   // (SliceOut: every sample, zero beyond the band limit), except the
   // Nyquist row and column, assembled below from the side arrays.
@@ -566,7 +573,6 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
   // go first and the cheap outer ones even out the end. Each sample is
   // computed by the same code whatever thread takes it, so the result does
   // not depend on the thread count.
-  const int tile_rows = (rows + kTile - 1) / kTile;
   const int centre = (M / 2) / kTile;
   auto nth_row = [&](int i) {  // centre, centre + 1, centre - 1, ..., then the rest of the longer side
     const int below = centre, above = tile_rows - 1 - centre, d = (i + 1) / 2;
@@ -575,7 +581,6 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
     return above > below ? centre + below + 1 + j : centre - above - 1 - j;
   };
   std::atomic<int> next{0};
-  const int workers = std::clamp(threads > 0 ? threads : default_thread_count(), 1, tile_rows);
   parallel_for(0, workers, [&](int, int) {
     for (int i; (i = next.fetch_add(1, std::memory_order_relaxed)) < tile_rows;) {
       const int ty = nth_row(i);

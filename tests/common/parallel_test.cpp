@@ -84,3 +84,20 @@ TEST_CASE("parallel_for works in a forked child of a process that used the pool"
   CHECK(WIFEXITED(status));
   CHECK(WEXITSTATUS(status) == 0);
 }
+
+TEST_CASE("parallel_prewake before, between and without calls changes no result", "[parallel]") {
+  // A prewake only queues tickets of a call with no chunks: whoever takes
+  // one runs nothing; every later call still runs each index once.
+  for (int threads : {0, 1, 2, 3, 7}) {
+    parallel_prewake(threads);
+    std::vector<std::atomic<int>> hits(200);
+    parallel_for(0, 200, [&](int lo, int hi) {
+      for (int i = lo; i < hi; ++i) ++hits[i];
+    }, threads);
+    parallel_prewake(threads);  // nothing follows: the workers go back to sleep
+    int wrong = 0;
+    for (auto& h : hits) wrong += h != 1;
+    INFO("threads " << threads);
+    CHECK(wrong == 0);
+  }
+}
