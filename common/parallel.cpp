@@ -34,9 +34,14 @@ using Clock = std::chrono::steady_clock;
 // and up to milliseconds (the slowest tenth) after the futex wake in a
 // microbenchmark under load, against a 0.5-1.3 ms two-thread view of the
 // short kernels. OpenMP runtimes poll the same way before blocking
-// (libgomp: GOMP_SPINCOUNT).
-// FWVR_POOL_SPIN_US from the environment overrides it (0: never poll).
-constexpr int kDefaultSpinUs = 200;
+// (libgomp: GOMP_SPINCOUNT). Off by default until measured on a quiet VM:
+// under load (5-6, others' builds) two-thread views at 256^3 -> 512^2 with
+// 200 us of polling and without gave ratios over one thread within the
+// noise of each other (0.3-2.4x both, fwvr-gather-profile-bench
+// --alternate), and a polling thread takes time from other processes'
+// threads on a full machine. FWVR_POOL_SPIN_US from the environment sets it
+// (e.g. 200).
+constexpr int kDefaultSpinUs = 0;
 
 Clock::duration spin_time() {
   static const Clock::duration t = [] {
@@ -201,7 +206,7 @@ void parallel_for(int begin, int end, const std::function<void(int, int)>& body,
   while (job->run_one()) {
   }
   const auto all_done = [&] { return job->done.load(std::memory_order_acquire) == job->chunks; };
-  if (!spin_until(all_done, Clock::now() + spin_time())) {
+  if (spin_time() == Clock::duration::zero() || !spin_until(all_done, Clock::now() + spin_time())) {
     std::unique_lock<std::mutex> lock(job->mu);
     job->finished.wait(lock, all_done);
   }
@@ -211,7 +216,7 @@ void parallel_for(int begin, int end, const std::function<void(int, int)>& body,
 
 void parallel_prewake(int threads) {
   if (threads <= 0) threads = default_thread_count();
-  if (threads <= 1) return;
+  if (threads <= 1 || spin_time() == Clock::duration::zero()) return;  // a woken worker would sleep at once
   // Tickets of a call with no chunks: a worker that takes one finds nothing
   // to run and goes straight to polling for the next call.
   Pool::instance().submit(std::make_shared<Job>(), threads - 1);

@@ -4,10 +4,10 @@
 // process-wide pool started on first use (a call wakes them instead of
 // starting threads); the calling thread runs chunks too and claims any that
 // no worker has taken, so calls may nest or come from many threads at once
-// (server workers) without waiting on a busy pool. A worker out of work,
-// and a caller waiting for chunks that others run, poll for up to 200 us
-// (FWVR_POOL_SPIN_US from the environment; 0: never) before they sleep,
-// since waking a sleeping thread can cost a share of a short call. Chunks are not
+// (server workers) without waiting on a busy pool. With FWVR_POOL_SPIN_US
+// set in the environment (microseconds; default 0), a worker out of work and
+// a caller waiting for chunks that others run poll that long before they
+// sleep (waking a sleeping thread can cost a share of a short call). Chunks are not
 // guaranteed to run at the same time: a body must not wait for another.
 
 #include <functional>
@@ -28,7 +28,8 @@ void parallel_for(int begin, int end, const std::function<void(int lo, int hi)>&
 // Wakes up to threads - 1 pool workers (threads <= 0: default_thread_count())
 // ahead of a parallel_for the caller is about to make, so that an idle
 // core's wake-up overlaps the caller's serial setup; a woken worker polls
-// for the next call for a while (see parallel.cpp), then sleeps again.
+// for the next call for a while (see parallel.cpp), then sleeps again. A
+// no-op unless FWVR_POOL_SPIN_US > 0.
 void parallel_prewake(int threads = 0);
 
 }  // namespace fwvr
