@@ -38,10 +38,13 @@ namespace fwvr {
 // (Band.chunk_offset / band_bytes, see BandAssembler). 3: the embedded coded
 // stream (CodedPacket), budgets, target PSNR and resume (CacheState). 4: a
 // request naming no wavelet gets cdf97 (before: haar), the coded stream's
-// best (docs/results.md); the messages are those of version 3.
+// best (docs/results.md); the messages are those of version 3. 5: a coded
+// view asked for whole (no budget, no target) may come with an open header
+// (ViewHeader.stream_open) while the server still codes it; its ViewDone
+// carries the stream's length (docs/protocol.md).
 // fwvr-server's TCP port, and the clients', unless --port says otherwise.
 inline constexpr uint16_t kDefaultPort = 7341;
-inline constexpr uint32_t kProtocolVersion = 4;
+inline constexpr uint32_t kProtocolVersion = 5;
 inline constexpr uint32_t kMinProtocolVersion = 1;
 inline constexpr uint32_t kFirstChunkedVersion = 2;
 inline constexpr uint32_t kFirstCodedVersion = 3;

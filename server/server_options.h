@@ -80,8 +80,10 @@ struct StreamServerOptions {
   double session_log_interval_s = 10;
   // Test seam (fault injection, never set by fwvr-server): called in the
   // worker pool at the start of each task of a view, with stage "compute" or
-  // "band" and the request id. It may block; an exception it throws is that
-  // task's failure, handled like a real one.
+  // "band", and before each batch of packets a streamed coded view (protocol
+  // v5, open header) posts, with stage "coded_batch"; and the request id. It
+  // may block; an exception it throws is that task's failure, handled like a
+  // real one.
   std::function<void(const char* stage, uint64_t request_id)> pool_hook;
 };
 

@@ -60,6 +60,13 @@ Recorded record(StreamClient& c, uint64_t id) {
     if (m->has_error()) FAIL("server error: " << m->error().message());
     if (m->has_view_done() && m->view_done().request_id() == id) {
       r.summary.done = m->view_done();
+      // An open header (version 5) gets its length from the ViewDone, as
+      // StreamClient::render's summary does.
+      if (r.summary.header.stream_open() && !r.summary.done.cancelled()) {
+        r.summary.header.set_stream_bytes(r.summary.done.stream_bytes());
+        r.summary.header.set_stream_packets(r.summary.done.stream_packets());
+        r.summary.header.set_stop_offset(r.summary.done.stream_end());
+      }
       break;
     }
   }
@@ -333,14 +340,19 @@ TEST_CASE("a hostile coded payload ends that view with a clear error, the sessio
     const char* name;
     TamperingProxy::Tamper tamper;
     const char* message;  // part of the error; "" = garbage: an error or none, never a crash
+    uint32_t version = kProtocolVersion;  // the client's max_version
   };
   const std::vector<Case> cases = {
       {"steps beyond the schedule", [](v1::CodedPacket& k) { if (k.index() == 1) k.set_steps(uint64_t{1} << 40); },
        "coded view"},
       {"a gap in the offsets", [](v1::CodedPacket& k) { if (k.index() == 2) k.set_offset(k.offset() + 7); },
        "coded view"},
+      // Version 4's closed header sets a stop offset; version 5's open one
+      // has none, so the same packet is a gap there.
       {"past the stop offset", [](v1::CodedPacket& k) { if (k.index() == 1) k.set_offset(k.offset() + (1u << 30)); },
-       "stop offset"},
+       "stop offset", 4},
+      {"past the held bytes of an open stream",
+       [](v1::CodedPacket& k) { if (k.index() == 1) k.set_offset(k.offset() + (1u << 30)); }, "coded view"},
       {"random payload bytes", [](v1::CodedPacket& k) {
          std::string bytes = k.payload();
          for (size_t i = 0; i < bytes.size(); ++i) bytes[i] = static_cast<char>((i * 2654435761u) >> 13);
@@ -350,7 +362,9 @@ TEST_CASE("a hostile coded payload ends that view with a clear error, the sessio
   for (const Case& t : cases) {
     INFO(t.name);
     TamperingProxy proxy(s.server->port(), t.tamper);
-    StreamClient c(Server::client_at(proxy.port()));
+    StreamClientOptions options = Server::client_at(proxy.port());
+    options.max_version = t.version;
+    StreamClient c(options);
     c.connect();
     c.open_dataset("phantom");
     std::string what;
