@@ -34,13 +34,14 @@ using Clock = std::chrono::steady_clock;
 // and up to milliseconds (the slowest tenth) after the futex wake in a
 // microbenchmark under load, against a 0.5-1.3 ms two-thread view of the
 // short kernels. OpenMP runtimes poll the same way before blocking
-// (libgomp: GOMP_SPINCOUNT). Off by default until measured on a quiet VM:
-// under load (5-6, others' builds) two-thread views at 256^3 -> 512^2 with
-// 200 us of polling and without gave ratios over one thread within the
-// noise of each other (0.3-2.4x both, fwvr-gather-profile-bench
-// --alternate), and a polling thread takes time from other processes'
-// threads on a full machine. FWVR_POOL_SPIN_US from the environment sets it
-// (e.g. 200).
+// (libgomp: GOMP_SPINCOUNT). Off by default: with another process on the
+// second core (load 3.5-5, 12 windows per case of
+// fwvr-gather-profile-bench --alternate, interleaved) 200 us of polling
+// made two-thread views at 256^3 -> 512^2 slower, ratio over one thread
+// nearest 0.79x (median; without 0.97x), linear 0.85x (1.00x), cubic 0.91x
+// (0.98x), kb6 0.94x (0.99x): the poller takes time slices from threads
+// with work. Untested on a quiet VM, where it may help.
+// FWVR_POOL_SPIN_US from the environment sets it (e.g. 200).
 constexpr int kDefaultSpinUs = 0;
 
 Clock::duration spin_time() {
