@@ -25,6 +25,7 @@
 #include "server/slice_extractor.h"
 #include "server/stream_server.h"
 #include "tests/support/stream_fixture.h"
+#include "tests/support/tampering_proxy.h"
 
 using namespace fwvr;
 using namespace std::chrono_literals;
@@ -272,73 +273,14 @@ TEST_CASE("supersede on a 128 kbit/s link with a 50 ms round trip: at most one f
                                                                              << " (rate x round trip = 800)");
 }
 
-namespace {
-
-namespace asio = boost::asio;
-
-// A man in the middle between a client and the real server: client bytes go
-// up unchanged; server frames are decoded, CodedPackets of request 1 passed
-// through `tamper`, and re-encoded. Ends when either side closes.
-class TamperingProxy {
- public:
-  using Tamper = std::function<void(v1::CodedPacket&)>;
-  TamperingProxy(uint16_t server_port, Tamper tamper)
-      : acceptor_(io_, asio::ip::tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0)),
-        client_(io_), server_(io_), tamper_(std::move(tamper)) {
-    thread_ = std::thread([this, server_port] {
-      try {
-        acceptor_.accept(client_);
-        server_.connect(asio::ip::tcp::endpoint(asio::ip::make_address("127.0.0.1"), server_port));
-        up_ = std::thread([this] {
-          char b[4096];
-          try {
-            for (;;) asio::write(server_, asio::buffer(b, client_.read_some(asio::buffer(b))));
-          } catch (const std::exception&) {
-          }
-          boost::system::error_code ec;
-          server_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
-        });
-        FrameDecoder decoder(64 << 20);
-        v1::ServerMessage m;
-        char b[4096];
-        for (;;) {
-          decoder.feed(b, server_.read_some(asio::buffer(b)));
-          while (decoder.next(m)) {
-            if (m.has_packet() && m.packet().request_id() == 1) tamper_(*m.mutable_packet());
-            asio::write(client_, asio::buffer(encode_frame(m, 64 << 20)));
-          }
-        }
-      } catch (const std::exception&) {
-      }
-      boost::system::error_code ec;
-      client_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
-    });
-  }
-  ~TamperingProxy() {
-    boost::system::error_code ec;
-    client_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
-    server_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
-    thread_.join();
-    if (up_.joinable()) up_.join();
-  }
-  uint16_t port() const { return acceptor_.local_endpoint().port(); }
-
- private:
-  asio::io_context io_;
-  asio::ip::tcp::acceptor acceptor_;
-  asio::ip::tcp::socket client_, server_;
-  Tamper tamper_;
-  std::thread thread_, up_;
-};
-
-}  // namespace
+using fwvr::testing::TamperingProxy;
 
 TEST_CASE("a hostile coded payload ends that view with a clear error, the session and the server go on", "[coded][invalid]") {
   Server s;
   const ViewParams p = view({1, 0.3, 0.2}, 64, 3);
   struct Case {
     const char* name;
-    TamperingProxy::Tamper tamper;
+    std::function<void(v1::CodedPacket&)> tamper;  // on request 1's packets
     const char* message;  // part of the error; "" = garbage: an error or none, never a crash
     uint32_t version = kProtocolVersion;  // the client's max_version
   };
@@ -361,7 +303,10 @@ TEST_CASE("a hostile coded payload ends that view with a clear error, the sessio
   };
   for (const Case& t : cases) {
     INFO(t.name);
-    TamperingProxy proxy(s.server->port(), t.tamper);
+    TamperingProxy proxy(s.server->port(), [&t](v1::ServerMessage& m) {
+      if (m.has_packet() && m.packet().request_id() == 1) t.tamper(*m.mutable_packet());
+      return true;
+    });
     StreamClientOptions options = Server::client_at(proxy.port());
     options.max_version = t.version;
     StreamClient c(options);

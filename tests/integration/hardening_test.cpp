@@ -25,6 +25,7 @@
 #include "server/stream_server.h"
 #include "server/view_plan.h"
 #include "server/session.h"
+#include "tests/support/pool_gate.h"
 #include "tests/support/program_run.h"
 #include "tests/support/stream_fixture.h"
 #include "tests/support/test_certificates.h"
@@ -104,43 +105,8 @@ void open_phantom(RawClient& r) {
   r.send(open);
 }
 
-// A gate the pool hook waits at until the test opens it. No time bound: a
-// bound is a race with the test (the full-queue case's fill of the queue
-// took longer than the 20 s the gate waited at load 8, the task went on
-// early and found room: 2 failures in 18 runs). A test that fails before
-// its release() opens it through OpenAtExit.
-struct Gate {
-  std::mutex m;
-  std::condition_variable cv;
-  bool entered = false, open = false;
-  void wait_here() {
-    std::unique_lock lock(m);
-    entered = true;
-    cv.notify_all();
-    cv.wait(lock, [&] { return open; });
-  }
-  void wait_entered() {
-    std::unique_lock lock(m);
-    REQUIRE(cv.wait_for(lock, 10s, [&] { return entered; }));
-  }
-  void release() {
-    std::lock_guard lock(m);
-    open = true;
-    cv.notify_all();
-  }
-  void reset() {  // closed again, for the next round of a test
-    std::lock_guard lock(m);
-    entered = open = false;
-  }
-};
-
-// Opens the gate when the test's scope ends, normally or by a failed
-// REQUIRE. Declared after the TestServer, so it runs first: the server's
-// stop joins the pool, which would wait for the held task for ever.
-struct OpenAtExit {
-  Gate& gate;
-  ~OpenAtExit() { gate.release(); }
-};
+using fwvr::testing::Gate;
+using fwvr::testing::OpenAtExit;
 
 // The stats of the newest open session (the client the test connected last).
 std::optional<SessionStats> newest_session(const TestServer& s) {
@@ -315,7 +281,7 @@ Outcome run_full_queue_case(const std::string& stage) {
 
   const ViewParams p = view({1, 0.3, 0.1}, 32, 1);
   REQUIRE(sleeper.request_view(p) == kView);
-  gate.wait_entered();
+  REQUIRE(gate.wait_entered());
   // Leave room for the last band (its frames, computed here the same way),
   // but not for the ViewDone that follows it (> 30 bytes).
   size_t target = 0;
@@ -523,7 +489,7 @@ TEST_CASE("a client that cancels a view still computing and half-closes is close
     v1::ClientMessage request;
     *request.mutable_view_request() = make_view_request(p, 1);
     r.send(request);
-    gate.wait_entered();  // the view is on the pool
+    REQUIRE(gate.wait_entered());  // the view is on the pool
     v1::ClientMessage cancel;
     cancel.mutable_cancel()->set_request_id(1);
     r.send(cancel);
@@ -572,7 +538,7 @@ TEST_CASE("a coded view that supersedes one still computing is streamed, half-cl
     v1::ClientMessage request;
     *request.mutable_view_request() = make_view_request(first, 1);
     r.send(request);
-    gate.wait_entered();  // the first view is on the pool
+    REQUIRE(gate.wait_entered());  // the first view is on the pool
     *request.mutable_view_request() = make_view_request(second, 2);
     r.send(request);
     v1::ClientMessage list;
@@ -630,7 +596,7 @@ TEST_CASE("a cancel while a band is being encoded leaves the task its result", "
   v1::ClientMessage request;
   *request.mutable_view_request() = make_view_request(view({1, 0.2, 0}, 32, 2), 1);
   r.send(request);
-  gate.wait_entered();
+  REQUIRE(gate.wait_entered());
   v1::ClientMessage cancel;
   cancel.mutable_cancel()->set_request_id(1);
   r.send(cancel);
@@ -860,7 +826,7 @@ TEST_CASE("memory budget: compute buffers and send queues of all sessions count,
     other.open_dataset("phantom");
     hold = true;
     auto rendered = std::async(std::launch::async, [&] { return other.render(view({0, 1, 0}, 256, 3)); });
-    gate.wait_entered();  // its lease is held
+    REQUIRE(gate.wait_entered());  // its lease is held
     CHECK(s.server->memory_in_use() >= 3 * size_t{256} * 129 * 8);
     CHECK(refused_for_memory(c, big));
     gate.release();

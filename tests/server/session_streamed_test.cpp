@@ -24,38 +24,21 @@
 #include "render/image_metrics.h"
 #include "server/session.h"
 #include "server/stream_server.h"
+#include "tests/support/pool_gate.h"
 #include "tests/support/stream_fixture.h"
+#include "tests/support/tampering_proxy.h"
 
 using namespace fwvr;
 using namespace std::chrono_literals;
 using fwvr::testing::direct_image;
 using Server = fwvr::testing::TestServer;
+using fwvr::testing::Gate;
+using fwvr::testing::OpenAtExit;
 
 namespace {
 
 ViewParams view(Vec3 d, int size, int levels) { return fwvr::testing::fit_view(d, size, levels, "cdf97"); }
 
-// Holds a pool task in the hook until released (at most 10 s either way).
-struct Gate {
-  std::mutex m;
-  std::condition_variable cv;
-  bool entered = false, open = false;
-  void wait_here() {
-    std::unique_lock lock(m);
-    entered = true;
-    cv.notify_all();
-    cv.wait_for(lock, 10s, [&] { return open; });
-  }
-  bool wait_entered() {
-    std::unique_lock lock(m);
-    return cv.wait_for(lock, 10s, [&] { return entered; });
-  }
-  void release() {
-    std::lock_guard lock(m);
-    open = true;
-    cv.notify_all();
-  }
-};
 
 // Counts the "coded_batch" hook calls of one request and holds the encode at
 // batch number `hold_at` (0: never).
@@ -72,12 +55,6 @@ struct BatchHook {
   }
 };
 
-// Declared after the server, so it runs first: the server's stop joins the
-// pool, which would wait for a held task.
-struct OpenAtExit {
-  Gate& gate;
-  ~OpenAtExit() { gate.release(); }
-};
 
 struct Recorded {
   ViewSummary summary;
@@ -316,63 +293,7 @@ TEST_CASE("v5: a superseding request or a cancel stops a streamed encode within 
   }
 }
 
-namespace {
-
-namespace asio = boost::asio;
-
-// A man in the middle: client bytes go up unchanged; server frames are
-// decoded, passed through `tamper` (false: dropped) and re-encoded.
-class TamperingProxy {
- public:
-  using Tamper = std::function<bool(v1::ServerMessage&)>;
-  TamperingProxy(uint16_t server_port, Tamper tamper)
-      : acceptor_(io_, asio::ip::tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0)),
-        client_(io_), server_(io_), tamper_(std::move(tamper)) {
-    thread_ = std::thread([this, server_port] {
-      try {
-        acceptor_.accept(client_);
-        server_.connect(asio::ip::tcp::endpoint(asio::ip::make_address("127.0.0.1"), server_port));
-        up_ = std::thread([this] {
-          char b[4096];
-          try {
-            for (;;) asio::write(server_, asio::buffer(b, client_.read_some(asio::buffer(b))));
-          } catch (const std::exception&) {
-          }
-          boost::system::error_code ec;
-          server_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
-        });
-        FrameDecoder decoder(64 << 20);
-        v1::ServerMessage m;
-        char b[4096];
-        for (;;) {
-          decoder.feed(b, server_.read_some(asio::buffer(b)));
-          while (decoder.next(m))
-            if (tamper_(m)) asio::write(client_, asio::buffer(encode_frame(m, 64 << 20)));
-        }
-      } catch (const std::exception&) {
-      }
-      boost::system::error_code ec;
-      client_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
-    });
-  }
-  ~TamperingProxy() {
-    boost::system::error_code ec;
-    client_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
-    server_.shutdown(asio::ip::tcp::socket::shutdown_both, ec);
-    thread_.join();
-    if (up_.joinable()) up_.join();
-  }
-  uint16_t port() const { return acceptor_.local_endpoint().port(); }
-
- private:
-  asio::io_context io_;
-  asio::ip::tcp::acceptor acceptor_;
-  asio::ip::tcp::socket client_, server_;
-  Tamper tamper_;
-  std::thread thread_, up_;
-};
-
-}  // namespace
+using fwvr::testing::TamperingProxy;
 
 TEST_CASE("v5: an open view that lies about its end or loses a packet ends with a clear error, the session goes on", "[session][streamed][invalid]") {
   Server s;
