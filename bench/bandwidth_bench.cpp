@@ -1047,7 +1047,7 @@ int run(int argc, char** argv) {
   double drag_s = 3.0;
   std::string prefix, tmp = "/tmp", dump, only, data = FWVR_DATA_DIR;
   std::vector<int> coded_sizes;
-  uint32_t protocol = kServerProtocolVersion;
+  uint32_t protocol = kProtocolVersion;
   std::vector<std::string> coded_names;
   CLI::App app{"fwvr-bandwidth-bench: progressive streaming over simulated slow links.", "fwvr-bandwidth-bench"};
   setup_app(app);
@@ -1073,7 +1073,7 @@ int run(int argc, char** argv) {
       ->default_str("256 512, --size with --quick");
   app.add_option("--protocol", protocol, "Protocol version of the ttq section's client (5: a coded view's header "
                  "and first packets leave while the stream is coded; 4: after it)")
-      ->check(CLI::Range(3u, kServerProtocolVersion))->default_str(std::to_string(kServerProtocolVersion));
+      ->check(CLI::Range(3u, kProtocolVersion))->default_str(std::to_string(kProtocolVersion));
   app.add_option("--only", only, "That section alone (coded = ttq + drag)")
       ->check(CLI::IsMember({"resume", "interaction", "rd", "ttq", "drag", "coded"}));
   if (const auto code = parse_command_line(app, argc, argv)) return *code;

@@ -49,6 +49,7 @@ inline constexpr uint32_t kMinProtocolVersion = 1;
 inline constexpr uint32_t kFirstChunkedVersion = 2;
 inline constexpr uint32_t kFirstCodedVersion = 3;
 inline constexpr uint32_t kFirstCdf97DefaultVersion = 4;
+inline constexpr uint32_t kFirstStreamedVersion = 5;
 
 // Client -> server frames are small (the largest, a ViewRequest, is ~100 bytes).
 inline constexpr size_t kMaxClientFrameBytes = 64 * 1024;

@@ -38,8 +38,10 @@ std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const
                       std::span<const CodedPacket> packets) {
       if (packets.size() - batched < batch) return true;
       CodedBatch b;
-      const std::vector<uint8_t> l = coding::serialise_layout(layout);
-      b.layout.assign(l.begin(), l.end());
+      if (batched == 0) {
+        const std::vector<uint8_t> l = coding::serialise_layout(layout);
+        b.layout.assign(l.begin(), l.end());
+      }
       b.offset = packets[batched].offset;
       const uint64_t end = packets.back().offset + packets.back().length;
       b.bytes.assign(reinterpret_cast<const char*>(bytes.data()) + b.offset, end - b.offset);

@@ -43,7 +43,7 @@ const std::string& coder_name();
 // and bytes (protocol v5, docs/protocol.md section 5.2: the header leaves
 // with the first batch).
 struct CodedBatch {
-  std::string layout;               // as CodedStream.layout (every batch)
+  std::string layout;               // as CodedStream.layout (the first batch only; empty after)
   uint64_t offset = 0;              // stream offset of bytes[0]: the end of the previous batch
   std::string bytes;                // stream bytes [offset, end of the last packet)
   std::vector<PacketInfo> packets;  // consecutive, the first at `offset`

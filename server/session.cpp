@@ -360,12 +360,12 @@ void Session::on_hello(const v1::Hello& hello) {
   if (hello_done_) throw ProtocolError(v1::ERROR_PROTOCOL_STATE, "hello sent twice", true);
   const uint32_t max = hello.max_version();
   const uint32_t min = hello.min_version() ? hello.min_version() : max;
-  const uint32_t chosen = std::min(max, kServerProtocolVersion);
+  const uint32_t chosen = std::min(max, kProtocolVersion);
   if (max == 0 || min > max || chosen < std::max(min, kMinProtocolVersion)) {
     throw ProtocolError(v1::ERROR_UNSUPPORTED_VERSION,
                         "client speaks protocol versions " + std::to_string(min) + ".." + std::to_string(max) +
                             ", this server " + std::to_string(kMinProtocolVersion) + ".." +
-                            std::to_string(kServerProtocolVersion),
+                            std::to_string(kProtocolVersion),
                         true);
   }
   if (!ctx_.options.token.empty()) {
@@ -815,15 +815,12 @@ void Session::on_coded_batch(const std::shared_ptr<ViewJob>& job, CodedBatch bat
   g.bytes += batch.bytes;
   g.packets.insert(g.packets.end(), batch.packets.begin(), batch.packets.end());
   if (!job->header_sent) {
-    // select_packets' rule for the first packet: the first one the client
-    // does not hold whole. Until it exists, nothing is sent.
-    size_t i = 0;
-    while (i < g.packets.size() && g.packets[i].offset + g.packets[i].size <= job->held_bytes) ++i;
-    if (i == g.packets.size()) return;
-    job->range.first = i;
-    job->range.resume_offset = g.packets[i].offset;
-    job->range.stop = v1::STOP_END;
-    job->next_packet = i;
+    // The first packet the client does not hold whole (select_packets of
+    // the packets so far); until it exists, nothing is sent.
+    const PacketRange r = select_packets(g.packets, job->held_bytes, 0, 0);
+    if (r.first == g.packets.size()) return;
+    job->range = r;
+    job->next_packet = r.first;
     job->open_header = true;
     const v1::ServerMessage header = view_header(*job);
     if (!enqueue(header, job->plan.request_id)) return;

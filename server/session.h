@@ -50,7 +50,6 @@
 #include <boost/asio/strand.hpp>
 #include <boost/asio/thread_pool.hpp>
 
-#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <deque>
@@ -72,13 +71,6 @@
 #include "server/view_plan.h"
 
 namespace fwvr {
-
-// Protocol version 5 (docs/protocol.md section 5.2): a coded view's header
-// may leave "open", before the stream is coded to its end. The server speaks
-// up to kServerProtocolVersion; common/wire.h's kProtocolVersion, the
-// version clients ask for by default, stays below it until it is raised there.
-inline constexpr uint32_t kFirstStreamedVersion = 5;
-inline constexpr uint32_t kServerProtocolVersion = std::max<uint32_t>(kProtocolVersion, kFirstStreamedVersion);
 
 namespace asio = boost::asio;
 using tcp = asio::ip::tcp;
