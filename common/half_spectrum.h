@@ -13,11 +13,16 @@
 // so img = c2r(X) / L^2.
 
 #include <cassert>
+#include <utility>
 
 #include "common/error.h"
 #include "common/fft.h"
 
 namespace fwvr {
+
+// Tag of the constructor that leaves the elements unset.
+struct Uninitialized {};
+inline constexpr Uninitialized kUninitialized{};
 
 class HalfSpectrum {
  public:
@@ -26,6 +31,14 @@ class HalfSpectrum {
   explicit HalfSpectrum(int size) : size_(size) {
     require(size >= 2 && size % 2 == 0, "half spectrum size must be even and >= 2");
     data_.assign(static_cast<size_t>(size) * width(), cfloat(0.f, 0.f));
+  }
+  // Elements left unset (whatever the allocator returns), for a caller that
+  // writes every one of them before anything reads it: saves the serial
+  // pass over L (L/2 + 1) elements that zero-filling costs (1 MiB for
+  // L = 512, done again by the writer). Same size check.
+  HalfSpectrum(int size, Uninitialized) : size_(size) {
+    require(size >= 2 && size % 2 == 0, "half spectrum size must be even and >= 2");
+    data_.resize(static_cast<size_t>(size) * width());
   }
 
   int size() const { return size_; }           // L
@@ -57,8 +70,29 @@ class HalfSpectrum {
   void fill_zero() { std::fill(data_.begin(), data_.end(), cfloat(0.f, 0.f)); }
 
  private:
+  // FftwAllocator whose element construction without arguments does
+  // nothing (std::complex's default constructor would write zeros), so
+  // that resize() leaves new elements unset; construction from a value
+  // (assign, copies) is the usual one.
+  template <class T>
+  struct NoInitAllocator : FftwAllocator<T> {
+    template <class U>
+    struct rebind {
+      using other = NoInitAllocator<U>;
+    };
+    NoInitAllocator() = default;
+    template <class U>
+    NoInitAllocator(const NoInitAllocator<U>&) noexcept {}
+    template <class U>
+    void construct(U*) noexcept {}
+    template <class U, class... Args>
+    void construct(U* p, Args&&... args) {
+      ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+    }
+  };
+
   int size_ = 0;
-  AlignedVector<cfloat> data_;
+  std::vector<cfloat, NoInitAllocator<cfloat>> data_;
 };
 
 }  // namespace fwvr
