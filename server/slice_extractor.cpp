@@ -3,12 +3,17 @@
 #include <immintrin.h>
 #include <cpuid.h>
 
+#include <sched.h>
+#include <time.h>
+
 #include <algorithm>
 #include <atomic>
 #include <cassert>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <thread>
 #include <type_traits>
 #include <vector>
 
@@ -370,14 +375,86 @@ struct SliceOut {
   }
 };
 
-// Samples the tile rows [lo, hi) into out (SliceOut); kappa = m1 a + m2 b.
-// Software pipeline over blocks (one tile row, <= kTile samples): the taps
-// of block j are prepared and their rows prefetched while block j - 1 is
-// gathered, so the cache misses of a block overlap the arithmetic of the
-// previous one.
+// The work of one view: the half plane's tile rows (kTile plane rows each,
+// row index ty, the centre row m2 = 0 in tile row `centre`), each cut into
+// spans of about kSpanTiles column tiles; a unit is one span of one tile
+// row. Two queues of units: side 0 the tile rows [centre, tile_rows), side
+// 1 the rows [0, centre), each indexed k = d spans + s by the distance d
+// from the centre and the span s (in reverse order on odd d, and the tiles
+// of a span then walked backwards too: a serpentine, so a unit starts
+// beside the one before it). A thread takes from the front of its own side
+// (the k-th thread to join takes side k mod 2), so its units stay next to
+// the ones it has just sampled (one shared counter from the centre
+// outwards did that only while the threads kept pace); once its side is
+// empty it takes from the back of the other side. Units are short so that
+// the threads end together: ~30 us for cubic at 512^2 on this VM, where a
+// tile row took 130 us and the last tile row left one thread alone for up
+// to that long. Each queue is [lo, hi) in one 64-bit atomic: the front
+// takes lo, the back hi - 1. (callgrind, one cubic 256^3 -> 512^2 view on
+// one thread: 36.2 M instructions against 35.9 M for tile rows from the
+// counter, the same 93 k misses of a 1 MiB last-level cache.)
+class TileQueue {
+ public:
+  struct Unit {
+    int ty = 0, t0 = 0, t1 = 0;  // tile row, column tiles [t0, t1)
+    bool reverse = false;        // walk the tiles from t1 - 1 down to t0
+  };
+
+  TileQueue(int tile_rows, int centre, int col_tiles)
+      : centre_(centre), col_tiles_(col_tiles), spans_(std::max(1, (col_tiles + kSpanTiles / 2) / kSpanTiles)) {
+    q_[0].store(pack(0, (tile_rows - centre) * spans_), std::memory_order_relaxed);
+    q_[1].store(pack(0, centre * spans_), std::memory_order_relaxed);
+  }
+
+  int units() const { return static_cast<int>(hi(q_[0].load()) + hi(q_[1].load())); }  // before any take
+
+  bool next(int side, Unit& u) {
+    for (int pass = 0; pass < 2; ++pass) {
+      const int sd = side ^ pass;
+      uint64_t cur = q_[sd].load(std::memory_order_relaxed);
+      for (;;) {
+        const uint32_t l = lo(cur), h = hi(cur);
+        if (l >= h) break;
+        const bool front = pass == 0;
+        const uint64_t nv = front ? pack(l + 1, h) : pack(l, h - 1);
+        if (q_[sd].compare_exchange_weak(cur, nv, std::memory_order_relaxed)) {
+          unit(sd, static_cast<int>(front ? l : h - 1), u);
+          return true;
+        }
+      }
+    }
+    return false;
+  }
+
+ private:
+  static constexpr int kSpanTiles = 4;
+  static uint64_t pack(uint32_t l, uint32_t h) { return uint64_t{h} << 32 | l; }
+  static uint32_t lo(uint64_t v) { return static_cast<uint32_t>(v); }
+  static uint32_t hi(uint64_t v) { return static_cast<uint32_t>(v >> 32); }
+
+  void unit(int sd, int k, Unit& u) const {
+    const int d = k / spans_;
+    int sp = k % spans_;
+    u.reverse = d & 1;
+    if (u.reverse) sp = spans_ - 1 - sp;
+    u.ty = sd == 0 ? centre_ + d : centre_ - 1 - d;
+    u.t0 = col_tiles_ * sp / spans_;
+    u.t1 = col_tiles_ * (sp + 1) / spans_;
+  }
+
+  const int centre_, col_tiles_, spans_;
+  std::atomic<uint64_t> q_[2];
+};
+
+// Samples the units that `side` takes from the queue into out (SliceOut);
+// kappa = m1 a + m2 b. Software pipeline over blocks (one plane row of a
+// tile, <= kTile samples), across units: the taps of block j are prepared
+// and their rows prefetched while block j - 1 is gathered, so the cache
+// misses of a block overlap the arithmetic of the previous one.
+// Returns the number of units it took.
 template <int W, int D, SpectrumStorage S, class Gather>
-inline void walk_tiles(const Context& c, int M, const double* a, const double* b, int lo, int hi,
-                       const SliceOut& out) {
+inline int walk_tiles(const Context& c, int M, const double* a, const double* b, TileQueue& queue, int side,
+                      const SliceOut& out) {
   const int cols = M / 2 + 1, rows = M + 1;
   Taps<W> taps[2][kTile];
   cfloat samples[kTile];
@@ -387,10 +464,11 @@ inline void walk_tiles(const Context& c, int M, const double* a, const double* b
       samples[i] = prev[i].outside ? cfloat(0.f, 0.f) : Gather::template gather<W, S>(c, prev[i]);
     out.put(pending_r, pending_c0, pending_n, samples);
   };
-  for (int ty = lo; ty < hi; ++ty) {
-    const int r0 = ty * kTile, r1 = std::min(rows, r0 + kTile);
-    for (int c0 = 0; c0 < cols; c0 += kTile) {
-      const int c1 = std::min(cols, c0 + kTile);
+  int units = 0;
+  for (TileQueue::Unit u; queue.next(side, u); ++units) {
+    const int r0 = u.ty * kTile, r1 = std::min(rows, r0 + kTile);
+    for (int j = 0; j < u.t1 - u.t0; ++j) {
+      const int c0 = (u.reverse ? u.t1 - 1 - j : u.t0 + j) * kTile, c1 = std::min(cols, c0 + kTile);
       for (int r = r0; r < r1; ++r) {
         const double m2 = r - M / 2;
         const double k0[3] = {m2 * b[0], m2 * b[1], m2 * b[2]};
@@ -410,20 +488,21 @@ inline void walk_tiles(const Context& c, int M, const double* a, const double* b
     }
   }
   if (pending_n) flush(taps[slot ^ 1]);
+  return units;
 }
 
 template <int W, int D, SpectrumStorage S>
-void tiles_portable(const Context& c, int M, const double* a, const double* b, int lo, int hi,
-                    const SliceOut& out) {
-  walk_tiles<W, D, S, PortableGather>(c, M, a, b, lo, hi, out);
+int tiles_portable(const Context& c, int M, const double* a, const double* b, TileQueue& queue, int side,
+                   const SliceOut& out) {
+  return walk_tiles<W, D, S, PortableGather>(c, M, a, b, queue, side, out);
 }
 
 // flatten: the walk and the gather inlined here, compiled for AVX2
 // (prepare_row stays a call: noinline).
 template <int W, int D, SpectrumStorage S>
-[[FWVR_AVX2, gnu::flatten]] void tiles_avx2(const Context& c, int M, const double* a, const double* b, int lo,
-                                            int hi, const SliceOut& out) {
-  walk_tiles<W, D, S, Avx2Gather>(c, M, a, b, lo, hi, out);
+[[FWVR_AVX2, gnu::flatten]] int tiles_avx2(const Context& c, int M, const double* a, const double* b,
+                                           TileQueue& queue, int side, const SliceOut& out) {
+  return walk_tiles<W, D, S, Avx2Gather>(c, M, a, b, queue, side, out);
 }
 
 template <int W, int D, SpectrumStorage S>
@@ -444,7 +523,7 @@ template <int W, int D, SpectrumStorage S>
 
 #undef FWVR_AVX2
 
-using TileFn = void (*)(const Context&, int, const double*, const double*, int, int, const SliceOut&);
+using TileFn = int (*)(const Context&, int, const double*, const double*, TileQueue&, int, const SliceOut&);
 using SampleFn = cfloat (*)(const Context&, const double*);
 
 bool cpu_has_avx2() {
@@ -495,6 +574,12 @@ void pick(const SliceKernel& kernel, GatherPath path, TileFn& tf, SampleFn& sf) 
   }
 }
 
+double thread_cpu_us() {
+  timespec t;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return t.tv_sec * 1e6 + t.tv_nsec * 1e-3;
+}
+
 }  // namespace
 
 bool gather_available(GatherPath path) { return path != GatherPath::kAvx2 || cpu_has_avx2(); }
@@ -528,13 +613,9 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
               std::abs(norm(v) - 1) < 1e-6 && std::abs(dot(u, v)) < 1e-6,
           "slice extraction: view basis u, v must be orthonormal (use make_view_basis)");
 
-  // The half plane's rows of tiles and the threads that take them, woken
-  // now, so that an idle core's wake-up overlaps the setup below (the zero
-  // fill of A_0 most).
-  const int rows = M + 1, h = M / 2;
-  const int tile_rows = (rows + kTile - 1) / kTile;
-  const int workers = std::clamp(threads > 0 ? threads : default_thread_count(), 1, tile_rows);
-  parallel_prewake(workers);
+  using Clock = std::chrono::steady_clock;
+  const Clock::time_point t_call = Clock::now();
+  auto us_since_call = [&] { return std::chrono::duration<double, std::micro>(Clock::now() - t_call).count(); };
 
   Context c = make_context(kernel);
   TileFn tf = nullptr;
@@ -555,9 +636,12 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
   }
   // A_0 = (sx sy sz / s^2) (-1)^(m1 + m2) S(m), written by the tile walk
   // (SliceOut: every sample, zero beyond the band limit), except the
-  // Nyquist row and column, assembled below from the side arrays.
+  // Nyquist row and column, assembled below from the side arrays: every
+  // element is written, so A_0 starts unset (a zero fill would be a serial
+  // pass over 1 MiB at M = 512, 2 % of a two-thread cubic view).
+  const int rows = M + 1, h = M / 2;
   const float scale = static_cast<float>(spectrum.voxel_volume() / (request.pixel * request.pixel));
-  HalfSpectrum out(M);
+  HalfSpectrum out(M, kUninitialized);
   std::vector<cfloat> side(static_cast<size_t>(rows) + 2 * h);
   SliceOut so;
   so.M = M;
@@ -566,27 +650,34 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
   so.col = side.data();
   so.bottom = so.col + rows;
   so.top = so.bottom + h;
-  // Tile rows handed out one at a time: their cost varies (rows beyond the
-  // band limit are nearly free), so a static split would leave a thread idle.
-  // They go from the centre row (m2 = 0) outwards: the in-cell part of the
-  // plane, where samples cost a gather, is widest there, so the costly rows
-  // go first and the cheap outer ones even out the end. Each sample is
-  // computed by the same code whatever thread takes it, so the result does
-  // not depend on the thread count.
-  const int centre = (M / 2) / kTile;
-  auto nth_row = [&](int i) {  // centre, centre + 1, centre - 1, ..., then the rest of the longer side
-    const int below = centre, above = tile_rows - 1 - centre, d = (i + 1) / 2;
-    if (d <= std::min(below, above)) return i & 1 ? centre + d : centre - d;
-    const int j = i - 2 * std::min(below, above) - 1;  // past the shorter side: one side only
-    return above > below ? centre + below + 1 + j : centre - above - 1 - j;
-  };
-  std::atomic<int> next{0};
+  // Units of the plane from two queues (TileQueue). Each sample is computed
+  // by the same code whatever thread takes its unit, so the result does not
+  // depend on the thread count or the order.
+  TileQueue queue((rows + kTile - 1) / kTile, (M / 2) / kTile, (h + 1 + kTile - 1) / kTile);
+  const int workers = std::clamp(threads > 0 ? threads : default_thread_count(), 1, queue.units());
+  SliceProfile* profile = request.profile;
+  if (profile) {
+    profile->threads.assign(static_cast<size_t>(workers), {});
+    profile->walk_begin_us = us_since_call();
+  }
+  const std::thread::id caller = std::this_thread::get_id();
+  std::atomic<int> joined{0};
   parallel_for(0, workers, [&](int, int) {
-    for (int i; (i = next.fetch_add(1, std::memory_order_relaxed)) < tile_rows;) {
-      const int ty = nth_row(i);
-      tf(c, M, a, b, ty, ty + 1, so);
+    const int k = joined.fetch_add(1, std::memory_order_relaxed);
+    if (!profile) {
+      tf(c, M, a, b, queue, k & 1, so);
+      return;
     }
+    SliceProfile::Thread& t = profile->threads[static_cast<size_t>(k)];
+    t.caller = std::this_thread::get_id() == caller;
+    t.cpu = sched_getcpu();
+    const double cpu0 = thread_cpu_us();
+    t.start_us = us_since_call();
+    t.units = tf(c, M, a, b, queue, k & 1, so);
+    t.end_us = us_since_call();
+    t.cpu_us = thread_cpu_us() - cpu0;
   }, workers);
+  if (profile) profile->walk_end_us = us_since_call();
 
   // The Nyquist row k2 = M/2: the average of S(m1, -M/2) and S(m1, M/2).
   // Column m1 = -M/2: average of S(M/2, m2) and S(-M/2, m2) = conj(S(M/2, -m2)).
@@ -610,6 +701,7 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
     out(0, k2) = x;
     out(0, p) = std::conj(x);
   }
+  if (profile) profile->total_us = us_since_call();
   return out;
 }
 

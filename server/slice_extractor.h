@@ -12,8 +12,10 @@
 // complex inverse DFT.
 //
 // Implementation: the half plane (m1 in [0, M/2], m2 in [-M/2, M/2]) is cut
-// into 16 x 16 tiles; threads take rows of tiles from a shared counter (so
-// a thread that drew the mostly empty rows beyond the band limit takes more).
+// into 16 x 16 tiles, handed out in spans of a few tiles of one tile row
+// from two queues, the rows above and below the centre (each thread walks
+// its side outwards from m2 = 0, then helps with the other side's far end;
+// a thread that drew cheap units beyond the band limit takes more).
 // A tile's samples touch a compact 3-D neighbourhood of the spectrum, which
 // stays in cache. Per sample: kappa in double, wrapped (x into
 // [-P_x/2, P_x/2), mirrored to kx >= 0, y and z into [0, P)), W tap weights
@@ -38,6 +40,8 @@
 // the W^3 multiply-adds, so their results agree to float rounding
 // (tests/server/slice_extractor_test.cpp states the bound).
 
+#include <vector>
+
 #include "common/geometry.h"
 #include "common/half_spectrum.h"
 #include "server/interpolation_kernel.h"
@@ -49,6 +53,23 @@ namespace fwvr {
 // supports it, else portable. Asking for kAvx2 on a CPU without it throws.
 enum class GatherPath { kAuto, kPortable, kAvx2 };
 bool gather_available(GatherPath path);
+
+// Where one extraction's time went, for benchmarks (SliceRequest::profile):
+// microseconds of the steady clock from the call's entry. The walk is the
+// one parallel part; the rest of total_us runs on the calling thread.
+struct SliceProfile {
+  struct Thread {
+    bool caller = false;             // the thread that called extract_slice
+    double start_us = 0, end_us = 0;  // its share of the walk, wall clock
+    double cpu_us = 0;               // its CPU time in that span (CLOCK_THREAD_CPUTIME_ID):
+                                     // below end - start when it was descheduled
+    int units = 0;                   // units of the plane it sampled
+    int cpu = -1;                    // the CPU it started on (sched_getcpu)
+  };
+  double walk_begin_us = 0, walk_end_us = 0;  // before and after the parallel walk
+  double total_us = 0;                        // the call, up to its return
+  std::vector<Thread> threads;                // in the order they joined the walk
+};
 
 struct SliceRequest {
   ViewBasis basis;
@@ -64,6 +85,7 @@ struct SliceRequest {
   // periodic DFT everywhere (what the direct-DFT oracle tests compare with).
   bool band_limit = true;
   GatherPath gather = GatherPath::kAuto;
+  SliceProfile* profile = nullptr;  // filled when set (benchmarks); not owned
 };
 
 // Throws fwvr::Error for an unsupported kernel, odd or non-positive size,

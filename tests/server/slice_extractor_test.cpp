@@ -2,6 +2,7 @@
 
 #include "tests/support/test_support.h"
 
+#include <algorithm>
 #include <cmath>
 #include <complex>
 #include <cstdio>
@@ -530,20 +531,86 @@ TEST_CASE("storage precision seen in the image", "[slice][storage]") {
 }
 
 TEST_CASE("threads do not change the slice", "[slice]") {
-  // Each sample is computed by the same code whatever thread takes its tile
-  // row, so every thread count gives the same bits, on both gathers.
+  // Each sample is computed by the same code whatever thread takes its unit
+  // (a span of column tiles of one tile row, from the queue of the rows
+  // above or below the centre: TileQueue in server/slice_extractor.cpp), so
+  // every thread count gives the same bits, on both gathers. M = 50: 4 tile
+  // rows (3 above the centre, 1 below), one span each, fewer units than 7
+  // threads; M = 200: 13 tile rows (7 and 6), 2 spans each, walked in a
+  // serpentine; with and without the band limit (zero units beyond it).
+  // The profile shows that a second thread took units at least once,
+  // without which the comparison would say nothing.
   const Volume vol = random_volume({30, 26, 20}, {1, 1, 1}, 16);
   const Spectrum sp = build_spectrum(vol, "kb6", 0.2);
+  bool shared = false;
   for (GatherPath path : {GatherPath::kPortable, GatherPath::kAvx2}) {
     if (!gather_available(path)) continue;
-    SliceRequest rq = request({0.3, 0.5, 1}, 50, 1.1, "kb6");
-    rq.gather = path;
-    const HalfSpectrum a = extract_slice(sp, rq, 1);
-    for (int threads : {2, 3, 7}) {
-      const HalfSpectrum b = extract_slice(sp, rq, threads);
-      for (size_t i = 0; i < a.count(); ++i) REQUIRE(a.data()[i] == b.data()[i]);
+    for (int M : {50, 200}) {
+      for (bool band_limit : {false, true}) {
+        INFO("gather " << (path == GatherPath::kAvx2 ? "avx2" : "portable") << " M " << M << " band limit "
+                       << band_limit);
+        SliceRequest rq = request({0.3, 0.5, 1}, M, 1.1 * 50 / M, "kb6");
+        rq.gather = path;
+        rq.band_limit = band_limit;
+        const HalfSpectrum a = extract_slice(sp, rq, 1);
+        for (int threads : {2, 3, 7}) {
+          SliceProfile profile;
+          rq.profile = &profile;
+          const HalfSpectrum b = extract_slice(sp, rq, threads);
+          rq.profile = nullptr;
+          size_t differing = 0;
+          for (size_t i = 0; i < a.count(); ++i) differing += !(a.data()[i] == b.data()[i]);
+          CHECK(differing == 0);
+          int units = 0, by_workers = 0;
+          for (const SliceProfile::Thread& t : profile.threads) {
+            units += t.units;
+            if (!t.caller) by_workers += t.units;
+          }
+          CHECK(units == (M == 50 ? 4 : 26));
+          shared = shared || by_workers > 0;
+        }
+      }
     }
   }
+  if (!shared) WARN("no pool worker took a unit in any call: the machine may be overloaded");
+}
+
+TEST_CASE("slice extraction writes every element of A_0", "[slice]") {
+  // A_0 starts unset (HalfSpectrum(M, kUninitialized)) and the walk, the
+  // Nyquist row and column and column 0 must write all of it. Poisoned
+  // memory: a HalfSpectrum of the same size filled with NaN and freed just
+  // before the call is usually what the allocator hands the call's A_0
+  // (glibc reuses a freed chunk of the same size); its address tells
+  // whether it did. Through the SliceKernel overload, whose first heap
+  // allocation is A_0.
+  const Volume vol = random_volume({30, 26, 20}, {1, 1, 1}, 17);
+  const Spectrum sp = build_spectrum(vol, "cubic", 0.2);
+  const SliceKernel kernel = sp.slice_kernel(parse_kernel("cubic"));
+  int poisoned = 0;
+  for (int M : {50, 200}) {
+    for (bool band_limit : {false, true}) {
+      for (int threads : {1, 2}) {
+        INFO("M " << M << " band limit " << band_limit << " threads " << threads);
+        SliceRequest rq = request({0.3, 0.5, 1}, M, 1.1 * 50 / M, "cubic");
+        rq.band_limit = band_limit;
+        const cfloat* poison = nullptr;
+        {
+          HalfSpectrum p(M, kUninitialized);
+          std::fill(p.data(), p.data() + p.count(), cfloat(std::nanf(""), std::nanf("")));
+          poison = p.data();
+        }
+        const HalfSpectrum out = extract_slice(kernel, rq, threads);
+        poisoned += out.data() == poison;
+        size_t unset = 0;
+        for (size_t i = 0; i < out.count(); ++i)
+          unset += std::isnan(out.data()[i].real()) || std::isnan(out.data()[i].imag());
+        CHECK(unset == 0);
+      }
+    }
+  }
+  // (An allocator that does not reuse it, e.g. a sanitizer's quarantine,
+  // leaves the check without poison: said, not failed.)
+  if (poisoned == 0) WARN("the allocator never reused the poisoned block: the check above is vacuous here");
 }
 
 TEST_CASE("the AVX2 gather equals the portable reference to float rounding", "[slice][simd]") {
