@@ -1,6 +1,7 @@
 #include "common/parallel.h"
 
 #include <pthread.h>
+#include <sched.h>
 
 #include <algorithm>
 #include <atomic>
@@ -53,6 +54,29 @@ Clock::duration spin_time() {
   return t;
 }
 
+// How long a caller that has run out of chunks polls for the chunks still
+// running on other threads before it sleeps on the job's condition
+// variable. Unlike an idle worker's polling this waits for work that is
+// already running, so it is bounded by the last chunk's remainder (a
+// fraction of a unit of the slice walk: 30 and 55 us of CPU for cubic and
+// kb6 at 256^3 -> 512^2), not by the gap between calls. Sleeping costs
+// more here: the worker's futex wake takes 20-30 us in the syscall on this
+// VM (median; a 2-vCPU KVM guest), the sleeper resumes 16-80 us later and,
+// when the host has given its idle vCPU away, milliseconds later (0.1-2.8
+// ms at the end of two-thread 256^3 -> 512^2 cubic views, instrumented).
+// FWVR_POOL_WAIT_US sets it (0: sleep at once, the behaviour before); at
+// least spin_time().
+constexpr int kDefaultWaitUs = 300;
+
+Clock::duration wait_time() {
+  static const Clock::duration t = [] {
+    int us = kDefaultWaitUs;
+    if (const char* env = std::getenv("FWVR_POOL_WAIT_US")) us = std::clamp(std::atoi(env), 0, 100000);
+    return std::max(spin_time(), std::chrono::duration_cast<Clock::duration>(std::chrono::microseconds(us)));
+  }();
+  return t;
+}
+
 // Polls ready() (with a pause between reads) until it holds or `deadline`
 // passes; returns ready()'s last value.
 template <class Ready>
@@ -66,11 +90,26 @@ bool spin_until(const Ready& ready, Clock::time_point deadline) {
   }
 }
 
+// The caller's wait for chunks running elsewhere: polls ready() until it
+// holds or `deadline` passes, yielding its CPU between reads, so that a
+// worker the scheduler queued on the caller's own CPU (below) can run
+// meanwhile instead of waiting for the poll to end; returns ready()'s last
+// value. With nothing else runnable there, sched_yield returns at once.
+template <class Ready>
+bool yield_until(const Ready& ready, Clock::time_point deadline) {
+  for (;;) {
+    if (ready()) return true;
+    if (Clock::now() >= deadline) return ready();
+    sched_yield();
+  }
+}
+
 // One parallel_for call: `chunks` chunks claimed from `next` by whoever runs
 // them (the caller and any pool worker that picks up one of its tickets).
 struct Job {
   const std::function<void(int, int)>* body = nullptr;
   int begin = 0, n = 0, chunks = 0;
+  int caller_cpu = -1;  // sched_getcpu() of the caller when it submitted
   std::atomic<int> next{0};
   std::vector<std::exception_ptr> errors;
   std::mutex mu;
@@ -149,6 +188,15 @@ class Pool {
     return pool;
   }
 
+  // A worker woken by a caller often lands on the caller's CPU: the
+  // kernel places a woken thread beside its waker when it finds no idle
+  // CPU, e.g. while a process at nice 10 runs on the other core of this
+  // 2-vCPU VM. There the two only take turns (one-thread speed, measured:
+  // fwvr-gather-profile-bench's one_cpu column was 1 in every window then).
+  // So a worker that finds itself on its job's caller's CPU moves off it for
+  // the chunk (an affinity mask without that CPU: the kernel migrates it at
+  // once, and on the other core it outweighs a niced process), then takes
+  // back the mask it had. Three system calls, only in that case.
   void work() {
     for (;;) {
       std::shared_ptr<Job> job;
@@ -172,7 +220,18 @@ class Pool {
         queue_.pop_front();
         queued_.store(static_cast<int>(queue_.size()), std::memory_order_release);
       }
+      bool moved = false;
+      cpu_set_t own;
+      const int here = sched_getcpu();
+      if (here >= 0 && here < CPU_SETSIZE && here == job->caller_cpu &&
+          job->next.load(std::memory_order_relaxed) < job->chunks && sched_getaffinity(0, sizeof own, &own) == 0 &&
+          CPU_COUNT(&own) > 1 && CPU_ISSET(here, &own)) {
+        cpu_set_t away = own;
+        CPU_CLR(here, &away);
+        moved = sched_setaffinity(0, sizeof away, &away) == 0;
+      }
       job->run_one();
+      if (moved) sched_setaffinity(0, sizeof own, &own);
     }
   }
 
@@ -203,11 +262,12 @@ void parallel_for(int begin, int end, const std::function<void(int, int)>& body,
   job->n = n;
   job->chunks = threads;
   job->errors.resize(threads);
+  job->caller_cpu = sched_getcpu();
   Pool::instance().submit(job, threads - 1);
   while (job->run_one()) {
   }
   const auto all_done = [&] { return job->done.load(std::memory_order_acquire) == job->chunks; };
-  if (spin_time() == Clock::duration::zero() || !spin_until(all_done, Clock::now() + spin_time())) {
+  if (wait_time() == Clock::duration::zero() || !yield_until(all_done, Clock::now() + wait_time())) {
     std::unique_lock<std::mutex> lock(job->mu);
     job->finished.wait(lock, all_done);
   }

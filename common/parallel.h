@@ -7,8 +7,10 @@
 // (server workers) without waiting on a busy pool. With FWVR_POOL_SPIN_US
 // set in the environment (microseconds; default 0), a worker out of work and
 // a caller waiting for chunks that others run poll that long before they
-// sleep (waking a sleeping thread can cost a share of a short call). Chunks are not
-// guaranteed to run at the same time: a body must not wait for another.
+// sleep (waking a sleeping thread can cost a share of a short call). A caller
+// out of chunks polls for those still running for up to FWVR_POOL_WAIT_US
+// (default 300) before it sleeps. Chunks are not guaranteed to run at the
+// same time: a body must not wait for another.
 
 #include <functional>
 
