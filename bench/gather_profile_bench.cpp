@@ -14,8 +14,50 @@
 // not the view's), --alternate (a clock rather than a simulator: R pairs of
 // views on one thread and on T threads, one after the other, then the
 // median wall ms of each and their ratio; warm caches, as fwvr-slice-bench),
-// --windows K (with --alternate: K such windows, each with the share of
-// the CPUs that other processes used meanwhile).
+// --windows K (with --alternate: K such windows, one CSV line each).
+//
+// --alternate columns, per window of R pairs (medians over the window's
+// views unless stated; T-thread columns from the T-thread views):
+//   ms_1, ms_T, ratio      median wall ms of the views, ratio = ms_1 / ms_T
+//   ms_1_min, ms_T_min, ratio_min   the fastest view of each, their ratio
+//                          (the best the window allowed: the host's
+//                          interference only slows a view down)
+//   foreign_cpu, steal     share of all CPUs' time that other processes
+//                          used (/proc/stat busy less this process's) and
+//                          that the hypervisor stole (/proc/stat steal,
+//                          10 ms ticks), over the window's wall x CPUs
+//   load1                  /proc/loadavg at the window's start
+//   eff_1, eff_T           CPU time the threads spent in the walk over
+//                          (threads x the view's wall): 1 when nothing is
+//                          serial and no thread waits or is descheduled
+//   work_T_over_1          the T threads' walk CPU over the one thread's:
+//                          above 1 when the same samples cost more CPU on
+//                          T threads (shared cache and memory)
+//   oncpu_T                the least, over the threads, of walk CPU over
+//                          walk wall: below 1 when the thread was off its
+//                          CPU (another process or the host had the core)
+//   prep_us, setup_us, wake_us, tail_us, finish_us
+//                          from the call's entry to the parallel walk's
+//                          call (checks, A_0's allocation); to the first
+//                          thread's walk (the pool's job and the wake-up
+//                          system call); then to the last thread's start
+//                          (its wake-up); the first thread's end to the
+//                          last's (imbalance); the last end to the return
+//                          (the caller's wait, the Nyquist row and column)
+//   unit_us_1, unit_us_caller, unit_us_workers
+//                          walk CPU per unit of the plane (a span of ~4
+//                          tiles) of the one-thread view, and of the calling
+//                          thread and the pool workers in the T-thread view:
+//                          one side slower than the other is its core (the
+//                          host), both slower is sharing (cache, memory)
+//   one_cpu                share of the T-thread views whose threads all
+//                          started on one CPU (sched_getcpu): the
+//                          scheduler had no second core for them
+// so that ratio ~ T eff_T / (eff_1 work_T_over_1), and a low ratio with
+// oncpu_T near 1 is ours (serial parts, wake-ups, imbalance), with oncpu_T
+// or eff_1 well below 1 the machine's. At the end a summary goes to stderr:
+// the median over the windows of ratio and ratio_min, all windows and those
+// with oncpu_T >= 0.95, eff_1 >= 0.95 and one_cpu = 0 (none dropped).
 
 #include <sys/resource.h>
 #include <time.h>
@@ -49,21 +91,35 @@ double median(std::vector<double> v) {
 // Seconds of CPU time: all CPUs' non-idle time (/proc/stat, USER_HZ ticks)
 // and this process's (getrusage).
 struct CpuTimes {
-  double all_busy = 0, self = 0;
+  double all_busy = 0, steal = 0, self = 0;
 };
 CpuTimes cpu_times() {
   CpuTimes t;
   if (std::FILE* f = std::fopen("/proc/stat", "r")) {
     unsigned long long v[8] = {};
     if (std::fscanf(f, "cpu %llu %llu %llu %llu %llu %llu %llu %llu", &v[0], &v[1], &v[2], &v[3], &v[4], &v[5],
-                    &v[6], &v[7]) == 8)
+                    &v[6], &v[7]) == 8) {
       t.all_busy = static_cast<double>(v[0] + v[1] + v[2] + v[5] + v[6] + v[7]) / sysconf(_SC_CLK_TCK);
+      t.steal = static_cast<double>(v[7]) / sysconf(_SC_CLK_TCK);
+    }
     std::fclose(f);
   }
   rusage ru{};
   getrusage(RUSAGE_SELF, &ru);
   t.self = ru.ru_utime.tv_sec + ru.ru_stime.tv_sec + 1e-6 * (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
   return t;
+}
+
+double median_or_nan(const std::vector<double>& v) { return v.empty() ? std::nan("") : median(v); }
+
+// The 1-minute load average (/proc/loadavg), or -1.
+double load_average() {
+  double l = -1;
+  if (std::FILE* f = std::fopen("/proc/loadavg", "r")) {
+    if (std::fscanf(f, "%lf", &l) != 1) l = -1;
+    std::fclose(f);
+  }
+  return l;
 }
 
 double cpu_ms() {
@@ -105,37 +161,101 @@ int run(int argc, char** argv) {
   const auto& P = spectrum.padded_dims();
   const double in_cell = in_cell_samples(P, rq);
   if (alternate) {
-    // Windows of R pairs; per window the medians, their ratio and the CPU
-    // time others used meanwhile (all CPUs' busy time from /proc/stat less
-    // this process's, over wall x CPUs): on the shared VM a window with
-    // another process on a core says nothing about two threads.
+    // Windows of R pairs of views, one thread then T threads, each view with
+    // its SliceProfile; per window one CSV line (columns in the header
+    // comment above).
     using Clock = std::chrono::steady_clock;
-    auto wall_ms = [&](int t) {
-      const auto t0 = Clock::now();
-      const HalfSpectrum slice = extract_slice(spectrum, rq, t);
-      const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-      return slice.count() ? ms : 0.0;
+    struct View {
+      double wall_ms = 0;
+      SliceProfile p;
     };
-    (void)wall_ms(1);
-    (void)wall_ms(threads);
-    std::printf("n,kernel,storage,threads,window,pairs,ms_1,ms_T,ratio,foreign_cpu\n");
+    auto view = [&](int t) {
+      View v;
+      SliceRequest r = rq;
+      r.profile = &v.p;
+      const auto t0 = Clock::now();
+      const HalfSpectrum slice = extract_slice(spectrum, r, t);
+      v.wall_ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+      if (!slice.count()) v.wall_ms = 0;
+      return v;
+    };
+    (void)view(1);
+    (void)view(threads);
+    std::printf(
+        "n,kernel,storage,threads,window,pairs,ms_1,ms_T,ratio,foreign_cpu,ms_1_min,ms_T_min,ratio_min,"
+        "steal,load1,eff_1,eff_T,work_T_over_1,oncpu_T,prep_us,setup_us,wake_us,tail_us,finish_us,unit_us_1,unit_us_caller,unit_us_workers,one_cpu\n");
+    std::vector<double> ratios, ratios_min, clean, clean_min;
     for (int w = 0; w < windows; ++w) {
       const CpuTimes before = cpu_times();
+      const double load1 = load_average();
       const auto t0 = Clock::now();
-      std::vector<double> one, many;
+      std::vector<View> one, many;
       for (int r = 0; r < reps; ++r) {
-        one.push_back(wall_ms(1));
-        many.push_back(wall_ms(threads));
+        one.push_back(view(1));
+        many.push_back(view(threads));
       }
       const double wall_s = std::chrono::duration<double>(Clock::now() - t0).count();
       const CpuTimes after = cpu_times();
-      const double foreign = ((after.all_busy - before.all_busy) - (after.self - before.self)) /
-                             (wall_s * std::max(1u, std::thread::hardware_concurrency()));
-      const double m1 = median(one), mt = median(many);
-      std::printf("%d,%s,%s,%d,%d,%d,%.4f,%.4f,%.3f,%.3f\n", n, kernel.c_str(), storage.c_str(), threads, w, reps,
-                  m1, mt, m1 / mt, foreign);
+      const double cpus = std::max(1u, std::thread::hardware_concurrency());
+      const double foreign = ((after.all_busy - before.all_busy) - (after.self - before.self)) / (wall_s * cpus);
+      const double steal = (after.steal - before.steal) / (wall_s * cpus);
+      int one_cpu = 0;  // T-thread views whose threads all started on one CPU
+      std::vector<double> u1, uc, uw, w1, wt, eff1, efft, work, oncpu, prep, setup, wake, tail, finish;
+      for (int r = 0; r < reps; ++r) {
+        const SliceProfile& p1 = one[r].p;
+        const SliceProfile& pt = many[r].p;
+        w1.push_back(one[r].wall_ms);
+        wt.push_back(many[r].wall_ms);
+        const double cpu1 = p1.threads.empty() ? 0 : p1.threads[0].cpu_us;
+        if (!p1.threads.empty() && p1.threads[0].units) u1.push_back(cpu1 / p1.threads[0].units);
+        double caller_cpu = 0, worker_cpu = 0;
+        int caller_units = 0, worker_units = 0;
+        double cput = 0, first_start = 1e300, last_start = 0, first_end = 1e300, last_end = 0, least = 1e300;
+        for (const SliceProfile::Thread& t : pt.threads) {
+          cput += t.cpu_us;
+          (t.caller ? caller_cpu : worker_cpu) += t.cpu_us;
+          (t.caller ? caller_units : worker_units) += t.units;
+          first_start = std::min(first_start, t.start_us);
+          last_start = std::max(last_start, t.start_us);
+          first_end = std::min(first_end, t.end_us);
+          last_end = std::max(last_end, t.end_us);
+          least = std::min(least, t.end_us > t.start_us ? t.cpu_us / (t.end_us - t.start_us) : 1.0);
+        }
+        eff1.push_back(cpu1 / p1.total_us);
+        efft.push_back(cput / (static_cast<double>(pt.threads.size()) * pt.total_us));
+        work.push_back(cput / cpu1);
+        oncpu.push_back(least);
+        bool same = pt.threads.size() > 1;
+        for (const SliceProfile::Thread& t : pt.threads) same = same && t.cpu == pt.threads[0].cpu;
+        one_cpu += same;
+        if (caller_units) uc.push_back(caller_cpu / caller_units);
+        if (worker_units) uw.push_back(worker_cpu / worker_units);
+        prep.push_back(pt.walk_begin_us);
+        setup.push_back(first_start);
+        wake.push_back(last_start - first_start);
+        tail.push_back(last_end - first_end);
+        finish.push_back(pt.total_us - last_end);
+      }
+      const double m1 = median(w1), mt = median(wt);
+      const double n1 = *std::min_element(w1.begin(), w1.end()), nt = *std::min_element(wt.begin(), wt.end());
+      std::printf("%d,%s,%s,%d,%d,%d,%.4f,%.4f,%.3f,%.3f,%.4f,%.4f,%.3f,%.3f,%.2f,%.3f,%.3f,%.3f,%.3f,%.1f,%.1f,%.1f,%.1f,%.1f,%.2f,%.2f,%.2f,%.3f\n",
+                  n, kernel.c_str(), storage.c_str(), threads, w, reps, m1, mt, m1 / mt, foreign, n1, nt, n1 / nt, steal,
+                  load1, median(eff1), median(efft), median(work), median(oncpu), median(prep), median(setup), median(wake),
+                  median(tail), median(finish), median_or_nan(u1), median_or_nan(uc), median_or_nan(uw), static_cast<double>(one_cpu) / reps);
       std::fflush(stdout);
+      ratios.push_back(m1 / mt);
+      ratios_min.push_back(n1 / nt);
+      if (median(oncpu) >= 0.95 && median(eff1) >= 0.95 && one_cpu == 0) {
+        clean.push_back(m1 / mt);
+        clean_min.push_back(n1 / nt);
+      }
     }
+    std::fprintf(stderr, "%s %s n=%d T=%d: median over %d windows: ratio %.3f, ratio_min %.3f", kernel.c_str(),
+                 storage.c_str(), n, threads, windows, median(ratios), median(ratios_min));
+    if (!clean.empty())
+      std::fprintf(stderr, "; over the %zu with oncpu_T, eff_1 >= 0.95 and one_cpu 0: ratio %.3f, ratio_min %.3f",
+                   clean.size(), median(clean), median(clean_min));
+    std::fprintf(stderr, "\n");
     return 0;
   }
   double best = 1e300;
