@@ -10,7 +10,7 @@
 // the rounded 16-bit image as a PGM; fwvr's pictures are mapped by the same
 // affine map (not rounded).
 //   fwvr_raw      int16 bands, stage by stage (server/quantiser.h)
-//   fwvr_coded    every packet end of the coded stream (final_psnr_db 80)
+//   fwvr_coded    every packet end of the coded stream (CodingOptions{}: final_psnr_db 80)
 //   jpeg2000      opj_compress -I -r R (9/7 irreversible, 5 levels), several R;
 //                 jpeg2000_lossless: opj_compress (5/3 reversible)
 //   htj2k         ojph_compress -qstep Q, several Q
@@ -31,7 +31,9 @@
 // Options: --data DIR (default ../shared/data), --out PREFIX, --quick (CT head
 // and phantom at 256^2, one direction), --tmp DIR, --dataset NAME (repeatable:
 // only those of cthead, mr, iguana, phantom), --size M (repeatable: only those
-// of 256, 512), --no-codecs (fwvr only: no JPEG 2000, HTJ2K, JPEG XL).
+// of 256, 512), --no-codecs (fwvr only: no JPEG 2000, HTJ2K, JPEG XL),
+// --final-psnr DB (CodingOptions::final_psnr_db, 80), --old-form (the FWC2
+// form of before: CodingOptions::zero_block and packed_refinement off).
 
 #include <time.h>
 #include <unistd.h>
@@ -236,7 +238,7 @@ struct ViewSpec {
   std::string dir_name;
 };
 
-void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codecs) {
+void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codecs, const CodingOptions& coding) {
   const int M = v.size;
   const double load1 = load_average();
   SliceRequest request{make_view_basis(v.direction), M, v.fov / M, v.spectrum->options().kernel};
@@ -354,13 +356,13 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codec
     EncodedView e;
     for (int rep = 0; rep < 3; ++rep) {
       const double t0 = cpu_ms();
-      e = encode_view(bands, bank, CodingOptions{});
+      e = encode_view(bands, bank, coding);
       encode_ms = std::min(encode_ms, cpu_ms() - t0);
     }
     double encode_adaptive_ms = 1e300;
     size_t adaptive_bytes = 0;
     for (int rep = 0; rep < 3; ++rep) {
-      CodingOptions adaptive;
+      CodingOptions adaptive = coding;
       adaptive.lazy_refinement = false;
       const double t0 = cpu_ms();
       const EncodedView a = encode_view(bands, bank, adaptive);
@@ -405,7 +407,7 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codec
     // the prefix prefix_bytes_for(0, 2048) (server/coded_view.h).
     double encode_2k_ms = 1e300;
     for (int rep = 0; rep < 3; ++rep) {
-      CodingOptions small;
+      CodingOptions small = coding;
       small.code_bytes = prefix_bytes_for(0, 2048);
       const double t0 = cpu_ms();
       const EncodedView cut = encode_view(bands, bank, small);
@@ -422,7 +424,8 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codec
 
 int run(int argc, char** argv) {
   std::string data = "../shared/data", prefix, tmp = fs::temp_directory_path().string();
-  bool quick = false, no_codecs = false;
+  bool quick = false, no_codecs = false, old_form = false;
+  CodingOptions coding;
   std::vector<std::string> only_datasets;
   std::vector<int> only_sizes;
   CLI::App app{"fwvr-coding-bench: coded stream rate-distortion against raw, JPEG 2000, HTJ2K and JPEG XL.",
@@ -437,7 +440,12 @@ int run(int argc, char** argv) {
   app.add_option("--size", only_sizes, "Only this image size (256, 512; repeatable)")
       ->check(CLI::IsMember(std::vector<int>{256, 512}));
   app.add_flag("--no-codecs", no_codecs, "fwvr only (no JPEG 2000, HTJ2K, JPEG XL)");
+  app.add_option("--final-psnr", coding.final_psnr_db, "Coded: CodingOptions::final_psnr_db (default 80)")
+      ->check(CLI::Range(1.0, 200.0));
+  app.add_flag("--old-form", old_form,
+               "Coded: the FWC2 form of before (no zero-block cleanup, no packed refinement)");
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
+  if (old_form) coding.zero_block = coding.packed_refinement = false;
 
   const auto path = [&](const char* name) { return prefix.empty() ? std::string() : prefix + name; };
   Csvs out{{path("coding_rd.csv"), "dataset,size,direction,method,wavelet,config,bytes,psnr_db"},
@@ -491,7 +499,7 @@ int run(int argc, char** argv) {
     const double fov = std::max({vol.dims[0], vol.dims[1], vol.dims[2]}) * finest_spacing(vol.spacing);
     for (int M : sizes)
       for (const auto& [dn, d] : directions)
-        bench_view({s.name, &spectrum, &default_spectrum, method, fov, M, d, dn}, out, tmp, !no_codecs);
+        bench_view({s.name, &spectrum, &default_spectrum, method, fov, M, d, dn}, out, tmp, !no_codecs, coding);
   }
   return 0;
 }

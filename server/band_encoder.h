@@ -12,7 +12,8 @@
 //        (common/coding/bitplane_coder.h), coarse bands first at equal planes.
 //
 // The stream of a view is deterministic: it depends only on the bands and on
-// (final_psnr_db, finest_level, lazy_refinement, spatial_levels), never on the budget, the target or
+// (final_psnr_db, finest_level, lazy_refinement, zero_block,
+// packed_refinement, spatial_levels), never on the budget, the target or
 // start_byte, which only choose which prefix is produced and how it is cut
 // into packets. So a client that holds bytes [0, n) of a view can be sent
 // bytes [n, ...) of a later request for the same view (cache resume).
@@ -63,6 +64,14 @@ struct CodingOptions {
   // Later refinement bits raw ("lazy", layout "FWC2"; common/coding/bitplane_coder.h):
   // cheaper to code, at a byte cost given in docs/coding.md. Part of the stream's identity.
   bool lazy_refinement = true;
+  // Zero-block cleanup (layout option bit 1; common/coding/bitplane_coder.h):
+  // "nothing new in this block" as one symbol, then 4 x 4 quadrants. Part of
+  // the stream's identity.
+  bool zero_block = true;
+  // Packed refinement (layout option bit 2, only with lazy_refinement): a
+  // block's later refinement bits after its first ones, 8 to a raw symbol.
+  // Part of the stream's identity.
+  bool packed_refinement = true;
   // K: A_J is coded as K more levels of a spatial CDF 9/7 DWT
   // (common/coding/spatial_dwt.h), fewer where the top band would fall below
   // 4 x 4 (M = 256, J = 3: K = 2, an 8 x 8 top band); 0..coding::kMaxSpatialLevels.

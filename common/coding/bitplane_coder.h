@@ -26,6 +26,20 @@
 // refinement) is a raw bit (RangeEncoder::encode_raw), the adaptive context
 // otherwise; those bits are close to P(0) = 1/2 (docs/coding.md gives the
 // byte cost).
+// Zero-block cleanup (layout.zero_block, FWC2 option bit 1), the
+// significance coding of pass 2 by a two-level quadtree (SPECK / EZBC): an
+// active block with candidates codes "something new here" first and stops
+// at a 0; after a 1, and in a block that just became active, each 4 x 4
+// quadrant with candidates (kQuadrant order) codes "something new in this
+// quadrant" (the last one inferred 1 when all before were 0), and a
+// quadrant's 1 is followed by its candidates row-major as above (the last
+// inferred). Pass 2 thus codes about one symbol per active block and plane
+// instead of one per insignificant coefficient (most of them zeros).
+// Packed refinement (layout.packed_refinement, option bit 2, with lazy
+// refinement): a block's first refinements (adaptive, row-major), then its
+// later ones' raw bits, 8 coefficients (row-major) to one
+// RangeEncoder::encode_raw_bits. Neither option changes a decision: after
+// any step every form holds the same coefficients.
 // Contexts (adaptive, common/coding/range_coder.h), per band class (0 the
 // approximation, 1..3 the details D1..D3):
 //   significance: 27 neighbourhood states (h = #significant W/E 0..2,
@@ -34,7 +48,10 @@
 //     for the approximation and level J);
 //   sign: the states of the W and N neighbours (insignificant, +, -);
 //   refinement: first refinement or later x any significant neighbour;
-//   block: any 4-neighbour block active x parent block active.
+//   block: any 4-neighbour block active x parent block active;
+//   zero-block: "something new in the block" by parent quadrant significant
+//     over the candidates x more than 16 candidates; "something new in the
+//     quadrant" by parent significant over it x the block just became active.
 //
 // Bit masks. Which coefficients a pass visits follows from three 64-bit
 // masks per block (bit 8 r + c for the block's row r and column c): `sig`
@@ -52,6 +69,7 @@
 #include <algorithm>
 #include <array>
 #include <cassert>
+#include <cmath>
 #include <cstdint>
 #include <memory>
 #include <utility>
@@ -76,6 +94,7 @@ struct EncoderSide {
   void close(const Cursor& c) const { coder->commit(c); }
   [[gnu::always_inline]] static int bit(Cursor& c, AdaptiveBit& m, int b) { c.encode(m, b); return b; }
   [[gnu::always_inline]] static int raw(Cursor& c, int b) { c.encode_raw(b); return b; }
+  [[gnu::always_inline]] static uint32_t raw_bits(Cursor& c, uint32_t v, int n) { c.encode_raw_bits(v, n); return v; }
 };
 
 struct DecoderSide {
@@ -86,6 +105,7 @@ struct DecoderSide {
   void close(const Cursor& c) const { coder->commit(c); }
   [[gnu::always_inline]] static int bit(Cursor& c, AdaptiveBit& m, int) { return c.decode(m); }
   [[gnu::always_inline]] static int raw(Cursor& c, int) { return c.decode_raw(); }
+  [[gnu::always_inline]] static uint32_t raw_bits(Cursor& c, uint32_t, int n) { return c.decode_raw_bits(n); }
 };
 
 // An allocator whose resize() leaves new elements uninitialised (the
@@ -132,6 +152,7 @@ struct BandCodingState {
   std::vector<uint8_t> active;    // blocks^2
   std::vector<uint64_t> sig;      // blocks^2: significant, bit 8 r + c of the block
   std::vector<uint64_t> visited;  // blocks^2: coded in pass 0 of the current plane
+  std::vector<uint64_t> refined;  // blocks^2: refined at some plane (packed refinement only)
   std::vector<uint64_t> valid;    // blocks^2: inside the band
   // Offset of bit k of a block from the block's first coefficient in `flags`: (k / 8) stride + k % 8.
   std::array<int32_t, 64> flag_offset{};
@@ -173,7 +194,16 @@ struct CodingContexts {
   AdaptiveBit sign[4][9];
   AdaptiveBit refine[4][4];
   AdaptiveBit block[4][4];
+  // Zero-block cleanup: "something new in this active block" by (parent
+  // any, many candidates); "something new in this quadrant" by (parent any,
+  // the block just became active).
+  AdaptiveBit any[4][4];
+  AdaptiveBit quad[4][4];
 };
+
+// The four 4 x 4 quadrants of an 8 x 8 block (bit 8 r + c), in coding order.
+inline constexpr uint64_t kQuadrant[4] = {0x000000000F0F0F0Full, 0x00000000F0F0F0F0ull, 0x0F0F0F0F00000000ull,
+                                          0xF0F0F0F000000000ull};
 
 // Masks of an 8 x 8 block, bit 8 r + c.
 inline constexpr uint64_t kColumn0 = 0x0101010101010101ull;  // c = 0 of every row
@@ -248,6 +278,7 @@ class BitplaneCoder {
       s.active.assign(nblocks, 0);
       s.sig.assign(nblocks, 0);
       s.visited.assign(nblocks, 0);
+      if (layout.packed_refinement) s.refined.assign(nblocks, 0);
       s.valid.resize(nblocks);
       for (int by = 0; by < s.blocks; ++by)
         for (int bx = 0; bx < s.blocks; ++bx) {
@@ -260,6 +291,8 @@ class BitplaneCoder {
         }
     }
     lazy_ = layout.lazy_refinement;
+    zero_block_ = layout.zero_block;
+    packed_ = layout.packed_refinement;
     total_blocks_ = layout.total_blocks();
     total_steps_ = layout.total_steps();
     if (layout.planes > 0) pos_.plane = layout.planes - 1;
@@ -292,7 +325,9 @@ class BitplaneCoder {
   }
 
   // Codes at most n steps (fewer at the end of the schedule), calling
-  // after(position, final_bytes, error_sum) after each one: position the
+  // after(position, final_bytes, error_sum) after each step that coded a
+  // symbol and after the last one (a step that codes nothing changes none of
+  // the three, and steps_done() is the step count either way): position the
   // coder's byte position (encoder: the decoder's position after the step,
   // RangeEncoder::decoder_position; decoder: bytes read, more than held on
   // an overrun), final_bytes the encoder's RangeEncoder::final_bytes (0 on
@@ -315,19 +350,21 @@ class BitplaneCoder {
       // One band of one pass: its blocks from pos_.block on.
       auto band = [&](auto pass) {
         while (block < blocks) {
-          pass(block);
+          const bool coded = pass(block);
           ++block;
           ++steps_done_;
-          if (!after(c.position(), c.final_bytes(), err) || --n == 0) {
+          --n;
+          if ((coded || n == 0) && !after(c.position(), c.final_bytes(), err)) n = 0;
+          if (n == 0) {
             go = false;
             return;
           }
         }
       };
       switch (pos_.pass) {
-        case 0: band([&](int blk) { propagation(c, err, s, p, blk); }); break;
-        case 1: band([&](int blk) { refinement(c, err, s, p, blk); }); break;
-        default: band([&](int blk) { cleanup(c, err, s, p, blk); }); break;
+        case 0: band([&](int blk) { return propagation(c, err, s, p, blk); }); break;
+        case 1: band([&](int blk) { return refinement(c, err, s, p, blk); }); break;
+        default: band([&](int blk) { return cleanup(c, err, s, p, blk); }); break;
       }
       pos_.block = block;
       if (block == blocks) advance();  // pos_.block = blocks - 1 + 1: the next band
@@ -487,80 +524,225 @@ class BitplaneCoder {
   // then a separate (noinline) function for the block's symbols, which
   // copies the cursor and the error sum into its own locals: in one function
   // with the whole run() the compiler spilled range and low to the stack.
-  [[gnu::always_inline]] void propagation(Cursor& c, double& err, BandCodingState& s, int p, int block) {
-    if (!s.active[block]) return;
+  // (Each returns whether the block coded a symbol.)
+  [[gnu::always_inline]] bool propagation(Cursor& c, double& err, BandCodingState& s, int p, int block) {
+    if (!s.active[block]) return false;
     const uint64_t valid = s.valid[block];
     const uint64_t sig0 = s.sig[block];
-    if (sig0 == valid) return;  // every coefficient significant: nothing for passes 0 and 2
+    if (sig0 == valid) return false;  // every coefficient significant: nothing for passes 0 and 2
     const uint64_t cand = (dilate(sig0) | halo(s, block)) & valid & ~sig0;
-    if (!cand) return;
+    if (!cand) return false;
     propagation_block(c, err, s, p, block, cand);
+    return true;
+  }
+
+  // The lean significance loops (propagation, zero-block cleanup): the hot
+  // loop holds only the cursor, the candidates, the masks and two pointers;
+  // what a 1 needs (the sign, the state, the error) is in a Cold record
+  // handed to an out-of-line function, so that the loop's values stay in
+  // registers (with the whole Block in the loop they were spilled to the
+  // stack at every symbol). The same symbols in the same order as
+  // code_significance.
+  struct Cold {
+    uint16_t* f0 = nullptr;  // flags of the block's first coefficient
+    int stride = 0;
+    int p = 0;
+    uint32_t* value = nullptr;
+    uint8_t* known = nullptr;
+    const double* absu = nullptr;  // encoder
+    AdaptiveBit* sign_ctx = nullptr;
+    uint64_t sig = 0;
+    double err = 0;
+  };
+
+  Cold cold_of(BandCodingState& s, int block, int p, double err) {
+    Cold x;
+    const size_t base = static_cast<size_t>(block) * 64;
+    x.f0 = &s.flags[block_flag_index(s, block)];
+    x.stride = s.stride;
+    x.p = p;
+    x.value = s.value.data() + base;
+    x.known = s.known.data() + base;
+    if constexpr (Side::kEncode) x.absu = s.absu.data() + base;
+    x.sign_ctx = &ctx_.sign[s.cls][0];
+    x.sig = s.sig[block];
+    x.err = err;
+    return x;
+  }
+
+  // Coefficient k (flags f) became significant: its sign, then the state.
+  [[gnu::noinline]] static void became_significant(Cursor& c, Cold& x, uint16_t* f, int k) {
+    const int sctx = sign_state(f[-1]) * 3 + sign_state(f[-x.stride]);
+    int neg = 0;
+    if constexpr (Side::kEncode) neg = (*f & kNeg) ? 1 : 0;  // the encoder pre-sets kNeg
+    neg = Side::bit(c, x.sign_ctx[sctx], neg);
+    x.sig |= 1ull << k;
+    *f = static_cast<uint16_t>((*f & ~kNeg) | kSig | (neg ? kNeg : 0));
+    mark_neighbours(f, x.stride);
+    x.value[k] = 1u << x.p;
+    x.known[k] = static_cast<uint8_t>(x.p);
+    if constexpr (Side::kEncode) {
+      const double u = x.absu[k];
+      const double r1 = 1.5 * static_cast<double>(1u << x.p);
+      x.err += (u - r1) * (u - r1) - u * u;
+    }
+  }
+
+  // The parent mask of a block (Block::parent_sig).
+  uint64_t parent_mask(const BandCodingState& s, int block) const {
+    if (s.parent < 0) return 0;
+    const BandCodingState& ps = bands_[s.parent];
+    const int by = block / s.blocks, bx = block % s.blocks;
+    return upsample_quadrant(ps.sig[static_cast<size_t>(by >> 1) * ps.blocks + (bx >> 1)], by & 1, bx & 1);
   }
 
   [[gnu::noinline]] void propagation_block(Cursor& cursor, double& error, BandCodingState& s, int p, int block,
                                            uint64_t cand) {
     Cursor c = cursor;
-    double err = error;
-    Block b = block_of(s, block, p);
-    const uint64_t valid = s.valid[block], sig0 = b.sig;
-    uint64_t visited = 0;
+    Cold x = cold_of(s, block, p, error);
+    uint16_t* const f0 = x.f0;
+    const int stride = x.stride;
+    const uint64_t valid = s.valid[block], sig0 = x.sig, parent = parent_mask(s, block);
+    [[maybe_unused]] const uint64_t above =
+        Side::kEncode ? above_plane(s.top.data() + static_cast<size_t>(block) * 64, p) : 0;
+    AdaptiveBit* const ctx = &ctx_.sig[s.cls][0][0];
+    uint64_t visited = cand;
     while (cand) {
       const int k = lowest_bit(cand);
-      const uint64_t bit = 1ull << k;
-      visited |= bit;
       cand &= cand - 1;  // (cand holds no bit below k)
-      if (code_significance(c, err, b, k, p)) {
-        const uint64_t later = ~((bit << 1) - 1);  // bits above k (none for k = 63)
-        cand |= dilate(bit) & valid & ~b.sig & later;
+      uint16_t* const f = f0 + (k >> 3) * stride + (k & 7);
+      int bit = 0;
+      if constexpr (Side::kEncode) bit = static_cast<int>((above >> k) & 1);
+      bit = Side::bit(c, ctx[((parent >> k) & 1) * 27 + neighbourhood(*f)], bit);
+      if (bit) {
+        Cursor t = c;
+        became_significant(t, x, f, k);
+        c = t;
+        const uint64_t later = ~((2ull << k) - 1);  // bits above k (none for k = 63)
+        const uint64_t add = dilate(1ull << k) & valid & ~x.sig & later;
+        cand |= add;
+        visited |= add;
       }
     }
-    if (b.sig != sig0) s.dirty = true;
-    s.sig[block] = b.sig;
+    if (x.sig != sig0) s.dirty = true;
+    s.sig[block] = x.sig;
     s.visited[block] = visited;
     cursor = c;
-    error = err;
+    error = x.err;
   }
 
-  [[gnu::always_inline]] void refinement(Cursor& c, double& err, BandCodingState& s, int p, int block) {
-    if (!s.active[block]) return;
+  [[gnu::always_inline]] bool refinement(Cursor& c, double& err, BandCodingState& s, int p, int block) {
+    if (!s.active[block]) return false;
     const uint64_t m = s.sig[block] & ~s.visited[block];
-    if (!m) return;
-    refinement_block(c, err, s, p, block, m);
+    if (!m) return false;
+    if (packed_) refinement_packed(c, err, s, p, block, m);
+    else refinement_block(c, err, s, p, block, m);
+    return true;
   }
 
+  // The encoder's error change, summed over the block: a coefficient refined
+  // at plane p has known plane p + 1, so its estimate moves from value + 2^p
+  // to value + bit 2^p + h (h = 2^(p-1)); with d = |u| - (value + 2^p), whose
+  // sign is the bit, the squared error goes from d^2 to (|d| - h)^2, a change
+  // of h^2 - 2 h |d|: the block adds n h^2 - 2 h sum |d|.
   [[gnu::noinline]] void refinement_block(Cursor& cursor, double& error, BandCodingState& s, int p, int block,
                                           uint64_t m) {
     Cursor c = cursor;
-    double err = error;
-    const Block b = block_of(s, block, p);
-    s.dirty = true;
+    const size_t base = static_cast<size_t>(block) * 64;
+    uint32_t* const value = s.value.data() + base;
+    uint8_t* const known = s.known.data() + base;
+    const uint16_t* const f = &s.flags[block_flag_index(s, block)];
+    const int32_t* const offset = s.flag_offset.data();
     AdaptiveBit* const ctx = &ctx_.refine[s.cls][0];
     const bool lazy = lazy_;
+    const uint32_t mid = 1u << p;
+    [[maybe_unused]] const uint32_t* const mag = Side::kEncode ? s.mag.data() + base : nullptr;
+    [[maybe_unused]] const double* const absu = Side::kEncode ? s.absu.data() + base : nullptr;
+    [[maybe_unused]] const int n = __builtin_popcountll(m);
+    double sum_d = 0;
+    s.dirty = true;
     for (; m; m &= m - 1) {
       const int k = lowest_bit(m);
-      const uint16_t f = b.f[b.flag_offset[k]];
-      const int i = k;
-      const uint32_t value = b.value[i];
-      const int first = (value >> (p + 1)) == 1 ? 1 : 0;
+      const uint32_t v = value[k];
+      const int first = (v >> (p + 1)) == 1 ? 1 : 0;
       int bit = 0;
-      if constexpr (Side::kEncode) bit = (b.mag[i] >> p) & 1;
+      if constexpr (Side::kEncode) bit = (mag[k] >> p) & 1;
       if (lazy && !first) {
         bit = Side::raw(c, bit);
       } else {
-        const int any = (f & kNb4) ? 1 : 0;
+        const int any = (f[offset[k]] & kNb4) ? 1 : 0;
         bit = Side::bit(c, ctx[first * 2 + any], bit);
       }
-      if constexpr (Side::kEncode) {
-        const double u = b.absu[i];
-        const double before = value + 0.5 * static_cast<double>(1u << b.known[i]);
-        const double after = (value | (static_cast<uint32_t>(bit) << p)) + 0.5 * static_cast<double>(1u << p);
-        err += (u - after) * (u - after) - (u - before) * (u - before);
-      }
-      b.value[i] = value | (static_cast<uint32_t>(bit) << p);
-      b.known[i] = static_cast<uint8_t>(p);
+      if constexpr (Side::kEncode) sum_d += std::fabs(absu[k] - static_cast<double>(v + mid));
+      value[k] = v | (static_cast<uint32_t>(bit) << p);
+      known[k] = static_cast<uint8_t>(p);
+    }
+    if constexpr (Side::kEncode) {
+      const double h = 0.5 * static_cast<double>(mid);
+      error += n * h * h - 2 * h * sum_d;
     }
     cursor = c;
-    error = err;
+  }
+
+  // Packed refinement: the block's first refinements (adaptive, row-major),
+  // then its later ones' bits, 8 coefficients (row-major) to one
+  // raw_bits(v, n) with coefficient j's bit as bit j of v. The error change
+  // as in refinement_block.
+  [[gnu::noinline]] void refinement_packed(Cursor& cursor, double& error, BandCodingState& s, int p, int block,
+                                           uint64_t m) {
+    Cursor c = cursor;
+    const size_t base = static_cast<size_t>(block) * 64;
+    uint32_t* const value = s.value.data() + base;
+    uint8_t* const known = s.known.data() + base;
+    const uint32_t mid = 1u << p;
+    [[maybe_unused]] const uint32_t* const mag = Side::kEncode ? s.mag.data() + base : nullptr;
+    [[maybe_unused]] const double* const absu = Side::kEncode ? s.absu.data() + base : nullptr;
+    [[maybe_unused]] const int n = __builtin_popcountll(m);
+    double sum_d = 0;
+    s.dirty = true;
+    uint64_t later = m & s.refined[block];
+    uint64_t first = m & ~later;
+    s.refined[block] |= m;
+    if (first) {
+      const uint16_t* const f = &s.flags[block_flag_index(s, block)];
+      const int32_t* const offset = s.flag_offset.data();
+      AdaptiveBit* const ctx = &ctx_.refine[s.cls][2];
+      for (; first; first &= first - 1) {
+        const int k = lowest_bit(first);
+        const uint32_t v = value[k];
+        int bit = 0;
+        if constexpr (Side::kEncode) bit = (mag[k] >> p) & 1;
+        bit = Side::bit(c, ctx[(f[offset[k]] & kNb4) ? 1 : 0], bit);
+        if constexpr (Side::kEncode) sum_d += std::fabs(absu[k] - static_cast<double>(v + mid));
+        value[k] = v | (static_cast<uint32_t>(bit) << p);
+        known[k] = static_cast<uint8_t>(p);
+      }
+    }
+    while (later) {
+      int ks[8];
+      int count = 0;
+      for (; later && count < 8; later &= later - 1) ks[count++] = lowest_bit(later);
+      uint32_t w = 0;
+      if constexpr (Side::kEncode)
+        for (int j = 0; j < count; ++j) w |= ((mag[ks[j]] >> p) & 1u) << j;
+      w = Side::raw_bits(c, w, count);
+      for (int j = 0; j < count; ++j) {
+        const int k = ks[j];
+        const uint32_t v = value[k];
+        if constexpr (Side::kEncode) sum_d += std::fabs(absu[k] - static_cast<double>(v + mid));
+        value[k] = v | (((w >> j) & 1u) << p);
+        known[k] = static_cast<uint8_t>(p);
+      }
+    }
+    if constexpr (Side::kEncode) {
+      const double h = 0.5 * static_cast<double>(mid);
+      error += n * h * h - 2 * h * sum_d;
+    }
+    cursor = c;
+  }
+
+  static size_t block_flag_index(const BandCodingState& s, int block) {
+    return s.flag_index((block / s.blocks) * kBlockSide, (block % s.blocks) * kBlockSide);
   }
 
   int block_context(const BandCodingState& s, int block) const {
@@ -576,20 +758,93 @@ class BitplaneCoder {
     return (nbr ? 2 : 0) + parent;
   }
 
-  [[gnu::always_inline]] void cleanup(Cursor& c, double& err, BandCodingState& s, int p, int block) {
+  [[gnu::always_inline]] bool cleanup(Cursor& c, double& err, BandCodingState& s, int p, int block) {
     if (!s.active[block]) {
       int bit = 0;
       if constexpr (Side::kEncode) bit = s.block_top[block] > p;
       bit = Side::bit(c, ctx_.block[s.cls][block_context(s, block)], bit);
-      if (!bit) return;
+      if (!bit) return true;
       s.active[block] = 1;
-      cleanup_block(c, err, s, p, block, s.valid[block], true);
-      return;
+      if (zero_block_) cleanup_quadrants(c, err, s, p, block, s.valid[block], true);
+      else cleanup_block(c, err, s, p, block, s.valid[block], true);
+      return true;
     }
     const uint64_t m = s.valid[block] & ~s.sig[block] & ~s.visited[block];
     s.visited[block] = 0;
-    if (!m) return;
+    if (!m) return false;
+    if (zero_block_) {
+      int bit = 0;
+      if constexpr (Side::kEncode) bit = (above_plane(s.top.data() + static_cast<size_t>(block) * 64, p) & m) != 0;
+      bit = Side::bit(c, ctx_.any[s.cls][any_context(s, block, m)], bit);
+      if (bit) cleanup_quadrants(c, err, s, p, block, m, false);
+      return true;
+    }
     cleanup_block(c, err, s, p, block, m, false);
+    return true;
+  }
+
+  // Context of the zero-block symbol of an active block whose cleanup
+  // candidates are m: parent block's quadrant has a significant coefficient
+  // over m x more than 16 candidates.
+  int any_context(const BandCodingState& s, int block, uint64_t m) const {
+    int parent = 0;
+    if (s.parent >= 0) {
+      const BandCodingState& ps = bands_[s.parent];
+      const int by = block / s.blocks, bx = block % s.blocks;
+      parent = (upsample_quadrant(ps.sig[static_cast<size_t>(by >> 1) * ps.blocks + (bx >> 1)], by & 1, bx & 1) & m) != 0;
+    }
+    return parent * 2 + (__builtin_popcountll(m) > 16 ? 1 : 0);
+  }
+
+  // Zero-block cleanup of candidates m, at least one of which becomes
+  // significant at plane p: per quadrant with candidates, "something new
+  // here" (inferred 1 for the last one when all before were 0), then, where
+  // it is 1, its candidates row-major (the last inferred when all before
+  // stayed insignificant).
+  [[gnu::noinline]] void cleanup_quadrants(Cursor& cursor, double& error, BandCodingState& s, int p, int block,
+                                           uint64_t m, bool activated) {
+    Cursor c = cursor;
+    Cold x = cold_of(s, block, p, error);
+    uint16_t* const f0 = x.f0;
+    const int stride = x.stride;
+    const uint64_t sig0 = x.sig, parent = parent_mask(s, block);
+    [[maybe_unused]] const uint64_t above =
+        Side::kEncode ? above_plane(s.top.data() + static_cast<size_t>(block) * 64, p) : 0;
+    AdaptiveBit* const ctx = &ctx_.sig[s.cls][0][0];
+    AdaptiveBit* const qctx = &ctx_.quad[s.cls][activated ? 2 : 0];
+    uint64_t left = m;
+    for (int q = 0; q < 4; ++q) {
+      uint64_t mq = m & kQuadrant[q];
+      if (!mq) continue;
+      left &= ~kQuadrant[q];
+      int any = 1;
+      if (left || x.sig != sig0) {  // otherwise the last quadrant, after none: inferred
+        if constexpr (Side::kEncode) any = (above & mq) != 0;
+        any = Side::bit(c, qctx[(parent & mq) != 0 ? 1 : 0], any);
+      }
+      if (!any) continue;
+      const int last = highest_bit(mq);
+      int found = 0;
+      for (; mq; mq &= mq - 1) {
+        const int k = lowest_bit(mq);
+        uint16_t* const f = f0 + (k >> 3) * stride + (k & 7);
+        int bit = 1;
+        if (k != last || found) {  // (the last is inferred when all before stayed insignificant)
+          if constexpr (Side::kEncode) bit = static_cast<int>((above >> k) & 1);
+          bit = Side::bit(c, ctx[((parent >> k) & 1) * 27 + neighbourhood(*f)], bit);
+        }
+        if (__builtin_expect(bit, 0)) {
+          found = 1;
+          Cursor t = c;
+          became_significant(t, x, f, k);
+          c = t;
+        }
+      }
+    }
+    s.dirty = true;
+    s.sig[block] = x.sig;
+    cursor = c;
+    error = x.err;
   }
 
   // activated: the block has just become active (nothing significant or
@@ -622,6 +877,8 @@ class BitplaneCoder {
   CodingContexts ctx_;
   StepPosition pos_;
   bool lazy_ = false;
+  bool zero_block_ = false;
+  bool packed_ = false;
   uint64_t total_blocks_ = 0;
   uint64_t total_steps_ = 0;
   uint64_t steps_done_ = 0;

@@ -13,6 +13,9 @@ namespace {
 constexpr char kMagic1[4] = {'F', 'W', 'C', '1'};  // no options byte, no K
 constexpr char kMagic2[4] = {'F', 'W', 'C', '2'};
 constexpr unsigned kOptionLazy = 1;
+constexpr unsigned kOptionZeroBlock = 2;
+constexpr unsigned kOptionPacked = 4;
+constexpr unsigned kKnownOptions = kOptionLazy | kOptionZeroBlock | kOptionPacked;
 
 void put_u8(std::vector<uint8_t>& out, unsigned v) { out.push_back(static_cast<uint8_t>(v)); }
 void put_u16(std::vector<uint8_t>& out, unsigned v) {
@@ -93,6 +96,7 @@ void validate_layout(const CodedLayout& l) {
   require(std::isfinite(l.delta) && l.delta >= 0.f, "coded view: image step is not a finite number >= 0");
   require(std::isfinite(l.image_range) && l.image_range >= 0.f,
           "coded view: image range is not a finite number >= 0");
+  require(!l.packed_refinement || l.lazy_refinement, "coded view: packed refinement without lazy refinement");
   require(l.spatial_levels >= 0 && l.spatial_levels <= kMaxSpatialLevels,
           "coded view: " + std::to_string(l.spatial_levels) + " spatial levels, at most " +
               std::to_string(kMaxSpatialLevels));
@@ -121,7 +125,8 @@ std::vector<uint8_t> serialise_layout(const CodedLayout& l) {
   put_u8(out, static_cast<unsigned>(l.levels));
   put_u8(out, static_cast<unsigned>(l.finest_level));
   put_u8(out, static_cast<unsigned>(l.planes));
-  put_u8(out, l.lazy_refinement ? kOptionLazy : 0u);
+  put_u8(out, (l.lazy_refinement ? kOptionLazy : 0u) | (l.zero_block ? kOptionZeroBlock : 0u) |
+                 (l.packed_refinement ? kOptionPacked : 0u));
   put_u8(out, static_cast<unsigned>(l.spatial_levels));
   put_f32(out, l.delta);
   put_f32(out, l.image_range);
@@ -145,8 +150,10 @@ CodedLayout parse_layout(std::span<const uint8_t> bytes, size_t* consumed) {
   l.planes = static_cast<int>(in.u8());
   if (v2) {
     const unsigned options = in.u8();
-    require((options & ~kOptionLazy) == 0, "coded view: unknown coder options " + std::to_string(options));
+    require((options & ~kKnownOptions) == 0, "coded view: unknown coder options " + std::to_string(options));
     l.lazy_refinement = (options & kOptionLazy) != 0;
+    l.zero_block = (options & kOptionZeroBlock) != 0;
+    l.packed_refinement = (options & kOptionPacked) != 0;
     l.spatial_levels = static_cast<int>(in.u8());
     require(l.spatial_levels <= kMaxSpatialLevels, "coded view: " + std::to_string(l.spatial_levels) +
                                                        " spatial levels, at most " + std::to_string(kMaxSpatialLevels));

@@ -51,6 +51,13 @@ struct CodedLayout {
   float image_range = 0.f;  // estimated image max - min, image units
   // Later refinement bits raw (common/coding/bitplane_coder.h).
   bool lazy_refinement = false;
+  // Zero-block cleanup (common/coding/bitplane_coder.h): an active block's
+  // cleanup codes "nothing new here" as one symbol, and the coefficients
+  // that follow a 1 (and a newly active block's) by 4 x 4 quadrants.
+  bool zero_block = false;
+  // Packed refinement (needs lazy_refinement): a block's first refinements
+  // first, then its later (raw) refinement bits 8 at a time.
+  bool packed_refinement = false;
   // K: A_J is coded as K more levels of a spatial DWT of its coefficients
   // (common/coding/spatial_dwt.h), bands of levels J + 1 .. J + K, 0..kMaxSpatialLevels.
   int spatial_levels = 0;
@@ -75,8 +82,9 @@ void validate_layout(const CodedLayout& layout);
 
 // Byte form (little-endian), for the wire and for the raw-buffer decoder:
 //   "FWC2", u8 wavelet (0 haar, 1 spline2, 2 cdf97), u16 M, u8 J,
-//   u8 finest_level, u8 planes, u8 options (bit 0: lazy refinement; the
-//   other bits 0), u8 spatial levels K, f32 delta, f32 image_range,
+//   u8 finest_level, u8 planes, u8 options (bit 0: lazy refinement, bit 1:
+//   zero-block cleanup, bit 2: packed refinement, only with bit 0; the other
+//   bits 0), u8 spatial levels K, f32 delta, f32 image_range,
 //   f32 step per band (in schedule order; the count follows from J, K and
 //   finest_level): 20 + 4 x bands bytes. serialise_layout writes it;
 //   parse_layout also reads the first coded servers' "FWC1" form, which is

@@ -30,6 +30,7 @@
 // flush, so a stream of n normalisations is 4 + n bytes long, and the decoder
 // reads exactly all of it.
 
+#include <algorithm>
 #include <cassert>
 #include <cstddef>
 #include <cstdint>
@@ -90,8 +91,7 @@ class RangeEncoder {
       }
       while (range_ < (1u << 24)) {
         range_ <<= 8;
-        enc_->shift_low(low_);
-        ++enc_->normalisations_;
+        low_ = enc_->shift_out(low_);
       }
     }
 
@@ -100,8 +100,20 @@ class RangeEncoder {
       low_ += range_ & (0u - static_cast<uint32_t>(bit));
       if (range_ < (1u << 24)) {  // range >= 2^23 here: one byte at most
         range_ <<= 8;
-        enc_->shift_low(low_);
-        ++enc_->normalisations_;
+        low_ = enc_->shift_out(low_);
+      }
+    }
+
+    // n raw bits at once, 1 <= n <= 8: v < 2^n is coded at P = 2^-n each by
+    // range >>= n, low += range v (the range is split into 2^n equal parts);
+    // range >= 2^16 after it, so one normalisation at most. Not the same
+    // bytes as n calls of encode_raw (their halvings round at every bit).
+    [[gnu::always_inline]] void encode_raw_bits(uint32_t v, int n) {
+      range_ >>= n;
+      low_ += static_cast<uint64_t>(range_) * v;
+      if (range_ < (1u << 24)) {
+        range_ <<= 8;
+        low_ = enc_->shift_out(low_);
       }
     }
 
@@ -147,6 +159,12 @@ class RangeEncoder {
     commit(c);
   }
 
+  void encode_raw_bits(uint32_t v, int n) {
+    Cursor c = cursor();
+    c.encode_raw_bits(v, n);
+    commit(c);
+  }
+
   // Bytes the decoder has read after everything encoded so far: 4 + n.
   uint64_t decoder_position() const { return 4 + normalisations_; }
   // Bytes of out() that can no longer change (a later carry reaches only the
@@ -162,6 +180,16 @@ class RangeEncoder {
   }
 
  private:
+  // One normalisation: a byte out through the carry cache, counted. Out of
+  // line (about one call per 8 bits of output): inlined into the passes'
+  // loops, its byte output and the vector's growth took the registers that
+  // the loops' pointers need, and they were spilled to the stack per symbol.
+  [[gnu::noinline]] uint64_t shift_out(uint64_t low) {
+    shift_low(low);
+    ++normalisations_;
+    return low;
+  }
+
   [[gnu::always_inline]] void shift_low(uint64_t& low) {
     if (static_cast<uint32_t>(low) < 0xFF000000u || (low >> 32) != 0) {
       const uint8_t carry = static_cast<uint8_t>(low >> 32);
@@ -217,6 +245,19 @@ class RangeDecoder {
         code_ = (code_ << 8) | dec_->next_byte();
       }
       return static_cast<int>(bit);
+    }
+
+    // encode_raw_bits' inverse: v = code / range (range >= 2^16, so never a
+    // division by 0), at most 2^n - 1 (only a corrupt stream gives more).
+    [[gnu::always_inline]] uint32_t decode_raw_bits(int n) {
+      range_ >>= n;
+      const uint32_t v = std::min(code_ / range_, (1u << n) - 1);
+      code_ -= v * range_;
+      if (range_ < (1u << 24)) {
+        range_ <<= 8;
+        code_ = (code_ << 8) | dec_->next_byte();
+      }
+      return v;
     }
 
     // Bytes read (more than held after an overrun), and 0 (see RangeEncoder::Cursor).
@@ -276,6 +317,13 @@ class RangeDecoder {
     const int bit = c.decode_raw();
     commit(c);
     return bit;
+  }
+
+  uint32_t decode_raw_bits(int n) {
+    Cursor c = cursor();
+    const uint32_t v = c.decode_raw_bits(n);
+    commit(c);
+    return v;
   }
 
  private:

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <random>
+#include <string>
+#include <vector>
 
 #include "client/band_decoder.h"
 #include "client/dequantiser.h"
@@ -25,18 +27,42 @@ uint64_t steps_within(const EncodedView& e, uint64_t bytes) {
   return s;
 }
 
+// The stream forms a decoder must read: the default (zero-block cleanup,
+// packed refinement), the FWC2 form the servers sent before them (lazy
+// refinement only), and the other combinations of the options byte.
+std::vector<CodingOptions> stream_forms() {
+  std::vector<CodingOptions> forms;
+  for (int f = 0; f < 5; ++f) {
+    CodingOptions o;
+    o.lazy_refinement = f != 3;
+    o.zero_block = f == 0 || f == 3 || f == 4;
+    o.packed_refinement = f == 0 || f == 2;
+    forms.push_back(o);
+  }
+  return forms;
+}
+
+std::string form_name(const CodingOptions& o) {
+  return std::string(o.lazy_refinement ? "lazy" : "adaptive") + (o.zero_block ? " zero-block" : "") +
+         (o.packed_refinement && o.lazy_refinement ? " packed" : "");
+}
+
 }  // namespace
 
 TEST_CASE("band decoder: every packet boundary decodes, and the error never grows from one to the next",
           "[coding]") {
   const int M = 128;
+  for (const CodingOptions& form : stream_forms())
   for (Wavelet w : {Wavelet::kHaar, Wavelet::kSpline2, Wavelet::kCdf97}) {
     const int J = std::min(3, max_levels(w, M));
     const auto view = testing::coded_test_view(M, w, J);
     const FilterBank bank = make_filter_bank(w, M);
-    const EncodedView e = encode_view(view.bands, bank, CodingOptions{});
+    const EncodedView e = encode_view(view.bands, bank, form);
+    const coding::CodedLayout header = coding::parse_layout(coding::serialise_layout(e.layout));
+    REQUIRE(header.zero_block == form.zero_block);
+    REQUIRE(header.packed_refinement == (form.packed_refinement && form.lazy_refinement));
     const Image ref = testing::exact_image(view, bank, J);
-    BandDecoder d(e.layout);
+    BandDecoder d(header);
     ProgressiveImage img(bank, J);
     double last = 1e300;
     for (const CodedPacket& p : e.packets) {
@@ -44,7 +70,8 @@ TEST_CASE("band decoder: every packet boundary decodes, and the error never grow
       CHECK(d.steps_decoded() == p.steps);
       d.refine(img);
       const double err = compare_images(img.image(), ref).rms;
-      INFO(wavelet_name(w) << " packet at " << p.offset << ": rms " << err << " after " << last);
+      INFO(form_name(form) << " " << wavelet_name(w) << " packet at " << p.offset << ": rms " << err << " after "
+                           << last);
       // Non-increasing up to float rounding of the accumulated changes (1e-6 relative).
       CHECK(err <= last * (1 + 1e-6) + 1e-9);
       last = err;
@@ -232,6 +259,42 @@ TEST_CASE("band decoder: a lazy stream and an adaptive one of the same view deco
       z.feed(0, lazy.stream, steps);
       for (int b = 0; b < static_cast<int>(lazy.layout.bands.size()); ++b)
         REQUIRE(a.coefficients(b) == z.coefficients(b));
+    }
+  }
+}
+
+TEST_CASE("band decoder: every stream form of a view decodes to the same coefficients, in about the same bytes",
+          "[coding]") {
+  // Zero-block cleanup and packed refinement change how the symbols are
+  // coded, not which decisions they carry (tests/common/bitplane_coder_test.cpp),
+  // so after any step count every form decodes to the same coefficients as
+  // the FWC2 form of before (lazy refinement only). Bytes, measured here
+  // (128^2 phantom): the default form is 1.004-1.012 of that form's
+  // (haar, spline2, cdf97); allowed: 3 % more.
+  const int M = 128;
+  for (Wavelet w : {Wavelet::kHaar, Wavelet::kSpline2, Wavelet::kCdf97}) {
+    const int J = std::min(3, max_levels(w, M));
+    const auto view = testing::coded_test_view(M, w, J);
+    const FilterBank bank = make_filter_bank(w, M);
+    const std::vector<CodingOptions> forms = stream_forms();
+    const EncodedView old = encode_view(view.bands, bank, forms[1]);
+    REQUIRE_FALSE(old.layout.zero_block);
+    REQUIRE_FALSE(old.layout.packed_refinement);
+    for (const CodingOptions& form : forms) {
+      const EncodedView e = encode_view(view.bands, bank, form);
+      REQUIRE(e.layout.total_steps() == old.layout.total_steps());
+      INFO(form_name(form) << " " << wavelet_name(w) << ": " << e.stream.size() << " bytes, FWC2 lazy "
+                           << old.stream.size());
+      if (form.lazy_refinement) CHECK(e.stream.size() < 1.03 * old.stream.size());
+      std::mt19937 rng(23);
+      for (int trial = 0; trial < 6; ++trial) {
+        const uint64_t steps = trial == 0 ? e.layout.total_steps() : rng() % (e.layout.total_steps() + 1);
+        BandDecoder a(old.layout), z(coding::parse_layout(coding::serialise_layout(e.layout)));
+        a.feed(0, old.stream, steps);
+        z.feed(0, e.stream, steps);
+        for (int b = 0; b < static_cast<int>(e.layout.bands.size()); ++b)
+          REQUIRE(a.coefficients(b) == z.coefficients(b));
+      }
     }
   }
 }

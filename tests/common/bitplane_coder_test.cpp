@@ -22,7 +22,14 @@ struct RandomBands {
   std::vector<std::vector<uint8_t>> neg;
 };
 
-RandomBands random_bands(unsigned seed, bool lazy) {
+// The coder options of a layout (CodedLayout): every combination the byte form allows.
+struct Options {
+  bool lazy = false, zero_block = false, packed = false;
+};
+constexpr Options kAllOptions[] = {{false, false, false}, {true, false, false}, {false, true, false},
+                                   {true, true, false},   {true, false, true},  {true, true, true}};
+
+RandomBands random_bands(unsigned seed, Options o) {
   RandomBands r;
   CodedLayout& l = r.layout;
   l.wavelet = Wavelet::kHaar;
@@ -31,7 +38,9 @@ RandomBands random_bands(unsigned seed, bool lazy) {
   l.finest_level = 1;
   l.delta = 1.f;
   l.image_range = 1.f;
-  l.lazy_refinement = lazy;
+  l.lazy_refinement = o.lazy;
+  l.zero_block = o.zero_block;
+  l.packed_refinement = o.packed;
   l.bands = coded_band_order(48, 2, 1);
   for (CodedBandInfo& b : l.bands) b.step = 1.f;
   std::mt19937 rng(seed);
@@ -105,8 +114,8 @@ std::vector<uint8_t> encode_all(const RandomBands& r) {
 
 TEST_CASE("bit-plane coder: encoder and decoder hold the same state after every step, and the last step gives q",
           "[coding]") {
-  for (bool lazy : {false, true}) {
-    const RandomBands r = random_bands(21, lazy);
+  for (const Options o : kAllOptions) {
+    const RandomBands r = random_bands(21, o);
     const std::vector<uint8_t> stream = encode_all(r);
     // A second encoder and a decoder in lockstep; the decoder reads only up
     // to the byte position the encoder reports after each step.
@@ -132,7 +141,8 @@ TEST_CASE("bit-plane coder: encoder and decoder hold the same state after every 
       for (int row = 0; row < s.size; ++row)
         for (int c = 0; c < s.size; ++c) {
           const size_t i = static_cast<size_t>(row) * s.size + c;
-          INFO("lazy " << lazy << " band " << b << " (" << row << ", " << c << ")");
+          INFO("lazy " << o.lazy << " zero-block " << o.zero_block << " packed " << o.packed << " band " << b << " ("
+                       << row << ", " << c << ")");
           REQUIRE(s.value[s.coef_index(row, c)] == r.q[b][i]);
           const uint16_t f = s.flags[s.flag_index(row, c)];
           REQUIRE(((f & kSig) != 0) == (r.q[b][i] != 0));
@@ -142,33 +152,40 @@ TEST_CASE("bit-plane coder: encoder and decoder hold the same state after every 
   }
 }
 
-TEST_CASE("bit-plane coder: lazy and adaptive refinement take the same decisions, only the bytes differ",
-          "[coding]") {
-  // The schedule and every decision are the same in both modes (only how a
-  // later refinement bit is entropy coded differs), so after any step count
-  // the two decoders hold the same state.
-  const RandomBands a = random_bands(8, false), z = random_bands(8, true);
-  const std::vector<uint8_t> sa = encode_all(a), sz = encode_all(z);
-  CHECK(sa != sz);
-  std::mt19937 rng(9);
-  for (int trial = 0; trial < 8; ++trial) {
-    const uint64_t steps = trial == 0 ? a.layout.total_steps() : rng() % (a.layout.total_steps() + 1);
-    RangeDecoder da, dz;
-    da.append(sa);
-    dz.append(sz);
-    REQUIRE(da.start());
-    REQUIRE(dz.start());
-    BitplaneCoder<DecoderSide> ca(a.layout), cz(z.layout);
-    ca.side.coder = &da;
-    cz.side.coder = &dz;
-    for (uint64_t k = 0; k < steps; ++k) {
-      ca.code_step();
-      cz.code_step();
+TEST_CASE("bit-plane coder: every coder option takes the same decisions, only the bytes differ", "[coding]") {
+  // The schedule and every decision are the same whatever the options (lazy
+  // refinement codes a later refinement bit raw, zero-block cleanup codes a
+  // block's or quadrant's zeros as one symbol, packed refinement reorders a
+  // block's refinement bits: how, not what), so after any step count every
+  // decoder holds the adaptive one's state.
+  const RandomBands a = random_bands(8, Options{});
+  const std::vector<uint8_t> sa = encode_all(a);
+  for (const Options o : kAllOptions) {
+    if (!o.lazy && !o.zero_block) continue;  // (the reference itself)
+    const RandomBands z = random_bands(8, o);
+    const std::vector<uint8_t> sz = encode_all(z);
+    CHECK(sa != sz);
+    std::mt19937 rng(9);
+    for (int trial = 0; trial < 8; ++trial) {
+      const uint64_t steps = trial == 0 ? a.layout.total_steps() : rng() % (a.layout.total_steps() + 1);
+      RangeDecoder da, dz;
+      da.append(sa);
+      dz.append(sz);
+      REQUIRE(da.start());
+      REQUIRE(dz.start());
+      BitplaneCoder<DecoderSide> ca(a.layout), cz(z.layout);
+      ca.side.coder = &da;
+      cz.side.coder = &dz;
+      for (uint64_t k = 0; k < steps; ++k) {
+        ca.code_step();
+        cz.code_step();
+      }
+      INFO("lazy " << o.lazy << " zero-block " << o.zero_block << " packed " << o.packed << ", after " << steps
+                   << " steps");
+      require_same_state(ca, cz);
+      REQUIRE_FALSE(da.overrun());
+      REQUIRE_FALSE(dz.overrun());
     }
-    INFO("after " << steps << " steps");
-    require_same_state(ca, cz);
-    REQUIRE_FALSE(da.overrun());
-    REQUIRE_FALSE(dz.overrun());
   }
 }
 

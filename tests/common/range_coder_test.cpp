@@ -90,6 +90,64 @@ TEST_CASE("range coder: raw bits among adaptive ones decode exactly and cost one
   CHECK(bits_per_symbol > (2.0 / 3) * 0.99);  // raw bits cannot be compressed
 }
 
+TEST_CASE("range coder: groups of 1 to 8 raw bits among adaptive ones decode exactly and cost one bit each",
+          "[coding]") {
+  // encode_raw_bits(v, n) splits the range into 2^n equal parts: n bits of
+  // range, with the byte accounting exact through them (packed refinement).
+  // The stream: adaptive symbols (p(1) = 0.05) between groups of random
+  // sizes 1..8, each uniform; expected size: the groups' bits plus
+  // h(0.05) = 0.286 bits per adaptive symbol, plus 4 % (as for single raw
+  // bits above) of the whole.
+  std::mt19937 rng(29);
+  const int n = 100000;
+  std::vector<int> bits(n), sizes(n);
+  std::vector<uint32_t> values(n);
+  double raw_bits = 0;
+  for (int i = 0; i < n; ++i) {
+    bits[i] = std::uniform_real_distribution<double>(0, 1)(rng) < 0.05 ? 1 : 0;
+    sizes[i] = 1 + static_cast<int>(rng() % 8);
+    values[i] = static_cast<uint32_t>(rng()) & ((1u << sizes[i]) - 1);
+    raw_bits += sizes[i];
+  }
+  RangeEncoder enc;
+  AdaptiveBit em;
+  std::vector<uint64_t> position(2 * n);
+  for (int i = 0; i < n; ++i) {
+    enc.encode(em, bits[i]);
+    position[2 * i] = enc.decoder_position();
+    enc.encode_raw_bits(values[i], sizes[i]);
+    position[2 * i + 1] = enc.decoder_position();
+  }
+  enc.flush();
+  REQUIRE(enc.out().size() == position.back());
+  RangeDecoder dec;
+  dec.append(enc.out());
+  REQUIRE(dec.start());
+  AdaptiveBit dm;
+  for (int i = 0; i < n; ++i) {
+    REQUIRE(dec.decode(dm) == bits[i]);
+    REQUIRE(dec.position() == position[2 * i]);
+    REQUIRE(dec.decode_raw_bits(sizes[i]) == values[i]);
+    REQUIRE(dec.position() == position[2 * i + 1]);
+  }
+  REQUIRE_FALSE(dec.overrun());
+  const double total_bits = 8.0 * enc.out().size();
+  CHECK(total_bits < (raw_bits + 0.286 * n) * 1.04);
+  CHECK(total_bits > raw_bits * 0.99);  // raw bits cannot be compressed
+
+  // Random bytes (a corrupt stream): every group still decodes to a value below 2^n.
+  RangeDecoder junk;
+  std::vector<uint8_t> noise(4000);
+  for (uint8_t& b : noise) b = static_cast<uint8_t>(rng());
+  junk.append(noise);
+  REQUIRE(junk.start());
+  for (int i = 0; i < 3000; ++i) {
+    const int k = 1 + static_cast<int>(rng() % 8);
+    REQUIRE(junk.decode_raw_bits(k) < (1u << k));
+    junk.decode(dm);
+  }
+}
+
 TEST_CASE("range coder: a decoder that runs past its bytes reports an overrun and reads nothing", "[coding]") {
   RangeEncoder enc;
   AdaptiveBit m;
@@ -159,6 +217,20 @@ TEST_CASE("coded layout: byte form round trip, and every malformed header refuse
   CHECK(lazy_bytes[10] == 1);
   CHECK(bytes[10] == 0);
   CHECK(parse_layout(lazy_bytes).lazy_refinement);
+  CHECK_FALSE(parse_layout(lazy_bytes).zero_block);
+  CHECK_FALSE(back.zero_block);
+  // ... and zero-block cleanup (bit 1), with lazy refinement or without.
+  for (bool with_lazy : {false, true}) {
+    CodedLayout z = l;
+    z.lazy_refinement = with_lazy;
+    z.zero_block = true;
+    const std::vector<uint8_t> z_bytes = serialise_layout(z);
+    REQUIRE(z_bytes.size() == bytes.size());
+    CHECK(z_bytes[10] == (with_lazy ? 3 : 2));
+    const CodedLayout z_back = parse_layout(z_bytes);
+    CHECK(z_back.zero_block);
+    CHECK(z_back.lazy_refinement == with_lazy);
+  }
   // The first coded servers' "FWC1": no options byte and no K (adaptive, K = 0).
   std::vector<uint8_t> v1 = bytes;
   v1[3] = '1';
@@ -167,6 +239,7 @@ TEST_CASE("coded layout: byte form round trip, and every malformed header refuse
   const CodedLayout old = parse_layout(v1, &used1);
   CHECK(used1 == v1.size());
   CHECK_FALSE(old.lazy_refinement);
+  CHECK_FALSE(old.zero_block);
   CHECK(old.spatial_levels == 0);
   CHECK(old.planes == 12);
   for (size_t b = 0; b < l.bands.size(); ++b) CHECK(old.bands[b].step == l.bands[b].step);
@@ -213,7 +286,11 @@ TEST_CASE("coded layout: byte form round trip, and every malformed header refuse
   };
   CHECK_THROWS_AS(parse_layout(with(0, 'X')), Error);  // magic
   CHECK_THROWS_AS(parse_layout(with(3, '3')), Error);  // "FWC3": no such coder
-  CHECK_THROWS_AS(parse_layout(with(10, 2)), Error);   // an unknown option bit
+  CHECK_THROWS_AS(parse_layout(with(10, 4)), Error);   // packed refinement without lazy refinement
+  CHECK_NOTHROW(parse_layout(with(10, 5)));            // ... and with it
+  CHECK(parse_layout(with(10, 7)).packed_refinement);
+  CHECK_THROWS_AS(parse_layout(with(10, 8)), Error);   // an unknown option bit
+  CHECK_THROWS_AS(parse_layout(with(10, 0x80)), Error);  // another
   CHECK_THROWS_AS(parse_layout(with(11, 9)), Error);   // K = 9 spatial levels
   CHECK_THROWS_AS(parse_layout(with(4, 9)), Error);    // wavelet
   CHECK_THROWS_AS(parse_layout(with(5, 65)), Error);   // M = 65: odd

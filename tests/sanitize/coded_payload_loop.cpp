@@ -36,6 +36,8 @@ int main(int argc, char** argv) {
       l.delta = 0.01f;
       l.image_range = 1.f;
       l.lazy_refinement = (rng() & 1) != 0;
+      l.zero_block = (rng() & 1) != 0;
+      l.packed_refinement = l.lazy_refinement && (rng() & 1) != 0;
       // Spatial levels of A_J where its side allows them (a top band of >= 2).
       l.spatial_levels = static_cast<int>(rng() % 3);
       while (l.spatial_levels > 0 && (M >> (J + l.spatial_levels)) < 2) --l.spatial_levels;
