@@ -41,3 +41,11 @@ for k in kernels:
         f"{len(c)}, {quart(f(c, 'ratio')) if c else '-'}, {quart(f(c, 'ratio_min')) if c else '-'} | "
         f"{med(a, 'eff_T')}, {med(a, 'work_T_over_1')}, {med(a, 'wake_us')}, {med(a, 'tail_us')}, "
         f"{med(a, 'finish_us')} | {min(loads):.2f}-{max(loads):.2f}")
+print()
+print("quiet windows only (foreign_cpu < 0.1 in both trees' own column: other processes used under a tenth of the CPUs)")
+print("kernel | windows before/after | before ratio | after ratio | after ratio_min")
+for k in kernels:
+    q = lambda rs: [float(r["ratio"]) for r in rs if r["kernel"] == k and float(r["foreign_cpu"]) < 0.1]
+    qa = [float(r["ratio_min"]) for r in after if r["kernel"] == k and float(r["foreign_cpu"]) < 0.1]
+    print(f"{k} | {len(q(before))}/{len(q(after))} | {quart(q(before)) if q(before) else '-'} | "
+          f"{quart(q(after)) if q(after) else '-'} | {quart(qa) if qa else '-'}")
