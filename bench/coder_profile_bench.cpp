@@ -43,7 +43,7 @@ uint64_t fnv1a(const std::vector<uint8_t>& bytes) {
 int run(int argc, char** argv) {
   int M = 256, J = 3, reps = 5, spatial = 2;
   uint64_t code_bytes = 0;
-  bool adaptive = false, no_zero_block = false, no_packed = false;
+  bool adaptive = false, no_zero_block = false, no_packed = false, two_estimators = false;
   std::string only;
   CLI::App app{"fwvr-coder-profile-bench: the band encoder and decoder alone, for a profiler.",
                "fwvr-coder-profile-bench"};
@@ -55,6 +55,7 @@ int run(int argc, char** argv) {
   app.add_flag("--adaptive", adaptive, "Adaptive refinement bits instead of lazy ones");
   app.add_flag("--no-zero-block", no_zero_block, "The cleanup pass without zero-block symbols (CodingOptions::zero_block)");
   app.add_flag("--no-packed", no_packed, "Later refinement bits one at a time (CodingOptions::packed_refinement)");
+  app.add_flag("--two-estimators", two_estimators, "Two mixed estimators per context (CodingOptions::one_estimator off)");
   app.add_option("--spatial-levels", spatial, "Spatial DWT levels of A_J (CodingOptions::spatial_levels)")
       ->check(CLI::Range(0, coding::kMaxSpatialLevels));
   app.add_option("--code-bytes", code_bytes, "Prefix coding: CodingOptions::code_bytes (0: whole stream)");
@@ -71,6 +72,7 @@ int run(int argc, char** argv) {
     o.spatial_levels = spatial;
     o.zero_block = !no_zero_block;
     o.packed_refinement = !no_packed;
+    o.one_estimator = !two_estimators;
     o.code_bytes = code_bytes;
     EncodedView e;
     double encode_ms = 1e300, decode_ms = 1e300;

@@ -33,7 +33,8 @@
 // only those of cthead, mr, iguana, phantom), --size M (repeatable: only those
 // of 256, 512), --no-codecs (fwvr only: no JPEG 2000, HTJ2K, JPEG XL),
 // --final-psnr DB (CodingOptions::final_psnr_db, 80), --old-form (the FWC2
-// form of before: CodingOptions::zero_block and packed_refinement off).
+// form of before: CodingOptions::zero_block, packed_refinement and
+// one_estimator off).
 
 #include <time.h>
 #include <unistd.h>
@@ -443,9 +444,9 @@ int run(int argc, char** argv) {
   app.add_option("--final-psnr", coding.final_psnr_db, "Coded: CodingOptions::final_psnr_db (default 80)")
       ->check(CLI::Range(1.0, 200.0));
   app.add_flag("--old-form", old_form,
-               "Coded: the FWC2 form of before (no zero-block cleanup, no packed refinement)");
+               "Coded: the FWC2 form of before (no zero-block cleanup, packed refinement or one estimator)");
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
-  if (old_form) coding.zero_block = coding.packed_refinement = false;
+  if (old_form) coding.zero_block = coding.packed_refinement = coding.one_estimator = false;
 
   const auto path = [&](const char* name) { return prefix.empty() ? std::string() : prefix + name; };
   Csvs out{{path("coding_rd.csv"), "dataset,size,direction,method,wavelet,config,bytes,psnr_db"},

@@ -121,9 +121,10 @@ uint32_t quantise_row8(const float* c, float c_scale, double inv, double max_u, 
 }
 #endif
 
-}  // namespace
-
-EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const CodingOptions& o,
+// encode_view with the encoder's model fixed (the layout's one_estimator
+// picks it): a ConfigurableBit's shifts in every update cost 4 % of the encode.
+template <class Model>
+EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const CodingOptions& o,
                         const PacketSink& sink) {
   const auto t0 = std::chrono::steady_clock::now();
   const int M = bands.size, J = bands.levels;
@@ -217,7 +218,8 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   layout.lazy_refinement = o.lazy_refinement;
   layout.zero_block = o.zero_block;
   layout.packed_refinement = o.packed_refinement && o.lazy_refinement;
-  BitplaneCoder<EncoderSide> coder(layout);
+  layout.one_estimator = o.one_estimator;
+  BitplaneCoder<EncoderSide, Model> coder(layout);
   coder.side.coder = &encoder;
   uint32_t max_mag = 0;
   const double max_u = std::ldexp(1.0, coding::kMaxPlanes);
@@ -407,6 +409,14 @@ EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const
   }
   view.encode_ms = ms_since(t0);
   return view;
+}
+
+}  // namespace
+
+EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const CodingOptions& o,
+                        const PacketSink& sink) {
+  return o.one_estimator ? encode_with<coding::SingleBit>(bands, bank, o, sink)
+                         : encode_with<coding::AdaptiveBit>(bands, bank, o, sink);
 }
 
 }  // namespace fwvr

@@ -13,7 +13,7 @@
 //
 // The stream of a view is deterministic: it depends only on the bands and on
 // (final_psnr_db, finest_level, lazy_refinement, zero_block,
-// packed_refinement, spatial_levels), never on the budget, the target or
+// packed_refinement, one_estimator, spatial_levels), never on the budget, the target or
 // start_byte, which only choose which prefix is produced and how it is cut
 // into packets. So a client that holds bytes [0, n) of a view can be sent
 // bytes [n, ...) of a later request for the same view (cache resume).
@@ -72,6 +72,9 @@ struct CodingOptions {
   // block's later refinement bits after its first ones, 8 to a raw symbol.
   // Part of the stream's identity.
   bool packed_refinement = true;
+  // One estimator per context (layout option bit 3; common/coding/range_coder.h,
+  // SingleBit): half the model update. Part of the stream's identity.
+  bool one_estimator = true;
   // K: A_J is coded as K more levels of a spatial CDF 9/7 DWT
   // (common/coding/spatial_dwt.h), fewer where the top band would fall below
   // 4 x 4 (M = 256, J = 3: K = 2, an 8 x 8 top band); 0..coding::kMaxSpatialLevels.

@@ -72,6 +72,7 @@
 #include <cmath>
 #include <cstdint>
 #include <memory>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -92,7 +93,8 @@ struct EncoderSide {
   RangeEncoder* coder = nullptr;
   Cursor open() const { return coder->cursor(); }
   void close(const Cursor& c) const { coder->commit(c); }
-  [[gnu::always_inline]] static int bit(Cursor& c, AdaptiveBit& m, int b) { c.encode(m, b); return b; }
+  template <class Model>
+  [[gnu::always_inline]] static int bit(Cursor& c, Model& m, int b) { c.encode(m, b); return b; }
   [[gnu::always_inline]] static int raw(Cursor& c, int b) { c.encode_raw(b); return b; }
   [[gnu::always_inline]] static uint32_t raw_bits(Cursor& c, uint32_t v, int n) { c.encode_raw_bits(v, n); return v; }
 };
@@ -103,7 +105,8 @@ struct DecoderSide {
   RangeDecoder* coder = nullptr;
   Cursor open() const { return coder->cursor(); }
   void close(const Cursor& c) const { coder->commit(c); }
-  [[gnu::always_inline]] static int bit(Cursor& c, AdaptiveBit& m, int) { return c.decode(m); }
+  template <class Model>
+  [[gnu::always_inline]] static int bit(Cursor& c, Model& m, int) { return c.decode(m); }
   [[gnu::always_inline]] static int raw(Cursor& c, int) { return c.decode_raw(); }
   [[gnu::always_inline]] static uint32_t raw_bits(Cursor& c, uint32_t, int n) { return c.decode_raw_bits(n); }
 };
@@ -189,16 +192,34 @@ inline constexpr struct NeighbourContexts {
   }
 } kNeighbourContexts;
 
+template <class Model>
 struct CodingContexts {
-  AdaptiveBit sig[4][2][27];
-  AdaptiveBit sign[4][9];
-  AdaptiveBit refine[4][4];
-  AdaptiveBit block[4][4];
+  Model sig[4][2][27];
+  Model sign[4][9];
+  Model refine[4][4];
+  Model block[4][4];
   // Zero-block cleanup: "something new in this active block" by (parent
   // any, many candidates); "something new in this quadrant" by (parent any,
   // the block just became active).
-  AdaptiveBit any[4][4];
-  AdaptiveBit quad[4][4];
+  Model any[4][4];
+  Model quad[4][4];
+
+  template <class F>
+  void for_each(F f) {
+    for (auto& a : sig)
+      for (auto& b : a)
+        for (Model& m : b) f(m);
+    for (auto& a : sign)
+      for (Model& m : a) f(m);
+    for (auto& a : refine)
+      for (Model& m : a) f(m);
+    for (auto& a : block)
+      for (Model& m : a) f(m);
+    for (auto& a : any)
+      for (Model& m : a) f(m);
+    for (auto& a : quad)
+      for (Model& m : a) f(m);
+  }
 };
 
 // The four 4 x 4 quadrants of an 8 x 8 block (bit 8 r + c), in coding order.
@@ -255,10 +276,18 @@ inline uint64_t above_plane(const uint8_t* top, int p) {
 }
 inline int highest_bit(uint64_t m) { return 63 - __builtin_clzll(m); }
 
-template <class Side>
+// Model: the adaptive binary model of every context (common/coding/range_coder.h):
+// ConfigurableBit reads every layout; AdaptiveBit or SingleBit only the
+// layouts of their kind (layout.one_estimator), faster (the encoder's choice).
+template <class Side, class Model = ConfigurableBit>
 class BitplaneCoder {
  public:
   explicit BitplaneCoder(const CodedLayout& layout) : layout_(layout) {
+    if constexpr (std::is_same_v<Model, ConfigurableBit>) {
+      ctx_.for_each([&](Model& m) { m.configure(layout.one_estimator); });
+    } else {
+      assert((layout.one_estimator == std::is_same_v<Model, SingleBit>));
+    }
     const int nb = static_cast<int>(layout.bands.size());
     bands_.resize(nb);
     for (int b = 0; b < nb; ++b) {
@@ -419,8 +448,8 @@ class BitplaneCoder {
     uint8_t* known = nullptr;
     const uint32_t* mag = nullptr;  // encoder
     const double* absu = nullptr;   // encoder
-    AdaptiveBit* sig_ctx = nullptr;   // ctx_.sig[cls]: [parent][neighbourhood]
-    AdaptiveBit* sign_ctx = nullptr;  // ctx_.sign[cls]
+    Model* sig_ctx = nullptr;   // ctx_.sig[cls]: [parent][neighbourhood]
+    Model* sign_ctx = nullptr;  // ctx_.sign[cls]
     uint64_t parent_sig = 0;
     uint64_t sig = 0;
     uint64_t above = 0;             // encoder
@@ -550,7 +579,7 @@ class BitplaneCoder {
     uint32_t* value = nullptr;
     uint8_t* known = nullptr;
     const double* absu = nullptr;  // encoder
-    AdaptiveBit* sign_ctx = nullptr;
+    Model* sign_ctx = nullptr;
     uint64_t sig = 0;
     double err = 0;
   };
@@ -605,7 +634,7 @@ class BitplaneCoder {
     const uint64_t valid = s.valid[block], sig0 = x.sig, parent = parent_mask(s, block);
     [[maybe_unused]] const uint64_t above =
         Side::kEncode ? above_plane(s.top.data() + static_cast<size_t>(block) * 64, p) : 0;
-    AdaptiveBit* const ctx = &ctx_.sig[s.cls][0][0];
+    Model* const ctx = &ctx_.sig[s.cls][0][0];
     uint64_t visited = cand;
     while (cand) {
       const int k = lowest_bit(cand);
@@ -653,7 +682,7 @@ class BitplaneCoder {
     uint8_t* const known = s.known.data() + base;
     const uint16_t* const f = &s.flags[block_flag_index(s, block)];
     const int32_t* const offset = s.flag_offset.data();
-    AdaptiveBit* const ctx = &ctx_.refine[s.cls][0];
+    Model* const ctx = &ctx_.refine[s.cls][0];
     const bool lazy = lazy_;
     const uint32_t mid = 1u << p;
     [[maybe_unused]] const uint32_t* const mag = Side::kEncode ? s.mag.data() + base : nullptr;
@@ -706,7 +735,7 @@ class BitplaneCoder {
     if (first) {
       const uint16_t* const f = &s.flags[block_flag_index(s, block)];
       const int32_t* const offset = s.flag_offset.data();
-      AdaptiveBit* const ctx = &ctx_.refine[s.cls][2];
+      Model* const ctx = &ctx_.refine[s.cls][2];
       for (; first; first &= first - 1) {
         const int k = lowest_bit(first);
         const uint32_t v = value[k];
@@ -810,8 +839,8 @@ class BitplaneCoder {
     const uint64_t sig0 = x.sig, parent = parent_mask(s, block);
     [[maybe_unused]] const uint64_t above =
         Side::kEncode ? above_plane(s.top.data() + static_cast<size_t>(block) * 64, p) : 0;
-    AdaptiveBit* const ctx = &ctx_.sig[s.cls][0][0];
-    AdaptiveBit* const qctx = &ctx_.quad[s.cls][activated ? 2 : 0];
+    Model* const ctx = &ctx_.sig[s.cls][0][0];
+    Model* const qctx = &ctx_.quad[s.cls][activated ? 2 : 0];
     uint64_t left = m;
     for (int q = 0; q < 4; ++q) {
       uint64_t mq = m & kQuadrant[q];
@@ -874,7 +903,7 @@ class BitplaneCoder {
 
   const CodedLayout& layout_;
   std::vector<BandCodingState> bands_;
-  CodingContexts ctx_;
+  CodingContexts<Model> ctx_;
   StepPosition pos_;
   bool lazy_ = false;
   bool zero_block_ = false;

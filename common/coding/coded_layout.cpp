@@ -15,7 +15,8 @@ constexpr char kMagic2[4] = {'F', 'W', 'C', '2'};
 constexpr unsigned kOptionLazy = 1;
 constexpr unsigned kOptionZeroBlock = 2;
 constexpr unsigned kOptionPacked = 4;
-constexpr unsigned kKnownOptions = kOptionLazy | kOptionZeroBlock | kOptionPacked;
+constexpr unsigned kOptionOneEstimator = 8;
+constexpr unsigned kKnownOptions = kOptionLazy | kOptionZeroBlock | kOptionPacked | kOptionOneEstimator;
 
 void put_u8(std::vector<uint8_t>& out, unsigned v) { out.push_back(static_cast<uint8_t>(v)); }
 void put_u16(std::vector<uint8_t>& out, unsigned v) {
@@ -126,7 +127,7 @@ std::vector<uint8_t> serialise_layout(const CodedLayout& l) {
   put_u8(out, static_cast<unsigned>(l.finest_level));
   put_u8(out, static_cast<unsigned>(l.planes));
   put_u8(out, (l.lazy_refinement ? kOptionLazy : 0u) | (l.zero_block ? kOptionZeroBlock : 0u) |
-                 (l.packed_refinement ? kOptionPacked : 0u));
+                 (l.packed_refinement ? kOptionPacked : 0u) | (l.one_estimator ? kOptionOneEstimator : 0u));
   put_u8(out, static_cast<unsigned>(l.spatial_levels));
   put_f32(out, l.delta);
   put_f32(out, l.image_range);
@@ -154,6 +155,7 @@ CodedLayout parse_layout(std::span<const uint8_t> bytes, size_t* consumed) {
     l.lazy_refinement = (options & kOptionLazy) != 0;
     l.zero_block = (options & kOptionZeroBlock) != 0;
     l.packed_refinement = (options & kOptionPacked) != 0;
+    l.one_estimator = (options & kOptionOneEstimator) != 0;
     l.spatial_levels = static_cast<int>(in.u8());
     require(l.spatial_levels <= kMaxSpatialLevels, "coded view: " + std::to_string(l.spatial_levels) +
                                                        " spatial levels, at most " + std::to_string(kMaxSpatialLevels));

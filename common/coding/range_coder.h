@@ -17,7 +17,12 @@
 // Model. AdaptiveBit mixes two estimators of P(0), one fast (shift 4, about 16
 // symbols of memory) and one slow (shift 7, about 128), and codes with their
 // mean; both stay inside [15, 65521] and [127, 65409] by construction of the
-// update, so the coded p is in [71, 65465] and never 0 or 2^16.
+// update, so the coded p is in [71, 65465] and never 0 or 2^16. SingleBit
+// (layout option "one estimator") is one estimator of shift 5, inside
+// [31, 65505]: half the update, for 0.06-0.1 % more bytes on the profile
+// view (docs/coding.md). ConfigurableBit is either, chosen per model at run
+// time (the same arithmetic, the shifts in the model), for a side that must
+// read every form (the decoder).
 //
 // Raw ("bypass") bits. encode_raw / decode_raw code one bit at P(0) = 1/2
 // exactly, without a model: the range is halved (range >>= 1, bit 1 keeps the
@@ -63,6 +68,49 @@ struct AdaptiveBit {
   }
 };
 
+struct SingleBit {
+  static constexpr int kShift = 5;
+  uint16_t p = 32768;
+  [[gnu::always_inline]] uint32_t p0() const { return p; }
+  [[gnu::always_inline]] void update(int bit) {
+    const uint16_t p1 = static_cast<uint16_t>(p - (p >> kShift));
+    const uint16_t q0 = static_cast<uint16_t>(p + ((65536u - p) >> kShift));
+    p = bit ? p1 : q0;
+  }
+  [[gnu::always_inline]] void update0() { p = static_cast<uint16_t>(p + ((65536u - p) >> kShift)); }
+  [[gnu::always_inline]] void update1() { p = static_cast<uint16_t>(p - (p >> kShift)); }
+};
+
+// AdaptiveBit (shifts 4 and 7) or SingleBit (both shifts 5: the two
+// estimators stay equal, so their mean is the single one) by configure().
+struct ConfigurableBit {
+  uint16_t fast = 32768;
+  uint16_t slow = 32768;
+  uint8_t fast_shift = 4;
+  uint8_t slow_shift = 7;
+  void configure(bool single) {
+    fast_shift = single ? SingleBit::kShift : 4;
+    slow_shift = single ? SingleBit::kShift : 7;
+  }
+  [[gnu::always_inline]] uint32_t p0() const { return (static_cast<uint32_t>(fast) + slow) >> 1; }
+  [[gnu::always_inline]] void update(int bit) {
+    const uint16_t f1 = static_cast<uint16_t>(fast - (fast >> fast_shift));
+    const uint16_t s1 = static_cast<uint16_t>(slow - (slow >> slow_shift));
+    const uint16_t f0 = static_cast<uint16_t>(fast + ((65536u - fast) >> fast_shift));
+    const uint16_t s0 = static_cast<uint16_t>(slow + ((65536u - slow) >> slow_shift));
+    fast = bit ? f1 : f0;
+    slow = bit ? s1 : s0;
+  }
+  [[gnu::always_inline]] void update0() {
+    fast = static_cast<uint16_t>(fast + ((65536u - fast) >> fast_shift));
+    slow = static_cast<uint16_t>(slow + ((65536u - slow) >> slow_shift));
+  }
+  [[gnu::always_inline]] void update1() {
+    fast = static_cast<uint16_t>(fast - (fast >> fast_shift));
+    slow = static_cast<uint16_t>(slow - (slow >> slow_shift));
+  }
+};
+
 // Cursors. The hot part of either side's state (range and low or code) is
 // a Cursor, with a pointer to the coder for the rest (the byte output and
 // its carry cache, the input buffer), which only a renormalisation touches.
@@ -79,7 +127,8 @@ class RangeEncoder {
    public:
     // A branch on the bit: the encoder knows it, and its callers branch on
     // it right after (the decoder's select is for a bit it does not know yet).
-    [[gnu::always_inline]] void encode(AdaptiveBit& model, int bit) {
+    template <class Model>
+    [[gnu::always_inline]] void encode(Model& model, int bit) {
       const uint32_t bound = (range_ >> 16) * model.p0();
       if (bit) {
         low_ += bound;
@@ -147,7 +196,8 @@ class RangeEncoder {
     range_ = c.range_;
   }
 
-  void encode(AdaptiveBit& model, int bit) {
+  template <class Model>
+  void encode(Model& model, int bit) {
     Cursor c = cursor();
     c.encode(model, bit);
     commit(c);
@@ -223,7 +273,8 @@ class RangeDecoder {
  public:
   class Cursor {
    public:
-    [[gnu::always_inline]] int decode(AdaptiveBit& model) {
+    template <class Model>
+    [[gnu::always_inline]] int decode(Model& model) {
       const uint32_t bound = (range_ >> 16) * model.p0();
       const int bit = code_ >= bound ? 1 : 0;
       code_ -= bound & (0u - static_cast<uint32_t>(bit));
@@ -305,7 +356,8 @@ class RangeDecoder {
     code_ = c.code_;
   }
 
-  int decode(AdaptiveBit& model) {
+  template <class Model>
+  int decode(Model& model) {
     Cursor c = cursor();
     const int bit = c.decode(model);
     commit(c);

@@ -28,15 +28,16 @@ uint64_t steps_within(const EncodedView& e, uint64_t bytes) {
 }
 
 // The stream forms a decoder must read: the default (zero-block cleanup,
-// packed refinement), the FWC2 form the servers sent before them (lazy
-// refinement only), and the other combinations of the options byte.
+// packed refinement, one estimator), the FWC2 form the servers sent before
+// them (lazy refinement only), and other combinations of the options byte.
 std::vector<CodingOptions> stream_forms() {
   std::vector<CodingOptions> forms;
-  for (int f = 0; f < 5; ++f) {
+  for (int f = 0; f < 6; ++f) {
     CodingOptions o;
     o.lazy_refinement = f != 3;
-    o.zero_block = f == 0 || f == 3 || f == 4;
+    o.zero_block = f == 0 || f == 3 || f == 4 || f == 5;
     o.packed_refinement = f == 0 || f == 2;
+    o.one_estimator = f == 0 || f == 3;
     forms.push_back(o);
   }
   return forms;
@@ -44,7 +45,7 @@ std::vector<CodingOptions> stream_forms() {
 
 std::string form_name(const CodingOptions& o) {
   return std::string(o.lazy_refinement ? "lazy" : "adaptive") + (o.zero_block ? " zero-block" : "") +
-         (o.packed_refinement && o.lazy_refinement ? " packed" : "");
+         (o.packed_refinement && o.lazy_refinement ? " packed" : "") + (o.one_estimator ? " one-estimator" : "");
 }
 
 }  // namespace
@@ -61,6 +62,7 @@ TEST_CASE("band decoder: every packet boundary decodes, and the error never grow
     const coding::CodedLayout header = coding::parse_layout(coding::serialise_layout(e.layout));
     REQUIRE(header.zero_block == form.zero_block);
     REQUIRE(header.packed_refinement == (form.packed_refinement && form.lazy_refinement));
+    REQUIRE(header.one_estimator == form.one_estimator);
     const Image ref = testing::exact_image(view, bank, J);
     BandDecoder d(header);
     ProgressiveImage img(bank, J);
@@ -269,7 +271,7 @@ TEST_CASE("band decoder: every stream form of a view decodes to the same coeffic
   // coded, not which decisions they carry (tests/common/bitplane_coder_test.cpp),
   // so after any step count every form decodes to the same coefficients as
   // the FWC2 form of before (lazy refinement only). Bytes, measured here
-  // (128^2 phantom): the default form is 1.004-1.012 of that form's
+  // (128^2 phantom): the default form is 1.002-1.005 of that form's
   // (haar, spline2, cdf97); allowed: 3 % more.
   const int M = 128;
   for (Wavelet w : {Wavelet::kHaar, Wavelet::kSpline2, Wavelet::kCdf97}) {
@@ -280,6 +282,7 @@ TEST_CASE("band decoder: every stream form of a view decodes to the same coeffic
     const EncodedView old = encode_view(view.bands, bank, forms[1]);
     REQUIRE_FALSE(old.layout.zero_block);
     REQUIRE_FALSE(old.layout.packed_refinement);
+    REQUIRE_FALSE(old.layout.one_estimator);
     for (const CodingOptions& form : forms) {
       const EncodedView e = encode_view(view.bands, bank, form);
       REQUIRE(e.layout.total_steps() == old.layout.total_steps());

@@ -24,10 +24,12 @@ struct RandomBands {
 
 // The coder options of a layout (CodedLayout): every combination the byte form allows.
 struct Options {
-  bool lazy = false, zero_block = false, packed = false;
+  bool lazy = false, zero_block = false, packed = false, one_estimator = false;
 };
-constexpr Options kAllOptions[] = {{false, false, false}, {true, false, false}, {false, true, false},
-                                   {true, true, false},   {true, false, true},  {true, true, true}};
+constexpr Options kAllOptions[] = {{false, false, false, false}, {true, false, false, false},
+                                   {false, true, false, false},  {true, true, false, false},
+                                   {true, false, true, false},   {true, true, true, false},
+                                   {false, false, false, true},  {true, true, true, true}};
 
 RandomBands random_bands(unsigned seed, Options o) {
   RandomBands r;
@@ -41,6 +43,7 @@ RandomBands random_bands(unsigned seed, Options o) {
   l.lazy_refinement = o.lazy;
   l.zero_block = o.zero_block;
   l.packed_refinement = o.packed;
+  l.one_estimator = o.one_estimator;
   l.bands = coded_band_order(48, 2, 1);
   for (CodedBandInfo& b : l.bands) b.step = 1.f;
   std::mt19937 rng(seed);
@@ -64,7 +67,8 @@ RandomBands random_bands(unsigned seed, Options o) {
 
 // The encoder's state as band_encoder.cpp fills it: q, |u| (here q + 0.5),
 // the sign flags, each block's top plane.
-void fill(BitplaneCoder<EncoderSide>& coder, const RandomBands& r) {
+template <class Model>
+void fill(BitplaneCoder<EncoderSide, Model>& coder, const RandomBands& r) {
   for (size_t b = 0; b < r.q.size(); ++b) {
     BandCodingState& s = coder.bands()[b];
     // Block-major (BandCodingState::coef_index); the entries outside the band stay 0.
@@ -100,9 +104,10 @@ void require_same_state(const BitplaneCoder<A>& a, const BitplaneCoder<B>& b) {
   }
 }
 
+template <class Model = ConfigurableBit>
 std::vector<uint8_t> encode_all(const RandomBands& r) {
   RangeEncoder enc;
-  BitplaneCoder<EncoderSide> coder(r.layout);
+  BitplaneCoder<EncoderSide, Model> coder(r.layout);
   coder.side.coder = &enc;
   fill(coder, r);
   while (!coder.finished()) coder.code_step();
@@ -141,8 +146,8 @@ TEST_CASE("bit-plane coder: encoder and decoder hold the same state after every 
       for (int row = 0; row < s.size; ++row)
         for (int c = 0; c < s.size; ++c) {
           const size_t i = static_cast<size_t>(row) * s.size + c;
-          INFO("lazy " << o.lazy << " zero-block " << o.zero_block << " packed " << o.packed << " band " << b << " ("
-                       << row << ", " << c << ")");
+          INFO("lazy " << o.lazy << " zero-block " << o.zero_block << " packed " << o.packed << " one estimator "
+                       << o.one_estimator << " band " << b << " (" << row << ", " << c << ")");
           REQUIRE(s.value[s.coef_index(row, c)] == r.q[b][i]);
           const uint16_t f = s.flags[s.flag_index(row, c)];
           REQUIRE(((f & kSig) != 0) == (r.q[b][i] != 0));
@@ -161,7 +166,7 @@ TEST_CASE("bit-plane coder: every coder option takes the same decisions, only th
   const RandomBands a = random_bands(8, Options{});
   const std::vector<uint8_t> sa = encode_all(a);
   for (const Options o : kAllOptions) {
-    if (!o.lazy && !o.zero_block) continue;  // (the reference itself)
+    if (!o.lazy && !o.zero_block && !o.one_estimator) continue;  // (the reference itself)
     const RandomBands z = random_bands(8, o);
     const std::vector<uint8_t> sz = encode_all(z);
     CHECK(sa != sz);
@@ -186,6 +191,18 @@ TEST_CASE("bit-plane coder: every coder option takes the same decisions, only th
       REQUIRE_FALSE(da.overrun());
       REQUIRE_FALSE(dz.overrun());
     }
+  }
+}
+
+TEST_CASE("bit-plane coder: the encoder's fixed models give the configurable model's bytes", "[coding]") {
+  // The band encoder codes with AdaptiveBit or SingleBit (the layout's
+  // one_estimator), the decoder with ConfigurableBit: the same arithmetic.
+  for (const Options o : kAllOptions) {
+    const RandomBands r = random_bands(31, o);
+    INFO("lazy " << o.lazy << " zero-block " << o.zero_block << " packed " << o.packed << " one estimator "
+                 << o.one_estimator);
+    if (o.one_estimator) CHECK(encode_all<SingleBit>(r) == encode_all(r));
+    else CHECK(encode_all<AdaptiveBit>(r) == encode_all(r));
   }
 }
 

@@ -289,7 +289,10 @@ TEST_CASE("coded layout: byte form round trip, and every malformed header refuse
   CHECK_THROWS_AS(parse_layout(with(10, 4)), Error);   // packed refinement without lazy refinement
   CHECK_NOTHROW(parse_layout(with(10, 5)));            // ... and with it
   CHECK(parse_layout(with(10, 7)).packed_refinement);
-  CHECK_THROWS_AS(parse_layout(with(10, 8)), Error);   // an unknown option bit
+  CHECK(parse_layout(with(10, 8)).one_estimator);     // one estimator (bit 3)
+  CHECK_FALSE(parse_layout(with(10, 7)).one_estimator);
+  CHECK(serialise_layout(parse_layout(with(10, 15)))[10] == 15);
+  CHECK_THROWS_AS(parse_layout(with(10, 16)), Error);  // an unknown option bit
   CHECK_THROWS_AS(parse_layout(with(10, 0x80)), Error);  // another
   CHECK_THROWS_AS(parse_layout(with(11, 9)), Error);   // K = 9 spatial levels
   CHECK_THROWS_AS(parse_layout(with(4, 9)), Error);    // wavelet
