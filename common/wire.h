@@ -41,15 +41,20 @@ namespace fwvr {
 // best (docs/results.md); the messages are those of version 3. 5: a coded
 // view asked for whole (no budget, no target) may come with an open header
 // (ViewHeader.stream_open) while the server still codes it; its ViewDone
-// carries the stream's length (docs/protocol.md).
+// carries the stream's length (docs/protocol.md). 6: a coded view may use
+// the layout's option bits 1-3 (zero-block cleanup, packed refinement, one
+// estimator: 0.60x the encode's instructions, docs/coding.md), the default
+// form; a version 3-5 client gets the form without them, which its decoder
+// reads (server/coded_view.h, CoderForm).
 // fwvr-server's TCP port, and the clients', unless --port says otherwise.
 inline constexpr uint16_t kDefaultPort = 7341;
-inline constexpr uint32_t kProtocolVersion = 5;
+inline constexpr uint32_t kProtocolVersion = 6;
 inline constexpr uint32_t kMinProtocolVersion = 1;
 inline constexpr uint32_t kFirstChunkedVersion = 2;
 inline constexpr uint32_t kFirstCodedVersion = 3;
 inline constexpr uint32_t kFirstCdf97DefaultVersion = 4;
 inline constexpr uint32_t kFirstStreamedVersion = 5;
+inline constexpr uint32_t kFirstFastCoderVersion = 6;
 
 // Client -> server frames are small (the largest, a ViewRequest, is ~100 bytes).
 inline constexpr size_t kMaxClientFrameBytes = 64 * 1024;

@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include "common/coding/coded_layout.h"
+#include "common/wire.h"
 #include "server/band_encoder.h"
 
 namespace fwvr {
@@ -16,9 +17,15 @@ constexpr double kFinalPsnrDb = 80;
 
 }  // namespace
 
-const std::string& coder_name() {
-  static const std::string name = "fwvr-bitplane/2 final_psnr_db=80 lazy spatial_levels=2";
-  return name;
+CoderForm coder_form(uint32_t protocol_version) {
+  return protocol_version >= kFirstFastCoderVersion ? CoderForm::kV6 : CoderForm::kV3;
+}
+
+const std::string& coder_name(CoderForm form) {
+  // kV3's name is the one its servers sent, so its stream keys are unchanged.
+  static const std::string v3 = "fwvr-bitplane/2 final_psnr_db=80 lazy spatial_levels=2";
+  static const std::string v6 = "fwvr-bitplane/3 final_psnr_db=80 lazy zero_block packed one_estimator spatial_levels=2";
+  return form == CoderForm::kV6 ? v6 : v3;
 }
 
 uint64_t prefix_bytes_for(uint64_t held_bytes, uint64_t byte_budget) {
@@ -26,9 +33,18 @@ uint64_t prefix_bytes_for(uint64_t held_bytes, uint64_t byte_budget) {
 }
 
 std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const ViewComputation& view,
-                                                     uint64_t code_bytes, const CodedBatchSink& sink) {
+                                                     CoderForm form, uint64_t code_bytes,
+                                                     const CodedBatchSink& sink) {
   CodingOptions o;
   o.final_psnr_db = kFinalPsnrDb;
+  // Pinned here, not taken from CodingOptions' defaults: they are what the
+  // forms' names say.
+  o.lazy_refinement = true;
+  o.spatial_levels = 2;
+  const bool v6 = form == CoderForm::kV6;
+  o.zero_block = v6;
+  o.packed_refinement = v6;
+  o.one_estimator = v6;
   o.finest_level = plan.finest_level;
   o.code_bytes = code_bytes;
   PacketSink packet_sink;
@@ -54,8 +70,8 @@ std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const
   }
   const EncodedView v = encode_view(view.bands, *shared_filter_bank(plan.wavelet, plan.size), o, packet_sink);
   auto out = std::make_shared<CodedStream>();
-  out->key = stream_key(plan, coder_name());
-  out->coder = coder_name();
+  out->key = stream_key(plan, coder_name(form));
+  out->coder = coder_name(form);
   const std::vector<uint8_t> layout = coding::serialise_layout(v.layout);
   out->layout.assign(layout.begin(), layout.end());
   out->bytes.assign(v.stream.begin(), v.stream.end());

@@ -35,8 +35,19 @@ struct CodedStream {
 // from the stream's end: held + budget plus two packets.
 uint64_t prefix_bytes_for(uint64_t held_bytes, uint64_t byte_budget);
 
-// Name and version of the coder this build streams with.
-const std::string& coder_name();
+// The two coded forms a session sends (docs/protocol.md, section 3). kV3 is
+// the layout of protocol versions 3-5 (lazy refinement, K = 2; layout option
+// bits 1-3 off), which every fwvr client since version 3 decodes. kV6 adds
+// zero-block cleanup, packed refinement and one estimator (bits 1-3): the same
+// coefficients after every step, about 0.6x the encode's instructions and
+// 0.99-1.015x the bytes (docs/coding.md); a client built before them refuses
+// the bits, so only a version-6 client gets it.
+enum class CoderForm { kV3, kV6 };
+CoderForm coder_form(uint32_t protocol_version);
+
+// Name and version of a form's coder (ViewHeader.coder, and part of the
+// stream key: the two forms of one view are different byte streams).
+const std::string& coder_name(CoderForm form);
 
 // Packets of a streamed encode that became final, in stream order: the
 // batches of one encode, concatenated, are the whole stream's first packets
@@ -60,12 +71,14 @@ inline constexpr size_t kMaxBatchPackets = 16;
 // Encodes the bands of a computed view (plan_view + compute_view). Throws
 // fwvr::Error when the coder refuses the bands.
 // code_bytes > 0 codes only a prefix of at least that many bytes (an
-// interacting request's budget: the whole stream costs 2.5-2.8x the slice at
-// 256², a 2 KB prefix about half of it, docs/results.md).
+// interacting request's budget: in the kV6 form the whole stream costs
+// 1.6-1.8x the default method's slice at 256², a 2 KB prefix 0.4x,
+// docs/coding.md).
 // With a sink (code_bytes = 0 only) the whole stream is streamed: the same
 // bytes and packets, handed on in batches while the rest is coded; the
 // packets after the last batch are only in the returned stream.
 std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const ViewComputation& view,
-                                                     uint64_t code_bytes = 0, const CodedBatchSink& sink = {});
+                                                     CoderForm form, uint64_t code_bytes = 0,
+                                                     const CodedBatchSink& sink = {});
 
 }  // namespace fwvr

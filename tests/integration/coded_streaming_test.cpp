@@ -12,15 +12,18 @@
 
 #include <atomic>
 #include <functional>
+#include <map>
 #include <cmath>
 #include <thread>
 
 #include "client/stream_client.h"
+#include "common/coding/coded_layout.h"
 #include "render/image_metrics.h"
 #include "common/image_synthesis.h"
 #include "server/phantom.h"
 #include "common/wire.h"
 #include "client/fourier_wavelet_reconstruction.h"
+#include "server/coded_view.h"
 #include "server/fourier_wavelet_decomposition.h"
 #include "server/slice_extractor.h"
 #include "server/stream_server.h"
@@ -129,6 +132,58 @@ TEST_CASE("coded views: whole stream close to the direct picture and PSNR estima
                                                                         << r.summary.done.psnr_db());
     CHECK(p >= 60);
   }
+}
+
+TEST_CASE("a version 3-5 client gets the coded form it decodes, a version-6 client the default form",
+          "[coded][compat]") {
+  // server/coded_view.h CoderForm: option bits 1-3 (zero-block cleanup,
+  // packed refinement, one estimator) only from version 6 on; a decoder
+  // built before them refuses the bits. Both forms hold the same
+  // coefficients once every step has run, so the pictures agree to float
+  // rounding (the refreshes fall at other steps, so the FWR adds the changes
+  // in another grouping), and the two streams are different bytes with
+  // different keys.
+  Server s;
+  std::map<uint32_t, Recorded> got;
+  for (const uint32_t version : {3u, 5u, kFirstFastCoderVersion}) {
+    StreamClientOptions o = s.client();
+    o.max_version = version;
+    StreamClient c(o);
+    c.connect();
+    REQUIRE(c.server_hello().version() == version);
+    c.open_dataset("phantom");
+    got[version] = record(c, c.request_view(view({1, 0.3, 0.2}, 64, 2, "cdf97")));
+    const v1::ViewHeader& h = got[version].summary.header;
+    REQUIRE(h.coding() == v1::CODING_EMBEDDED);
+    const std::string& l = h.layout();
+    const coding::CodedLayout layout =
+        coding::parse_layout(std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(l.data()), l.size()));
+    INFO("version " << version << ", coder " << h.coder());
+    const bool v6 = version >= kFirstFastCoderVersion;
+    CHECK(layout.lazy_refinement);
+    CHECK(layout.spatial_levels == 2);
+    CHECK(layout.zero_block == v6);
+    CHECK(layout.packed_refinement == v6);
+    CHECK(layout.one_estimator == v6);
+    CHECK(h.coder() == coder_name(v6 ? CoderForm::kV6 : CoderForm::kV3));
+    CHECK(got[version].summary.done.stop() == v1::STOP_END);
+  }
+  const v1::ViewHeader& h3 = got[3].summary.header;
+  const v1::ViewHeader& h5 = got[5].summary.header;
+  const v1::ViewHeader& h6 = got[kFirstFastCoderVersion].summary.header;
+  CHECK(h3.stream_key() == h5.stream_key());
+  CHECK(h3.stream_bytes() == h5.stream_bytes());
+  CHECK(h5.stream_key() != h6.stream_key());
+  CHECK(h5.layout() != h6.layout());
+  const Image& a = got[5].summary.final_image;
+  const Image& b = got[kFirstFastCoderVersion].summary.final_image;
+  REQUIRE(a.width == b.width);
+  REQUIRE(a.height == b.height);
+  // 120 dB of the picture's own range is float rounding (2^-20 of it);
+  // a missing plane of one band would be below 90 dB.
+  const double p = psnr(b, a);
+  INFO("version 5 against version 6 picture: " << p << " dB");
+  CHECK(p >= 120);
 }
 
 TEST_CASE("raw mode and a version-2 client still work against the v3 server", "[coded][compat]") {
