@@ -630,7 +630,7 @@ class BitplaneCoder {
     Cursor c = cursor;
     Cold x = cold_of(s, block, p, error);
     uint16_t* const f0 = x.f0;
-    const int stride = x.stride;
+    const int32_t* const offset = s.flag_offset.data();
     const uint64_t valid = s.valid[block], sig0 = x.sig, parent = parent_mask(s, block);
     [[maybe_unused]] const uint64_t above =
         Side::kEncode ? above_plane(s.top.data() + static_cast<size_t>(block) * 64, p) : 0;
@@ -639,7 +639,7 @@ class BitplaneCoder {
     while (cand) {
       const int k = lowest_bit(cand);
       cand &= cand - 1;  // (cand holds no bit below k)
-      uint16_t* const f = f0 + (k >> 3) * stride + (k & 7);
+      uint16_t* const f = f0 + offset[k];
       int bit = 0;
       if constexpr (Side::kEncode) bit = static_cast<int>((above >> k) & 1);
       bit = Side::bit(c, ctx[((parent >> k) & 1) * 27 + neighbourhood(*f)], bit);
@@ -747,20 +747,33 @@ class BitplaneCoder {
         known[k] = static_cast<uint8_t>(p);
       }
     }
-    while (later) {
-      int ks[8];
-      int count = 0;
-      for (; later && count < 8; later &= later - 1) ks[count++] = lowest_bit(later);
-      uint32_t w = 0;
-      if constexpr (Side::kEncode)
-        for (int j = 0; j < count; ++j) w |= ((mag[ks[j]] >> p) & 1u) << j;
-      w = Side::raw_bits(c, w, count);
-      for (int j = 0; j < count; ++j) {
-        const int k = ks[j];
-        const uint32_t v = value[k];
-        if constexpr (Side::kEncode) sum_d += std::fabs(absu[k] - static_cast<double>(v + mid));
-        value[k] = v | (((w >> j) & 1u) << p);
-        known[k] = static_cast<uint8_t>(p);
+    if constexpr (Side::kEncode) {
+      // The encoder knows the bits: one walk over each group of 8 gathers
+      // them and updates the state, then codes the group.
+      while (later) {
+        uint32_t w = 0;
+        int count = 0;
+        for (; later && count < 8; later &= later - 1, ++count) {
+          const int k = lowest_bit(later);
+          const uint32_t v = value[k], bit = (mag[k] >> p) & 1u;
+          w |= bit << count;
+          sum_d += std::fabs(absu[k] - static_cast<double>(v + mid));
+          value[k] = v | (bit << p);
+          known[k] = static_cast<uint8_t>(p);
+        }
+        Side::raw_bits(c, w, count);
+      }
+    } else {
+      while (later) {
+        int ks[8];
+        int count = 0;
+        for (; later && count < 8; later &= later - 1) ks[count++] = lowest_bit(later);
+        const uint32_t w = Side::raw_bits(c, 0, count);
+        for (int j = 0; j < count; ++j) {
+          const int k = ks[j];
+          value[k] |= ((w >> j) & 1u) << p;
+          known[k] = static_cast<uint8_t>(p);
+        }
       }
     }
     if constexpr (Side::kEncode) {
@@ -776,15 +789,17 @@ class BitplaneCoder {
 
   int block_context(const BandCodingState& s, int block) const {
     const int by = block / s.blocks, bx = block % s.blocks, n = s.blocks;
-    const bool nbr = (bx > 0 && s.active[block - 1]) || (bx + 1 < n && s.active[block + 1]) ||
-                     (by > 0 && s.active[block - n]) || (by + 1 < n && s.active[block + n]);
+    // (| of the 0/1 flags, not ||: the short circuit's branches on them were mispredicted)
+    const uint8_t* const a = s.active.data();
+    const int nbr = (bx > 0 ? a[block - 1] : 0) | (bx + 1 < n ? a[block + 1] : 0) | (by > 0 ? a[block - n] : 0) |
+                    (by + 1 < n ? a[block + n] : 0);
     int parent = 0;
     if (s.parent >= 0) {
       const BandCodingState& ps = bands_[s.parent];
       const int px = std::min(bx >> 1, ps.blocks - 1), py = std::min(by >> 1, ps.blocks - 1);
       parent = ps.active[static_cast<size_t>(py) * ps.blocks + px];
     }
-    return (nbr ? 2 : 0) + parent;
+    return nbr * 2 + parent;
   }
 
   [[gnu::always_inline]] bool cleanup(Cursor& c, double& err, BandCodingState& s, int p, int block) {
@@ -835,7 +850,7 @@ class BitplaneCoder {
     Cursor c = cursor;
     Cold x = cold_of(s, block, p, error);
     uint16_t* const f0 = x.f0;
-    const int stride = x.stride;
+    const int32_t* const offset = s.flag_offset.data();
     const uint64_t sig0 = x.sig, parent = parent_mask(s, block);
     [[maybe_unused]] const uint64_t above =
         Side::kEncode ? above_plane(s.top.data() + static_cast<size_t>(block) * 64, p) : 0;
@@ -856,7 +871,7 @@ class BitplaneCoder {
       int found = 0;
       for (; mq; mq &= mq - 1) {
         const int k = lowest_bit(mq);
-        uint16_t* const f = f0 + (k >> 3) * stride + (k & 7);
+        uint16_t* const f = f0 + offset[k];
         int bit = 1;
         if (k != last || found) {  // (the last is inferred when all before stayed insignificant)
           if constexpr (Side::kEncode) bit = static_cast<int>((above >> k) & 1);
