@@ -363,7 +363,7 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
   };
   // Step by step: a mark after each, and more() before the next.
   if (!coder.finished() && more(encoder.final_bytes())) {
-    coder.run(std::numeric_limits<uint64_t>::max(), [&](uint64_t at, uint64_t final_bytes, double err) {
+    coder.run(std::numeric_limits<uint64_t>::max(), [&](uint64_t at, uint64_t final_bytes, double err) __attribute__((always_inline)) {
       // (run() skips the steps that code nothing: the last mark holds until the step before this one.)
       if (at != view.marks.back().bytes) {
         view.marks.back().steps = coder.steps_done() - 1;

@@ -372,6 +372,12 @@ class BitplaneCoder {
     Cursor c = side.open();
     double err = error_sum_;
     bool go = true;
+    // The steps of this run in a local (the member is stored before each
+    // after(), which may read steps_done(), and at the end): the passes'
+    // stores through pointers made the compiler reload and store the member
+    // at every step.
+    const uint64_t first = steps_done_;
+    uint64_t done = 0;
     while (go) {
       BandCodingState& s = bands_[pos_.band];
       const int blocks = s.blocks * s.blocks, p = pos_.plane;
@@ -381,10 +387,12 @@ class BitplaneCoder {
         while (block < blocks) {
           const bool coded = pass(block);
           ++block;
-          ++steps_done_;
-          --n;
-          if ((coded || n == 0) && !after(c.position(), c.final_bytes(), err)) n = 0;
-          if (n == 0) {
+          ++done;
+          if (coded || done == n) {
+            steps_done_ = first + done;
+            if (!after(c.position(), c.final_bytes(), err)) n = done;
+          }
+          if (done == n) {
             go = false;
             return;
           }
@@ -398,6 +406,7 @@ class BitplaneCoder {
       pos_.block = block;
       if (block == blocks) advance();  // pos_.block = blocks - 1 + 1: the next band
     }
+    steps_done_ = first + done;
     side.close(c);
     error_sum_ = err;
   }
