@@ -178,8 +178,24 @@ template <int W, int D>
 // The decoding map (server/spectrum_storage.h) on a sum of raw values:
 // sum w (raw scale + offset) = scale sum w raw + offset sum w, and
 // sum w = (sum wx)(sum wy)(sum wz). Conjugated for mirrored samples.
+// finish_sum takes the weight sum w_sum = sum w from the caller (int16
+// only; the AVX2 gather forms it in vector registers), finish forms it here.
+template <SpectrumStorage S>
+inline cfloat finish_sum(const Context& c, bool mirrored, float re, float im, float w_sum) {
+  if constexpr (S == SpectrumStorage::kInt16) {
+    const float o = c.raw.offset * w_sum;
+    re = re * c.raw.scale + o;
+    im = im * c.raw.scale + o;
+  } else if constexpr (S == SpectrumStorage::kHalf) {
+    re *= c.raw.scale;
+    im *= c.raw.scale;
+  }
+  return mirrored ? cfloat(re, -im) : cfloat(re, im);
+}
+
 template <int W, SpectrumStorage S>
 inline cfloat finish(const Context& c, const Taps<W>& t, float re, float im) {
+  float w_sum = 0;
   if constexpr (S == SpectrumStorage::kInt16) {
     float sx = 0, sy = 0, sz = 0;
     for (int j = 0; j < W; ++j) {
@@ -187,20 +203,21 @@ inline cfloat finish(const Context& c, const Taps<W>& t, float re, float im) {
       sy += t.wy[j];
       sz += t.wz[j];
     }
-    const float o = c.raw.offset * sx * sy * sz;
-    re = re * c.raw.scale + o;
-    im = im * c.raw.scale + o;
-  } else if constexpr (S == SpectrumStorage::kHalf) {
-    re *= c.raw.scale;
-    im *= c.raw.scale;
+    w_sum = sx * sy * sz;
   }
-  return t.mirrored ? cfloat(re, -im) : cfloat(re, im);
+  return finish_sum<S>(c, t.mirrored, re, im, w_sum);
 }
 
 template <SpectrumStorage S>
 constexpr size_t kElementBytes = S == SpectrumStorage::kFloat32 ? sizeof(cfloat) : 4;
 
-// Asks for the cache lines of a prepared sample's W^2 tap rows.
+// Asks for the cache lines of a prepared sample's W^2 tap rows. Rows of up
+// to 32 bytes get one prefetch,
+// of their first byte, though from W = 2 on a row may cross a 64-byte line
+// (kb6 in int16 / half, 24 bytes: 5 of 16 start positions). Prefetching the
+// last byte's line as well (measured 2026-12-25): +9.5 M instructions per
+// kb6 int16 256^3 -> 512^2 view (86.9 -> 96.4 M, callgrind), thread-CPU
+// times within this VM's noise either way, so not done.
 template <int W, SpectrumStorage S>
 inline void prefetch(const Context& c, const Taps<W>& t) {
   constexpr size_t kBytes = kElementBytes<S>;
@@ -270,7 +287,11 @@ struct PortableGather {
 // summed over y with the broadcast y weight (one FMA per load), then over z;
 // the x weights multiply the z sum once, and a horizontal add of the complex
 // lanes gives the sample. W <= 2: one 4-float vector per row; W 5..6: a
-// 4-element and a 2-element load.
+// 4-element and a 2-element load (float; int16 and half load the 2-element
+// tails of two rows into one vector, gather_packed_tails).
+template <int W, SpectrumStorage S>
+constexpr bool kPackTails = (W == 5 || W == 6) && S != SpectrumStorage::kFloat32;
+
 struct Avx2Gather {
   template <SpectrumStorage S>
   [[FWVR_AVX2]] static inline __m256 load4(const void* data, size_t e) {
@@ -310,6 +331,8 @@ struct Avx2Gather {
         acc = _mm_fmadd_ps(_mm_set1_ps(t.wz[iz]), z, acc);
       }
       sum = _mm_mul_ps(acc, _mm_load_ps(t.wx2));
+    } else if constexpr (kPackTails<W, S>) {
+      sum = gather_packed_tails<W, S>(d, t);
     } else {
       constexpr int kHi = W <= 4 ? 0 : W <= 6 ? 2 : 4;  // elements in the second load
       __m256 wy[W];
@@ -340,7 +363,90 @@ struct Avx2Gather {
     sum = _mm_add_ps(sum, _mm_movehl_ps(sum, sum));
     alignas(16) float out[4];
     _mm_store_ps(out, sum);
-    return finish<W, S>(c, t, out[0], out[1]);
+    if constexpr (S == SpectrumStorage::kInt16)
+      return finish_sum<S>(c, t.mirrored, out[0], out[1], weight_sum(t));
+    else
+      return finish<W, S>(c, t, out[0], out[1]);
+  }
+
+  // sum w = (sum wx)(sum wy)(sum wz), the three sums in one register (8
+  // vector instructions for finish()'s 3 W scalar adds): the lanes beyond W
+  // are 0 and wx2 holds each x weight twice. The sums' order differs from
+  // finish(): float rounding, the same on every thread.
+  template <int W>
+  [[FWVR_AVX2]] static inline float weight_sum(const Taps<W>& t) {
+    const __m256 x2 = _mm256_add_ps(_mm256_load_ps(t.wx2), _mm256_load_ps(t.wx2 + 8));
+    const __m256 y = _mm256_load_ps(t.wy), z = _mm256_load_ps(t.wz);
+    // hadd pairs within 128-bit lanes: (x2 x2 y y | x2 x2 y y), (z z z z | z z z z).
+    const __m256 xy = _mm256_hadd_ps(x2, y), zz = _mm256_hadd_ps(z, z);
+    const __m256 q = _mm256_hadd_ps(xy, zz);  // (x2 y z z | x2 y z z), partial sums of each half
+    const __m128 s = _mm_add_ps(_mm256_castps256_ps128(q), _mm256_extractf128_ps(q, 1));
+    alignas(16) float v[4];
+    _mm_store_ps(v, s);
+    return 0.5f * v[0] * v[1] * v[2];
+  }
+
+  // 8 two-byte components (4 elements) as floats.
+  template <SpectrumStorage S>
+  [[FWVR_AVX2]] static inline __m256 widen8(__m128i v) {
+    if constexpr (S == SpectrumStorage::kInt16)
+      return _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(v));
+    else
+      return _mm256_cvtph_ps(v);
+  }
+
+  // W 5..6 in int16 or half: each row is a 4-element load and a 2-element
+  // tail. The tails of rows iy and iy + 1 (8 bytes each) go into one 16-byte
+  // register (vmovq, vmovhps), converted by one 8-lane vpmovsxwd +
+  // vcvtdq2ps (half: vcvtph2ps) and summed by one FMA with
+  // (wy[iy] x 4 | wy[iy + 1] x 4): for int16 5 instructions a pair of rows
+  // instead of 6 (a 4-lane widen, convert and FMA each), 54 conversions of
+  // 8 lanes per kb6 sample instead of 36 of 8 and 36 of 4; for half 2 of
+  // the 4 are loads instead of conversions. An odd W leaves one tail for a
+  // 4-lane load. Returns the four x-weighted sums (re_a, im_a, re_b, im_b)
+  // as the other paths. callgrind, one kb6 256^3 -> 512^2 view: int16
+  // 91.3 -> 86.9 M instructions with weight_sum(), half 90.2 -> 87.4 M.
+  // (Float gains nothing: its loads fold into the FMAs.)
+  template <int W, SpectrumStorage S>
+  [[FWVR_AVX2]] static inline __m128 gather_packed_tails(const void* d, const Taps<W>& t) {
+    constexpr int kPairs = W / 2;
+    const auto* q = static_cast<const uint16_t*>(d);  // int16 or binary16 bits
+    __m256 wy[W], wyp[kPairs];
+    for (int iy = 0; iy < W; ++iy) wy[iy] = _mm256_set1_ps(t.wy[iy]);
+    {
+      const __m256 wyv = _mm256_load_ps(t.wy);
+      for (int p = 0; p < kPairs; ++p)
+        wyp[p] = _mm256_permutevar8x32_ps(wyv, _mm256_setr_epi32(2 * p, 2 * p, 2 * p, 2 * p, 2 * p + 1, 2 * p + 1,
+                                                                  2 * p + 1, 2 * p + 1));
+    }
+    __m256 lo = _mm256_setzero_ps(), hi = _mm256_setzero_ps();
+    __m128 hi1 = _mm_setzero_ps();
+    for (int iz = 0; iz < W; ++iz) {
+      const size_t bz = static_cast<size_t>(t.zo[iz]) + t.x0;
+      __m256 zl = _mm256_setzero_ps(), zh = _mm256_setzero_ps();
+      for (int iy = 0; iy < W; ++iy) zl = _mm256_fmadd_ps(wy[iy], load4<S>(d, bz + t.yo[iy]), zl);
+      for (int p = 0; p < kPairs; ++p) {
+        const uint16_t* a = q + 2 * (bz + t.yo[2 * p] + 4);
+        const uint16_t* b = q + 2 * (bz + t.yo[2 * p + 1] + 4);
+        const __m128i ab = _mm_castpd_si128(
+            _mm_loadh_pd(_mm_castsi128_pd(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(a))),
+                         reinterpret_cast<const double*>(b)));
+        zh = _mm256_fmadd_ps(wyp[p], widen8<S>(ab), zh);
+      }
+      const __m256 wz = _mm256_set1_ps(t.wz[iz]);
+      lo = _mm256_fmadd_ps(wz, zl, lo);
+      hi = _mm256_fmadd_ps(wz, zh, hi);
+      if constexpr (W % 2 == 1) {
+        const __m128 z1 = _mm_mul_ps(_mm256_castps256_ps128(wy[W - 1]), load2<S>(d, bz + t.yo[W - 1] + 4));
+        hi1 = _mm_fmadd_ps(_mm256_castps256_ps128(wz), z1, hi1);
+      }
+    }
+    // The tails' two halves (even rows | odd rows) are the same two elements.
+    __m128 tails = _mm_add_ps(_mm256_castps256_ps128(hi), _mm256_extractf128_ps(hi, 1));
+    if constexpr (W % 2 == 1) tails = _mm_add_ps(tails, hi1);
+    const __m256 v = _mm256_mul_ps(lo, _mm256_load_ps(t.wx2));
+    const __m128 sum = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+    return _mm_fmadd_ps(tails, _mm_load_ps(t.wx2 + 8), sum);
   }
 };
 

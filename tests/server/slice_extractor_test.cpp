@@ -539,35 +539,38 @@ TEST_CASE("threads do not change the slice", "[slice]") {
   // threads; M = 200: 13 tile rows (7 and 6), 2 spans each, walked in a
   // serpentine; with and without the band limit (zero units beyond it).
   // The profile shows that a second thread took units at least once,
-  // without which the comparison would say nothing.
+  // without which the comparison would say nothing. Every storage: int16
+  // has its own AVX2 gather for W 5..6 (the rows' tails packed in pairs).
   const Volume vol = random_volume({30, 26, 20}, {1, 1, 1}, 16);
-  const Spectrum sp = build_spectrum(vol, "kb6", 0.2);
   bool shared = false;
-  for (GatherPath path : {GatherPath::kPortable, GatherPath::kAvx2}) {
-    if (!gather_available(path)) continue;
-    for (int M : {50, 200}) {
-      for (bool band_limit : {false, true}) {
-        INFO("gather " << (path == GatherPath::kAvx2 ? "avx2" : "portable") << " M " << M << " band limit "
-                       << band_limit);
-        SliceRequest rq = request({0.3, 0.5, 1}, M, 1.1 * 50 / M, "kb6");
-        rq.gather = path;
-        rq.band_limit = band_limit;
-        const HalfSpectrum a = extract_slice(sp, rq, 1);
-        for (int threads : {2, 3, 7}) {
-          SliceProfile profile;
-          rq.profile = &profile;
-          const HalfSpectrum b = extract_slice(sp, rq, threads);
-          rq.profile = nullptr;
-          size_t differing = 0;
-          for (size_t i = 0; i < a.count(); ++i) differing += !(a.data()[i] == b.data()[i]);
-          CHECK(differing == 0);
-          int units = 0, by_workers = 0;
-          for (const SliceProfile::Thread& t : profile.threads) {
-            units += t.units;
-            if (!t.caller) by_workers += t.units;
+  for (SpectrumStorage st : {SpectrumStorage::kFloat32, SpectrumStorage::kInt16, SpectrumStorage::kHalf}) {
+    const Spectrum sp = build_spectrum(vol, "kb6", 0.2, st);
+    for (GatherPath path : {GatherPath::kPortable, GatherPath::kAvx2}) {
+      if (!gather_available(path)) continue;
+      for (int M : {50, 200}) {
+        for (bool band_limit : {false, true}) {
+          INFO("storage " << storage_name(st) << " gather " << (path == GatherPath::kAvx2 ? "avx2" : "portable")
+                          << " M " << M << " band limit " << band_limit);
+          SliceRequest rq = request({0.3, 0.5, 1}, M, 1.1 * 50 / M, "kb6");
+          rq.gather = path;
+          rq.band_limit = band_limit;
+          const HalfSpectrum a = extract_slice(sp, rq, 1);
+          for (int threads : {2, 3, 7}) {
+            SliceProfile profile;
+            rq.profile = &profile;
+            const HalfSpectrum b = extract_slice(sp, rq, threads);
+            rq.profile = nullptr;
+            size_t differing = 0;
+            for (size_t i = 0; i < a.count(); ++i) differing += !(a.data()[i] == b.data()[i]);
+            CHECK(differing == 0);
+            int units = 0, by_workers = 0;
+            for (const SliceProfile::Thread& t : profile.threads) {
+              units += t.units;
+              if (!t.caller) by_workers += t.units;
+            }
+            CHECK(units == (M == 50 ? 4 : 26));
+            shared = shared || by_workers > 0;
           }
-          CHECK(units == (M == 50 ? 4 : 26));
-          shared = shared || by_workers > 0;
         }
       }
     }
