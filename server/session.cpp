@@ -377,7 +377,6 @@ void Session::on_hello(const v1::Hello& hello) {
   }
   hello_done_ = true;
   version_ = chosen;
-  coder_form_ = coder_form(chosen);
   chunk_bytes_ = chosen >= kFirstChunkedVersion ? ctx_.options.chunk_bytes : 0;
   viewport_ = static_cast<int>(std::min<uint32_t>(std::max(hello.viewport_width(), hello.viewport_height()), 1u << 20));
   frame_deadline_ = Clock::time_point::max();
@@ -532,7 +531,7 @@ void Session::on_view(const v1::ViewRequest& request) {
   if (coded) {
     ViewJob& j = *job_;
     j.coded = true;
-    j.key = stream_key(j.plan, coder_name(coder_form_));
+    j.key = stream_key(j.plan, coder_name(coder_form(version_)));
     j.held_bytes = request.has_cache() && request.cache().stream_key() == j.key ? request.cache().held_bytes() : 0;
     j.byte_budget = request.byte_budget();
     if (j.byte_budget == 0 && request.interacting()) j.byte_budget = interacting_budget(request, o.interacting_budget_bytes);
@@ -729,7 +728,7 @@ void Session::pump_coded(const std::shared_ptr<ViewJob>& job) {
       // the header once the stream (or prefix) is coded.
       const bool streamed = version_ >= kFirstStreamedVersion && job->byte_budget == 0 && job->target_psnr_db <= 0;
       // Catches everything, as the raw path's pool tasks do.
-      asio::post(*ctx_.pool, [self, job, threads, hook, prefix, streamed, form = coder_form_] {
+      asio::post(*ctx_.pool, [self, job, threads, hook, prefix, streamed, form = coder_form(version_)] {
         std::shared_ptr<const CodedStream> stream;
         try {
           if (!job->cancelled) {
@@ -799,7 +798,7 @@ void Session::on_coded_batch(const std::shared_ptr<ViewJob>& job, CodedBatch bat
   if (!job->growing) {
     auto g = std::make_shared<CodedStream>();
     g->key = job->key;
-    g->coder = coder_name(coder_form_);
+    g->coder = coder_name(coder_form(version_));
     g->layout = std::move(batch.layout);
     g->complete = false;
     job->growing = g;

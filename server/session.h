@@ -64,7 +64,6 @@
 #include "common/tls.h"
 #include "common/wire.h"
 #include "proto/fwvr.pb.h"
-#include "server/coded_view.h"
 #include "server/dataset_registry.h"
 #include "server/hello_throttle.h"
 #include "server/link_shaper.h"
@@ -92,6 +91,8 @@ struct SessionContext {
 };
 
 struct ViewJob;
+struct CodedStream;
+struct CodedBatch;
 
 // What one TLS connection holds for its whole life, charged against the
 // memory budget (SessionContext::memory_used) from the session's
@@ -233,7 +234,6 @@ class Session : public std::enable_shared_from_this<Session> {
   std::string body_;
   bool hello_done_ = false;
   uint32_t version_ = 0;
-  CoderForm coder_form_ = CoderForm::kV3;  // coder_form(version_): what the client decodes
   size_t chunk_bytes_ = 0;        // band payload bytes per frame; 0 = whole bands (version 1)
   int viewport_ = 0;              // max(width, height) from Hello, 0 = unknown
   const Dataset* dataset_ = nullptr;
