@@ -230,6 +230,25 @@ TEST_CASE("band decoder: hostile input ends with fwvr::Error, never a crash", "[
   }
 }
 
+namespace {
+
+// Two streams of one view (same schedule) decoded to the whole stream and to
+// five random step counts (rng seed `seed`) hold the same coefficients: the
+// forms differ in how they code their decisions, not in which.
+void require_same_decisions(const EncodedView& reference, const coding::CodedLayout& layout,
+                            std::span<const uint8_t> stream, unsigned seed) {
+  std::mt19937 rng(seed);
+  for (int trial = 0; trial < 6; ++trial) {
+    const uint64_t steps = trial == 0 ? layout.total_steps() : rng() % (layout.total_steps() + 1);
+    BandDecoder a(reference.layout), z(layout);
+    a.feed(0, reference.stream, steps);
+    z.feed(0, stream, steps);
+    for (int b = 0; b < static_cast<int>(layout.bands.size()); ++b) REQUIRE(a.coefficients(b) == z.coefficients(b));
+  }
+}
+
+}  // namespace
+
 TEST_CASE("band decoder: a lazy stream and an adaptive one of the same view decode to the same coefficients",
           "[coding]") {
   // The lazy stream (the default) codes later refinement bits raw;
@@ -253,15 +272,7 @@ TEST_CASE("band decoder: a lazy stream and an adaptive one of the same view deco
     REQUIRE(lazy.layout.total_steps() == adaptive.layout.total_steps());
     INFO(wavelet_name(w) << ": lazy " << lazy.stream.size() << " bytes, adaptive " << adaptive.stream.size());
     CHECK(lazy.stream.size() < 1.03 * adaptive.stream.size());
-    std::mt19937 rng(17);
-    for (int trial = 0; trial < 6; ++trial) {
-      const uint64_t steps = trial == 0 ? lazy.layout.total_steps() : rng() % (lazy.layout.total_steps() + 1);
-      BandDecoder a(adaptive.layout), z(lazy.layout);
-      a.feed(0, adaptive.stream, steps);
-      z.feed(0, lazy.stream, steps);
-      for (int b = 0; b < static_cast<int>(lazy.layout.bands.size()); ++b)
-        REQUIRE(a.coefficients(b) == z.coefficients(b));
-    }
+    require_same_decisions(adaptive, lazy.layout, lazy.stream, 17);
   }
 }
 
@@ -289,15 +300,7 @@ TEST_CASE("band decoder: every stream form of a view decodes to the same coeffic
       INFO(form_name(form) << " " << wavelet_name(w) << ": " << e.stream.size() << " bytes, FWC2 lazy "
                            << old.stream.size());
       if (form.lazy_refinement) CHECK(e.stream.size() < 1.03 * old.stream.size());
-      std::mt19937 rng(23);
-      for (int trial = 0; trial < 6; ++trial) {
-        const uint64_t steps = trial == 0 ? e.layout.total_steps() : rng() % (e.layout.total_steps() + 1);
-        BandDecoder a(old.layout), z(coding::parse_layout(coding::serialise_layout(e.layout)));
-        a.feed(0, old.stream, steps);
-        z.feed(0, e.stream, steps);
-        for (int b = 0; b < static_cast<int>(e.layout.bands.size()); ++b)
-          REQUIRE(a.coefficients(b) == z.coefficients(b));
-      }
+      require_same_decisions(old, coding::parse_layout(coding::serialise_layout(e.layout)), e.stream, 23);
     }
   }
 }
