@@ -383,7 +383,7 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codec
       uint64_t steps = 0;
       double est = 0;
       for (const RateMark& m : e.marks)
-        if (m.bytes <= cut) steps = m.steps, est = m.psnr_db;
+        if (m.bytes <= cut) steps = m.steps, est = e.psnr_db(m);
       BandDecoder pd(e.layout);
       pd.feed(0, std::span<const uint8_t>(e.stream).first(cut), steps);
       ProgressiveImage pi(bank, J);

@@ -65,11 +65,6 @@ const HalfSpectrum& band_of(const WaveletBands& bands, int level, BandKind kind)
 // Smallest side of the top spatial band (JPEG 2000's five levels leave 8 x 8 at 256^2).
 constexpr int kMinSpatialTop = 4;
 
-double psnr_of(double range, double mse) {
-  if (mse <= 0) return 999.0;
-  if (range <= 0) return -999.0;
-  return std::min(999.0, 10.0 * std::log10(range * range / mse));
-}
 
 #if defined(__SSE4_1__)
 // The quantiser of the loop in encode_view for 8 coefficients of a block row,
@@ -305,11 +300,10 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
   coder.restart();  // the schedule's length follows from the planes
   coder.set_error_sum(error);
 
-  const double mse_per_unit = delta * delta / (static_cast<double>(M) * M);
-  const double target_error = o.target_psnr_db > 0
-                                  ? range * range * std::pow(10.0, -o.target_psnr_db / 10.0) / mse_per_unit
-                                  : -1.0;
-  auto psnr = [&](double e) { return psnr_of(range, mse_per_unit * std::max(e, 0.0)); };
+  view.psnr_scale = {range, delta * delta / (static_cast<double>(M) * M)};
+  const double target_error =
+      o.target_psnr_db > 0 ? range * range * std::pow(10.0, -o.target_psnr_db / 10.0) / view.psnr_scale.mse_per_unit
+                           : -1.0;
 
   // Code until the selected prefix's bytes are final (or the stream ends).
   require(o.code_bytes == 0 || (o.byte_budget == 0 && o.target_psnr_db == 0 && o.start_byte == 0),
@@ -317,7 +311,6 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
   uint64_t stop_bytes = o.byte_budget ? o.start_byte + o.byte_budget
                         : o.code_bytes ? o.code_bytes
                                        : std::numeric_limits<uint64_t>::max();
-  // Marks hold the error sum while coding; it becomes a PSNR at the end.
   view.marks.reserve(1024);
   view.marks.push_back({4, 0, coder.error_sum()});
   if (target_error >= 0 && coder.error_sum() <= target_error) stop_bytes = std::min<uint64_t>(stop_bytes, 4);
@@ -332,8 +325,8 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
   };
   // The packet that starts at `pos` and may end at `limit`: up to the last
   // mark <= limit (inside the step when one step alone is longer), labelled
-  // with the last mark <= its end; mark_psnr turns a mark into its PSNR.
-  const auto cut = [&](uint64_t pos, uint64_t limit, auto&& mark_psnr) {
+  // with the last mark <= its end.
+  const auto cut = [&](uint64_t pos, uint64_t limit) {
     const auto last_mark_at_or_below = [&](uint64_t v) {
       return *std::prev(std::upper_bound(view.marks.begin(), view.marks.end(), v,
                                          [](uint64_t x, const RateMark& m) { return x < m.bytes; }));
@@ -341,7 +334,7 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
     const RateMark& m = last_mark_at_or_below(limit);
     const uint64_t stop = m.bytes > pos ? m.bytes : limit;  // one step longer than a packet: cut inside it
     const RateMark& at = last_mark_at_or_below(stop);
-    return CodedPacket{pos, static_cast<uint32_t>(stop - pos), at.steps, static_cast<float>(mark_psnr(at))};
+    return CodedPacket{pos, static_cast<uint32_t>(stop - pos), at.steps, static_cast<float>(view.psnr_db(at))};
   };
   // Streamed (sink): the packet at `next` is the whole stream's as soon as
   // its bytes are final and the marks up to its limit next + max_payload
@@ -354,7 +347,7 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
   const auto stream_packets = [&](uint64_t at, uint64_t final_bytes) {
     const size_t before = view.packets.size();
     while (next + o.max_payload <= final_bytes && next + o.max_payload < at) {
-      view.packets.push_back(cut(next, next + o.max_payload, [&](const RateMark& m) { return psnr(m.psnr_db); }));
+      view.packets.push_back(cut(next, next + o.max_payload));
       next += view.packets.back().length;
     }
     if (view.packets.size() == before) return true;
@@ -369,14 +362,13 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
         view.marks.back().steps = coder.steps_done() - 1;
         view.marks.push_back({at, coder.steps_done(), err});
       } else {
-        view.marks.back().steps = coder.steps_done(), view.marks.back().psnr_db = err;
+        view.marks.back().steps = coder.steps_done(), view.marks.back().error = err;
       }
       if (target_error >= 0 && err <= target_error) stop_bytes = std::min(stop_bytes, at);
       if (sink && final_bytes >= next + o.max_payload && !stream_packets(at, final_bytes)) return false;
       return more(final_bytes);
     });
   }
-  for (RateMark& m : view.marks) m.psnr_db = psnr(m.psnr_db);
   view.complete = coder.finished();
   if (view.complete) encoder.flush();
   view.stream = encoder.out();
@@ -404,7 +396,7 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
     // A prefix stops before the first packet whose limit the prefix's end
     // would cut (the whole stream's packet there may be longer).
     if (o.code_bytes && !view.complete && pos + o.max_payload > end) break;
-    view.packets.push_back(cut(pos, std::min<uint64_t>(pos + o.max_payload, end), [](const RateMark& m) { return m.psnr_db; }));
+    view.packets.push_back(cut(pos, std::min<uint64_t>(pos + o.max_payload, end)));
     pos += view.packets.back().length;
   }
   view.encode_ms = ms_since(t0);
@@ -412,6 +404,13 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
 }
 
 }  // namespace
+
+double PsnrScale::operator()(double error) const {
+  const double mse = mse_per_unit * std::max(error, 0.0);
+  if (mse <= 0) return 999.0;
+  if (range <= 0) return -999.0;
+  return std::min(999.0, 10.0 * std::log10(range * range / mse));
+}
 
 EncodedView encode_view(const WaveletBands& bands, const FilterBank& bank, const CodingOptions& o,
                         const PacketSink& sink) {

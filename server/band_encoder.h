@@ -98,12 +98,25 @@ struct CodedPacket {
   float psnr_db = 0;     // estimated PSNR after those steps, dB (see above)
 };
 
-// After `steps` schedule steps a decoder has read exactly `bytes` bytes and its
-// picture has the estimated PSNR psnr_db. One mark per distinct byte count.
+// After `steps` schedule steps a decoder has read exactly `bytes` bytes and
+// the encoder's error sum is `error` = sum_b sum_n (u - u')^2 (units of the
+// quantiser step squared; the uncoded bands' energy included). Its PSNR is
+// EncodedView::psnr_db(mark): a log10 per mark costs 3 % of an encode, and
+// only the packets' marks need it. One mark per distinct byte count.
 struct RateMark {
   uint64_t bytes = 0;
   uint64_t steps = 0;
-  double psnr_db = 0;
+  double error = 0;
+};
+
+// An error sum as the estimated PSNR of the header:
+//   psnr_db = 10 log10(range^2 / mse), mse = mse_per_unit max(error, 0),
+// mse_per_unit = delta^2 / M^2 (image units^2 per pixel and unit of error);
+// 999 dB for mse = 0 (and at most 999), -999 for range <= 0.
+struct PsnrScale {
+  double range = 0;         // image units (EncodedView::layout.image_range before rounding to float)
+  double mse_per_unit = 0;  // image units^2
+  double operator()(double error) const;
 };
 
 struct EncodedView {
@@ -112,7 +125,10 @@ struct EncodedView {
   bool complete = false;             // stream is all of it (the last 4 bytes are the flush)
   std::vector<CodedPacket> packets;  // cover [start_byte, end of the selected prefix)
   std::vector<RateMark> marks;       // ascending bytes, from 4 bytes / 0 steps
+  PsnrScale psnr_scale;              // the marks' error sums in dB (packets carry theirs)
   double encode_ms = 0;              // time of encode_view (wall clock)
+
+  double psnr_db(const RateMark& m) const { return psnr_scale(m.error); }
 
   std::span<const uint8_t> payload(const CodedPacket& p) const {
     return std::span<const uint8_t>(stream).subspan(p.offset, p.length);

@@ -78,7 +78,8 @@ TEST_CASE("band encoder: a packet sink gets the whole stream's packets and bytes
     for (size_t i = 0; i < full.marks.size(); ++i) {
       CHECK(streamed.marks[i].bytes == full.marks[i].bytes);
       CHECK(streamed.marks[i].steps == full.marks[i].steps);
-      CHECK(streamed.marks[i].psnr_db == full.marks[i].psnr_db);
+      CHECK(streamed.marks[i].error == full.marks[i].error);
+      CHECK(streamed.psnr_db(streamed.marks[i]) == full.psnr_db(full.marks[i]));
     }
   }
 }

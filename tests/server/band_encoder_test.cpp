@@ -46,6 +46,42 @@ TEST_CASE("band gains: the energy of a unit coefficient's picture, against the r
   }
 }
 
+TEST_CASE("band encoder: PsnrScale is 10 log10(range^2 / (mse_per_unit error)), 999 dB without error", "[coding]") {
+  const PsnrScale s{2.0, 1e-4};
+  CHECK(s(0.0) == 999.0);
+  CHECK(s(-1.0) == 999.0);  // a sum that rounding took below 0
+  CHECK(s(1.0) == Approx(10.0 * std::log10(4.0 / 1e-4)).epsilon(1e-12));
+  CHECK(s(4e4) == Approx(0.0).margin(1e-12));   // mse = range^2
+  CHECK(s(1e-300) == 999.0);                    // capped
+  CHECK(PsnrScale{0.0, 1e-4}(1.0) == -999.0);  // no range
+}
+
+TEST_CASE("band encoder: each packet carries the steps and the PSNR of the last mark at or below its end", "[coding]") {
+  // The marks keep error sums and psnr_db(mark) converts one: a packet's
+  // float PSNR must be that conversion of its mark, bit for bit, streamed
+  // or not, cut by a budget or not.
+  const int M = 128, J = 3;
+  const auto view = testing::coded_test_view(M, Wavelet::kCdf97, J);
+  const FilterBank bank = make_filter_bank(Wavelet::kCdf97, M);
+  CodingOptions budget;
+  budget.byte_budget = 3000;
+  budget.start_byte = 600;
+  for (const CodingOptions& o : {CodingOptions{}, budget}) {
+    const EncodedView e = encode_view(view.bands, bank, o);
+    REQUIRE(e.packets.size() > 2);
+    REQUIRE(e.marks.size() > e.packets.size());
+    CHECK(e.psnr_scale.range == Approx(e.layout.image_range).epsilon(1e-6));
+    for (const CodedPacket& p : e.packets) {
+      const auto it = std::upper_bound(e.marks.begin(), e.marks.end(), p.offset + p.length,
+                                       [](uint64_t v, const RateMark& m) { return v < m.bytes; });
+      REQUIRE(it != e.marks.begin());
+      const RateMark& m = *std::prev(it);
+      CHECK(m.steps == p.steps);
+      CHECK(p.psnr_db == static_cast<float>(e.psnr_db(m)));
+    }
+  }
+}
+
 TEST_CASE("band encoder: the stream is deterministic, and budget, target and start byte only cut it", "[coding]") {
   const int M = 128, J = 3;
   const auto view = testing::coded_test_view(M, Wavelet::kCdf97, J);
