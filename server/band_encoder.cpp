@@ -13,10 +13,7 @@
 #include "common/error.h"
 #include "common/fft.h"
 #include "common/timing.h"
-
-#if defined(__SSE4_1__)
-#include <smmintrin.h>
-#endif
+#include "server/quantiser.h"
 
 namespace fwvr {
 namespace {
@@ -64,57 +61,6 @@ const HalfSpectrum& band_of(const WaveletBands& bands, int level, BandKind kind)
 
 // Smallest side of the top spatial band (JPEG 2000's five levels leave 8 x 8 at 256^2).
 constexpr int kMinSpatialTop = 4;
-
-
-#if defined(__SSE4_1__)
-// The quantiser of the loop in encode_view for 8 coefficients of a block row,
-// in SSE: the same float product c * c_scale, the same double |u| and q, and
-// bit_width(q) from the exponent of |u| (for |u| >= 1, floor keeps the binary
-// exponent: bit_width(q) = biased exponent - 1022; 0 below 1); kNeg or'ed
-// into the flags where u < 0. Adds sum |u|^2 to e (two lanes, then their
-// sum: not the scalar loop's order of additions, which only the error
-// estimate sees), clears ok unless every |u| < max_u; returns the OR of the q.
-uint32_t quantise_row8(const float* c, float c_scale, double inv, double max_u, double* absu, uint32_t* mag,
-                       uint8_t* top, uint16_t* flags, double& e, bool& ok) {
-  const __m128 scale = _mm_set1_ps(c_scale);
-  const __m128d vinv = _mm_set1_pd(inv), vmax = _mm_set1_pd(max_u), zero = _mm_setzero_pd();
-  const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7FFFFFFFFFFFFFFFll));
-  __m128d sum = _mm_setzero_pd();
-  __m128i qs[2], tops[2], negs[2];
-  int fine = 0xFF;
-  for (int h = 0; h < 2; ++h) {
-    const __m128 v = _mm_mul_ps(_mm_loadu_ps(c + 4 * h), scale);
-    __m128i q2[2], t2[2], n2[2];
-    for (int g = 0; g < 2; ++g) {
-      const __m128d u = _mm_mul_pd(_mm_cvtps_pd(g == 0 ? v : _mm_movehl_ps(v, v)), vinv);
-      const __m128d a = _mm_and_pd(u, abs_mask);
-      _mm_storeu_pd(absu + 4 * h + 2 * g, a);
-      sum = _mm_add_pd(sum, _mm_mul_pd(a, a));
-      const __m128d in = _mm_cmplt_pd(a, vmax);  // false for NaN
-      fine &= _mm_movemask_pd(in) << (4 * h + 2 * g) | ~(3 << (4 * h + 2 * g));
-      const __m128i inmask = _mm_shuffle_epi32(_mm_castpd_si128(in), _MM_SHUFFLE(3, 3, 2, 0));  // lanes 0, 1
-      q2[g] = _mm_and_si128(_mm_cvttpd_epi32(a), inmask);
-      const __m128i ex = _mm_shuffle_epi32(_mm_srli_epi64(_mm_castpd_si128(a), 52), _MM_SHUFFLE(3, 3, 2, 0));
-      t2[g] = _mm_and_si128(_mm_max_epi32(_mm_sub_epi32(ex, _mm_set1_epi32(1022)), _mm_setzero_si128()), inmask);
-      n2[g] = _mm_shuffle_epi32(_mm_castpd_si128(_mm_cmplt_pd(u, zero)), _MM_SHUFFLE(3, 3, 2, 0));
-    }
-    qs[h] = _mm_unpacklo_epi64(q2[0], q2[1]);
-    tops[h] = _mm_unpacklo_epi64(t2[0], t2[1]);
-    negs[h] = _mm_unpacklo_epi64(n2[0], n2[1]);
-    _mm_storeu_si128(reinterpret_cast<__m128i*>(mag + 4 * h), qs[h]);
-  }
-  const __m128i t16 = _mm_packs_epi32(tops[0], tops[1]);
-  _mm_storel_epi64(reinterpret_cast<__m128i*>(top), _mm_packus_epi16(t16, t16));
-  const __m128i neg16 = _mm_and_si128(_mm_packs_epi32(negs[0], negs[1]), _mm_set1_epi16(coding::kNeg));
-  __m128i* const fp = reinterpret_cast<__m128i*>(flags);
-  _mm_storeu_si128(fp, _mm_or_si128(_mm_loadu_si128(fp), neg16));
-  e += _mm_cvtsd_f64(sum) + _mm_cvtsd_f64(_mm_unpackhi_pd(sum, sum));
-  ok &= fine == 0xFF;
-  const __m128i o = _mm_or_si128(qs[0], qs[1]);
-  const __m128i o2 = _mm_or_si128(o, _mm_shuffle_epi32(o, _MM_SHUFFLE(1, 0, 3, 2)));
-  return static_cast<uint32_t>(_mm_cvtsi128_si32(_mm_or_si128(o2, _mm_shuffle_epi32(o2, _MM_SHUFFLE(2, 3, 0, 1)))));
-}
-#endif
 
 // encode_view with the encoder's model fixed (the layout's one_estimator
 // picks it): a ConfigurableBit's shifts in every update cost 4 % of the encode.
@@ -223,6 +169,7 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
     approx_dwt = approx;
     coding::spatial_dwt_forward(approx_dwt.data(), LJ, K);
   }
+  const QuantiseRow8 quantise_row8 = quantise_row8_kernel(best_row_kernel());
   for (size_t b = 0; b < layout.bands.size(); ++b) {
     BandCodingState& s = coder.bands()[b];
     // c[i] * c_scale is the coefficient: a Fourier band's c2r is scaled by
@@ -262,27 +209,11 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
         uint8_t* qtop = &s.top[s.coef_index(r, c0)];
         uint32_t any = 0;
         double e = 0;
-        int col = c0;
-#if defined(__SSE4_1__)
-        if (c1 - c0 == coding::kBlockSide) {
-          any = quantise_row8(&c[static_cast<size_t>(r) * L + c0], c_scale, inv, max_u, absu, mag, qtop, &flags[c0],
-                              e, ok);
-          col = c1;
-        }
-#endif
-        for (; col < c1; ++col) {
-          const size_t i = static_cast<size_t>(r) * L + col;
-          const double u = static_cast<float>(c[i] * c_scale) * inv;
-          const double a = std::fabs(u);
-          ok &= a < max_u;  // false for NaN too
-          const uint32_t q = a < max_u ? static_cast<uint32_t>(a) : 0;
-          absu[col - c0] = a;
-          mag[col - c0] = q;
-          qtop[col - c0] = static_cast<uint8_t>(std::bit_width(q));
-          flags[col] |= u < 0 ? coding::kNeg : uint16_t{0};  // a store either way: no branch on the sign
-          e += a * a;
-          any |= q;
-        }
+        const float* row = &c[static_cast<size_t>(r) * L + c0];
+        if (c1 - c0 == coding::kBlockSide)
+          any = quantise_row8(row, c_scale, inv, max_u, absu, mag, qtop, &flags[c0], e, ok);
+        else
+          any = quantise_row_short(row, c1 - c0, c_scale, inv, max_u, absu, mag, qtop, &flags[c0], e, ok);
         error += e;
         max_mag = std::max(max_mag, any);  // only its bit width is used
         uint8_t& t = top[c0 / coding::kBlockSide];

@@ -1,6 +1,9 @@
 #pragma once
-// Quantiser (server side): HalfSpectrum band -> QuantisedBand, see
-// common/quantised_band.h for the format and its error bound.
+// Quantisers (server side): HalfSpectrum band -> QuantisedBand (the
+// uncoded stream; common/quantised_band.h for the format and its error
+// bound), and the coded stream's row kernels below.
+
+#include <cstdint>
 
 #include "common/half_spectrum.h"
 #include "common/quantised_band.h"
@@ -10,5 +13,31 @@ namespace fwvr {
 // Throws fwvr::Error for an empty band, level < 1, an invalid kind, or a
 // non-finite component (a scale could not represent it).
 QuantisedBand quantise_band(const HalfSpectrum& band, int level, BandKind kind);
+
+// The coded stream's deadzone quantiser (server/band_encoder.cpp), one block
+// row of a band at a time, straight into the bit-plane coder's arrays.
+// For column i of the row:
+//   u = double(float(c[i] * c_scale)) * inv    (inv = 1 / step)
+//   absu[i] = |u|, mag[i] = q = floor(|u|), top[i] = bit_width(q)
+//   (q = 0, top = 0 where |u| >= max_u or u is NaN, and ok is cleared),
+//   flags[i] |= coding::kNeg where u < 0,
+//   e += sum_i |u|^2, returns the OR of the q (its bit width is the row's top plane).
+// The error sum's order is fixed so that every kernel and CPU gives the same
+// double (it labels the packets' PSNRs, which go on the wire): a row of 8
+// sums the even and the odd columns apart, in column order from 0, then adds
+// the odd sum to the even one (the SSE lanes' order); a shorter row
+// (quantise_row_short, 4 x 4 bands) sums in column order.
+enum class RowKernel { kScalar, kSse41, kAvx2 };
+
+using QuantiseRow8 = uint32_t (*)(const float* c, float c_scale, double inv, double max_u, double* absu, uint32_t* mag,
+                                  uint8_t* top, uint16_t* flags, double& e, bool& ok);
+
+// The kernel for 8 columns, nullptr where this build or CPU lacks it.
+QuantiseRow8 quantise_row8_kernel(RowKernel kernel);
+// The fastest kernel this build and CPU run (AVX2 picked at run time).
+RowKernel best_row_kernel();
+// n < 8 columns (scalar).
+uint32_t quantise_row_short(const float* c, int n, float c_scale, double inv, double max_u, double* absu,
+                            uint32_t* mag, uint8_t* top, uint16_t* flags, double& e, bool& ok);
 
 }  // namespace fwvr

@@ -1,11 +1,14 @@
 #include <catch2/catch.hpp>
 
+#include <bit>
 #include <cmath>
+#include <cstring>
 #include <cstdio>
 #include <limits>
 #include <random>
 
 #include "client/dequantiser.h"
+#include "common/coding/bitplane_coder.h"
 #include "common/error.h"
 #include "common/fft.h"
 #include "common/wavelet_filters.h"
@@ -131,4 +134,89 @@ TEST_CASE("Quantiser and dequantiser refuse bad input", "[quantiser]") {
   CHECK_THROWS_AS(dequantise_band(bad([](QuantisedBand& b) { b.level = 0; })), Error);
   CHECK_THROWS_AS(dequantise_band(bad([](QuantisedBand& b) { b.values[3] = -32768; })), Error);
   CHECK_THROWS_AS(dequantise_band(bad([](QuantisedBand& b) { b.size = 1 << 30; })), Error);  // no allocation first
+}
+
+TEST_CASE("Coded-stream row kernels: SSE4.1 and AVX2 give the scalar kernel's results bit for bit", "[coding]") {
+  // Rows of 8 with magnitudes over 40 binades (the error sum's order shows
+  // in its last bits), zeros of both signs, integers (floor exact), values
+  // at the 2^30 limit, NaN and infinities; each kernel on copies of the same
+  // flags. Everything is compared exactly: the stream must not depend on the CPU.
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> expo(-20, 20);
+  const std::vector<float> special = {0.f, -0.f, 1.f, -1.f, 2.f, 3.f, 1073741823.f, 1073741824.f, -2e9f,
+                                      std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity(),
+                                      std::numeric_limits<float>::quiet_NaN(), 1e-40f, 0.999999f};
+  const double max_u = std::ldexp(1.0, coding::kMaxPlanes);
+  const QuantiseRow8 reference = quantise_row8_kernel(RowKernel::kScalar);
+  REQUIRE(reference != nullptr);
+  int compared = 0;
+  for (RowKernel k : {RowKernel::kSse41, RowKernel::kAvx2}) {
+    const QuantiseRow8 kernel = quantise_row8_kernel(k);
+    if (!kernel) {
+      WARN("kernel " << static_cast<int>(k) << " not available here");
+      continue;
+    }
+    for (int trial = 0; trial < 20000; ++trial) {
+      float c[8];
+      for (float& v : c) {
+        v = static_cast<float>((rng() & 1 ? 1 : -1) * std::exp2(expo(rng)));
+        if (rng() % 16 == 0) v = special[rng() % special.size()];
+      }
+      const float c_scale = trial % 3 == 0 ? 1.f : static_cast<float>(std::exp2(expo(rng) / 4));
+      const double inv = std::exp2(expo(rng) / 2);
+      double absu[2][8];
+      uint32_t mag[2][8];
+      uint8_t top[2][8];
+      uint16_t flags[2][8];
+      double e[2] = {0.25, 0.25};
+      bool ok[2] = {true, true};
+      for (int s = 0; s < 2; ++s)
+        for (int i = 0; i < 8; ++i) flags[s][i] = static_cast<uint16_t>(i % 3 == 0 ? coding::kSig : 0);
+      const uint32_t any0 = reference(c, c_scale, inv, max_u, absu[0], mag[0], top[0], flags[0], e[0], ok[0]);
+      const uint32_t any1 = kernel(c, c_scale, inv, max_u, absu[1], mag[1], top[1], flags[1], e[1], ok[1]);
+      INFO("kernel " << static_cast<int>(k) << " trial " << trial);
+      REQUIRE(any0 == any1);
+      REQUIRE(ok[0] == ok[1]);
+      REQUIRE(std::memcmp(mag[0], mag[1], sizeof mag[0]) == 0);
+      REQUIRE(std::memcmp(top[0], top[1], sizeof top[0]) == 0);
+      REQUIRE(std::memcmp(flags[0], flags[1], sizeof flags[0]) == 0);
+      if (ok[0]) {  // (the encoder throws otherwise: |u| and e of a NaN row are never used)
+        REQUIRE(std::memcmp(absu[0], absu[1], sizeof absu[0]) == 0);
+        REQUIRE(std::bit_cast<uint64_t>(e[0]) == std::bit_cast<uint64_t>(e[1]));
+      }
+      ++compared;
+    }
+  }
+  CHECK(compared > 0);
+}
+
+TEST_CASE("Coded-stream row kernels: the scalar kernel follows the formulas", "[coding]") {
+  // u = -2.5, 0.75, 7, -0 (and four more): q = floor |u|, its bit width,
+  // the sign flag, and the error sum in the documented order.
+  const float c[8] = {-5.f, 1.5f, 14.f, -0.f, 3.f, 1e-3f, -64.f, 2.f};
+  double absu[8];
+  uint32_t mag[8];
+  uint8_t top[8];
+  uint16_t flags[8] = {};
+  double e = 0;
+  bool ok = true;
+  const uint32_t any = quantise_row8_kernel(RowKernel::kScalar)(c, 1.f, 0.5, 1024.0, absu, mag, top, flags, e, ok);
+  const uint32_t want_mag[8] = {2, 0, 7, 0, 1, 0, 32, 1};
+  const uint8_t want_top[8] = {2, 0, 3, 0, 1, 0, 6, 1};
+  for (int i = 0; i < 8; ++i) {
+    INFO("column " << i);
+    CHECK(absu[i] == std::fabs(static_cast<double>(c[i]) * 0.5));
+    CHECK(mag[i] == want_mag[i]);
+    CHECK(top[i] == want_top[i]);
+    CHECK(flags[i] == (c[i] < 0 ? coding::kNeg : 0));
+  }
+  CHECK(any == (2u | 7u | 1u | 32u));
+  CHECK(ok);
+  double even = 0, odd = 0;
+  for (int i = 0; i < 8; i += 2) even += absu[i] * absu[i], odd += absu[i + 1] * absu[i + 1];
+  CHECK(e == even + odd);
+  double too_big = 0;
+  const float big[8] = {2048.f, 0, 0, 0, 0, 0, 0, 0};
+  CHECK(quantise_row8_kernel(RowKernel::kScalar)(big, 1.f, 1.0, 1024.0, absu, mag, top, flags, too_big, ok) == 0);
+  CHECK_FALSE(ok);
 }
