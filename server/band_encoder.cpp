@@ -287,17 +287,26 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
   };
   // Step by step: a mark after each, and more() before the next.
   if (!coder.finished() && more(encoder.final_bytes())) {
-    coder.run(std::numeric_limits<uint64_t>::max(), [&](uint64_t at, uint64_t final_bytes, double err) __attribute__((always_inline)) {
+    // Once per step that codes something (12,600 for a 256^2 view): the
+    // options are copied in, so that the marks' stores (which could alias
+    // them through the references) do not reload them.
+    const bool has_target = target_error >= 0, has_sink = static_cast<bool>(sink), prefix = o.code_bytes != 0;
+    const uint64_t max_payload = o.max_payload;
+    coder.run(std::numeric_limits<uint64_t>::max(),
+              [&, has_target, has_sink, prefix, max_payload, target_error](uint64_t at, uint64_t final_bytes, double err)
+                  __attribute__((always_inline)) {
       // (run() skips the steps that code nothing: the last mark holds until the step before this one.)
-      if (at != view.marks.back().bytes) {
-        view.marks.back().steps = coder.steps_done() - 1;
-        view.marks.push_back({at, coder.steps_done(), err});
+      const uint64_t done = coder.steps_done();
+      RateMark& last = view.marks.back();
+      if (at != last.bytes) {
+        last.steps = done - 1;
+        view.marks.push_back({at, done, err});
       } else {
-        view.marks.back().steps = coder.steps_done(), view.marks.back().error = err;
+        last.steps = done, last.error = err;
       }
-      if (target_error >= 0 && err <= target_error) stop_bytes = std::min(stop_bytes, at);
-      if (sink && final_bytes >= next + o.max_payload && !stream_packets(at, final_bytes)) return false;
-      return more(final_bytes);
+      if (has_target && err <= target_error) stop_bytes = std::min(stop_bytes, at);
+      if (has_sink && final_bytes >= next + max_payload && !stream_packets(at, final_bytes)) return false;
+      return prefix ? more(final_bytes) : final_bytes < stop_bytes;
     });
   }
   view.complete = coder.finished();
