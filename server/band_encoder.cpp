@@ -169,7 +169,9 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
     approx_dwt = approx;
     coding::spatial_dwt_forward(approx_dwt.data(), LJ, K);
   }
-  const QuantiseRow8 quantise_row8 = quantise_row8_kernel(best_row_kernel());
+  static_assert(coding::kBlockSide == 8, "the row kernels (server/quantiser.h) take blocks of 8 columns");
+  constexpr size_t kBlockCoefs = coding::kBlockSide * coding::kBlockSide;
+  const QuantiseRow quantise_row = quantise_row_kernel(best_row_kernel());
   for (size_t b = 0; b < layout.bands.size(); ++b) {
     BandCodingState& s = coder.bands()[b];
     // c[i] * c_scale is the coefficient: a Fourier band's c2r is scaled by
@@ -199,26 +201,12 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
     s.block_top.assign(nblocks, 0);
     bool ok = true;
     for (int r = 0; r < L; ++r) {
-      uint16_t* flags = &s.flags[s.flag_index(r, 0)];
-      uint8_t* top = &s.block_top[static_cast<size_t>(r / coding::kBlockSide) * s.blocks];
-      for (int c0 = 0; c0 < L; c0 += coding::kBlockSide) {
-        // One block row: the OR of the q has the bit width of their maximum.
-        const int c1 = std::min(c0 + coding::kBlockSide, L);
-        uint32_t* mag = &s.mag[s.coef_index(r, c0)];
-        double* absu = &s.absu[s.coef_index(r, c0)];
-        uint8_t* qtop = &s.top[s.coef_index(r, c0)];
-        uint32_t any = 0;
-        double e = 0;
-        const float* row = &c[static_cast<size_t>(r) * L + c0];
-        if (c1 - c0 == coding::kBlockSide)
-          any = quantise_row8(row, c_scale, inv, max_u, absu, mag, qtop, &flags[c0], e, ok);
-        else
-          any = quantise_row_short(row, c1 - c0, c_scale, inv, max_u, absu, mag, qtop, &flags[c0], e, ok);
-        error += e;
-        max_mag = std::max(max_mag, any);  // only its bit width is used
-        uint8_t& t = top[c0 / coding::kBlockSide];
-        t = std::max<uint8_t>(t, static_cast<uint8_t>(std::bit_width(any)));
-      }
+      // Row r's first block; the next blocks of the row a block's 64 coefficients on (BandCodingState::coef_index).
+      const size_t at = s.coef_index(r, 0);
+      const uint32_t any = quantise_row(&c[static_cast<size_t>(r) * L], L, c_scale, inv, max_u, kBlockCoefs, &s.absu[at],
+                                        &s.mag[at], &s.top[at], &s.flags[s.flag_index(r, 0)],
+                                        &s.block_top[static_cast<size_t>(r / coding::kBlockSide) * s.blocks], error, ok);
+      max_mag |= any;  // only its bit width is used (that of the largest q)
     }
     if (!ok) {
       for (size_t i = 0; i < static_cast<size_t>(L) * L; ++i)

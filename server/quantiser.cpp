@@ -51,7 +51,7 @@ QuantisedBand quantise_band(const HalfSpectrum& band, int level, BandKind kind) 
 namespace {
 
 // The reference: the formulas of the header, one column at a time.
-uint32_t quantise_row8_scalar(const float* c, float c_scale, double inv, double max_u, double* absu, uint32_t* mag,
+inline uint32_t quantise_row8_scalar(const float* c, float c_scale, double inv, double max_u, double* absu, uint32_t* mag,
                               uint8_t* top, uint16_t* flags, double& e, bool& ok) {
   double lane[2] = {0, 0};  // even and odd columns (the SSE kernel's lanes)
   uint32_t any = 0;
@@ -75,7 +75,7 @@ uint32_t quantise_row8_scalar(const float* c, float c_scale, double inv, double 
 // In SSE, two doubles a register: bit_width(q) from the exponent of |u| (for
 // |u| >= 1, floor keeps the binary exponent: bit_width(q) = biased exponent
 // - 1022; 0 below 1); q from the truncating conversion (|u| < 2^30 < 2^31).
-uint32_t quantise_row8_sse41(const float* c, float c_scale, double inv, double max_u, double* absu, uint32_t* mag,
+inline uint32_t quantise_row8_sse41(const float* c, float c_scale, double inv, double max_u, double* absu, uint32_t* mag,
                              uint8_t* top, uint16_t* flags, double& e, bool& ok) {
   const __m128 scale = _mm_set1_ps(c_scale);
   const __m128d vinv = _mm_set1_pd(inv), vmax = _mm_set1_pd(max_u), zero = _mm_setzero_pd();
@@ -124,7 +124,7 @@ uint32_t quantise_row8_sse41(const float* c, float c_scale, double inv, double m
   return _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(x, _mm256_setr_epi32(0, 2, 4, 6, 0, 2, 4, 6)));
 }
 
-[[gnu::target("avx2")]] uint32_t quantise_row8_avx2(const float* c, float c_scale, double inv, double max_u,
+[[gnu::target("avx2")]] inline uint32_t quantise_row8_avx2(const float* c, float c_scale, double inv, double max_u,
                                                     double* absu, uint32_t* mag, uint8_t* top, uint16_t* flags,
                                                     double& e, bool& ok) {
   const __m256 v = _mm256_mul_ps(_mm256_loadu_ps(c), _mm256_set1_ps(c_scale));
@@ -199,6 +199,64 @@ uint32_t quantise_row_short(const float* c, int n, float c_scale, double inv, do
     any |= q;
   }
   return any;
+}
+
+namespace {
+
+// The row loop around an 8-column kernel (inlined into each ISA's row function).
+template <class Row8>
+[[gnu::always_inline]] inline uint32_t quantise_row_with(Row8 row8, const float* c, int n, float c_scale, double inv,
+                                                        double max_u, size_t block_stride, double* absu, uint32_t* mag,
+                                                        uint8_t* top, uint16_t* flags, uint8_t* block_top,
+                                                        double& error, bool& ok) {
+  uint32_t all = 0;
+  int c0 = 0;
+  for (; c0 + 8 <= n; c0 += 8, absu += block_stride, mag += block_stride, top += block_stride, ++block_top) {
+    double e = 0;
+    const uint32_t any = row8(c + c0, c_scale, inv, max_u, absu, mag, top, flags + c0, e, ok);
+    error += e;
+    all |= any;
+    *block_top = std::max<uint8_t>(*block_top, static_cast<uint8_t>(std::bit_width(any)));
+  }
+  if (c0 < n) {
+    double e = 0;
+    const uint32_t any = quantise_row_short(c + c0, n - c0, c_scale, inv, max_u, absu, mag, top, flags + c0, e, ok);
+    error += e;
+    all |= any;
+    *block_top = std::max<uint8_t>(*block_top, static_cast<uint8_t>(std::bit_width(any)));
+  }
+  return all;
+}
+
+#define FWVR_ROW_ARGS                                                                                              \
+  const float *c, int n, float c_scale, double inv, double max_u, size_t block_stride, double *absu, uint32_t *mag, \
+      uint8_t *top, uint16_t *flags, uint8_t *block_top, double &error, bool &ok
+#define FWVR_ROW_PASS c, n, c_scale, inv, max_u, block_stride, absu, mag, top, flags, block_top, error, ok
+
+uint32_t quantise_row_scalar(FWVR_ROW_ARGS) { return quantise_row_with(quantise_row8_scalar, FWVR_ROW_PASS); }
+#if defined(__SSE4_1__)
+uint32_t quantise_row_sse41(FWVR_ROW_ARGS) { return quantise_row_with(quantise_row8_sse41, FWVR_ROW_PASS); }
+[[gnu::target("avx2")]] uint32_t quantise_row_avx2(FWVR_ROW_ARGS) {
+  return quantise_row_with(quantise_row8_avx2, FWVR_ROW_PASS);
+}
+#endif
+#undef FWVR_ROW_ARGS
+#undef FWVR_ROW_PASS
+
+}  // namespace
+
+QuantiseRow quantise_row_kernel(RowKernel kernel) {
+  if (!quantise_row8_kernel(kernel)) return nullptr;
+  switch (kernel) {
+    case RowKernel::kScalar: return quantise_row_scalar;
+#if defined(__SSE4_1__)
+    case RowKernel::kSse41: return quantise_row_sse41;
+    case RowKernel::kAvx2: return quantise_row_avx2;
+#else
+    default: return nullptr;
+#endif
+  }
+  return nullptr;
 }
 
 }  // namespace fwvr

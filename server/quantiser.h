@@ -40,4 +40,16 @@ RowKernel best_row_kernel();
 uint32_t quantise_row_short(const float* c, int n, float c_scale, double inv, double max_u, double* absu,
                             uint32_t* mag, uint8_t* top, uint16_t* flags, double& e, bool& ok);
 
+// A band row of n columns into the coder's block-major arrays, one call a
+// row (the per-block call and set-up were 1.5 % of an encode): the blocks of
+// 8 columns with the kernel, a last shorter one (n % 8) with
+// quantise_row_short; block k's absu, mag and top at + k * block_stride,
+// its flags at flags + 8 k. For each block in turn: error += its sum (the
+// order above, then the blocks' order), block_top[k] = max(block_top[k],
+// bit_width(OR of its q)). Returns the OR of all q.
+using QuantiseRow = uint32_t (*)(const float* c, int n, float c_scale, double inv, double max_u, size_t block_stride,
+                                 double* absu, uint32_t* mag, uint8_t* top, uint16_t* flags, uint8_t* block_top,
+                                 double& error, bool& ok);
+QuantiseRow quantise_row_kernel(RowKernel kernel);  // nullptr as quantise_row8_kernel
+
 }  // namespace fwvr

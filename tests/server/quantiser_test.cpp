@@ -220,3 +220,67 @@ TEST_CASE("Coded-stream row kernels: the scalar kernel follows the formulas", "[
   CHECK(quantise_row8_kernel(RowKernel::kScalar)(big, 1.f, 1.0, 1024.0, absu, mag, top, flags, too_big, ok) == 0);
   CHECK_FALSE(ok);
 }
+
+TEST_CASE("Coded-stream row kernels: a band row is its blocks in turn, the same on every kernel", "[coding]") {
+  // Rows of n = 4 (a 4 x 4 band), 8, 12 (a short last block), 64, in the
+  // coder's block-major layout (blocks 64 apart): against the 8-column
+  // scalar kernel and quantise_row_short applied block by block, exactly
+  // (outputs, block tops, the error sum's bits).
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> expo(-12, 12);
+  const double max_u = std::ldexp(1.0, coding::kMaxPlanes);
+  for (RowKernel k : {RowKernel::kScalar, RowKernel::kSse41, RowKernel::kAvx2}) {
+    const QuantiseRow row = quantise_row_kernel(k);
+    if (!row) {
+      WARN("kernel " << static_cast<int>(k) << " not available here");
+      continue;
+    }
+    for (int n : {4, 8, 12, 64}) {
+      const int blocks = (n + 7) / 8;
+      for (int trial = 0; trial < 200; ++trial) {
+        std::vector<float> c(n);
+        for (float& v : c) v = static_cast<float>((rng() & 1 ? 1 : -1) * std::exp2(expo(rng)));
+        const float c_scale = static_cast<float>(std::exp2(expo(rng) / 4));
+        const double inv = std::exp2(expo(rng) / 2);
+        std::vector<double> absu[2];
+        std::vector<uint32_t> mag[2];
+        std::vector<uint8_t> top[2], block_top[2];
+        std::vector<uint16_t> flags[2];
+        double error[2] = {3.0, 3.0};
+        bool ok[2] = {true, true};
+        for (int s = 0; s < 2; ++s) {
+          absu[s].assign(64 * blocks, -1.0);
+          mag[s].assign(64 * blocks, 7);
+          top[s].assign(64 * blocks, 9);
+          block_top[s].assign(blocks, static_cast<uint8_t>(trial % 5));
+          flags[s].assign(n, coding::kSig);
+        }
+        const uint32_t any = row(c.data(), n, c_scale, inv, max_u, 64, absu[0].data(), mag[0].data(), top[0].data(),
+                                 flags[0].data(), block_top[0].data(), error[0], ok[0]);
+        uint32_t want_any = 0;
+        for (int b = 0; b < blocks; ++b) {
+          const int w = std::min(8, n - 8 * b);
+          double e = 0;
+          const size_t at = 64 * static_cast<size_t>(b);
+          const uint32_t a =
+              w == 8 ? quantise_row8_kernel(RowKernel::kScalar)(&c[8 * b], c_scale, inv, max_u, &absu[1][at],
+                                                                 &mag[1][at], &top[1][at], &flags[1][8 * b], e, ok[1])
+                     : quantise_row_short(&c[8 * b], w, c_scale, inv, max_u, &absu[1][at], &mag[1][at], &top[1][at],
+                                          &flags[1][8 * b], e, ok[1]);
+          error[1] += e;
+          want_any |= a;
+          block_top[1][b] = std::max<uint8_t>(block_top[1][b], static_cast<uint8_t>(std::bit_width(a)));
+        }
+        INFO("kernel " << static_cast<int>(k) << " n " << n << " trial " << trial);
+        REQUIRE(any == want_any);
+        REQUIRE(ok[0] == ok[1]);
+        REQUIRE(absu[0] == absu[1]);  // (the unused tail of a block left as it was)
+        REQUIRE(mag[0] == mag[1]);
+        REQUIRE(top[0] == top[1]);
+        REQUIRE(flags[0] == flags[1]);
+        REQUIRE(block_top[0] == block_top[1]);
+        REQUIRE(std::bit_cast<uint64_t>(error[0]) == std::bit_cast<uint64_t>(error[1]));
+      }
+    }
+  }
+}
