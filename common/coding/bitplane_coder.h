@@ -95,6 +95,9 @@ struct EncoderSide {
   void close(const Cursor& c) const { coder->commit(c); }
   template <class Model>
   [[gnu::always_inline]] static int bit(Cursor& c, Model& m, int b) { c.encode(m, b); return b; }
+  // A bit nothing branches on after (RangeEncoder::Cursor::encode_select).
+  template <class Model>
+  [[gnu::always_inline]] static int bit_select(Cursor& c, Model& m, int b) { c.encode_select(m, b); return b; }
   [[gnu::always_inline]] static int raw(Cursor& c, int b) { c.encode_raw(b); return b; }
   [[gnu::always_inline]] static uint32_t raw_bits(Cursor& c, uint32_t v, int n) { c.encode_raw_bits(v, n); return v; }
 };
@@ -107,6 +110,8 @@ struct DecoderSide {
   void close(const Cursor& c) const { coder->commit(c); }
   template <class Model>
   [[gnu::always_inline]] static int bit(Cursor& c, Model& m, int) { return c.decode(m); }
+  template <class Model>
+  [[gnu::always_inline]] static int bit_select(Cursor& c, Model& m, int) { return c.decode(m); }
   [[gnu::always_inline]] static int raw(Cursor& c, int) { return c.decode_raw(); }
   [[gnu::always_inline]] static uint32_t raw_bits(Cursor& c, uint32_t, int n) { return c.decode_raw_bits(n); }
 };
@@ -509,7 +514,7 @@ class BitplaneCoder {
     const int sctx = sign_state(f[-1]) * 3 + sign_state(f[-b.stride]);
     int neg = 0;
     if constexpr (Side::kEncode) neg = (*f & kNeg) ? 1 : 0;  // the encoder pre-sets kNeg
-    neg = Side::bit(c, b.sign_ctx[sctx], neg);
+    neg = Side::bit_select(c, b.sign_ctx[sctx], neg);
     b.sig |= 1ull << k;
     const double u = Side::kEncode ? b.absu[i] : 0.0;
     const double change = set_significant(f, b.stride, b.value + i, b.known + i, p, neg, u);
@@ -613,7 +618,7 @@ class BitplaneCoder {
     const int sctx = sign_state(f[-1]) * 3 + sign_state(f[-x.stride]);
     int neg = 0;
     if constexpr (Side::kEncode) neg = (*f & kNeg) ? 1 : 0;  // the encoder pre-sets kNeg
-    neg = Side::bit(c, x.sign_ctx[sctx], neg);
+    neg = Side::bit_select(c, x.sign_ctx[sctx], neg);
     x.sig |= 1ull << k;
     *f = static_cast<uint16_t>((*f & ~kNeg) | kSig | (neg ? kNeg : 0));
     mark_neighbours(f, x.stride);
@@ -709,7 +714,7 @@ class BitplaneCoder {
         bit = Side::raw(c, bit);
       } else {
         const int any = (f[offset[k]] & kNb4) ? 1 : 0;
-        bit = Side::bit(c, ctx[first * 2 + any], bit);
+        bit = Side::bit_select(c, ctx[first * 2 + any], bit);
       }
       if constexpr (Side::kEncode) sum_d += std::fabs(absu[k] - static_cast<double>(v + mid));
       value[k] = v | (static_cast<uint32_t>(bit) << p);
@@ -750,7 +755,7 @@ class BitplaneCoder {
         const uint32_t v = value[k];
         int bit = 0;
         if constexpr (Side::kEncode) bit = (mag[k] >> p) & 1;
-        bit = Side::bit(c, ctx[(f[offset[k]] & kNb4) ? 1 : 0], bit);
+        bit = Side::bit_select(c, ctx[(f[offset[k]] & kNb4) ? 1 : 0], bit);
         if constexpr (Side::kEncode) sum_d += std::fabs(absu[k] - static_cast<double>(v + mid));
         value[k] = v | (static_cast<uint32_t>(bit) << p);
         known[k] = static_cast<uint8_t>(p);

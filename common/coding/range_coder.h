@@ -57,6 +57,12 @@ struct AdaptiveBit {
     fast = bit ? f1 : f0;
     slow = bit ? s1 : s0;
   }
+  [[gnu::always_inline]] void update_masked(uint32_t mask) {
+    const uint32_t f1 = fast - (fast >> 4), f0 = fast + ((65536u - fast) >> 4);
+    const uint32_t s1 = slow - (slow >> 7), s0 = slow + ((65536u - slow) >> 7);
+    fast = static_cast<uint16_t>(f0 ^ ((f1 ^ f0) & mask));
+    slow = static_cast<uint16_t>(s0 ^ ((s1 ^ s0) & mask));
+  }
   // The same update for a bit known to be 0 / 1 (the encoder's branches).
   [[gnu::always_inline]] void update0() {
     fast = static_cast<uint16_t>(fast + ((65536u - fast) >> 4));
@@ -78,6 +84,10 @@ struct SingleBit {
     p = bit ? p1 : q0;
   }
   [[gnu::always_inline]] void update0() { p = static_cast<uint16_t>(p + ((65536u - p) >> kShift)); }
+  [[gnu::always_inline]] void update_masked(uint32_t mask) {
+    const uint32_t p1 = p - (p >> kShift), q0 = p + ((65536u - p) >> kShift);
+    p = static_cast<uint16_t>(q0 ^ ((p1 ^ q0) & mask));
+  }
   [[gnu::always_inline]] void update1() { p = static_cast<uint16_t>(p - (p >> kShift)); }
 };
 
@@ -100,6 +110,12 @@ struct ConfigurableBit {
     const uint16_t s0 = static_cast<uint16_t>(slow + ((65536u - slow) >> slow_shift));
     fast = bit ? f1 : f0;
     slow = bit ? s1 : s0;
+  }
+  [[gnu::always_inline]] void update_masked(uint32_t mask) {
+    const uint32_t f1 = fast - (fast >> fast_shift), f0 = fast + ((65536u - fast) >> fast_shift);
+    const uint32_t s1 = slow - (slow >> slow_shift), s0 = slow + ((65536u - slow) >> slow_shift);
+    fast = static_cast<uint16_t>(f0 ^ ((f1 ^ f0) & mask));
+    slow = static_cast<uint16_t>(s0 ^ ((s1 ^ s0) & mask));
   }
   [[gnu::always_inline]] void update0() {
     fast = static_cast<uint16_t>(fast + ((65536u - fast) >> fast_shift));
@@ -125,8 +141,8 @@ class RangeEncoder {
  public:
   class Cursor {
    public:
-    // A branch on the bit: the encoder knows it, and its callers branch on
-    // it right after (the decoder's select is for a bit it does not know yet).
+    // A branch on the bit: for a bit its caller branches on right after
+    // (a significance bit), whose misprediction that branch would take anyway.
     template <class Model>
     [[gnu::always_inline]] void encode(Model& model, int bit) {
       const uint32_t bound = (range_ >> 16) * model.p0();
@@ -138,6 +154,24 @@ class RangeEncoder {
         range_ = bound;
         model.update0();
       }
+      normalise();
+    }
+
+    // The same coding step without a branch on the bit (both outcomes and a
+    // mask select: bit 1 low += bound, range -= bound; bit 0 range = bound),
+    // for a bit close to P = 1/2 that nothing branches on after (a sign, a
+    // first refinement): more instructions, fewer mispredictions.
+    template <class Model>
+    [[gnu::always_inline]] void encode_select(Model& model, int bit) {
+      const uint32_t bound = (range_ >> 16) * model.p0();
+      const uint32_t mask = 0u - static_cast<uint32_t>(bit);
+      low_ += bound & mask;
+      range_ = bound + ((range_ - 2 * bound) & mask);
+      model.update_masked(mask);
+      normalise();
+    }
+
+    [[gnu::always_inline]] void normalise() {
       while (range_ < (1u << 24)) {
         range_ <<= 8;
         low_ = enc_->shift_out(low_);

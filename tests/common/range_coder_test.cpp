@@ -148,6 +148,45 @@ TEST_CASE("range coder: groups of 1 to 8 raw bits among adaptive ones decode exa
   }
 }
 
+namespace {
+
+// The same symbols through encode() and encode_select(), both cursors' bytes
+// and models compared; skewed and even sources, so that both outcomes and the
+// models' clamps near 0 and 2^16 are reached.
+template <class Model>
+void require_select_same(Model proto) {
+  std::mt19937 rng(11);
+  const double p1[3] = {0.5, 0.02, 0.98};
+  RangeEncoder a, b;
+  Model ma[3] = {proto, proto, proto}, mb[3] = {proto, proto, proto};
+  RangeEncoder::Cursor ca = a.cursor(), cb = b.cursor();
+  for (int i = 0; i < 100000; ++i) {
+    const int s = static_cast<int>(rng() % 3);
+    const int bit = std::uniform_real_distribution<double>(0, 1)(rng) < p1[s] ? 1 : 0;
+    ca.encode(ma[s], bit);
+    cb.encode_select(mb[s], bit);
+  }
+  a.commit(ca);
+  b.commit(cb);
+  a.flush();
+  b.flush();
+  REQUIRE(a.out().size() > 1000);
+  REQUIRE(a.out() == b.out());
+  for (int s = 0; s < 3; ++s) REQUIRE(ma[s].p0() == mb[s].p0());
+}
+
+}  // namespace
+
+TEST_CASE("range coder: encode_select (no branch on the bit) codes the bytes and model updates of encode",
+          "[coding]") {
+  require_select_same(AdaptiveBit{});
+  require_select_same(SingleBit{});
+  ConfigurableBit single;
+  single.configure(true);
+  require_select_same(single);
+  require_select_same(ConfigurableBit{});
+}
+
 TEST_CASE("range coder: a decoder that runs past its bytes reports an overrun and reads nothing", "[coding]") {
   RangeEncoder enc;
   AdaptiveBit m;
