@@ -64,7 +64,8 @@
 // ~visited (significant before plane p: those that became significant in
 // this plane's pass 0 are the visited ones); pass 2 visits valid & ~sig &
 // ~visited and clears visited. A pass thus touches only the coefficients it
-// codes; the contexts still come from the per-coefficient flags.
+// codes; the contexts still come from the per-coefficient flags (the
+// neighbours' and the parent's significance, kParentSig).
 
 #include <algorithm>
 #include <array>
@@ -151,8 +152,9 @@ struct BandCodingState {
   int blocks = 0;    // blocks per side
   int cls = 0;       // context class: 0 approximation, 1..3 detail kind
   int parent = -1;   // index of the parent band in the layout, -1 for none
+  int child = -1;    // index of the band whose parent this is, -1 for none
   bool dirty = false;             // changed since the decoder last took it
-  std::vector<uint16_t> flags;    // (L+2)^2, row-major: kSig, kNeg, the kNb* neighbour bits
+  std::vector<uint16_t> flags;    // (L+2)^2, row-major: kSig, kNeg, the kNb* neighbour bits, kParentSig
   // Per coefficient, block-major (coef_index: the 64 of a block together, bit
   // k of the block at block * 64 + k, so a pass indexes them by k alone):
   std::vector<uint32_t> value;    // blocks^2 x 64: known bits of q
@@ -177,22 +179,27 @@ struct BandCodingState {
   }
 };
 
-// Per-coefficient flags: significant, negative, and which of the 8
-// neighbours is significant (set on the neighbours when a coefficient becomes
-// significant, so a context is one load and a table look-up).
+// Per-coefficient flags: significant, negative, which of the 8 neighbours
+// is significant (set on the neighbours when a coefficient becomes
+// significant), and whether the parent (r / 2, c / 2 of the parent band) is
+// (set on the 4 children when a coefficient becomes significant): a
+// significance context is one load and a table look-up.
 inline constexpr uint16_t kSig = 1, kNeg = 2;
 inline constexpr uint16_t kNbW = 4, kNbE = 8, kNbN = 16, kNbS = 32;
 inline constexpr uint16_t kNbNW = 64, kNbNE = 128, kNbSW = 256, kNbSE = 512;
+inline constexpr uint16_t kParentSig = 1024;
 inline constexpr uint16_t kNb4 = kNbW | kNbE | kNbN | kNbS;
 
-// Significance context of the neighbour bits (flags >> 2): h * 9 + v * 3 + min(d, 2).
+// Significance context index of flags >> 2 (the neighbour bits and, as bit
+// 8, kParentSig): parent * 27 + h * 9 + v * 3 + min(d, 2), the index into
+// CodingContexts::sig[cls] as [parent][neighbourhood].
 inline constexpr struct NeighbourContexts {
-  uint8_t ctx[256] = {};
+  uint8_t ctx[512] = {};
   constexpr NeighbourContexts() {
-    for (int n = 0; n < 256; ++n) {
+    for (int n = 0; n < 512; ++n) {
       const int h = (n & 1) + ((n >> 1) & 1), v = ((n >> 2) & 1) + ((n >> 3) & 1);
       const int d = ((n >> 4) & 1) + ((n >> 5) & 1) + ((n >> 6) & 1) + ((n >> 7) & 1);
-      ctx[n] = static_cast<uint8_t>(h * 9 + v * 3 + (d < 2 ? d : 2));
+      ctx[n] = static_cast<uint8_t>((n >> 8) * 27 + h * 9 + v * 3 + (d < 2 ? d : 2));
     }
   }
 } kNeighbourContexts;
@@ -324,6 +331,12 @@ class BitplaneCoder {
           s.valid[static_cast<size_t>(by) * s.blocks + bx] = m;
         }
     }
+    // (validate_layout: a band's side is exactly twice its parent's)
+    for (int b = 0; b < nb; ++b)
+      if (bands_[b].parent >= 0) {
+        assert(bands_[b].size == 2 * bands_[bands_[b].parent].size);
+        bands_[bands_[b].parent].child = b;
+      }
     lazy_ = layout.lazy_refinement;
     zero_block_ = layout.zero_block;
     packed_ = layout.packed_refinement;
@@ -430,11 +443,23 @@ class BitplaneCoder {
   }
 
   // h = #significant W/E, v = #N/S, d = #diagonal (clamped to 2): h * 9 + v * 3 + d.
-  static int neighbourhood(uint16_t f) { return kNeighbourContexts.ctx[(f >> 2) & 0xFF]; }
+  // With the parent: parent * 27 + h * 9 + v * 3 + d, the index into ctx_.sig[cls].
+  static int sig_context(uint16_t f) { return kNeighbourContexts.ctx[(f >> 2) & 0x1FF]; }
 
   // 0 insignificant, 1 positive, 2 negative, from kSig | kNeg (the encoder
   // pre-sets kNeg on insignificant coefficients: state 0 all the same).
   static int sign_state(uint16_t f) { return (0x2010 >> (4 * (f & 3))) & 3; }
+
+  // Bit k of a block became significant: tell its 4 children, the 2 x 2
+  // cells at (2 r, 2 c) of the child band (child: the child band's flags at
+  // twice the block's corner).
+  static void mark_children(uint16_t* child, int cs, int k) {
+    uint16_t* const g = child + 2 * ((k >> 3) * cs + (k & 7));
+    g[0] |= kParentSig;
+    g[1] |= kParentSig;
+    g[cs] |= kParentSig;
+    g[cs + 1] |= kParentSig;
+  }
 
   // f became significant: tell its 8 neighbours (padding cells included, never read as coefficients).
   static void mark_neighbours(uint16_t* f, int st) {
@@ -449,11 +474,13 @@ class BitplaneCoder {
   }
 
   // One block, as the passes see it: bit k of the block is f[flag_offset[k]],
-  // value[k], known[k] (mag[k], absu[k]); bit k of parent_sig says whether its
-  // parent is significant (0 for a band without parents; the parent band is
-  // coded before the child in every pass, so this holds for the whole pass);
-  // the block's significance mask; encoder: bit k of `above` is q >= 2^p. All
-  // of it in locals of the pass, which the compiler keeps in registers.
+  // value[k], known[k] (mag[k], absu[k]); whether its parent is significant
+  // is the flag kParentSig (set when the parent becomes significant; the
+  // parent band is coded before the child in every pass, so it is the
+  // parent's state of the current pass, as the parent mask was); `child`
+  // points to where the block's coefficients mark their children; the
+  // block's significance mask; encoder: bit k of `above` is q >= 2^p. All of
+  // it in locals of the pass, which the compiler keeps in registers.
   struct Block {
     uint16_t* f = nullptr;
     int stride = 0;
@@ -464,7 +491,8 @@ class BitplaneCoder {
     const double* absu = nullptr;   // encoder
     Model* sig_ctx = nullptr;   // ctx_.sig[cls]: [parent][neighbourhood]
     Model* sign_ctx = nullptr;  // ctx_.sign[cls]
-    uint64_t parent_sig = 0;
+    uint16_t* child = nullptr;  // child band's flags at (2 r0, 2 c0) of the block, nullptr for none
+    int child_stride = 0;
     uint64_t sig = 0;
     uint64_t above = 0;             // encoder
   };
@@ -483,10 +511,10 @@ class BitplaneCoder {
       b.absu = s.absu.data() + i;
       b.above = above_plane(s.top.data() + i, p);
     }
-    if (s.parent >= 0) {
-      const BandCodingState& ps = bands_[s.parent];
-      const int by = r0 / kBlockSide, bx = c0 / kBlockSide;
-      b.parent_sig = upsample_quadrant(ps.sig[static_cast<size_t>(by >> 1) * ps.blocks + (bx >> 1)], by & 1, bx & 1);
+    if (s.child >= 0) {
+      BandCodingState& cs = bands_[s.child];
+      b.child = &cs.flags[cs.flag_index(2 * r0, 2 * c0)];
+      b.child_stride = cs.stride;
     }
     b.sig_ctx = &ctx_.sig[s.cls][0][0];
     b.sign_ctx = &ctx_.sign[s.cls][0];
@@ -507,8 +535,7 @@ class BitplaneCoder {
       bit = forced;
     } else {
       if constexpr (Side::kEncode) bit = static_cast<int>((b.above >> k) & 1);
-      const int parent = static_cast<int>((b.parent_sig >> k) & 1);
-      bit = Side::bit(c, b.sig_ctx[parent * 27 + neighbourhood(*f)], bit);
+      bit = Side::bit(c, b.sig_ctx[sig_context(*f)], bit);
     }
     if (kMostlyZero ? __builtin_expect(!bit, 1) : !bit) return 0;
     const int sctx = sign_state(f[-1]) * 3 + sign_state(f[-b.stride]);
@@ -517,6 +544,7 @@ class BitplaneCoder {
     neg = Side::bit_select(c, b.sign_ctx[sctx], neg);
     b.sig |= 1ull << k;
     const double u = Side::kEncode ? b.absu[i] : 0.0;
+    if (b.child) mark_children(b.child, b.child_stride, k);
     const double change = set_significant(f, b.stride, b.value + i, b.known + i, p, neg, u);
     if constexpr (Side::kEncode) err += change;
     return 1;
@@ -594,6 +622,8 @@ class BitplaneCoder {
     uint8_t* known = nullptr;
     const double* absu = nullptr;  // encoder
     Model* sign_ctx = nullptr;
+    uint16_t* child = nullptr;  // as Block::child
+    int child_stride = 0;
     uint64_t sig = 0;
     double err = 0;
   };
@@ -608,6 +638,11 @@ class BitplaneCoder {
     x.known = s.known.data() + base;
     if constexpr (Side::kEncode) x.absu = s.absu.data() + base;
     x.sign_ctx = &ctx_.sign[s.cls][0];
+    if (s.child >= 0) {
+      BandCodingState& cs = bands_[s.child];
+      x.child = &cs.flags[cs.flag_index(2 * (block / s.blocks) * kBlockSide, 2 * (block % s.blocks) * kBlockSide)];
+      x.child_stride = cs.stride;
+    }
     x.sig = s.sig[block];
     x.err = err;
     return x;
@@ -622,6 +657,7 @@ class BitplaneCoder {
     x.sig |= 1ull << k;
     *f = static_cast<uint16_t>((*f & ~kNeg) | kSig | (neg ? kNeg : 0));
     mark_neighbours(f, x.stride);
+    if (x.child) mark_children(x.child, x.child_stride, k);
     x.value[k] = 1u << x.p;
     x.known[k] = static_cast<uint8_t>(x.p);
     if constexpr (Side::kEncode) {
@@ -645,19 +681,29 @@ class BitplaneCoder {
     Cold x = cold_of(s, block, p, error);
     uint16_t* const f0 = x.f0;
     const int32_t* const offset = s.flag_offset.data();
-    const uint64_t valid = s.valid[block], sig0 = x.sig, parent = parent_mask(s, block);
+    const uint64_t valid = s.valid[block], sig0 = x.sig;
     [[maybe_unused]] const uint64_t above =
         Side::kEncode ? above_plane(s.top.data() + static_cast<size_t>(block) * 64, p) : 0;
     Model* const ctx = &ctx_.sig[s.cls][0][0];
     uint64_t visited = cand;
-    while (cand) {
-      const int k = lowest_bit(cand);
-      cand &= cand - 1;  // (cand holds no bit below k)
-      uint16_t* const f = f0 + offset[k];
-      int bit = 0;
-      if constexpr (Side::kEncode) bit = static_cast<int>((above >> k) & 1);
-      bit = Side::bit(c, ctx[((parent >> k) & 1) * 27 + neighbourhood(*f)], bit);
-      if (bit) {
+    if constexpr (Side::kEncode) {
+      // The encoder knows the bits: the candidates before the next one that
+      // becomes significant (the lowest of cand & above) are zeros, coded
+      // with no test of the bit; then that one; the same symbols in the same
+      // order as the decoder's loop below.
+      while (cand) {
+        const uint64_t ones = cand & above;
+        uint64_t zeros = cand & ((ones & (0 - ones)) - 1);  // all of cand when ones == 0
+        cand ^= zeros;
+        for (; zeros; zeros &= zeros - 1) {
+          const int k = lowest_bit(zeros);
+          Side::bit(c, ctx[sig_context(f0[offset[k]])], 0);
+        }
+        if (!cand) break;
+        const int k = lowest_bit(cand);
+        cand &= cand - 1;
+        uint16_t* const f = f0 + offset[k];
+        Side::bit(c, ctx[sig_context(*f)], 1);
         Cursor t = c;
         became_significant(t, x, f, k);
         c = t;
@@ -665,6 +711,22 @@ class BitplaneCoder {
         const uint64_t add = dilate(1ull << k) & valid & ~x.sig & later;
         cand |= add;
         visited |= add;
+      }
+    } else {
+      while (cand) {
+        const int k = lowest_bit(cand);
+        cand &= cand - 1;  // (cand holds no bit below k)
+        uint16_t* const f = f0 + offset[k];
+        const int bit = Side::bit(c, ctx[sig_context(*f)], 0);
+        if (bit) {
+          Cursor t = c;
+          became_significant(t, x, f, k);
+          c = t;
+          const uint64_t later = ~((2ull << k) - 1);  // bits above k (none for k = 63)
+          const uint64_t add = dilate(1ull << k) & valid & ~x.sig & later;
+          cand |= add;
+          visited |= add;
+        }
       }
     }
     if (x.sig != sig0) s.dirty = true;
@@ -889,7 +951,7 @@ class BitplaneCoder {
         int bit = 1;
         if (k != last || found) {  // (the last is inferred when all before stayed insignificant)
           if constexpr (Side::kEncode) bit = static_cast<int>((above >> k) & 1);
-          bit = Side::bit(c, ctx[((parent >> k) & 1) * 27 + neighbourhood(*f)], bit);
+          bit = Side::bit(c, ctx[sig_context(*f)], bit);
         }
         if (__builtin_expect(bit, 0)) {
           found = 1;

@@ -229,3 +229,83 @@ TEST_CASE("bit-plane coder: the parent and plane masks against a per-coefficient
     }
   }
 }
+
+namespace {
+
+bool significant(const BandCodingState& s, int r, int c) {
+  if (r < 0 || c < 0 || r >= s.size || c >= s.size) return false;
+  return (s.sig[static_cast<size_t>(r / kBlockSide) * s.blocks + c / kBlockSide] >> ((r % 8) * 8 + c % 8)) & 1;
+}
+
+uint64_t fnv1a(const std::vector<uint8_t>& bytes) {
+  uint64_t h = 1469598103934665603ull;
+  for (uint8_t b : bytes) h = (h ^ b) * 1099511628211ull;
+  return h;
+}
+
+}  // namespace
+
+TEST_CASE("bit-plane coder: the flags' neighbour and parent bits against the significance masks", "[coding]") {
+  // The contexts come from the flags (kNb*, kParentSig), which the coder sets
+  // when a coefficient becomes significant; a wrong mark would change encoder
+  // and decoder alike, so the lockstep tests would not see it. Checked here
+  // against the 8-neighbourhood and the parent (r / 2, c / 2) read from the
+  // block masks, at random step counts of every option set.
+  for (const Options o : kAllOptions) {
+    const RandomBands r = random_bands(5, o);
+    RangeEncoder enc;
+    BitplaneCoder<EncoderSide> e(r.layout);
+    e.side.coder = &enc;
+    fill(e, r);
+    std::mt19937 rng(3);
+    int checks = 0;
+    while (!e.finished()) {
+      e.code_step();
+      if (rng() % 211 != 0 && !e.finished()) continue;
+      ++checks;
+      for (const BandCodingState& s : e.bands()) {
+        const BandCodingState* parent = s.parent >= 0 ? &e.bands()[s.parent] : nullptr;
+        for (int row = 0; row < s.size; ++row)
+          for (int c = 0; c < s.size; ++c) {
+            const uint16_t f = s.flags[s.flag_index(row, c)];
+            uint16_t want = 0;
+            if (significant(s, row, c - 1)) want |= kNbW;
+            if (significant(s, row, c + 1)) want |= kNbE;
+            if (significant(s, row - 1, c)) want |= kNbN;
+            if (significant(s, row + 1, c)) want |= kNbS;
+            if (significant(s, row - 1, c - 1)) want |= kNbNW;
+            if (significant(s, row - 1, c + 1)) want |= kNbNE;
+            if (significant(s, row + 1, c - 1)) want |= kNbSW;
+            if (significant(s, row + 1, c + 1)) want |= kNbSE;
+            if (parent && significant(*parent, row / 2, c / 2)) want |= kParentSig;
+            if (significant(s, row, c)) want |= kSig;
+            REQUIRE((f & ~kNeg) == want);
+          }
+      }
+    }
+    REQUIRE(checks > 5);
+  }
+  // The context of each flag pattern: parent * 27 + h * 9 + v * 3 + min(d, 2).
+  for (int n = 0; n < 512; ++n) {
+    const int h = std::popcount(static_cast<unsigned>(n & 3)), v = std::popcount(static_cast<unsigned>(n & 12));
+    const int d = std::min(std::popcount(static_cast<unsigned>(n & 0xF0)), 2);
+    REQUIRE(kNeighbourContexts.ctx[n] == (n >> 8) * 27 + h * 9 + v * 3 + d);
+  }
+}
+
+TEST_CASE("bit-plane coder: the streams of fixed bands keep their bytes", "[coding]") {
+  // FNV-1a of the stream of random_bands(21) for each option set, as coded by
+  // 4d58424: a change of the scan, a context or the model shows here even
+  // when encoder and decoder change together (the lockstep tests pass then).
+  // A deliberate change of the bytes updates these.
+  const uint64_t want[] = {0x0c2992fdcd6986e2ull, 0x97c278c5300f0140ull, 0x2bbeef3faa358094ull, 0x877faf5ad6b4af3bull,
+                           0xcc08ee876ca54671ull, 0x51d6a30f0438702full, 0x7fe5ccea2fc363a7ull, 0x1208011f1272814bull};
+  int i = 0;
+  for (const Options o : kAllOptions) {
+    const RandomBands r = random_bands(21, o);
+    const std::vector<uint8_t> s = o.one_estimator ? encode_all<SingleBit>(r) : encode_all<AdaptiveBit>(r);
+    INFO("option set " << i);
+    CHECK(fnv1a(s) == want[i]);
+    ++i;
+  }
+}
