@@ -26,7 +26,11 @@ QuantisedBand quantise_band(const HalfSpectrum& band, int level, BandKind kind);
 // double (it labels the packets' PSNRs, which go on the wire): a row of 8
 // sums the even and the odd columns apart, in column order from 0, then adds
 // the odd sum to the even one (the SSE lanes' order); a shorter row
-// (quantise_row_short, 4 x 4 bands) sums in column order.
+// (quantise_row_short, 4 x 4 bands) sums in column order. This holds only
+// without FMA contraction of e += a * a (GCC's default -ffp-contract=fast
+// fuses it wherever the target has FMA: x86-64-v3, or the AVX-512 target
+// attribute, which implies FMA and so changed the short rows' last bits);
+// the build's x86-64-v2 and the AVX2 attribute have no FMA.
 enum class RowKernel { kScalar, kSse41, kAvx2 };
 
 using QuantiseRow8 = uint32_t (*)(const float* c, float c_scale, double inv, double max_u, double* absu, uint32_t* mag,
