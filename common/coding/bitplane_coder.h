@@ -331,12 +331,15 @@ class BitplaneCoder {
           s.valid[static_cast<size_t>(by) * s.blocks + bx] = m;
         }
     }
-    // (validate_layout: a band's side is exactly twice its parent's)
-    for (int b = 0; b < nb; ++b)
-      if (bands_[b].parent >= 0) {
-        assert(bands_[b].size == 2 * bands_[bands_[b].parent].size);
-        bands_[bands_[b].parent].child = b;
-      }
+    // The children of (r, c) are (2 r .. 2 r + 1, 2 c .. 2 c + 1): a band's
+    // side is exactly twice its parent's in every layout validate_layout
+    // accepts; a band that is not gets no child marks (none written outside
+    // the child's flags).
+    for (int b = 0; b < nb; ++b) {
+      const int pb = bands_[b].parent;
+      assert(pb < 0 || bands_[b].size == 2 * bands_[pb].size);
+      if (pb >= 0 && bands_[b].size == 2 * bands_[pb].size) bands_[pb].child = b;
+    }
     lazy_ = layout.lazy_refinement;
     zero_block_ = layout.zero_block;
     packed_ = layout.packed_refinement;
