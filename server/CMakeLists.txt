@@ -8,6 +8,10 @@ target_link_libraries(fwvr_server PUBLIC fwvr_common Boost::headers
 if(COMMAND fwvr_itk_clang_shim)
   fwvr_itk_clang_shim(volume_io.cpp)  # the one server file that includes ITK
 endif()
+# The coded stream's error sums label the packets' PSNRs on the wire: no FMA
+# contraction of e += a * a, whatever target a kernel is built for, so every
+# build and CPU gives the same bits (server/quantiser.h).
+set_source_files_properties(quantiser.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 # The streaming daemon (Boost.Asio).
 add_executable(fwvr-server cmd/fwvr_server.cpp)

@@ -28,9 +28,9 @@ QuantisedBand quantise_band(const HalfSpectrum& band, int level, BandKind kind);
 // the odd sum to the even one (the SSE lanes' order); a shorter row
 // (quantise_row_short, 4 x 4 bands) sums in column order. This holds only
 // without FMA contraction of e += a * a (GCC's default -ffp-contract=fast
-// fuses it wherever the target has FMA: x86-64-v3, or the AVX-512 target
-// attribute, which implies FMA and so changed the short rows' last bits);
-// the build's x86-64-v2 and the AVX2 attribute have no FMA.
+// fuses it wherever the target has FMA: x86-64-v3, or an AVX-512 target
+// attribute, which implies FMA and changed the short rows' last bits), so
+// server/CMakeLists.txt builds quantiser.cpp with -ffp-contract=off.
 enum class RowKernel { kScalar, kSse41, kAvx2 };
 
 using QuantiseRow8 = uint32_t (*)(const float* c, float c_scale, double inv, double max_u, double* absu, uint32_t* mag,
