@@ -146,7 +146,13 @@ TEST_CASE("band encoder: a prefix (code_bytes) has the whole stream's first pack
   const EncodedView full = encode_view(view.bands, bank, o);
   REQUIRE(full.complete);
   REQUIRE(full.stream.size() > 4000);
-  for (uint64_t want : {uint64_t{600}, uint64_t{700}, uint64_t{2400}, uint64_t{4000}}) {
+  // Hand-picked prefixes, then a sweep at a step prime to the packet size:
+  // coding must go on until a mark at or below the final bytes reaches
+  // `want` (a step that ends past it is not final at first), or the last
+  // packet may fall short of want - max_payload, for some wants only.
+  std::vector<uint64_t> wants = {600, 700, 2400, 4000};
+  for (uint64_t w = 601; w < 4000; w += 53) wants.push_back(w);
+  for (uint64_t want : wants) {
     CodingOptions p = o;
     p.code_bytes = want;
     const EncodedView pre = encode_view(view.bands, bank, p);
@@ -164,6 +170,12 @@ TEST_CASE("band encoder: a prefix (code_bytes) has the whole stream's first pack
     // Covered: the first want bytes less at most one packet (the one the
     // prefix's end would have cut is left out).
     CHECK(last.offset + last.length + o.max_payload >= want);
+    // Exactly: every packet of the whole stream whose longest possible
+    // extent (offset + max_payload) lies within the first want bytes.
+    const auto within = std::count_if(full.packets.begin(), full.packets.end(), [&](const CodedPacket& q) {
+      return q.offset + o.max_payload <= want;
+    });
+    CHECK(pre.packets.size() >= static_cast<size_t>(within));
     REQUIRE(pre.stream.size() >= last.offset + last.length);
     CHECK(std::equal(pre.stream.begin(), pre.stream.begin() + (last.offset + last.length), full.stream.begin()));
   }
