@@ -15,6 +15,16 @@
 // views on one thread and on T threads, one after the other, then the
 // median wall ms of each and their ratio; warm caches, as fwvr-slice-bench),
 // --windows K (with --alternate: K such windows, one CSV line each).
+// Diagnostics of the two-thread walk (2026-12-25c, docs/results/
+// threads_2026-12-25c/): with --alternate, --blocked (per window the R
+// one-thread views, then the R T-thread views, instead of pairs),
+// --flush-mb X (the caller writes and reads X MiB before every view, so no
+// view finds the previous one's samples in its CPU's caches) and
+// --unit-log FILE (every view's units: thread, CPU, queue side and index,
+// wall us; the same unit's time on one thread against each of T threads);
+// --cpu-speed (no --alternate: per window R one-thread views on each CPU
+// in turn, the calling thread moved by its affinity mask, a warm-up view
+// each; the ratio of the CPUs' median ms shows a vCPU the host runs slower).
 //
 // --alternate columns, per window of R pairs (medians over the window's
 // views unless stated; T-thread columns from the T-thread views):
@@ -59,6 +69,7 @@
 // the median over the windows of ratio and ratio_min, all windows and those
 // with oncpu_T >= 0.95, eff_1 >= 0.95 and one_cpu = 0 (none dropped).
 
+#include <sched.h>
 #include <sys/resource.h>
 #include <time.h>
 #include <unistd.h>
@@ -142,6 +153,21 @@ int run(int argc, char** argv) {
   bool alternate = false;
   int windows = 1;
   app.add_flag("--alternate", alternate, "Time R pairs of views on 1 and on T threads (wall clock)");
+  bool cpu_speed = false;
+  app.add_flag("--cpu-speed", cpu_speed,
+               "R one-thread views pinned to each CPU in turn (sched_setaffinity; a warm-up view each), per window the median wall ms "
+               "on each CPU and their ratio to CPU 0");
+  bool blocked = false;
+  app.add_flag("--blocked", blocked,
+               "With --alternate: per window the R one-thread views first, then the R T-thread views (not in pairs)");
+  int flush_mb = 0;
+  app.add_option("--flush-mb", flush_mb,
+                 "With --alternate: before every view the calling thread writes and reads a buffer of this many MiB "
+                 "(0: none), so that no view finds the one before's samples in its CPU's caches")
+      ->check(CLI::Range(0, 4096));
+  std::string unit_log;
+  app.add_option("--unit-log", unit_log,
+                 "With --alternate: CSV of every view's units (thread, side, index, wall us; SliceProfile::unit_log)");
   app.add_option("--windows", windows, "With --alternate: windows of R pairs, one line each")->check(CLI::Range(1, 10000));
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
 
@@ -160,6 +186,42 @@ int run(int argc, char** argv) {
   rq.kernel = o.kernel;
   const auto& P = spectrum.padded_dims();
   const double in_cell = in_cell_samples(P, rq);
+  if (cpu_speed) {
+    // The vCPUs' speed side by side: the same one-thread view on CPU 0, 1,
+    // ... in turn (the calling thread moved by its affinity mask), so that
+    // a host that runs one vCPU slower shows in one window's medians.
+    const int cpus = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    std::printf("n,kernel,storage,window,reps");
+    for (int c = 0; c < cpus; ++c) std::printf(",ms_cpu%d", c);
+    for (int c = 1; c < cpus; ++c) std::printf(",cpu%d_over_cpu0", c);
+    std::printf(",load1\n");
+    for (int w = 0; w < windows; ++w) {
+      const double load1 = load_average();
+      std::vector<std::vector<double>> ms(static_cast<size_t>(cpus));
+      // Per CPU in turn: one view to warm its caches (a view just after the
+      // move runs with the other CPU's samples and is up to 1.8x slower
+      // for cubic), then R timed views.
+      for (int c = 0; c < cpus; ++c) {
+        cpu_set_t one;
+        CPU_ZERO(&one);
+        CPU_SET(c, &one);
+        if (sched_setaffinity(0, sizeof one, &one) != 0) return 1;
+        for (int r = -1; r < reps; ++r) {
+          const auto t0 = std::chrono::steady_clock::now();
+          const HalfSpectrum slice = extract_slice(spectrum, rq, 1);
+          if (r >= 0)
+            ms[c].push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+          if (slice.count() == 0) return 1;
+        }
+      }
+      std::printf("%d,%s,%s,%d,%d", n, kernel.c_str(), storage.c_str(), w, reps);
+      for (int c = 0; c < cpus; ++c) std::printf(",%.4f", median(ms[c]));
+      for (int c = 1; c < cpus; ++c) std::printf(",%.3f", median(ms[c]) / median(ms[0]));
+      std::printf(",%.2f\n", load1);
+      std::fflush(stdout);
+    }
+    return 0;
+  }
   if (alternate) {
     // Windows of R pairs of views, one thread then T threads, each view with
     // its SliceProfile; per window one CSV line (columns in the header
@@ -169,9 +231,16 @@ int run(int argc, char** argv) {
       double wall_ms = 0;
       SliceProfile p;
     };
+    std::vector<unsigned char> flush(static_cast<size_t>(flush_mb) << 20);
+    unsigned flush_sum = 0;
     auto view = [&](int t) {
+      if (!flush.empty()) {
+        for (size_t i = 0; i < flush.size(); i += 64) flush[i] = static_cast<unsigned char>(flush[i] + 1);
+        for (size_t i = 0; i < flush.size(); i += 64) flush_sum += flush[i];
+      }
       View v;
       SliceRequest r = rq;
+      v.p.log_units = !unit_log.empty();
       r.profile = &v.p;
       const auto t0 = Clock::now();
       const HalfSpectrum slice = extract_slice(spectrum, r, t);
@@ -181,6 +250,23 @@ int run(int argc, char** argv) {
     };
     (void)view(1);
     (void)view(threads);
+    std::FILE* ulog = unit_log.empty() ? nullptr : std::fopen(unit_log.c_str(), "w");
+    if (!unit_log.empty() && !ulog) {
+      std::fprintf(stderr, "cannot write %s\n", unit_log.c_str());
+      return 1;
+    }
+    if (ulog) std::fprintf(ulog, "window,rep,threads,thread,caller,cpu,seq,side,index,us\n");
+    auto write_units = [&](int w, int r, int t, const SliceProfile& p) {
+      if (!ulog) return;
+      for (size_t i = 0; i < p.threads.size(); ++i) {
+        const SliceProfile::Thread& th = p.threads[i];
+        for (size_t j = 0; j < th.unit_log.size(); ++j) {
+          const double end = j + 1 < th.unit_log.size() ? th.unit_log[j + 1].start_us : th.end_us;
+          std::fprintf(ulog, "%d,%d,%d,%zu,%d,%d,%zu,%d,%d,%.2f\n", w, r, t, i, th.caller ? 1 : 0, th.cpu, j,
+                       th.unit_log[j].side, th.unit_log[j].index, end - th.unit_log[j].start_us);
+        }
+      }
+    };
     std::printf(
         "n,kernel,storage,threads,window,pairs,ms_1,ms_T,ratio,foreign_cpu,ms_1_min,ms_T_min,ratio_min,"
         "steal,load1,eff_1,eff_T,work_T_over_1,oncpu_T,prep_us,setup_us,wake_us,tail_us,finish_us,unit_us_1,unit_us_caller,unit_us_workers,one_cpu\n");
@@ -190,9 +276,18 @@ int run(int argc, char** argv) {
       const double load1 = load_average();
       const auto t0 = Clock::now();
       std::vector<View> one, many;
+      if (blocked) {
+        for (int r = 0; r < reps; ++r) one.push_back(view(1));
+        for (int r = 0; r < reps; ++r) many.push_back(view(threads));
+      } else {
+        for (int r = 0; r < reps; ++r) {
+          one.push_back(view(1));
+          many.push_back(view(threads));
+        }
+      }
       for (int r = 0; r < reps; ++r) {
-        one.push_back(view(1));
-        many.push_back(view(threads));
+        write_units(w, r, 1, one[r].p);
+        write_units(w, r, threads, many[r].p);
       }
       const double wall_s = std::chrono::duration<double>(Clock::now() - t0).count();
       const CpuTimes after = cpu_times();
@@ -250,6 +345,8 @@ int run(int argc, char** argv) {
         clean_min.push_back(n1 / nt);
       }
     }
+    if (ulog) std::fclose(ulog);
+    if (flush_sum == 1) std::fprintf(stderr, " ");  // keeps the flush loops
     std::fprintf(stderr, "%s %s n=%d T=%d: median over %d windows: ratio %.3f, ratio_min %.3f", kernel.c_str(),
                  storage.c_str(), n, threads, windows, median(ratios), median(ratios_min));
     if (!clean.empty())

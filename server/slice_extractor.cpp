@@ -504,6 +504,7 @@ class TileQueue {
   struct Unit {
     int ty = 0, t0 = 0, t1 = 0;  // tile row, column tiles [t0, t1)
     bool reverse = false;        // walk the tiles from t1 - 1 down to t0
+    int side = 0, index = 0;     // the queue and the index k it came from
   };
 
   TileQueue(int tile_rows, int centre, int col_tiles)
@@ -543,6 +544,8 @@ class TileQueue {
     int sp = k % spans_;
     u.reverse = d & 1;
     if (u.reverse) sp = spans_ - 1 - sp;
+    u.side = sd;
+    u.index = k;
     u.ty = sd == 0 ? centre_ + d : centre_ - 1 - d;
     u.t0 = col_tiles_ * sp / spans_;
     u.t1 = col_tiles_ * (sp + 1) / spans_;
@@ -552,6 +555,23 @@ class TileQueue {
   std::atomic<uint64_t> q_[2];
 };
 
+// One thread's access to the queue: its side, and with a profile the log of
+// the units it takes (SliceProfile::Thread::unit_log).
+struct UnitTaker {
+  TileQueue& queue;
+  int side = 0;
+  std::vector<SliceProfile::Thread::Unit>* log = nullptr;
+  std::chrono::steady_clock::time_point t_call{};
+
+  bool next(TileQueue::Unit& u) {
+    if (!queue.next(side, u)) return false;
+    if (log)
+      log->push_back({u.side, u.index,
+                      std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t_call).count()});
+    return true;
+  }
+};
+
 // Samples the units that `side` takes from the queue into out (SliceOut);
 // kappa = m1 a + m2 b. Software pipeline over blocks (one plane row of a
 // tile, <= kTile samples), across units: the taps of block j are prepared
@@ -559,7 +579,7 @@ class TileQueue {
 // misses of a block overlap the arithmetic of the previous one.
 // Returns the number of units it took.
 template <int W, int D, SpectrumStorage S, class Gather>
-inline int walk_tiles(const Context& c, int M, const double* a, const double* b, TileQueue& queue, int side,
+inline int walk_tiles(const Context& c, int M, const double* a, const double* b, UnitTaker& queue,
                       const SliceOut& out) {
   const int cols = M / 2 + 1, rows = M + 1;
   Taps<W> taps[2][kTile];
@@ -571,7 +591,7 @@ inline int walk_tiles(const Context& c, int M, const double* a, const double* b,
     out.put(pending_r, pending_c0, pending_n, samples);
   };
   int units = 0;
-  for (TileQueue::Unit u; queue.next(side, u); ++units) {
+  for (TileQueue::Unit u; queue.next(u); ++units) {
     const int r0 = u.ty * kTile, r1 = std::min(rows, r0 + kTile);
     for (int j = 0; j < u.t1 - u.t0; ++j) {
       const int c0 = (u.reverse ? u.t1 - 1 - j : u.t0 + j) * kTile, c1 = std::min(cols, c0 + kTile);
@@ -598,17 +618,17 @@ inline int walk_tiles(const Context& c, int M, const double* a, const double* b,
 }
 
 template <int W, int D, SpectrumStorage S>
-int tiles_portable(const Context& c, int M, const double* a, const double* b, TileQueue& queue, int side,
+int tiles_portable(const Context& c, int M, const double* a, const double* b, UnitTaker& queue,
                    const SliceOut& out) {
-  return walk_tiles<W, D, S, PortableGather>(c, M, a, b, queue, side, out);
+  return walk_tiles<W, D, S, PortableGather>(c, M, a, b, queue, out);
 }
 
 // flatten: the walk and the gather inlined here, compiled for AVX2
 // (prepare_row stays a call: noinline).
 template <int W, int D, SpectrumStorage S>
 [[FWVR_AVX2, gnu::flatten]] int tiles_avx2(const Context& c, int M, const double* a, const double* b,
-                                           TileQueue& queue, int side, const SliceOut& out) {
-  return walk_tiles<W, D, S, Avx2Gather>(c, M, a, b, queue, side, out);
+                                           UnitTaker& queue, const SliceOut& out) {
+  return walk_tiles<W, D, S, Avx2Gather>(c, M, a, b, queue, out);
 }
 
 template <int W, int D, SpectrumStorage S>
@@ -629,7 +649,7 @@ template <int W, int D, SpectrumStorage S>
 
 #undef FWVR_AVX2
 
-using TileFn = int (*)(const Context&, int, const double*, const double*, TileQueue&, int, const SliceOut&);
+using TileFn = int (*)(const Context&, int, const double*, const double*, UnitTaker&, const SliceOut&);
 using SampleFn = cfloat (*)(const Context&, const double*);
 
 bool cpu_has_avx2() {
@@ -760,7 +780,8 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
   // by the same code whatever thread takes its unit, so the result does not
   // depend on the thread count or the order.
   TileQueue queue((rows + kTile - 1) / kTile, (M / 2) / kTile, (h + 1 + kTile - 1) / kTile);
-  const int workers = std::clamp(threads > 0 ? threads : default_thread_count(), 1, queue.units());
+  const int total_units = queue.units();
+  const int workers = std::clamp(threads > 0 ? threads : default_thread_count(), 1, total_units);
   SliceProfile* profile = request.profile;
   if (profile) {
     profile->threads.assign(static_cast<size_t>(workers), {});
@@ -770,16 +791,22 @@ HalfSpectrum extract_slice(const SliceKernel& kernel, const SliceRequest& reques
   std::atomic<int> joined{0};
   parallel_for(0, workers, [&](int, int) {
     const int k = joined.fetch_add(1, std::memory_order_relaxed);
+    UnitTaker taker{queue, k & 1};
     if (!profile) {
-      tf(c, M, a, b, queue, k & 1, so);
+      tf(c, M, a, b, taker, so);
       return;
     }
     SliceProfile::Thread& t = profile->threads[static_cast<size_t>(k)];
     t.caller = std::this_thread::get_id() == caller;
     t.cpu = sched_getcpu();
     const double cpu0 = thread_cpu_us();
+    if (profile->log_units) {
+      t.unit_log.reserve(static_cast<size_t>(total_units));
+      taker.log = &t.unit_log;
+      taker.t_call = t_call;
+    }
     t.start_us = us_since_call();
-    t.units = tf(c, M, a, b, queue, k & 1, so);
+    t.units = tf(c, M, a, b, taker, so);
     t.end_us = us_since_call();
     t.cpu_us = thread_cpu_us() - cpu0;
   }, workers);

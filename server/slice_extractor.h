@@ -65,10 +65,23 @@ struct SliceProfile {
                                      // below end - start when it was descheduled
     int units = 0;                   // units of the plane it sampled
     int cpu = -1;                    // the CPU it started on (sched_getcpu)
+    // With log_units: the units it took, in order: queue side (0: rows
+    // m2 >= 0, 1: m2 < 0), index k in that queue (TileQueue: distance from
+    // the centre row x spans + span) and the wall clock when it took the
+    // unit (us from the call's entry); a unit's time is the next one's
+    // start less its own (the last: end_us less its start). Lets a
+    // benchmark compare the same unit's time on one thread and on each of
+    // T threads.
+    struct Unit {
+      int side = 0, index = 0;
+      double start_us = 0;
+    };
+    std::vector<Unit> unit_log;
   };
   double walk_begin_us = 0, walk_end_us = 0;  // before and after the parallel walk
   double total_us = 0;                        // the call, up to its return
   std::vector<Thread> threads;                // in the order they joined the walk
+  bool log_units = false;                     // set by the caller: fill Thread::unit_log (a clock read per unit)
 };
 
 struct SliceRequest {
