@@ -224,7 +224,9 @@ void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>,
 // GCC 12's avx512fintrin.h initialises its "undefined" pass-through
 // operands from themselves, which -Wmaybe-uninitialized reports at -O3.
 #pragma GCC diagnostic push
+#if !defined(__clang__)  // a GCC-only warning group (clang, the sanitizer build, has no such warning)
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 #pragma GCC diagnostic ignored "-Wuninitialized"
 constexpr int kNearest = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;  // explicit rounding: never fused
 

@@ -311,7 +311,9 @@ constexpr int kNearest = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
 // GCC 12's avx512fintrin.h initialises its "undefined" pass-through
 // operands from themselves, which -Wmaybe-uninitialized reports at -O3.
 #pragma GCC diagnostic push
+#if !defined(__clang__)  // a GCC-only warning group (clang, the sanitizer build, has no such warning)
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 
 [[gnu::target("avx512f,f16c")]] inline __m512 join8(__m256 lo, __m256 hi) {
   return _mm512_castpd_ps(_mm512_insertf64x4(_mm512_castps_pd(_mm512_castps256_ps512(lo)), _mm256_castps_pd(hi), 1));
