@@ -56,12 +56,12 @@ std::optional<int> parse_command_line(CLI::App& app, int argc, char** argv) {
 }
 
 std::vector<CLI::ConfigItem> ConfigFile::from_config(std::istream& input) const {
-  std::vector<CLI::ConfigItem> items = CLI::ConfigTOML::from_config(input);
+  std::vector<CLI::ConfigItem> parsed = CLI::ConfigTOML::from_config(input);
   // Gather each key's inputs into its first occurrence. Section markers
   // ("++"/"--" names) are never merged: they delimit subcommand sections.
   std::vector<CLI::ConfigItem> out;
   std::map<std::string, size_t> first;
-  for (auto& item : items) {
+  for (auto& item : parsed) {
     const bool marker = item.name == "++" || item.name == "--";
     const std::string key = item.fullname();
     if (!marker) {

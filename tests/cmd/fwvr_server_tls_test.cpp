@@ -61,7 +61,7 @@ TEST_CASE("fwvr-server --tls-cert/--tls-key (flags or config file) and fwvr-clie
   const std::string config = fwvr::testing::temp_path("fwvr_server_tls_test", "server.toml");
   std::ofstream(config) << "tls-cert = \"" << certs().server_cert << "\"\ntls-key = \"" << certs().server_key
                         << "\"\ntoken = \"s3cret\"\n";
-  for (const std::string args : {"--tls-cert " + certs().server_cert + " --tls-key " + certs().server_key +
+  for (const std::string& args : {"--tls-cert " + certs().server_cert + " --tls-key " + certs().server_key +
                                      " --token s3cret",
                                  "--config " + config}) {
     INFO(args);
