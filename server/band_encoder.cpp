@@ -59,6 +59,15 @@ const HalfSpectrum& band_of(const WaveletBands& bands, int level, BandKind kind)
   return bands.details[level - 1][static_cast<int>(kind) - 1];
 }
 
+// The coder states of the thread's last view, reused by its next (the
+// BitplaneCoder's reusing constructor: a 256^2 view's zero fill and
+// allocations cost 0.54 M instructions). Holds about 20 bytes per
+// coefficient of the largest view since, until the thread ends.
+std::vector<BandCodingState>& spare_states() {
+  thread_local std::vector<BandCodingState> states;
+  return states;
+}
+
 // Smallest side of the top spatial band (JPEG 2000's five levels leave 8 x 8 at 256^2).
 constexpr int kMinSpatialTop = 4;
 
@@ -160,7 +169,7 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
   layout.zero_block = o.zero_block;
   layout.packed_refinement = o.packed_refinement && o.lazy_refinement;
   layout.one_estimator = o.one_estimator;
-  BitplaneCoder<EncoderSide, Model> coder(layout);
+  BitplaneCoder<EncoderSide, Model> coder(layout, std::move(spare_states()));
   coder.side.coder = &encoder;
   uint32_t max_mag = 0;
   const double max_u = std::ldexp(1.0, coding::kMaxPlanes);
@@ -298,6 +307,7 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
     });
   }
   view.complete = coder.finished();
+  spare_states() = coder.take_states();  // (an exception before here leaves none: the next view allocates)
   if (view.complete) encoder.flush();
   view.stream = encoder.out();
   if (view.complete) {

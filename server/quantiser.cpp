@@ -63,7 +63,7 @@ inline uint32_t quantise_row8_scalar(const float* c, float c_scale, double inv, 
     absu[i] = a;
     mag[i] = q;
     top[i] = static_cast<uint8_t>(std::bit_width(q));
-    flags[i] |= u < 0 ? coding::kNeg : uint16_t{0};  // a store either way: no branch on the sign
+    flags[i] = u < 0 ? coding::kNeg : uint16_t{0};  // a store either way: no branch on the sign
     lane[i & 1] += a * a;
     any |= q;
   }
@@ -108,7 +108,7 @@ inline uint32_t quantise_row8_sse41(const float* c, float c_scale, double inv, d
   _mm_storel_epi64(reinterpret_cast<__m128i*>(top), _mm_packus_epi16(t16, t16));
   const __m128i neg16 = _mm_and_si128(_mm_packs_epi32(negs[0], negs[1]), _mm_set1_epi16(coding::kNeg));
   __m128i* const fp = reinterpret_cast<__m128i*>(flags);
-  _mm_storeu_si128(fp, _mm_or_si128(_mm_loadu_si128(fp), neg16));
+  _mm_storeu_si128(fp, neg16);
   e += _mm_cvtsd_f64(sum) + _mm_cvtsd_f64(_mm_unpackhi_pd(sum, sum));
   ok &= fine == 0xFF;
   const __m128i o = _mm_or_si128(qs[0], qs[1]);
@@ -152,7 +152,7 @@ inline uint32_t quantise_row8_sse41(const float* c, float c_scale, double inv, d
   _mm_storel_epi64(reinterpret_cast<__m128i*>(top), _mm_packus_epi16(t16, t16));
   const __m128i neg16 = _mm_and_si128(_mm_packs_epi32(n[0], n[1]), _mm_set1_epi16(coding::kNeg));
   __m128i* const fp = reinterpret_cast<__m128i*>(flags);
-  _mm_storeu_si128(fp, _mm_or_si128(_mm_loadu_si128(fp), neg16));
+  _mm_storeu_si128(fp, neg16);
   e += _mm_cvtsd_f64(sum) + _mm_cvtsd_f64(_mm_unpackhi_pd(sum, sum));
   ok &= fine == 0xFF;
   const __m128i o = _mm_or_si128(q[0], q[1]);
@@ -194,7 +194,7 @@ uint32_t quantise_row_short(const float* c, int n, float c_scale, double inv, do
     absu[i] = a;
     mag[i] = q;
     top[i] = static_cast<uint8_t>(std::bit_width(q));
-    flags[i] |= u < 0 ? coding::kNeg : uint16_t{0};
+    flags[i] = u < 0 ? coding::kNeg : uint16_t{0};
     e += a * a;
     any |= q;
   }

@@ -20,7 +20,8 @@ QuantisedBand quantise_band(const HalfSpectrum& band, int level, BandKind kind);
 //   u = double(float(c[i] * c_scale)) * inv    (inv = 1 / step)
 //   absu[i] = |u|, mag[i] = q = floor(|u|), top[i] = bit_width(q)
 //   (q = 0, top = 0 where |u| >= max_u or u is NaN, and ok is cleared),
-//   flags[i] |= coding::kNeg where u < 0,
+//   flags[i] = coding::kNeg where u < 0, 0 elsewhere (the whole flag: the
+//   encoder's reused coder state relies on the quantiser to clear its flags),
 //   e += sum_i |u|^2, returns the OR of the q (its bit width is the row's top plane).
 // The error sum's order is fixed so that every kernel and CPU gives the same
 // double (it labels the packets' PSNRs, which go on the wire): a row of 8

@@ -294,59 +294,29 @@ inline int highest_bit(uint64_t m) { return 63 - __builtin_clzll(m); }
 template <class Side, class Model = ConfigurableBit>
 class BitplaneCoder {
  public:
-  explicit BitplaneCoder(const CodedLayout& layout) : layout_(layout) {
-    if constexpr (std::is_same_v<Model, ConfigurableBit>) {
-      ctx_.for_each([&](Model& m) { m.configure(layout.one_estimator); });
-    } else {
-      assert((layout.one_estimator == std::is_same_v<Model, SingleBit>));
-    }
-    const int nb = static_cast<int>(layout.bands.size());
-    bands_.resize(nb);
-    for (int b = 0; b < nb; ++b) {
-      BandCodingState& s = bands_[b];
-      const CodedBandInfo& info = layout.bands[b];
-      s.size = info.size;
-      s.stride = info.size + 2;
-      s.blocks = layout.blocks_per_side(b);
-      s.cls = static_cast<int>(info.kind);
-      // Parent: same kind, one level coarser (detail bands below the top level J + K).
-      if (info.kind != BandKind::kApproximation && info.level < layout.levels + layout.spatial_levels) s.parent = b - 3;
-      const size_t nblocks = static_cast<size_t>(s.blocks) * s.blocks;
-      s.flags.assign(static_cast<size_t>(s.stride) * s.stride, 0);
-      s.value.assign(nblocks * 64, 0);
-      s.known.assign(nblocks * 64, 0);
-      for (int k = 0; k < 64; ++k) s.flag_offset[k] = (k >> 3) * s.stride + (k & 7);
-      s.active.assign(nblocks, 0);
-      s.sig.assign(nblocks, 0);
-      s.visited.assign(nblocks, 0);
-      if (layout.packed_refinement) s.refined.assign(nblocks, 0);
-      s.valid.resize(nblocks);
-      for (int by = 0; by < s.blocks; ++by)
-        for (int bx = 0; bx < s.blocks; ++bx) {
-          const int rows = std::min(kBlockSide, s.size - by * kBlockSide);
-          const int cols = std::min(kBlockSide, s.size - bx * kBlockSide);
-          const uint64_t row = cols == 8 ? 0xFFull : (1ull << cols) - 1;
-          uint64_t m = 0;
-          for (int r = 0; r < rows; ++r) m |= row << (8 * r);
-          s.valid[static_cast<size_t>(by) * s.blocks + bx] = m;
-        }
-    }
-    // The children of (r, c) are (2 r .. 2 r + 1, 2 c .. 2 c + 1): a band's
-    // side is exactly twice its parent's in every layout validate_layout
-    // accepts; a band that is not gets no child marks (none written outside
-    // the child's flags).
-    for (int b = 0; b < nb; ++b) {
-      const int pb = bands_[b].parent;
-      assert(pb < 0 || bands_[b].size == 2 * bands_[pb].size);
-      if (pb >= 0 && bands_[b].size == 2 * bands_[pb].size) bands_[pb].child = b;
-    }
-    lazy_ = layout.lazy_refinement;
-    zero_block_ = layout.zero_block;
-    packed_ = layout.packed_refinement;
-    total_blocks_ = layout.total_blocks();
-    total_steps_ = layout.total_steps();
-    if (layout.planes > 0) pos_.plane = layout.planes - 1;
+  explicit BitplaneCoder(const CodedLayout& layout) : layout_(layout) { set_up(false); }
+
+  // The encoder's form: takes the band states of an earlier coder
+  // (take_states(), possibly of another layout) and keeps the arrays of each
+  // band b whose size is the same, so that a thread's views in a row neither
+  // allocate nor clear the per-coefficient arrays. It resets only what the
+  // encoder reads before writing: the per-band fields and the block arrays
+  // (active, sig, visited, refined; `valid` is kept where the size is). The
+  // caller stores every flag inside each band before the first step (the
+  // quantiser's rows do, server/quantiser.h); `value` and `known` keep old
+  // entries where nothing was set in this view (the encoder reads them only
+  // for significant coefficients); the padding flags keep old neighbour
+  // bits, never read (a padding cell is read only for kSig and kNeg, which
+  // nothing sets there).
+  BitplaneCoder(const CodedLayout& layout, std::vector<BandCodingState>&& reuse)
+      : layout_(layout), bands_(std::move(reuse)) {
+    static_assert(Side::kEncode, "only the encoder writes every flag before coding");
+    set_up(true);
   }
+
+  // The band states, for a later coder's reusing constructor (this coder
+  // must not code after it).
+  std::vector<BandCodingState> take_states() { return std::move(bands_); }
 
   // Re-reads layout.planes (the encoder knows them only after quantising
   // into the state); before the first step only.
@@ -434,6 +404,73 @@ class BitplaneCoder {
 
  private:
   using Cursor = typename Side::Cursor;
+
+  // The constructors' set-up; reuse: bands_ holds an earlier coder's states.
+  void set_up(bool reuse) {
+    if constexpr (std::is_same_v<Model, ConfigurableBit>) {
+      ctx_.for_each([&](Model& m) { m.configure(layout_.one_estimator); });
+    } else {
+      assert((layout_.one_estimator == std::is_same_v<Model, SingleBit>));
+    }
+    const CodedLayout& layout = layout_;
+    const int nb = static_cast<int>(layout.bands.size());
+    bands_.resize(nb);
+    for (int b = 0; b < nb; ++b) {
+      BandCodingState& s = bands_[b];
+      const CodedBandInfo& info = layout.bands[b];
+      const bool same = reuse && s.size == info.size;  // flags, value, known and valid of this size
+      s.size = info.size;
+      s.stride = info.size + 2;
+      s.blocks = layout.blocks_per_side(b);
+      s.cls = static_cast<int>(info.kind);
+      s.parent = -1;
+      s.child = -1;
+      s.dirty = false;
+      // Parent: same kind, one level coarser (detail bands below the top level J + K).
+      if (info.kind != BandKind::kApproximation && info.level < layout.levels + layout.spatial_levels) s.parent = b - 3;
+      const size_t nblocks = static_cast<size_t>(s.blocks) * s.blocks;
+      if (!reuse) {
+        s.flags.assign(static_cast<size_t>(s.stride) * s.stride, 0);
+        s.value.assign(nblocks * 64, 0);
+        s.known.assign(nblocks * 64, 0);
+      } else if (!same) {
+        s.flags.assign(static_cast<size_t>(s.stride) * s.stride, 0);
+        s.value.resize(nblocks * 64);
+        s.known.resize(nblocks * 64);
+      }
+      for (int k = 0; k < 64; ++k) s.flag_offset[k] = (k >> 3) * s.stride + (k & 7);
+      s.active.assign(nblocks, 0);
+      s.sig.assign(nblocks, 0);
+      s.visited.assign(nblocks, 0);
+      if (layout.packed_refinement) s.refined.assign(nblocks, 0);
+      if (same) continue;
+      s.valid.resize(nblocks);
+      for (int by = 0; by < s.blocks; ++by)
+        for (int bx = 0; bx < s.blocks; ++bx) {
+          const int rows = std::min(kBlockSide, s.size - by * kBlockSide);
+          const int cols = std::min(kBlockSide, s.size - bx * kBlockSide);
+          const uint64_t row = cols == 8 ? 0xFFull : (1ull << cols) - 1;
+          uint64_t m = 0;
+          for (int r = 0; r < rows; ++r) m |= row << (8 * r);
+          s.valid[static_cast<size_t>(by) * s.blocks + bx] = m;
+        }
+    }
+    // The children of (r, c) are (2 r .. 2 r + 1, 2 c .. 2 c + 1): a band's
+    // side is exactly twice its parent's in every layout validate_layout
+    // accepts; a band that is not gets no child marks (none written outside
+    // the child's flags).
+    for (int b = 0; b < nb; ++b) {
+      const int pb = bands_[b].parent;
+      assert(pb < 0 || bands_[b].size == 2 * bands_[pb].size);
+      if (pb >= 0 && bands_[b].size == 2 * bands_[pb].size) bands_[pb].child = b;
+    }
+    lazy_ = layout.lazy_refinement;
+    zero_block_ = layout.zero_block;
+    packed_ = layout.packed_refinement;
+    total_blocks_ = layout.total_blocks();
+    total_steps_ = layout.total_steps();
+    if (layout.planes > 0) pos_.plane = layout.planes - 1;
+  }
 
   // From the end of a band (pos_.block == its block count) to the next band.
   void advance() {

@@ -12,7 +12,7 @@ using namespace fwvr::coding;
 
 namespace {
 
-// A layout of M = 48, J = 2 (bands of 12 and 24: blocks of 8 x 8 and the
+// A layout of M = 48, J = 2 unless given (bands of 12 and 24: blocks of 8 x 8 and the
 // 4-wide partial blocks at the right and bottom edges), with magnitudes
 // drawn like wavelet coefficients: most zero, the rest geometric in size,
 // a few large ones clustered in the approximation.
@@ -31,12 +31,12 @@ constexpr Options kAllOptions[] = {{false, false, false, false}, {true, false, f
                                    {true, false, true, false},   {true, true, true, false},
                                    {false, false, false, true},  {true, true, true, true}};
 
-RandomBands random_bands(unsigned seed, Options o) {
+RandomBands random_bands(unsigned seed, Options o, int M = 48, int J = 2) {
   RandomBands r;
   CodedLayout& l = r.layout;
   l.wavelet = Wavelet::kHaar;
-  l.size = 48;
-  l.levels = 2;
+  l.size = M;
+  l.levels = J;
   l.finest_level = 1;
   l.delta = 1.f;
   l.image_range = 1.f;
@@ -44,7 +44,7 @@ RandomBands random_bands(unsigned seed, Options o) {
   l.zero_block = o.zero_block;
   l.packed_refinement = o.packed;
   l.one_estimator = o.one_estimator;
-  l.bands = coded_band_order(48, 2, 1);
+  l.bands = coded_band_order(M, J, 1);
   for (CodedBandInfo& b : l.bands) b.step = 1.f;
   std::mt19937 rng(seed);
   uint32_t all = 0;
@@ -66,7 +66,7 @@ RandomBands random_bands(unsigned seed, Options o) {
 }
 
 // The encoder's state as band_encoder.cpp fills it: q, |u| (here q + 0.5),
-// the sign flags, each block's top plane.
+// the sign flags (every flag of the band stored), each block's top plane.
 template <class Model>
 void fill(BitplaneCoder<EncoderSide, Model>& coder, const RandomBands& r) {
   for (size_t b = 0; b < r.q.size(); ++b) {
@@ -83,7 +83,7 @@ void fill(BitplaneCoder<EncoderSide, Model>& coder, const RandomBands& r) {
         s.mag[j] = r.q[b][i];
         s.absu[j] = static_cast<float>(s.mag[j]) + 0.5f;
         s.top[j] = static_cast<uint8_t>(std::bit_width(s.mag[j]));
-        if (r.neg[b][i]) s.flags[s.flag_index(row, c)] |= kNeg;
+        s.flags[s.flag_index(row, c)] = r.neg[b][i] ? kNeg : 0;  // the whole flag, as the quantiser stores it
         uint8_t& t = s.block_top[static_cast<size_t>(row / kBlockSide) * s.blocks + c / kBlockSide];
         t = std::max<uint8_t>(t, static_cast<uint8_t>(std::bit_width(s.mag[j])));
       }
@@ -308,4 +308,65 @@ TEST_CASE("bit-plane coder: the streams of fixed bands keep their bytes", "[codi
     CHECK(fnv1a(s) == want[i]);
     ++i;
   }
+}
+
+TEST_CASE("bit-plane coder: the encoder's reusing constructor starts every view as a fresh coder", "[coding]") {
+  // BitplaneCoder(layout, states) keeps an earlier coder's arrays
+  // (server/band_encoder.cpp reuses one per thread): after it, every
+  // per-band field and block array must be a fresh coder's, whatever the
+  // earlier coder's layout and wherever it stopped (a prefix leaves visited
+  // bits inside a plane, packed refinement its refined bits); with the flags
+  // stored as the quantiser does (fill), the same bytes.
+  struct Shape {
+    int M, J;
+  };
+  const Shape shapes[] = {{48, 2}, {48, 1}, {32, 2}};
+  int compared = 0;
+  for (const Options& o : kAllOptions)
+    for (const Shape& a : shapes)
+      for (const Shape& b : shapes)
+        for (const int eighths : {1, 3, 5, 8}) {
+          INFO("options " << o.lazy << o.zero_block << o.packed << o.one_estimator << " from " << a.M << "/" << a.J
+                          << " stopped at " << eighths << "/8 to " << b.M << "/" << b.J);
+          const RandomBands ra = random_bands(21, o, a.M, a.J), rb = random_bands(22, o, b.M, b.J);
+          RangeEncoder ea;
+          BitplaneCoder<EncoderSide> earlier(ra.layout);
+          earlier.side.coder = &ea;
+          fill(earlier, ra);
+          earlier.run(earlier.total_steps() * eighths / 8, [](uint64_t, uint64_t, double) { return true; });
+          BitplaneCoder<EncoderSide> reused(rb.layout, earlier.take_states()), fresh(rb.layout);
+          REQUIRE(reused.bands().size() == fresh.bands().size());
+          for (size_t k = 0; k < fresh.bands().size(); ++k) {
+            const BandCodingState& x = reused.bands()[k];
+            const BandCodingState& y = fresh.bands()[k];
+            REQUIRE(x.size == y.size);
+            REQUIRE(x.stride == y.stride);
+            REQUIRE(x.blocks == y.blocks);
+            REQUIRE(x.cls == y.cls);
+            REQUIRE(x.parent == y.parent);
+            REQUIRE(x.child == y.child);
+            REQUIRE(x.dirty == y.dirty);
+            REQUIRE(x.flag_offset == y.flag_offset);
+            REQUIRE(x.active == y.active);
+            REQUIRE(x.sig == y.sig);
+            REQUIRE(x.visited == y.visited);
+            REQUIRE(x.valid == y.valid);
+            if (o.packed) REQUIRE(x.refined == y.refined);
+            REQUIRE(x.flags.size() == y.flags.size());
+          }
+          REQUIRE(reused.total_steps() == fresh.total_steps());
+          RangeEncoder er, ef;
+          reused.side.coder = &er;
+          fresh.side.coder = &ef;
+          fill(reused, rb);
+          fill(fresh, rb);
+          while (!fresh.finished()) fresh.code_step();
+          reused.run(reused.total_steps(), [](uint64_t, uint64_t, double) { return true; });
+          REQUIRE(reused.finished());
+          er.flush();
+          ef.flush();
+          REQUIRE(er.out() == ef.out());
+          ++compared;
+        }
+  CHECK(compared == 8 * 3 * 3 * 4);
 }

@@ -1,8 +1,12 @@
 #include <catch2/catch.hpp>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numeric>
+#include <string>
+#include <thread>
+#include <vector>
 
 #include "client/band_decoder.h"
 #include "client/fourier_wavelet_reconstruction.h"
@@ -306,5 +310,82 @@ TEST_CASE("band encoder: spatial levels of A_J start from a smaller top band and
     const double f = psnr(picture(flat, bytes), ref), d = psnr(picture(deep, bytes), ref);
     INFO(bytes << " bytes: K = 0 " << f << " dB, K = 2 " << d << " dB");
     CHECK(d > f);
+  }
+}
+
+namespace {
+
+struct ReuseCase {
+  int M, J;
+  Wavelet wavelet;
+  CodingOptions o;
+};
+
+// Every output of encode_view but the time, as one comparable record.
+struct EncodeRecord {
+  std::vector<uint8_t> layout;
+  std::vector<uint8_t> stream;
+  bool complete = false;
+  std::vector<std::array<double, 4>> packets, marks;
+  bool operator==(const EncodeRecord&) const = default;
+};
+
+EncodeRecord encode_record(const ReuseCase& c) {
+  const auto view = testing::coded_test_view(c.M, c.wavelet, c.J);
+  const EncodedView e = encode_view(view.bands, make_filter_bank(c.wavelet, c.M), c.o);
+  EncodeRecord r;
+  r.layout = coding::serialise_layout(e.layout);
+  r.stream = e.stream;
+  r.complete = e.complete;
+  for (const CodedPacket& p : e.packets)
+    r.packets.push_back({static_cast<double>(p.offset), static_cast<double>(p.length), static_cast<double>(p.steps),
+                         static_cast<double>(p.psnr_db)});
+  for (const RateMark& m : e.marks)
+    r.marks.push_back({static_cast<double>(m.bytes), static_cast<double>(m.steps), m.error, e.psnr_db(m)});
+  return r;
+}
+
+}  // namespace
+
+TEST_CASE("band encoder: a thread's views in a row (reused coder state) code as each alone", "[coding]") {
+  // The encoder keeps its coder state per thread (server/band_encoder.cpp,
+  // spare_states): whatever a view leaves in it must not reach the next.
+  // The cases leave each kind of state behind: significant coefficients
+  // and their flags everywhere, refined bits (packed refinement), visited
+  // bits and inactive blocks of a prefix that stops inside a plane, and
+  // band sizes that change (other M, J, spatial levels) or stay.
+  std::vector<ReuseCase> cases;
+  CodingOptions prefix;
+  prefix.code_bytes = 700;
+  CodingOptions budget;
+  budget.byte_budget = 900;
+  CodingOptions plain;
+  plain.zero_block = false;
+  plain.packed_refinement = false;
+  CodingOptions two;
+  two.one_estimator = false;
+  two.spatial_levels = 0;
+  CodingOptions coarse;
+  coarse.finest_level = 2;
+  cases.push_back({128, 3, Wavelet::kCdf97, CodingOptions{}});  // 0
+  cases.push_back({128, 3, Wavelet::kHaar, prefix});             // 1: stops inside a plane
+  cases.push_back({64, 2, Wavelet::kHaar, CodingOptions{}});     // 2: other sizes
+  cases.push_back({128, 3, Wavelet::kCdf97, plain});             // 3: the same sizes, other passes
+  cases.push_back({128, 2, Wavelet::kHaar, two});                // 4: other J, no spatial levels
+  cases.push_back({128, 2, Wavelet::kSpline2, budget});          // 5
+  cases.push_back({128, 3, Wavelet::kHaar, coarse});             // 6: fewer bands
+  // Each alone: on a thread of its own (a fresh state).
+  std::vector<EncodeRecord> alone(cases.size());
+  for (size_t i = 0; i < cases.size(); ++i) std::thread([&, i] { alone[i] = encode_record(cases[i]); }).join();
+  for (size_t i = 0; i < cases.size(); ++i) REQUIRE_FALSE(alone[i].stream.empty());
+  // In a row on one thread: A, B, A, and every case after every other.
+  const std::vector<int> order = {0, 1, 0, 2, 0, 3, 1, 3, 0, 4, 0, 5, 3, 6, 1, 5, 2, 4, 6, 0, 1, 2, 3, 4, 5, 6};
+  std::vector<EncodeRecord> got(order.size());
+  std::thread([&] {
+    for (size_t j = 0; j < order.size(); ++j) got[j] = encode_record(cases[order[j]]);
+  }).join();
+  for (size_t j = 0; j < order.size(); ++j) {
+    INFO("view " << j << " of the row: case " << order[j]);
+    CHECK(got[j] == alone[order[j]]);
   }
 }

@@ -197,7 +197,7 @@ TEST_CASE("Coded-stream row kernels: the scalar kernel follows the formulas", "[
   double absu[8];
   uint32_t mag[8];
   uint8_t top[8];
-  uint16_t flags[8] = {};
+  uint16_t flags[8] = {coding::kSig, 0, 0xFFFF, 0, coding::kNbW, 0, 0, coding::kNeg};  // overwritten
   double e = 0;
   bool ok = true;
   const uint32_t any = quantise_row8_kernel(RowKernel::kScalar)(c, 1.f, 0.5, 1024.0, absu, mag, top, flags, e, ok);
