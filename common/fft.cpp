@@ -5,6 +5,8 @@
 #include <sys/mman.h>
 
 #include <algorithm>
+#include <cctype>
+#include <cstdlib>
 #include <mutex>
 #include <utility>
 
@@ -129,6 +131,33 @@ FftPlan FftPlan::c2c_1d_many_in_place(int n, int howmany, int stride, int dist, 
                          "in-place c2c 1-D (many)"));
 }
 
+FftPlan FftPlan::c2c_1d_many(int n, int howmany, int stride, int dist, int sign, FftEffort effort) {
+  require(n > 0 && howmany > 0 && stride > 0 && dist > 0, "FFT sizes and strides must be positive");
+  const size_t span = static_cast<size_t>(n - 1) * stride + static_cast<size_t>(howmany - 1) * dist + 1;
+  AlignedVector<cfloat> in(span), out(span);
+  std::lock_guard<std::mutex> lock(planner_mutex());
+  ensure_threads_locked();
+  fftwf_plan_with_nthreads(1);
+  return FftPlan(checked(fftwf_plan_many_dft(1, &n, howmany, reinterpret_cast<fftwf_complex*>(in.data()), nullptr,
+                                             stride, dist, reinterpret_cast<fftwf_complex*>(out.data()), nullptr,
+                                             stride, dist, sign < 0 ? FFTW_FORWARD : FFTW_BACKWARD,
+                                             flags_for(effort)),
+                         "c2c 1-D (many)"));
+}
+
+FftPlan FftPlan::c2r_1d_many(int n, int howmany, int in_dist, int out_dist, FftEffort effort) {
+  require(n > 0 && howmany > 0 && in_dist >= n / 2 + 1 && out_dist >= n, "FFT sizes and strides must be positive");
+  AlignedVector<cfloat> in(static_cast<size_t>(howmany) * in_dist);
+  AlignedVector<float> out(static_cast<size_t>(howmany) * out_dist);
+  std::lock_guard<std::mutex> lock(planner_mutex());
+  ensure_threads_locked();
+  fftwf_plan_with_nthreads(1);
+  return FftPlan(checked(fftwf_plan_many_dft_c2r(1, &n, howmany, reinterpret_cast<fftwf_complex*>(in.data()), nullptr,
+                                                 1, in_dist, out.data(), nullptr, 1, out_dist,
+                                                 flags_for(effort) | FFTW_DESTROY_INPUT),
+                         "c2r 1-D (many)"));
+}
+
 FftPlan FftPlan::c2r_2d(int n0, int n1, FftEffort effort, int threads) {
   require(n0 > 0 && n1 > 0, "FFT sizes must be positive");
   AlignedVector<cfloat> in(static_cast<size_t>(n0) * (n1 / 2 + 1));
@@ -163,6 +192,26 @@ void FftPlan::execute_c2r(cfloat* in, float* out) const {
 void FftPlan::execute_c2c(cfloat* in, cfloat* out) const {
   fftwf_execute_dft(plan_, reinterpret_cast<fftwf_complex*>(in),
                     reinterpret_cast<fftwf_complex*>(out));
+}
+
+std::string FftPlan::description() const {
+  if (!plan_) return {};
+  std::lock_guard<std::mutex> lock(planner_mutex());
+  char* s = fftwf_sprint_plan(plan_);
+  std::string out = s ? s : "";
+  std::free(s);
+  return out;
+}
+
+bool c2r_2d_is_split(const FftPlan& whole, const FftPlan& columns, const FftPlan& rows) {
+  if (!whole || !columns || !rows) return false;
+  // (the printed form indents and breaks lines by depth: compared without white space)
+  const auto squeezed = [](std::string s) {
+    s.erase(std::remove_if(s.begin(), s.end(), [](unsigned char c) { return std::isspace(c) != 0; }), s.end());
+    return s;
+  };
+  return squeezed(whole.description()) ==
+         "(rdft2-rank>=2/1" + squeezed(rows.description()) + squeezed(columns.description()) + ")";
 }
 
 int next_fast_size(int n) {

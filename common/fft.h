@@ -88,6 +88,20 @@ class FftPlan {
   // costs a few MiB); executed on arrays whose start is 32-byte aligned.
   static FftPlan r2c_1d_in_place(int n, FftEffort effort);
   static FftPlan c2c_1d_many_in_place(int n, int howmany, int stride, int dist, int sign, FftEffort effort);
+  // The two 1-D passes of a c2r_2d(n, n1), planned apart (FFTW's estimate
+  // plan of the 2-D c2r is "rdft2-rank>=2/1": this c2c on the columns in
+  // place, then this c2r on the rows), so that the column pass can read an
+  // input that must be kept (out of place, no copy of it):
+  // * c2c_1d_many: `howmany` complex transforms of length n, out of place,
+  //   the elements of transform t at in[t dist + j stride] and
+  //   out[t dist + j stride], j in [0, n); the input is kept. Sign as c2c_2d.
+  // * c2r_1d_many: `howmany` complex-to-real transforms of length n, input
+  //   rows of n/2 + 1 complex at in + t in_dist (destroyed), output rows of
+  //   n floats at out + t out_dist.
+  // Planned on aligned arrays: executed only on arrays with
+  // fftw_simd_aligned() (FFTW's new-array rule).
+  static FftPlan c2c_1d_many(int n, int howmany, int stride, int dist, int sign, FftEffort effort);
+  static FftPlan c2r_1d_many(int n, int howmany, int in_dist, int out_dist, FftEffort effort);
   // Complex-to-real 2-D, out of place: in n0*(n1/2+1) complex (destroyed), out n0*n1.
   static FftPlan c2r_2d(int n0, int n1, FftEffort effort, int threads = 1);
   // Complex-to-complex 2-D, out of place; sign -1 forward (FFTW_FORWARD), +1 backward.
@@ -99,10 +113,27 @@ class FftPlan {
 
   explicit operator bool() const { return plan_ != nullptr; }
 
+  // FFTW's description of the plan (fftwf_sprint_plan: the solvers and
+  // sizes, nested), e.g. to check that two plans compute the same way.
+  std::string description() const;
+
  private:
   explicit FftPlan(fftwf_plan p) : plan_(p) {}
   fftwf_plan plan_ = nullptr;
 };
+
+// Whether FFTW's plan `whole` of a c2r_2d(n0, n1) is its "rdft2-rank>=2/1"
+// (the columns' c2c in place, then the rows' c2r) made of exactly the
+// solvers of `columns` (c2c_1d_many(n0, n1/2+1, n1/2+1, 1, +1)) and `rows`
+// (c2r_1d_many(n1, n0, n1/2+1, n1)), by their descriptions: then the two
+// compute the same floats as `whole`, the columns out of place.
+bool c2r_2d_is_split(const FftPlan& whole, const FftPlan& columns, const FftPlan& rows);
+
+// An array FFTW's new-array execute functions accept for a plan made on
+// fftwf_malloc'd arrays (fftwf_alignment_of 0: SIMD alignment).
+inline bool fftw_simd_aligned(const void* p) {
+  return fftwf_alignment_of(static_cast<float*>(const_cast<void*>(p))) == 0;
+}
 
 // Smallest n' >= n whose prime factors are all in {2, 3, 5, 7} and that is
 // even (the slice and image code assume even lengths). FFTW is fast on such

@@ -23,24 +23,56 @@ using coding::BitplaneCoder;
 using coding::CodedLayout;
 using coding::EncoderSide;
 
-// One c2r plan per band size for the thread (plans are made once, under
-// FFTW's planner lock inside FftPlan).
-const FftPlan& c2r_plan(int size) {
-  thread_local std::map<int, FftPlan> plans;
-  auto it = plans.find(size);
-  if (it == plans.end()) it = plans.emplace(size, FftPlan::c2r_2d(size, size, FftEffort::kEstimate)).first;
+// The c2r of a band, per band size for the thread (plans made once, under
+// FFTW's planner lock inside FftPlan). FFTW's estimate plan of an L x L c2r
+// is the columns' c2c in place, then the rows' c2r: it destroys its input,
+// so it runs on a copy of the band. Where the same two passes planned apart
+// are exactly that plan's (c2r_2d_is_split: L <= 128 here; at L = 256 FFTW
+// picks other solvers for the 2-D plan), the columns go out of place from
+// the band itself into the scratch and the rows from there: the same
+// floats with no copy (0.225 M instructions of a 256^2 view).
+struct C2rPlans {
+  FftPlan whole;          // c2r_2d(L, L), on a copy
+  FftPlan columns, rows;  // empty where c2r_2d_is_split is false
+};
+
+const C2rPlans& c2r_plans(int L) {
+  thread_local std::map<int, C2rPlans> plans;
+  auto it = plans.find(L);
+  if (it == plans.end()) {
+    const int h = L / 2 + 1;
+    C2rPlans p;
+    p.whole = FftPlan::c2r_2d(L, L, FftEffort::kEstimate);
+    FftPlan columns = FftPlan::c2c_1d_many(L, h, h, 1, +1, FftEffort::kEstimate);
+    FftPlan rows = FftPlan::c2r_1d_many(L, L, h, L, FftEffort::kEstimate);
+    if (c2r_2d_is_split(p.whole, columns, rows)) {
+      p.columns = std::move(columns);
+      p.rows = std::move(rows);
+    }
+    it = plans.emplace(L, std::move(p)).first;
+  }
   return it->second;
 }
 
 // c2r(X), row-major L x L, in the thread's buffer (valid until the next
-// call; the input copy and the output buffer are reused across bands and views).
+// call; the scratch and the output buffer are reused across bands and views).
 const float* spatial_unscaled(const HalfSpectrum& band) {
   const int L = band.size();
   thread_local AlignedVector<cfloat> scratch;
   thread_local AlignedVector<float> real;
-  scratch.assign(band.data(), band.data() + band.count());
   real.resize(static_cast<size_t>(L) * L);
-  c2r_plan(L).execute_c2r(scratch.data(), real.data());
+  const C2rPlans& p = c2r_plans(L);
+  // (read only: an out-of-place c2c keeps its input; the band's array is a
+  // std::vector's, so its alignment is checked here)
+  cfloat* const in = const_cast<cfloat*>(band.data());
+  if (p.columns && fftw_simd_aligned(in)) {
+    scratch.resize(band.count());
+    p.columns.execute_c2c(in, scratch.data());
+    p.rows.execute_c2r(scratch.data(), real.data());
+  } else {
+    scratch.assign(band.data(), band.data() + band.count());
+    p.whole.execute_c2r(scratch.data(), real.data());
+  }
   return real.data();
 }
 
