@@ -9,7 +9,11 @@
 #include "common/coding/bitplane_coder.h"
 #include "common/error.h"
 
-#if defined(__SSE4_1__)
+// The SIMD kernels are built for their own targets (gnu::target) and picked
+// at run time, so every x86-64 build has them, whatever its -march (the
+// sanitizer build has none).
+#if defined(__x86_64__)
+#define FWVR_QUANTISER_SIMD 1
 #include <immintrin.h>
 #endif
 
@@ -71,12 +75,13 @@ inline uint32_t quantise_row8_scalar(const float* c, float c_scale, double inv, 
   return any;
 }
 
-#if defined(__SSE4_1__)
+#if defined(FWVR_QUANTISER_SIMD)
 // In SSE, two doubles a register: bit_width(q) from the exponent of |u| (for
 // |u| >= 1, floor keeps the binary exponent: bit_width(q) = biased exponent
 // - 1022; 0 below 1); q from the truncating conversion (|u| < 2^30 < 2^31).
-inline uint32_t quantise_row8_sse41(const float* c, float c_scale, double inv, double max_u, double* absu, uint32_t* mag,
-                             uint8_t* top, uint16_t* flags, double& e, bool& ok) {
+[[gnu::target("sse4.1")]] inline uint32_t quantise_row8_sse41(const float* c, float c_scale, double inv, double max_u,
+                                                             double* absu, uint32_t* mag, uint8_t* top, uint16_t* flags,
+                                                             double& e, bool& ok) {
   const __m128 scale = _mm_set1_ps(c_scale);
   const __m128d vinv = _mm_set1_pd(inv), vmax = _mm_set1_pd(max_u), zero = _mm_setzero_pd();
   const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7FFFFFFFFFFFFFFFll));
@@ -166,8 +171,8 @@ inline uint32_t quantise_row8_sse41(const float* c, float c_scale, double inv, d
 QuantiseRow8 quantise_row8_kernel(RowKernel kernel) {
   switch (kernel) {
     case RowKernel::kScalar: return quantise_row8_scalar;
-#if defined(__SSE4_1__)
-    case RowKernel::kSse41: return quantise_row8_sse41;
+#if defined(FWVR_QUANTISER_SIMD)
+    case RowKernel::kSse41: return __builtin_cpu_supports("sse4.1") ? quantise_row8_sse41 : nullptr;
     case RowKernel::kAvx2: return __builtin_cpu_supports("avx2") ? quantise_row8_avx2 : nullptr;
 #else
     default: return nullptr;
@@ -234,8 +239,10 @@ template <class Row8>
 #define FWVR_ROW_PASS c, n, c_scale, inv, max_u, block_stride, absu, mag, top, flags, block_top, error, ok
 
 uint32_t quantise_row_scalar(FWVR_ROW_ARGS) { return quantise_row_with(quantise_row8_scalar, FWVR_ROW_PASS); }
-#if defined(__SSE4_1__)
-uint32_t quantise_row_sse41(FWVR_ROW_ARGS) { return quantise_row_with(quantise_row8_sse41, FWVR_ROW_PASS); }
+#if defined(FWVR_QUANTISER_SIMD)
+[[gnu::target("sse4.1")]] uint32_t quantise_row_sse41(FWVR_ROW_ARGS) {
+  return quantise_row_with(quantise_row8_sse41, FWVR_ROW_PASS);
+}
 [[gnu::target("avx2")]] uint32_t quantise_row_avx2(FWVR_ROW_ARGS) {
   return quantise_row_with(quantise_row8_avx2, FWVR_ROW_PASS);
 }
@@ -249,7 +256,7 @@ QuantiseRow quantise_row_kernel(RowKernel kernel) {
   if (!quantise_row8_kernel(kernel)) return nullptr;
   switch (kernel) {
     case RowKernel::kScalar: return quantise_row_scalar;
-#if defined(__SSE4_1__)
+#if defined(FWVR_QUANTISER_SIMD)
     case RowKernel::kSse41: return quantise_row_sse41;
     case RowKernel::kAvx2: return quantise_row_avx2;
 #else
