@@ -253,6 +253,13 @@ inline uint64_t dilate_row(uint64_t row) { return (row | (row << 1) | (row >> 1)
 
 inline int lowest_bit(uint64_t m) { return __builtin_ctzll(m); }
 
+// The propagation pass's new candidates when coefficient k becomes
+// significant: its in-block neighbours after it in scan order (bits above k,
+// none for k = 63) that are valid and not yet significant.
+inline uint64_t later_candidates(int k, uint64_t valid, uint64_t sig) {
+  return dilate(1ull << k) & valid & ~sig & ~((2ull << k) - 1);
+}
+
 // The 4 x 4 quadrant (qr, qc) of an 8 x 8 mask, each bit doubled along both
 // axes into a whole 8 x 8 mask: a parent block's significance as seen by
 // the child block that covers that quadrant (child (r, c) has parent (r / 2, c / 2)).
@@ -747,8 +754,7 @@ class BitplaneCoder {
         Cursor t = c;
         became_significant(t, x, f, k);
         c = t;
-        const uint64_t later = ~((2ull << k) - 1);  // bits above k (none for k = 63)
-        const uint64_t add = dilate(1ull << k) & valid & ~x.sig & later;
+        const uint64_t add = later_candidates(k, valid, x.sig);
         cand |= add;
         visited |= add;
       }
@@ -762,8 +768,7 @@ class BitplaneCoder {
           Cursor t = c;
           became_significant(t, x, f, k);
           c = t;
-          const uint64_t later = ~((2ull << k) - 1);  // bits above k (none for k = 63)
-          const uint64_t add = dilate(1ull << k) & valid & ~x.sig & later;
+          const uint64_t add = later_candidates(k, valid, x.sig);
           cand |= add;
           visited |= add;
         }
