@@ -10,7 +10,8 @@
 // the rounded 16-bit image as a PGM; fwvr's pictures are mapped by the same
 // affine map (not rounded).
 //   fwvr_raw      int16 bands, stage by stage (server/quantiser.h)
-//   fwvr_coded    every packet end of the coded stream (CodingOptions{}: final_psnr_db 80)
+//   fwvr_coded    every packet end of the coded stream (CodingOptions{}: final_psnr_db 80);
+//                 for Haar also the stream without Haar prediction (wavelet haar-unpredicted_J3)
 //   jpeg2000      opj_compress -I -r R (9/7 irreversible, 5 levels), several R;
 //                 jpeg2000_lossless: opj_compress (5/3 reversible)
 //   htj2k         ojph_compress -qstep Q, several Q
@@ -34,7 +35,7 @@
 // of 256, 512), --no-codecs (fwvr only: no JPEG 2000, HTJ2K, JPEG XL),
 // --final-psnr DB (CodingOptions::final_psnr_db, 80), --old-form (the FWC2
 // form of before: CodingOptions::zero_block, packed_refinement and
-// one_estimator off).
+// one_estimator off), --no-haar-prediction (CodingOptions::haar_prediction off).
 
 #include <time.h>
 #include <unistd.h>
@@ -404,6 +405,21 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codec
       final_db = psnr16(ref, mapped(pic, map));
       row("fwvr_coded", wn, "est" + std::to_string(p.psnr_db), static_cast<double>(p.offset + p.length), final_db);
     }
+    // Haar: the same bands in the form before Haar prediction (kV6), for the
+    // comparison in the same run (rows of wavelet haar-unpredicted_J<J>).
+    if (w == Wavelet::kHaar && coding.haar_prediction) {
+      CodingOptions plain = coding;
+      plain.haar_prediction = false;
+      const EncodedView e6 = encode_view(bands, bank, plain);
+      BandDecoder d6(e6.layout);
+      ProgressiveImage img6(bank, J, FftEffort::kEstimate);
+      for (const CodedPacket& p : e6.packets) {
+        d6.feed(p.offset, e6.payload(p), p.steps);
+        d6.refine(img6);
+        row("fwvr_coded", "haar-unpredicted_J" + std::to_string(J), "est" + std::to_string(p.psnr_db),
+            static_cast<double>(p.offset + p.length), psnr16(ref, mapped(img6.image(), map)));
+      }
+    }
     // What the session codes for an interacting request with a 2 KB budget:
     // the prefix prefix_bytes_for(0, 2048) (server/coded_view.h).
     double encode_2k_ms = 1e300;
@@ -425,7 +441,7 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codec
 
 int run(int argc, char** argv) {
   std::string data = "../shared/data", prefix, tmp = fs::temp_directory_path().string();
-  bool quick = false, no_codecs = false, old_form = false;
+  bool quick = false, no_codecs = false, old_form = false, no_prediction = false;
   CodingOptions coding;
   std::vector<std::string> only_datasets;
   std::vector<int> only_sizes;
@@ -445,8 +461,10 @@ int run(int argc, char** argv) {
       ->check(CLI::Range(1.0, 200.0));
   app.add_flag("--old-form", old_form,
                "Coded: the FWC2 form of before (no zero-block cleanup, packed refinement or one estimator)");
+  app.add_flag("--no-haar-prediction", no_prediction, "Coded: Haar views without Haar prediction (the v6 form)");
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
   if (old_form) coding.zero_block = coding.packed_refinement = coding.one_estimator = false;
+  if (no_prediction) coding.haar_prediction = false;
 
   const auto path = [&](const char* name) { return prefix.empty() ? std::string() : prefix + name; };
   Csvs out{{path("coding_rd.csv"), "dataset,size,direction,method,wavelet,config,bytes,psnr_db"},

@@ -1,10 +1,12 @@
 #include "client/band_decoder.h"
 
 #include <algorithm>
+#include <array>
 #include <string>
 
 #include "client/fourier_wavelet_reconstruction.h"
 #include "client/progressive_image.h"
+#include "common/coding/haar_prediction.h"
 #include "common/coding/spatial_dwt.h"
 #include "common/error.h"
 
@@ -85,27 +87,95 @@ const FftPlan& BandDecoder::r2c_plan(int L) {
   return it->second;
 }
 
+void BandDecoder::current_approximation(float* out) const {
+  const int K = layout_.spatial_levels;
+  if (K == 0) return current(0, out);
+  // The Mallat layout filled from the current estimates, then the inverse DWT.
+  const int J = layout_.levels, LJ = layout_.size >> J;
+  std::vector<float> band;
+  for (int b = 0; b <= 3 * K; ++b) {
+    const coding::SpatialBandRect rect = coding::spatial_band_rect(LJ, layout_.bands[b].level - J, layout_.bands[b].kind);
+    band.resize(static_cast<size_t>(rect.size) * rect.size);
+    current(b, band.data());
+    for (int r = 0; r < rect.size; ++r)
+      std::copy_n(&band[static_cast<size_t>(r) * rect.size], rect.size, &out[static_cast<size_t>(rect.row + r) * LJ + rect.col]);
+  }
+  coding::spatial_dwt_inverse(out, LJ, K);
+}
+
+template <class SendChange>
+int BandDecoder::refine_predicted(SendChange& send_change) {
+  // The Haar details are the decoded ones less the prediction from the
+  // current approximation of their level (common/coding/haar_prediction.h),
+  // so a change of a coarser band changes every finer one: from the
+  // coarsest changed level on, every level's bands are handed on again.
+  auto& states = coder_.bands();
+  const int J = layout_.levels, M = layout_.size;
+  const size_t first = 1 + 3 * static_cast<size_t>(layout_.spatial_levels);  // A_J's coded bands
+  int top = 0;  // coarsest level with a change (0: none)
+  for (size_t b = 0; b < states.size(); ++b) {
+    if (!states[b].dirty) continue;
+    states[b].dirty = false;
+    top = std::max(top, b < first ? J + 1 : layout_.bands[b].level);
+  }
+  if (top == 0) return 0;
+  int changed = 0;
+  const int LJ = M >> J;
+  AlignedVector<float> a(static_cast<size_t>(LJ) * LJ), finer;
+  current_approximation(a.data());
+  std::vector<float> a_values;
+  if (top > J) a_values.assign(a.begin(), a.end());
+  std::array<AlignedVector<float>, 3> d;
+  for (int j = J; j >= layout_.finest_level; --j) {
+    const int L = M >> j;
+    // Layout band of (j, D1): after A_J's bands, three per level from J down.
+    const size_t b1 = first + 3 * static_cast<size_t>(J - j);
+    for (int k = 0; k < 3; ++k) {
+      d[k].resize(static_cast<size_t>(L) * L);
+      current(static_cast<int>(b1 + k), d[k].data());
+    }
+    coding::haar_predict_inverse(a.data(), d[0].data(), d[1].data(), d[2].data(), L);
+    if (j > layout_.finest_level) {
+      finer.resize(4 * static_cast<size_t>(L) * L);
+      coding::haar_synthesis(a.data(), d[0].data(), d[1].data(), d[2].data(), L, finer.data());
+    }
+    if (j <= top)
+      for (int k = 0; k < 3; ++k) changed += send_change(d[k], sent_[b1 + k], L, j, static_cast<BandKind>(k + 1), true);
+    a.swap(finer);
+  }
+  if (top > J) {
+    AlignedVector<float> approx(a_values.begin(), a_values.end());
+    changed += send_change(approx, sent_[0], LJ, J, BandKind::kApproximation, true);
+  }
+  return changed;
+}
+
 int BandDecoder::refine(const std::function<void(int, BandKind, const HalfSpectrum&)>& sink) {
   int changed = 0;
   // The change of an L x L band's spatial values since the last refine
   // (`last` becomes `values`), to the Fourier domain, into the sink.
-  auto send_change = [&](AlignedVector<float>& values, std::vector<float>& last, int L, int level, BandKind kind) {
+  // Returns 1, or 0 and hands nothing on where skip_same and no value changed.
+  auto send_change = [&](AlignedVector<float>& values, std::vector<float>& last, int L, int level, BandKind kind,
+                         bool skip_same = false) -> int {
+    bool any = !skip_same;
     for (size_t i = 0; i < values.size(); ++i) {
       const float now = values[i];
       values[i] = now - last[i];
+      any |= values[i] != 0.f;
       last[i] = now;
     }
+    if (!any) return 0;
     HalfSpectrum change(L);
     r2c_plan(L).execute_r2c(values.data(), change.data());
     sink(level, kind, change);
-    ++changed;
+    return 1;
   };
   auto& states = coder_.bands();
   size_t first = 0;
   const int K = layout_.spatial_levels;
+  if (layout_.haar_prediction) return refine_predicted(send_change);
   if (K > 0) {
-    // A_J from its spatial bands (common/coding/spatial_dwt.h): the Mallat
-    // layout filled from the current estimates, the inverse DWT, then the
+    // A_J from its spatial bands (common/coding/spatial_dwt.h), then the
     // change since the last refine as for any band.
     first = 1 + 3 * static_cast<size_t>(K);
     bool dirty = false;
@@ -113,18 +183,8 @@ int BandDecoder::refine(const std::function<void(int, BandKind, const HalfSpectr
     if (dirty) {
       const int J = layout_.levels, LJ = layout_.size >> J;
       AlignedVector<float> a(static_cast<size_t>(LJ) * LJ);
-      std::vector<float> band;
-      for (size_t b = 0; b < first; ++b) {
-        const coding::SpatialBandRect rect =
-            coding::spatial_band_rect(LJ, layout_.bands[b].level - J, layout_.bands[b].kind);
-        band.resize(static_cast<size_t>(rect.size) * rect.size);
-        current(static_cast<int>(b), band.data());
-        for (int r = 0; r < rect.size; ++r)
-          std::copy_n(&band[static_cast<size_t>(r) * rect.size], rect.size,
-                      &a[static_cast<size_t>(rect.row + r) * LJ + rect.col]);
-      }
-      coding::spatial_dwt_inverse(a.data(), LJ, K);
-      send_change(a, sent_[0], LJ, J, BandKind::kApproximation);
+      current_approximation(a.data());
+      changed += send_change(a, sent_[0], LJ, J, BandKind::kApproximation);
     }
   }
   for (size_t b = first; b < states.size(); ++b) {
@@ -133,7 +193,7 @@ int BandDecoder::refine(const std::function<void(int, BandKind, const HalfSpectr
     const int L = layout_.bands[b].size;
     AlignedVector<float> delta(static_cast<size_t>(L) * L);
     current(static_cast<int>(b), delta.data());
-    send_change(delta, sent_[b], L, layout_.bands[b].level, layout_.bands[b].kind);
+    changed += send_change(delta, sent_[b], L, layout_.bands[b].level, layout_.bands[b].kind);
   }
   return changed;
 }

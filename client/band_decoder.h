@@ -67,6 +67,11 @@ class BandDecoder {
 
  private:
   void current(int band, float* out) const;
+  // A_J's current estimate (L_J^2, row-major): band 0, or the inverse spatial DWT of its K levels.
+  void current_approximation(float* out) const;
+  // refine() of a layout with Haar prediction (common/coding/haar_prediction.h).
+  template <class SendChange>
+  int refine_predicted(SendChange& send_change);
   const FftPlan& r2c_plan(int L);
 
   coding::CodedLayout layout_;  // before coder_, which keeps a reference

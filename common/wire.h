@@ -45,16 +45,20 @@ namespace fwvr {
 // the layout's option bits 1-3 (zero-block cleanup, packed refinement, one
 // estimator: 0.60x the encode's instructions, docs/coding.md), the default
 // form; a version 3-5 client gets the form without them, which its decoder
-// reads (server/coded_view.h, CoderForm).
+// reads (server/coded_view.h, CoderForm). 7: a Haar view's coded details
+// may travel less their prediction from the level's approximation (layout
+// option bit 4, common/coding/haar_prediction.h), the default form; a
+// version 3-6 client gets its form.
 // fwvr-server's TCP port, and the clients', unless --port says otherwise.
 inline constexpr uint16_t kDefaultPort = 7341;
-inline constexpr uint32_t kProtocolVersion = 6;
+inline constexpr uint32_t kProtocolVersion = 7;
 inline constexpr uint32_t kMinProtocolVersion = 1;
 inline constexpr uint32_t kFirstChunkedVersion = 2;
 inline constexpr uint32_t kFirstCodedVersion = 3;
 inline constexpr uint32_t kFirstCdf97DefaultVersion = 4;
 inline constexpr uint32_t kFirstStreamedVersion = 5;
 inline constexpr uint32_t kFirstFastCoderVersion = 6;
+inline constexpr uint32_t kFirstHaarPredictionVersion = 7;
 
 // Client -> server frames are small (the largest, a ViewRequest, is ~100 bytes).
 inline constexpr size_t kMaxClientFrameBytes = 64 * 1024;

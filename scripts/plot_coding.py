@@ -64,7 +64,7 @@ def main(d):
     views = curves(rows)
     datasets = sorted({k[0] for k in views})
     styles = {"jpeg2000": ("k", "-", "o"), "htj2k": ("tab:gray", "--", "s"), "jpegxl": ("tab:purple", ":", "^")}
-    wcol = {"haar": "tab:red", "spline2": "tab:orange", "cdf97": "tab:blue"}
+    wcol = {"haar": "tab:red", "haar-unpredicted": "tab:pink", "spline2": "tab:orange", "cdf97": "tab:blue"}
     for ds in datasets:
         keys = sorted(k for k in views if k[0] == ds and k[2] == "oblique")
         if not keys:
@@ -79,7 +79,10 @@ def main(d):
                     ax.plot(xs, ys, color=c, linestyle=ls, marker=m, ms=3, label=label)
                 elif label.startswith("fwvr_coded"):
                     w = label.split("_")[2]
-                    ax.plot(xs, ys, color=wcol[w], linewidth=1.6, label=label)
+                    # (the Haar stream without prediction, for comparison: thinner, dotted)
+                    plain = w.endswith("-unpredicted")
+                    ax.plot(xs, ys, color=wcol[w], linewidth=0.9 if plain else 1.6,
+                            linestyle=":" if plain else "-", label=label)
                 elif label.startswith("fwvr_raw"):
                     w = label.split("_")[2]
                     ax.plot(xs, ys, color=wcol[w], linestyle="--", marker="x", ms=5, linewidth=0.8, label=label)

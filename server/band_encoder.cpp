@@ -1,6 +1,7 @@
 #include "server/band_encoder.h"
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <chrono>
 #include <cmath>
@@ -9,6 +10,7 @@
 #include <string>
 
 #include "common/coding/bitplane_coder.h"
+#include "common/coding/haar_prediction.h"
 #include "common/coding/spatial_dwt.h"
 #include "common/error.h"
 #include "common/fft.h"
@@ -140,7 +142,14 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
   const size_t ext = 3 * static_cast<size_t>(K);
   // Every Fourier band, coded or not (the uncoded fine ones count in the error).
   const std::vector<coding::CodedBandInfo> all = coding::coded_band_order(M, J, 1);
-  const std::vector<double> gains = coding::band_gains(bank, J, all);
+  std::vector<double> gains = coding::band_gains(bank, J, all);
+  layout.haar_prediction = o.haar_prediction && bands.wavelet == Wavelet::kHaar;
+  if (layout.haar_prediction) {
+    // The coded levels' units move the predicted details too (common/coding/haar_prediction.h).
+    const std::vector<double> predicted = coding::haar_predicted_gains(M, J, o.finest_level, all);
+    for (size_t b = 0; b < all.size(); ++b)
+      if (all[b].level >= o.finest_level) gains[b] = predicted[b];
+  }
 
   for (size_t b = 0; b < all.size(); ++b) {
     const HalfSpectrum& x = band_of(bands, all[b].level, all[b].kind);
@@ -210,6 +219,26 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
     approx_dwt = approx;
     coding::spatial_dwt_forward(approx_dwt.data(), LJ, K);
   }
+  // Haar prediction: the coded detail bands' spatial coefficients less their
+  // prediction, level J first (A_J is the approximation above; each level's
+  // Haar synthesis gives the next finer one's before its details change).
+  // predicted[j - 1][kind - 1], j >= finest_level.
+  std::vector<std::array<std::vector<float>, 3>> predicted;
+  if (layout.haar_prediction) {
+    predicted.resize(J);
+    std::vector<float> a = approx, finer;
+    for (int j = J; j >= o.finest_level && j >= 1; --j) {
+      std::array<std::vector<float>, 3>& d = predicted[j - 1];
+      for (int k = 0; k < 3; ++k) spatial_coefficients(band_of(bands, j, static_cast<BandKind>(k + 1)), d[k]);
+      const int L = M >> j;
+      if (j > o.finest_level) {
+        finer.resize(4 * static_cast<size_t>(L) * L);
+        coding::haar_synthesis(a.data(), d[0].data(), d[1].data(), d[2].data(), L, finer.data());
+      }
+      coding::haar_predict_forward(a.data(), d[0].data(), d[1].data(), d[2].data(), L);
+      a.swap(finer);
+    }
+  }
   static_assert(coding::kBlockSide == 8, "the row kernels (server/quantiser.h) take blocks of 8 columns");
   constexpr size_t kBlockCoefs = coding::kBlockSide * coding::kBlockSide;
   const QuantiseRow quantise_row = quantise_row_kernel(best_row_kernel());
@@ -220,7 +249,9 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
     // instead of in a pass of its own.
     const float* c = nullptr;
     float c_scale = 1.f;
-    if (b > ext) {
+    if (b > ext && layout.haar_prediction) {
+      c = predicted[all[b - ext].level - 1][static_cast<int>(all[b - ext].kind) - 1].data();
+    } else if (b > ext) {
       const HalfSpectrum& x = band_of(bands, all[b - ext].level, all[b - ext].kind);
       c = spatial_unscaled(x);
       c_scale = unscaled_factor(x.size());

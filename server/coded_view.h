@@ -41,8 +41,11 @@ uint64_t prefix_bytes_for(uint64_t held_bytes, uint64_t byte_budget);
 // zero-block cleanup, packed refinement and one estimator (bits 1-3): the same
 // coefficients after every step, about 0.6x the encode's instructions and
 // 0.99-1.015x the bytes (docs/coding.md); a client built before them refuses
-// the bits, so only a version-6 client gets it.
-enum class CoderForm { kV3, kV6 };
+// the bits, so only a version-6 client gets it. kV7 adds Haar prediction
+// (bit 4, Haar views only; common/coding/haar_prediction.h): 0.5-0.7x kV6's
+// bytes for a Haar view (docs/coding.md); a version-7 client gets it. Views
+// of the other wavelets have kV6's bytes in kV7 (under another stream key).
+enum class CoderForm { kV3, kV6, kV7 };
 CoderForm coder_form(uint32_t protocol_version);
 
 // Name and version of a form's coder (ViewHeader.coder, and part of the

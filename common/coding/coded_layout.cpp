@@ -16,7 +16,9 @@ constexpr unsigned kOptionLazy = 1;
 constexpr unsigned kOptionZeroBlock = 2;
 constexpr unsigned kOptionPacked = 4;
 constexpr unsigned kOptionOneEstimator = 8;
-constexpr unsigned kKnownOptions = kOptionLazy | kOptionZeroBlock | kOptionPacked | kOptionOneEstimator;
+constexpr unsigned kOptionHaarPrediction = 16;
+constexpr unsigned kKnownOptions =
+    kOptionLazy | kOptionZeroBlock | kOptionPacked | kOptionOneEstimator | kOptionHaarPrediction;
 
 void put_u8(std::vector<uint8_t>& out, unsigned v) { out.push_back(static_cast<uint8_t>(v)); }
 void put_u16(std::vector<uint8_t>& out, unsigned v) {
@@ -98,6 +100,7 @@ void validate_layout(const CodedLayout& l) {
   require(std::isfinite(l.image_range) && l.image_range >= 0.f,
           "coded view: image range is not a finite number >= 0");
   require(!l.packed_refinement || l.lazy_refinement, "coded view: packed refinement without lazy refinement");
+  require(!l.haar_prediction || l.wavelet == Wavelet::kHaar, "coded view: Haar prediction on a view of another wavelet");
   require(l.spatial_levels >= 0 && l.spatial_levels <= kMaxSpatialLevels,
           "coded view: " + std::to_string(l.spatial_levels) + " spatial levels, at most " +
               std::to_string(kMaxSpatialLevels));
@@ -127,7 +130,8 @@ std::vector<uint8_t> serialise_layout(const CodedLayout& l) {
   put_u8(out, static_cast<unsigned>(l.finest_level));
   put_u8(out, static_cast<unsigned>(l.planes));
   put_u8(out, (l.lazy_refinement ? kOptionLazy : 0u) | (l.zero_block ? kOptionZeroBlock : 0u) |
-                 (l.packed_refinement ? kOptionPacked : 0u) | (l.one_estimator ? kOptionOneEstimator : 0u));
+                 (l.packed_refinement ? kOptionPacked : 0u) | (l.one_estimator ? kOptionOneEstimator : 0u) |
+                 (l.haar_prediction ? kOptionHaarPrediction : 0u));
   put_u8(out, static_cast<unsigned>(l.spatial_levels));
   put_f32(out, l.delta);
   put_f32(out, l.image_range);
@@ -156,6 +160,7 @@ CodedLayout parse_layout(std::span<const uint8_t> bytes, size_t* consumed) {
     l.zero_block = (options & kOptionZeroBlock) != 0;
     l.packed_refinement = (options & kOptionPacked) != 0;
     l.one_estimator = (options & kOptionOneEstimator) != 0;
+    l.haar_prediction = (options & kOptionHaarPrediction) != 0;
     l.spatial_levels = static_cast<int>(in.u8());
     require(l.spatial_levels <= kMaxSpatialLevels, "coded view: " + std::to_string(l.spatial_levels) +
                                                        " spatial levels, at most " + std::to_string(kMaxSpatialLevels));

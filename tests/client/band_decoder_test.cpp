@@ -38,6 +38,7 @@ std::vector<CodingOptions> stream_forms() {
     o.zero_block = f == 0 || f == 3 || f == 4 || f == 5;
     o.packed_refinement = f == 0 || f == 2;
     o.one_estimator = f == 0 || f == 3;
+    o.haar_prediction = f != 1 && f != 5;  // (Haar views only; the FWC2 form of before has none)
     forms.push_back(o);
   }
   return forms;
@@ -45,7 +46,8 @@ std::vector<CodingOptions> stream_forms() {
 
 std::string form_name(const CodingOptions& o) {
   return std::string(o.lazy_refinement ? "lazy" : "adaptive") + (o.zero_block ? " zero-block" : "") +
-         (o.packed_refinement && o.lazy_refinement ? " packed" : "") + (o.one_estimator ? " one-estimator" : "");
+         (o.packed_refinement && o.lazy_refinement ? " packed" : "") + (o.one_estimator ? " one-estimator" : "") +
+         (o.haar_prediction ? " haar-prediction" : "");
 }
 
 }  // namespace
@@ -63,6 +65,7 @@ TEST_CASE("band decoder: every packet boundary decodes, and the error never grow
     REQUIRE(header.zero_block == form.zero_block);
     REQUIRE(header.packed_refinement == (form.packed_refinement && form.lazy_refinement));
     REQUIRE(header.one_estimator == form.one_estimator);
+    REQUIRE(header.haar_prediction == (form.haar_prediction && w == Wavelet::kHaar));
     const Image ref = testing::exact_image(view, bank, J);
     BandDecoder d(header);
     ProgressiveImage img(bank, J);
@@ -295,6 +298,8 @@ TEST_CASE("band decoder: every stream form of a view decodes to the same coeffic
     REQUIRE_FALSE(old.layout.packed_refinement);
     REQUIRE_FALSE(old.layout.one_estimator);
     for (const CodingOptions& form : forms) {
+      // Haar prediction codes other coefficients (the predicted details).
+      if (w == Wavelet::kHaar && form.haar_prediction) continue;
       const EncodedView e = encode_view(view.bands, bank, form);
       REQUIRE(e.layout.total_steps() == old.layout.total_steps());
       INFO(form_name(form) << " " << wavelet_name(w) << ": " << e.stream.size() << " bytes, FWC2 lazy "

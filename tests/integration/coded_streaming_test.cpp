@@ -186,6 +186,50 @@ TEST_CASE("a version 3-5 client gets the coded form it decodes, a version-6 clie
   CHECK(p >= 120);
 }
 
+TEST_CASE("a version-6 client gets a Haar view without Haar prediction, a version-7 client with it",
+          "[coded][compat]") {
+  // server/coded_view.h CoderForm::kV7: layout option bit 4 on Haar views
+  // only; a version-6 decoder refuses the bit. The two streams code other
+  // coefficients (the predicted details), so their pictures agree to the
+  // final quantisation, not to float rounding: both end near the 80 dB
+  // step of the image's range (the pair measured at 76 dB of each other;
+  // allowed 65 dB), the predicted one in fewer bytes.
+  Server s;
+  std::map<uint32_t, Recorded> got;
+  for (const uint32_t version : {kFirstFastCoderVersion, kFirstHaarPredictionVersion}) {
+    StreamClientOptions o = s.client();
+    o.max_version = version;
+    StreamClient c(o);
+    c.connect();
+    REQUIRE(c.server_hello().version() == version);
+    c.open_dataset("phantom");
+    got[version] = record(c, c.request_view(view({1, 0.3, 0.2}, 64, 3, "haar")));
+    const v1::ViewHeader& h = got[version].summary.header;
+    REQUIRE(h.coding() == v1::CODING_EMBEDDED);
+    const std::string& l = h.layout();
+    const coding::CodedLayout layout =
+        coding::parse_layout(std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(l.data()), l.size()));
+    INFO("version " << version << ", coder " << h.coder());
+    const bool v7 = version >= kFirstHaarPredictionVersion;
+    CHECK(layout.wavelet == Wavelet::kHaar);
+    CHECK(layout.zero_block);
+    CHECK(layout.haar_prediction == v7);
+    CHECK(h.coder() == coder_name(v7 ? CoderForm::kV7 : CoderForm::kV6));
+    CHECK(got[version].summary.done.stop() == v1::STOP_END);
+  }
+  const v1::ViewHeader& h6 = got[kFirstFastCoderVersion].summary.header;
+  const v1::ViewHeader& h7 = got[kFirstHaarPredictionVersion].summary.header;
+  CHECK(h6.stream_key() != h7.stream_key());
+  INFO("stream bytes: v6 " << h6.stream_bytes() << ", v7 " << h7.stream_bytes());
+  CHECK(h7.stream_bytes() < h6.stream_bytes());
+  const Image& a = got[kFirstFastCoderVersion].summary.final_image;
+  const Image& b = got[kFirstHaarPredictionVersion].summary.final_image;
+  REQUIRE(a.width == b.width);
+  const double p = psnr(b, a);
+  INFO("version 6 against version 7 picture: " << p << " dB");
+  CHECK(p >= 65);
+}
+
 TEST_CASE("raw mode and a version-2 client still work against the v3 server", "[coded][compat]") {
   Server s;
   const ViewParams p = view({1, 0.3, 0.2}, 64, 2);

@@ -2,7 +2,7 @@
 // the next request of a drag queues behind the current interacting view
 // instead of superseding it, so the round trip overlaps that view's last
 // bytes. On a 128 kbit/s link each view's frames are still in the server's
-// queue when the next request arrives (8000 bytes of budget = 0.5 s of line,
+// queue when the next request arrives (5000 bytes of budget = 0.31 s of line,
 // the request arrives 25 ms after the header left), which is what makes the
 // difference between keeping and dropping them visible. No time is bounded.
 
@@ -86,13 +86,13 @@ TEST_CASE("pipelined interacting requests at 128 kbit/s queue behind the current
   StreamClient c(s.client());
   c.connect();
   c.open_dataset("phantom");
-  const uint64_t first = c.request_view(interacting({1, 0.3, 0.2}, 8000));
+  const uint64_t first = c.request_view(interacting({1, 0.3, 0.2}, 5000));
   wait_header(c, first);
   // Neither the rate nor the round trip is measured yet: wait for the view.
   CHECK_FALSE(c.next_view_due());
 
   SECTION("pipelined: the first view completes, then the second follows") {
-    ViewParams next = interacting({1, 0.35, 0.2}, 8000);
+    ViewParams next = interacting({1, 0.35, 0.2}, 5000);
     next.pipelined = true;
     const uint64_t second = c.request_view(next);
     CHECK_FALSE(c.next_view_due());  // one request ahead at most
@@ -122,7 +122,7 @@ TEST_CASE("pipelined interacting requests at 128 kbit/s queue behind the current
   }
 
   SECTION("not pipelined: the second request supersedes, the first view never completes") {
-    const uint64_t second = c.request_view(interacting({1, 0.35, 0.2}, 8000));
+    const uint64_t second = c.request_view(interacting({1, 0.35, 0.2}, 5000));
     const Seen seen = receive_until(c, second);
     CHECK_FALSE(seen.done.count(first));
     CHECK_FALSE(seen.last_pictures.count(first));
@@ -249,11 +249,11 @@ TEST_CASE("at 128 kbit/s next_view_due turns true near the end of a view, not at
   for (double y : {0.3, 0.32}) c.render(interacting({1, y, 0.2}, 4000));
   REQUIRE(c.measured_bytes_per_second() > 0);
   REQUIRE(c.measured_round_trip_ms() > 0);
-  // 8000 bytes: ~0.5 s of this line, many round trips. Right after the
+  // 5000 bytes: ~0.31 s of this line, many round trips. Right after the
   // header the view is not due; after the packet before its last, whose
   // remaining <= 600 bytes take < 40 ms, well under the ~60 ms round trip
   // (25 ms each way plus the server's work), it is, before the view ends.
-  const uint64_t id = c.request_view(interacting({1, 0.34, 0.2}, 8000));
+  const uint64_t id = c.request_view(interacting({1, 0.34, 0.2}, 5000));
   bool header = false, due_at_header = true, due_before_end = false, ended = false;
   for (int i = 0; i < 400 && !ended; ++i) {
     auto m = c.poll(50ms, [&](const StageEvent& e) {
