@@ -134,6 +134,27 @@ TEST_CASE("coded views: whole stream close to the direct picture and PSNR estima
   }
 }
 
+namespace {
+
+// The phantom's coded 64^2 view (1, 0.3, 0.2) of `wavelet` at J, for a
+// client of protocol `version`; `layout` gets its parsed header.
+Recorded coded_view_at_version(Server& s, uint32_t version, const char* wavelet, int J, coding::CodedLayout& layout) {
+  StreamClientOptions o = s.client();
+  o.max_version = version;
+  StreamClient c(o);
+  c.connect();
+  REQUIRE(c.server_hello().version() == version);
+  c.open_dataset("phantom");
+  Recorded r = record(c, c.request_view(view({1, 0.3, 0.2}, 64, J, wavelet)));
+  const v1::ViewHeader& h = r.summary.header;
+  REQUIRE(h.coding() == v1::CODING_EMBEDDED);
+  const std::string& l = h.layout();
+  layout = coding::parse_layout(std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(l.data()), l.size()));
+  return r;
+}
+
+}  // namespace
+
 TEST_CASE("a version 3-5 client gets the coded form it decodes, a version-6 client the default form",
           "[coded][compat]") {
   // server/coded_view.h CoderForm: option bits 1-3 (zero-block cleanup,
@@ -146,18 +167,9 @@ TEST_CASE("a version 3-5 client gets the coded form it decodes, a version-6 clie
   Server s;
   std::map<uint32_t, Recorded> got;
   for (const uint32_t version : {3u, 5u, kFirstFastCoderVersion}) {
-    StreamClientOptions o = s.client();
-    o.max_version = version;
-    StreamClient c(o);
-    c.connect();
-    REQUIRE(c.server_hello().version() == version);
-    c.open_dataset("phantom");
-    got[version] = record(c, c.request_view(view({1, 0.3, 0.2}, 64, 2, "cdf97")));
+    coding::CodedLayout layout;
+    got[version] = coded_view_at_version(s, version, "cdf97", 2, layout);
     const v1::ViewHeader& h = got[version].summary.header;
-    REQUIRE(h.coding() == v1::CODING_EMBEDDED);
-    const std::string& l = h.layout();
-    const coding::CodedLayout layout =
-        coding::parse_layout(std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(l.data()), l.size()));
     INFO("version " << version << ", coder " << h.coder());
     const bool v6 = version >= kFirstFastCoderVersion;
     CHECK(layout.lazy_refinement);
@@ -197,18 +209,9 @@ TEST_CASE("a version-6 client gets a Haar view without Haar prediction, a versio
   Server s;
   std::map<uint32_t, Recorded> got;
   for (const uint32_t version : {kFirstFastCoderVersion, kFirstHaarPredictionVersion}) {
-    StreamClientOptions o = s.client();
-    o.max_version = version;
-    StreamClient c(o);
-    c.connect();
-    REQUIRE(c.server_hello().version() == version);
-    c.open_dataset("phantom");
-    got[version] = record(c, c.request_view(view({1, 0.3, 0.2}, 64, 3, "haar")));
+    coding::CodedLayout layout;
+    got[version] = coded_view_at_version(s, version, "haar", 3, layout);
     const v1::ViewHeader& h = got[version].summary.header;
-    REQUIRE(h.coding() == v1::CODING_EMBEDDED);
-    const std::string& l = h.layout();
-    const coding::CodedLayout layout =
-        coding::parse_layout(std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(l.data()), l.size()));
     INFO("version " << version << ", coder " << h.coder());
     const bool v7 = version >= kFirstHaarPredictionVersion;
     CHECK(layout.wavelet == Wavelet::kHaar);
