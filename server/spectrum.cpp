@@ -162,7 +162,8 @@ int slab_depth(int pz) {
 //     into a column-major buffer (slab_depth), c2c along z there, and
 //     copied back with each row's ghost columns from its mirrored row
 //     (-kz, -ky), which lies in the other slab's buffer, measuring on the
-//     way the component range two-byte storage needs.
+//     way the component range int16 storage needs, and for half storage
+//     encoding each finished row into the store.
 // Against FFTW's 3-D r2c on the whole padded grid this skips the x
 // transforms of the (1 - (N/P)^2) zero rows and the y transforms of the
 // (1 - N/P) zero planes, and walks the array twice instead of the pad's
@@ -181,14 +182,18 @@ struct PrunedR2c {
 // x and y transforms, on an array that is zero (HugeFill::kZero): only the
 // voxels are written; every page is first touched here by a write (the
 // zero rows and planes by touch_pages), in parallel.
+// With `l1` set, also sum |value| over every written (weighted) value, in a
+// fixed order (per plane, then over the planes): the bound of every |F(k)|
+// that half storage's scale takes (Spectrum::build).
 void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>, 3>& w, const std::array<int, 3>& P,
-                      int row, const PrunedR2c& fft, cfloat* grid, int threads) {
+                      int row, const PrunedR2c& fft, cfloat* grid, int threads, double* l1 = nullptr) {
   const auto& N = volume.dims;
   const int px = P[0], py = P[1], pz = P[2];
   const int L = StoredSpectrum::kGhostLeft;
   const int hx = N[0] / 2, right = N[0] - hx;
   const bool weighted = !w[0].empty();
   const size_t plane = static_cast<size_t>(py) * row;
+  std::vector<double> plane_l1(l1 ? pz : 0, 0.0);
   for_each_index(pz, threads, 0, [&](int z, cfloat*) {
     cfloat* pl = grid + z * plane;
     const int k = source_index(z, N[2], pz);
@@ -215,10 +220,20 @@ void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>,
         for (int x = 0; x < right; ++x) r[x] = src[hx + x] * (wyz * wx[x]);
         for (int x = px - hx; x < px; ++x) r[x] = src[x - (px - hx)] * (wyz * wx[x]);
       }
+      if (l1) {
+        double a = 0;
+        for (int x = 0; x < right; ++x) a += std::fabs(r[x]);
+        for (int x = px - hx; x < px; ++x) a += std::fabs(r[x]);
+        plane_l1[z] += a;
+      }
       fft.x.execute_r2c(r, line + L);
     }
     fft.y.execute_c2c(pl + L, pl + L);
   });
+  if (l1) {
+    *l1 = 0;
+    for (double a : plane_l1) *l1 += a;
+  }
 }
 
 // GCC 12's avx512fintrin.h initialises its "undefined" pass-through
@@ -350,6 +365,24 @@ void transpose_block(const cfloat* s, size_t s_step, cfloat* d, size_t d_step, i
     for (int i = 0; i < m; ++i) d[j * d_step + i] = s[i * s_step + j];
 }
 
+// Row (ky, kz) of the finished float array, `src` at its kx = 0, ghost
+// columns included (they are conjugates in float, so each ghost gets the
+// bits encode(conj F) gives), encoded into `stored`. Returns what the
+// encoding lost there, sum |decode(encode(F)) - F|^2 with the interior kx
+// counted twice (they stand for F(k) and F(-k)) and kx = 0 and, even P_x,
+// kx = P_x/2 once (SpectrumRange's norm2 counts the same way).
+double encode_row_counted(StoredSpectrum& stored, const cfloat* src, int row, int px, int ky, int kz) {
+  const int L = StoredSpectrum::kGhostLeft, hw = px / 2 + 1;
+  const size_t e = stored.element(0, ky, kz);
+  stored.encode_row(e - L, src - L, L);
+  const double row_lost = stored.encode_row(e, src, hw);
+  stored.encode_row(e + hw, src + hw, row - L - hw);
+  auto err = [&](int kx) {
+    return std::norm(std::complex<double>(stored.decode(e + kx)) - std::complex<double>(src[kx]));
+  };
+  return 2 * row_lost - err(0) - (px % 2 == 0 ? err(hw - 1) : 0.0);
+}
+
 // Pass B: the z transforms, the ghost columns (step 5's symmetric part:
 // F(-g) and F(P_x/2 + g) from Hermitian symmetry, in the FFT's array) and,
 // when `range` is set, the component range of the interior. Ghosts that wrap
@@ -357,8 +390,12 @@ void transpose_block(const cfloat* s, size_t s_step, cfloat* d, size_t d_step, i
 // A slab (P_z rows of P_x/2 + 1 elements, 450 KB at P = 320) is transformed
 // in a per-thread buffer: the pair's two buffers stay in L2 from the copy in
 // to the copy back, which reads and writes every row once, in order.
+// With `store` set (and `range`, for norm2), every row is also encoded
+// into it, ghosts and all, once finished, while it is in cache (what
+// encode_rows does in a pass of its own), and *lost gets the encoding's
+// squared error summed as encode_rows sums it.
 void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2c& fft, cfloat* grid, int threads,
-                            SpectrumRange* range) {
+                            SpectrumRange* range, StoredSpectrum* store = nullptr, double* lost = nullptr) {
   const int px = P[0], py = P[1], pz = P[2];
   const int L = StoredSpectrum::kGhostLeft, hw = px / 2 + 1;
   const int right_ghosts = row - L - hw;
@@ -368,7 +405,7 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
   auto row_at = [&](int kz, int ky) { return grid + (static_cast<size_t>(kz) * py + ky) * row + L; };
   std::mutex mu;
   float lo_all = std::numeric_limits<float>::max(), hi_all = -lo_all;
-  double norm2_all = 0;
+  double norm2_all = 0, lost_all = 0;
   const size_t zstep = static_cast<size_t>(py) * row;  // from row (kz, ky) to (kz + 1, ky)
   const bool avx = cpu_has_avx();
   // Work items: ky in [0, P_y/2] with its mirror P_y - ky (ky = 0 and, even
@@ -385,7 +422,7 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
       fft.z.execute_c2c(buf, buf);
     }
     float lo = std::numeric_limits<float>::max(), hi = -lo;
-    double norm2 = 0;
+    double norm2 = 0, pair_lost = 0;
     for (int s = 0; s < n_slabs; ++s) {
       const int ky = slabs[s];
       const cfloat* buf = buffers + s * slab;
@@ -408,6 +445,7 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
             norm2 += 2 * row_norm2 - std::norm(std::complex<double>(own[0])) -
                      (px % 2 == 0 ? std::norm(std::complex<double>(own[hw - 1])) : 0.0);
           }
+          if (store) pair_lost += encode_row_counted(*store, own, row, px, ky, kz0 + i);
         }
       }
     }
@@ -416,9 +454,11 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
       lo_all = std::min(lo_all, lo);
       hi_all = std::max(hi_all, hi);
       norm2_all += norm2;
+      lost_all += pair_lost;
     }
   });
   if (range) *range = {lo_all, hi_all, norm2_all};
+  if (lost) *lost = lost_all;
 }
 
 // The ghost columns of tiny P_x (some wrap back into [0, P_x/2]), from the
@@ -443,33 +483,22 @@ void fill_wrapped_ghosts(const std::array<int, 3>& P, int row, cfloat* grid) {
     }
 }
 
-// Step 5 for two-byte storage: every row of the finished float array, ghost
-// columns included (they are conjugates in float, so each ghost gets the
-// bits encode(conj F) gives), encoded into `stored` in one pass. Returns
-// what the encoding lost, sqrt(sum |decode(encode(F)) - F|^2 / norm2)
-// over the full spectrum (interior kx counted twice: they stand for F(k)
-// and F(-k)), norm2 = sum |F|^2 the same way (SpectrumRange).
+// Step 5 for int16 storage (and half for tiny P_x): every row of the
+// finished float array encoded into `stored` in one pass
+// (encode_row_counted). Returns what the encoding lost,
+// sqrt(sum |decode(encode(F)) - F|^2 / norm2) over the full spectrum,
+// norm2 = sum |F|^2 counted the same way (SpectrumRange).
 double encode_rows(const cfloat* grid, int row, const std::array<int, 3>& P, double norm2, StoredSpectrum& stored,
                    int threads) {
   const int px = P[0], py = P[1], pz = P[2];
-  const int L = StoredSpectrum::kGhostLeft, hw = px / 2 + 1;
+  const int L = StoredSpectrum::kGhostLeft;
   std::mutex mu;
   double lost = 0;
   parallel_for(0, pz, [&](int lo, int hi) {
     double l = 0;
     for (int kz = lo; kz < hi; ++kz)
-      for (int ky = 0; ky < py; ++ky) {
-        const size_t e = stored.element(0, ky, kz);
-        const cfloat* src = grid + (static_cast<size_t>(kz) * py + ky) * row + L;
-        stored.encode_row(e - L, src - L, L);
-        const double row_lost = stored.encode_row(e, src, hw);
-        stored.encode_row(e + hw, src + hw, row - L - hw);
-        // Interior kx twice; kx = 0 and (even P_x) kx = P_x / 2 once.
-        auto err = [&](int kx) {
-          return std::norm(std::complex<double>(stored.decode(e + kx)) - std::complex<double>(src[kx]));
-        };
-        l += 2 * row_lost - err(0) - (px % 2 == 0 ? err(hw - 1) : 0.0);
-      }
+      for (int ky = 0; ky < py; ++ky)
+        l += encode_row_counted(stored, grid + (static_cast<size_t>(kz) * py + ky) * row + L, row, px, ky, kz);
     std::lock_guard<std::mutex> lock(mu);
     lost += l;
   }, threads);
@@ -616,7 +645,19 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   auto t0 = Clock::now();
   HugeArray<float> array(2 * elements, HugeFill::kZero);
   cfloat* grid = reinterpret_cast<cfloat*>(array.data());
-  pad_transform_xy(volume, axis_weights(m->options.kernel, m->dims, P), P, row, fft, grid, threads);
+  // Half storage is encoded in pass B, each row once finished, where pass B
+  // fills every ghost (all but tiny P_x). Its scale needs a bound of every
+  // component before the transform: |F(k)| <= sum |f w| over the weighted
+  // padded volume (the triangle inequality; equal at k = 0 for a nonnegative
+  // volume and weight, so the scale is the one the measured range gives
+  // there, and larger, never overflowing, otherwise). int16's map needs the
+  // measured range (a bound would cost it up to a bit), so it keeps its pass.
+  const int hw = P[0] / 2 + 1;
+  const bool fused_half = options.storage == SpectrumStorage::kHalf &&
+                          P[0] / 2 + std::max(StoredSpectrum::kGhostLeft, row - StoredSpectrum::kGhostLeft - hw) < P[0];
+  double l1 = 0;
+  pad_transform_xy(volume, axis_weights(m->options.kernel, m->dims, P), P, row, fft, grid, threads,
+                   fused_half ? &l1 : nullptr);
   st.pad_ms = ms_since(t0);
 
   // Step 4's z transforms with the ghost columns (pass B).
@@ -624,16 +665,24 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   t0 = Clock::now();
   const bool in_place = options.storage == SpectrumStorage::kFloat32;
   SpectrumRange range;
-  transform_z_and_ghosts(P, row, fft, grid, threads, in_place ? nullptr : &range);
+  double lost = 0;
+  if (fused_half) {
+    const float bound = static_cast<float>(l1);
+    m->stored = StoredSpectrum(P, options.storage, -bound, bound);
+  }
+  transform_z_and_ghosts(P, row, fft, grid, threads, in_place ? nullptr : &range, fused_half ? &m->stored : nullptr,
+                         &lost);
   st.fft_ms = ms_since(t0);
 
-  // Step 5: float keeps the FFT's array; two-byte storage encodes it, ghosts
-  // and all, into its own, and the FFT's array goes.
+  // Step 5: float keeps the FFT's array; int16 storage (and half for tiny
+  // P_x) encodes it, ghosts and all, into its own, and the FFT's array goes.
   step("store");
   t0 = Clock::now();
   fill_wrapped_ghosts(P, row, grid);
   if (in_place) {
     m->stored = StoredSpectrum(P, std::move(array));
+  } else if (fused_half) {
+    m->storage_error = range.norm2 > 0 ? std::sqrt(lost / range.norm2) : 0.0;
   } else {
     m->stored = StoredSpectrum(P, options.storage, range.lo, range.hi);
     m->storage_error = encode_rows(grid, row, P, range.norm2, m->stored, threads);

@@ -414,12 +414,16 @@ TEST_CASE("encode_row stores the bits encode() stores and returns their squared 
 }
 
 TEST_CASE("two-byte storage holds encode() of the float build's values, bit for bit", "[spectrum][storage]") {
-  // The build measures the component range in pass B and encodes the
-  // finished float array, ghosts included (server/spectrum.cpp). Reference:
-  // the float build of the same volume (same plans and code, so the same
-  // values), its range taken as pass B takes it (re, -|im|, |im| over
-  // kx in [0, P_x/2]), and every whole row encoded into a separate
-  // StoredSpectrum. 40 x 36 x 32 has an fftwf_malloc array, 80^3 (P = 96,
+  // int16: the build measures the component range in pass B and encodes
+  // the finished float array, ghosts included; half: pass B encodes each
+  // finished row, with the scale from the bound sum |f w| of pass A
+  // (server/spectrum.cpp). Reference: the float build of the same volume
+  // (same plans and code, so the same values), its range taken as pass B
+  // takes it (re, -|im|, |im| over kx in [0, P_x/2]), and every whole row
+  // encoded into a separate StoredSpectrum: of that range for int16, of the
+  // half build's own scale for half, which must bound the range and, the
+  // volume and the kb6 weights being positive, equal its maximum (the DC
+  // term) to float rounding of the two sums (1e-5 allowed). 40 x 36 x 32 has an fftwf_malloc array, 80^3 (P = 96,
   // 4.5 MiB) a 2 MiB-page mapping. A range missing one row, or an element
   // encoded from a stale or unfinished value, differs by more than a bit.
   for (const std::array<int, 3> n : {std::array<int, 3>{40, 36, 32}, std::array<int, 3>{80, 80, 80}}) {
@@ -439,7 +443,12 @@ TEST_CASE("two-byte storage holds encode() of the float build's values, bit for 
     for (SpectrumStorage st : {SpectrumStorage::kInt16, SpectrumStorage::kHalf}) {
       INFO("N " << n[0] << " storage " << storage_name(st));
       const Spectrum s2 = Spectrum::build(v, options_for("kb6", 0.2, st, 2));
-      StoredSpectrum ref(P, st, lo, hi);
+      const float amax = std::max(-lo, hi), bound = s2.stored().scale() * 32768.f;
+      if (st == SpectrumStorage::kHalf) {
+        CHECK(bound >= amax * (1 - 1e-6f));
+        CHECK(bound <= amax * (1 + 1e-5f));
+      }
+      StoredSpectrum ref = st == SpectrumStorage::kHalf ? StoredSpectrum(P, st, -bound, bound) : StoredSpectrum(P, st, lo, hi);
       CHECK(s2.stored().scale() == ref.scale());
       CHECK(s2.stored().offset() == ref.offset());
       const float* values = static_cast<const float*>(f.values());
