@@ -123,8 +123,8 @@ int BandDecoder::refine_predicted(SendChange& send_change) {
   const int LJ = M >> J;
   AlignedVector<float> a(static_cast<size_t>(LJ) * LJ), finer;
   current_approximation(a.data());
-  std::vector<float> a_values;
-  if (top > J) a_values.assign(a.begin(), a.end());
+  AlignedVector<float> approx;  // A_J's values, handed on after the details (a is the finer levels' below)
+  if (top > J) approx.assign(a.begin(), a.end());
   std::array<AlignedVector<float>, 3> d;
   for (int j = J; j >= layout_.finest_level; --j) {
     const int L = M >> j;
@@ -143,10 +143,7 @@ int BandDecoder::refine_predicted(SendChange& send_change) {
       for (int k = 0; k < 3; ++k) changed += send_change(d[k], sent_[b1 + k], L, j, static_cast<BandKind>(k + 1), true);
     a.swap(finer);
   }
-  if (top > J) {
-    AlignedVector<float> approx(a_values.begin(), a_values.end());
-    changed += send_change(approx, sent_[0], LJ, J, BandKind::kApproximation, true);
-  }
+  if (top > J) changed += send_change(approx, sent_[0], LJ, J, BandKind::kApproximation, true);
   return changed;
 }
 
