@@ -42,8 +42,9 @@ uint64_t prefix_bytes_for(uint64_t held_bytes, uint64_t byte_budget);
 // coefficients after every step, about 0.6x the encode's instructions and
 // 0.99-1.015x the bytes (docs/coding.md); a client built before them refuses
 // the bits, so only a version-6 client gets it. kV7 adds Haar prediction
-// (bit 4, Haar views only; common/coding/haar_prediction.h): 0.5-0.7x kV6's
-// bytes for a Haar view (docs/coding.md); a version-7 client gets it. Views
+// (bit 4, Haar views only; common/coding/haar_prediction.h): 0.35-0.66x
+// kV6's bytes for the same picture of a CT head view (medians, 35-75 dB;
+// docs/results.md); a version-7 client gets it. Views
 // of the other wavelets have kV6's bytes in kV7 (under another stream key).
 enum class CoderForm { kV3, kV6, kV7 };
 CoderForm coder_form(uint32_t protocol_version);
