@@ -10,11 +10,11 @@ namespace {
 
 // out[r][c] += sign * P_c(in)[r][c] = sign (in[r][c + 1] - in[r][c - 1]) / 8, c mod L.
 void add_predict_c(const float* in, float* out, int L, float sign) {
+  if (L == 1) return;  // s_n+1 = s_n-1: no prediction
   const float k = sign / 8.f;
   for (int r = 0; r < L; ++r) {
     const float* x = in + static_cast<size_t>(r) * L;
     float* y = out + static_cast<size_t>(r) * L;
-    if (L == 1) continue;  // s_n+1 = s_n-1: no prediction
     y[0] += k * (x[1] - x[L - 1]);
     for (int c = 1; c + 1 < L; ++c) y[c] += k * (x[c + 1] - x[c - 1]);
     y[L - 1] += k * (x[0] - x[L - 2]);
@@ -23,7 +23,7 @@ void add_predict_c(const float* in, float* out, int L, float sign) {
 
 // out[r][c] += sign * P_r(in)[r][c] = sign (in[r + 1][c] - in[r - 1][c]) / 8, r mod L.
 void add_predict_r(const float* in, float* out, int L, float sign) {
-  if (L == 1) return;
+  if (L == 1) return;  // (as above)
   const float k = sign / 8.f;
   for (int r = 0; r < L; ++r) {
     const float* up = in + static_cast<size_t>((r + L - 1) % L) * L;
