@@ -172,6 +172,10 @@ struct BandCodingState {
   UninitialisedVector<uint8_t> top;   // blocks^2 x 64: bit_width(q), so q >= 2^p is top > p (above_plane)
   UninitialisedVector<double> absu;   // blocks^2 x 64: |u| (double, as the error sum that starts from sum |u|^2)
   std::vector<uint8_t> block_top; // blocks^2: floor(log2(max q)) + 1 over the block (0: all zero)
+  // blocks^2: the block context (BitplaneCoder::block_context, 2 any 4-neighbour block active + parent block
+  // active), kept up to date as blocks become active instead of recomputed per inactive block's symbol.
+  std::vector<uint8_t> block_ctx;
+  int ctx_child = -1;  // the band whose parent is this one (as `child`, but whatever its size), -1 for none
 
   size_t flag_index(int r, int c) const { return static_cast<size_t>(r + 1) * stride + (c + 1); }
   size_t coef_index(int r, int c) const {
@@ -470,6 +474,14 @@ class BitplaneCoder {
       const int pb = bands_[b].parent;
       assert(pb < 0 || bands_[b].size == 2 * bands_[pb].size);
       if (pb >= 0 && bands_[b].size == 2 * bands_[pb].size) bands_[pb].child = b;
+    }
+    if constexpr (Side::kEncode) {
+      for (BandCodingState& s : bands_) {
+        s.block_ctx.assign(static_cast<size_t>(s.blocks) * s.blocks, 0);
+        s.ctx_child = -1;
+      }
+      for (int b = 0; b < nb; ++b)
+        if (bands_[b].parent >= 0) bands_[bands_[b].parent].ctx_child = b;
     }
     lazy_ = layout.lazy_refinement;
     zero_block_ = layout.zero_block;
@@ -923,13 +935,43 @@ class BitplaneCoder {
     return nbr * 2 + parent;
   }
 
+  // Encoder: block `block` of s became active; the block contexts that see
+  // it (block_context) gain it: its 4 neighbours' "a neighbour is active"
+  // (2) and the parent bit (1) of the child band's blocks whose parent it
+  // is, (cx, cy) with (min(cx / 2, n - 1), min(cy / 2, n - 1)) = (bx, by)
+  // for n blocks per side here: 2 bx, 2 bx + 1 and, in the last column,
+  // every child column beyond (rows the same).
+  void activate_contexts(BandCodingState& s, int block) {
+    const int n = s.blocks, by = block / n, bx = block % n;
+    uint8_t* const a = s.block_ctx.data();
+    if (bx > 0) a[block - 1] |= 2;
+    if (bx + 1 < n) a[block + 1] |= 2;
+    if (by > 0) a[block - n] |= 2;
+    if (by + 1 < n) a[block + n] |= 2;
+    if (s.ctx_child < 0) return;
+    BandCodingState& cs = bands_[s.ctx_child];
+    const int cn = cs.blocks;
+    const int x1 = std::min(bx == n - 1 ? cn - 1 : 2 * bx + 1, cn - 1);
+    const int y1 = std::min(by == n - 1 ? cn - 1 : 2 * by + 1, cn - 1);
+    for (int y = 2 * by; y <= y1; ++y)
+      for (int x = 2 * bx; x <= x1; ++x) cs.block_ctx[static_cast<size_t>(y) * cn + x] |= 1;
+  }
+
   [[gnu::always_inline]] bool cleanup(Cursor& c, double& err, BandCodingState& s, int p, int block) {
     if (!s.active[block]) {
       int bit = 0;
-      if constexpr (Side::kEncode) bit = s.block_top[block] > p;
-      bit = Side::bit(c, ctx_.block[s.cls][block_context(s, block)], bit);
+      int ctx = 0;
+      if constexpr (Side::kEncode) {
+        bit = s.block_top[block] > p;
+        ctx = s.block_ctx[block];
+        assert(ctx == block_context(s, block));
+      } else {
+        ctx = block_context(s, block);
+      }
+      bit = Side::bit(c, ctx_.block[s.cls][ctx], bit);
       if (!bit) return true;
       s.active[block] = 1;
+      if constexpr (Side::kEncode) activate_contexts(s, block);
       if (zero_block_) cleanup_quadrants(c, err, s, p, block, s.valid[block], true);
       else cleanup_block(c, err, s, p, block, s.valid[block], true);
       return true;

@@ -293,6 +293,56 @@ TEST_CASE("bit-plane coder: the flags' neighbour and parent bits against the sig
   }
 }
 
+TEST_CASE("bit-plane coder: the encoder's kept block contexts against the active blocks", "[coding]") {
+  // The encoder keeps each block's context (BandCodingState::block_ctx) as
+  // blocks become active instead of reading its neighbours and parent per
+  // symbol; the decoder reads them. A wrong kept context changes the
+  // encoder's bytes only, which the lockstep tests catch as a mismatch, but
+  // not where. Checked after every step (a block's context changes within
+  // the cleanup pass where its neighbours become active, and is read there)
+  // against the definition: 2 if one of the 4 neighbour blocks is active,
+  // + 1 if the parent block (min(bx / 2, n - 1), min(by / 2, n - 1)) of the
+  // parent band (n blocks per side) is.
+  for (const Options o : kAllOptions)
+    for (const int M : {48, 96}) {
+      const RandomBands r = random_bands(9, o, M, 2);
+      RangeEncoder enc;
+      BitplaneCoder<EncoderSide> e(r.layout);
+      e.side.coder = &enc;
+      fill(e, r);
+      const auto active = [](const BandCodingState& t, int y, int x) {
+        return y >= 0 && x >= 0 && y < t.blocks && x < t.blocks && t.active[static_cast<size_t>(y) * t.blocks + x];
+      };
+      long checked = 0, wrong = 0, with_parent = 0, with_neighbour = 0;
+      while (!e.finished()) {
+        e.code_step();
+        for (const BandCodingState& s : e.bands()) {
+          const int n = s.blocks;
+          REQUIRE(s.block_ctx.size() == static_cast<size_t>(n) * n);
+          for (int by = 0; by < n; ++by)
+            for (int bx = 0; bx < n; ++bx) {
+              const int nbr = active(s, by, bx - 1) || active(s, by, bx + 1) || active(s, by - 1, bx) ||
+                              active(s, by + 1, bx);
+              int parent = 0;
+              if (s.parent >= 0) {
+                const BandCodingState& ps = e.bands()[s.parent];
+                parent = active(ps, std::min(by / 2, ps.blocks - 1), std::min(bx / 2, ps.blocks - 1));
+              }
+              ++checked;
+              with_parent += parent;
+              with_neighbour += nbr;
+              wrong += s.block_ctx[static_cast<size_t>(by) * n + bx] != nbr * 2 + parent;
+            }
+        }
+      }
+      INFO("options " << o.lazy << o.zero_block << o.packed << o.one_estimator << ", M = " << M);
+      REQUIRE(wrong == 0);
+      REQUIRE(with_parent > 0);
+      REQUIRE(with_neighbour > 0);
+      REQUIRE(with_neighbour < checked);  // (some blocks were seen before a neighbour became active)
+    }
+}
+
 TEST_CASE("bit-plane coder: the streams of fixed bands keep their bytes", "[coding]") {
   // FNV-1a of the stream of random_bands(21) for each option set, as coded by
   // 4d58424: a change of the scan, a context or the model shows here even
@@ -352,6 +402,7 @@ TEST_CASE("bit-plane coder: the encoder's reusing constructor starts every view 
             REQUIRE(x.visited == y.visited);
             REQUIRE(x.valid == y.valid);
             if (o.packed) REQUIRE(x.refined == y.refined);
+            REQUIRE(x.block_ctx == y.block_ctx);
             REQUIRE(x.flags.size() == y.flags.size());
           }
           REQUIRE(reused.total_steps() == fresh.total_steps());
