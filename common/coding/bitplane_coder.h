@@ -80,6 +80,9 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 #include "common/coding/coded_layout.h"
 #include "common/coding/range_coder.h"
@@ -298,6 +301,109 @@ inline uint64_t above_plane(const uint8_t* top, int p) {
 #endif
 }
 inline int highest_bit(uint64_t m) { return 63 - __builtin_clzll(m); }
+
+// The encoder's packed refinement of one block at plane p (mid = 2^p),
+// without the coding: for each coefficient k in m (the block's refinements:
+// significant before p), bit p of q = mag[k] as bit k of `bits`, value[k]
+// |= q & mid, known[k] = p, and the sum of |d| = |absu[k] - (value[k] +
+// mid)| (value before the update; the refinement error of refinement_block)
+// in a fixed order that SIMD lanes keep: lane j = k % 4 sums its k in
+// increasing order, then (lane 0 + lane 2) + (lane 1 + lane 3). `w` holds
+// the bits of `later` (a subset of m), bit i the i-th of them in increasing
+// k (the packed groups' raw bits). The arrays are a block's 64 entries
+// (block-major); entries outside m are read, never changed (nor used: the
+// AVX2 kernel masks them out whatever they hold). Every kernel gives the
+// same bits (tests/common/bitplane_coder_test.cpp); the order differs from
+// a single sum over m in the last bits of the error sum only.
+struct RefineResult {
+  uint64_t bits = 0;  // bit k: bit p of mag[k], for k in m
+  uint64_t w = 0;     // the bits of `later`, compressed to its order
+  double sum = 0;     // sum of |d| over m, in the order above
+};
+using RefineKernel = RefineResult (*)(uint32_t* value, uint8_t* known, const uint32_t* mag, const double* absu,
+                                      uint64_t m, uint64_t later, int p);
+
+// The reference kernel (every CPU).
+inline RefineResult refine_block_scalar(uint32_t* value, uint8_t* known, const uint32_t* mag, const double* absu,
+                                        uint64_t m, uint64_t later, int p) {
+  const uint32_t mid = 1u << p;
+  double acc[4] = {0, 0, 0, 0};
+  RefineResult r;
+  for (uint64_t t = m; t; t &= t - 1) {
+    const int k = __builtin_ctzll(t);
+    const uint32_t v = value[k], q = mag[k];
+    r.bits |= static_cast<uint64_t>((q >> p) & 1u) << k;
+    acc[k & 3] += std::fabs(absu[k] - static_cast<double>(v + mid));
+    value[k] = v | (q & mid);
+    known[k] = static_cast<uint8_t>(p);
+  }
+  int i = 0;
+  for (uint64_t t = later; t; t &= t - 1, ++i) r.w |= ((r.bits >> __builtin_ctzll(t)) & 1u) << i;
+  r.sum = (acc[0] + acc[2]) + (acc[1] + acc[3]);
+  return r;
+}
+
+#if defined(__x86_64__)
+// AVX2 + BMI2: a row of 8 coefficients per step, the rows that hold a bit
+// of m: the lanes outside m add +0.0 to their sum (exact: every sum is >= 0)
+// and store back what they held. |d| as the scalar kernel's: value + mid <
+// 2^31 for a significant coefficient (q < 2^30), so the signed 32-bit
+// conversion is the unsigned one, and the subtraction and the sums are the
+// same double operations in the same order per lane.
+[[gnu::target("avx2,bmi2")]] inline RefineResult refine_block_avx2(uint32_t* value, uint8_t* known,
+                                                                   const uint32_t* mag, const double* absu,
+                                                                   uint64_t m, uint64_t later, int p) {
+  const uint32_t mid = 1u << p;
+  const __m256i vmid = _mm256_set1_epi32(static_cast<int>(mid));
+  const __m256i lane_bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+  const __m128i to_top = _mm_cvtsi32_si128(31 - p);  // bit p to the sign bit
+  const __m256d abs_mask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7FFFFFFFFFFFFFFFll));
+  const uint64_t known_p = 0x0101010101010101ull * static_cast<uint8_t>(p);
+  __m256d acc = _mm256_setzero_pd();
+  uint64_t bits = 0;
+  for (uint64_t rows = m; rows;) {
+    const int r = __builtin_ctzll(rows) >> 3;
+    rows &= ~(0xFFull << (8 * r));
+    const uint32_t mr = static_cast<uint32_t>(m >> (8 * r)) & 0xFFu;
+    const __m256i sel = _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(static_cast<int>(mr)), lane_bit), lane_bit);
+    const __m256i q = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(mag + 8 * r));
+    const __m256i v = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(value + 8 * r));
+    bits |= static_cast<uint64_t>(static_cast<uint32_t>(_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_sll_epi32(q, to_top)))))
+            << (8 * r);
+    const __m256i vm = _mm256_add_epi32(v, vmid);
+    const __m256d d0 = _mm256_sub_pd(_mm256_loadu_pd(absu + 8 * r), _mm256_cvtepi32_pd(_mm256_castsi256_si128(vm)));
+    const __m256d d1 = _mm256_sub_pd(_mm256_loadu_pd(absu + 8 * r + 4), _mm256_cvtepi32_pd(_mm256_extracti128_si256(vm, 1)));
+    const __m256d s0 = _mm256_castsi256_pd(_mm256_cvtepi32_epi64(_mm256_castsi256_si128(sel)));
+    const __m256d s1 = _mm256_castsi256_pd(_mm256_cvtepi32_epi64(_mm256_extracti128_si256(sel, 1)));
+    acc = _mm256_add_pd(acc, _mm256_and_pd(_mm256_and_pd(d0, abs_mask), s0));
+    acc = _mm256_add_pd(acc, _mm256_and_pd(_mm256_and_pd(d1, abs_mask), s1));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(value + 8 * r),
+                        _mm256_or_si256(v, _mm256_and_si256(_mm256_and_si256(q, vmid), sel)));
+    uint64_t kn;
+    __builtin_memcpy(&kn, known + 8 * r, 8);
+    const uint64_t bytes = _pdep_u64(mr, 0x0101010101010101ull) * 0xFFu;
+    kn = (kn & ~bytes) | (known_p & bytes);
+    __builtin_memcpy(known + 8 * r, &kn, 8);
+  }
+  const __m128d lo = _mm256_castpd256_pd128(acc), hi = _mm256_extractf128_pd(acc, 1);
+  const __m128d s = _mm_add_pd(lo, hi);  // (lane 0 + lane 2, lane 1 + lane 3)
+  RefineResult out;
+  out.bits = bits & m;
+  out.w = _pext_u64(bits, later);
+  out.sum = _mm_cvtsd_f64(s) + _mm_cvtsd_f64(_mm_unpackhi_pd(s, s));
+  return out;
+}
+#endif
+
+// The fastest kernel this CPU runs (AVX2 and BMI2 picked at run time; the
+// scalar kernel elsewhere, and where `force_scalar`).
+inline RefineKernel refine_kernel(bool force_scalar = false) {
+#if defined(__x86_64__)
+  if (!force_scalar && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("bmi2")) return refine_block_avx2;
+#endif
+  (void)force_scalar;
+  return refine_block_scalar;
+}
 
 // Model: the adaptive binary model of every context (common/coding/range_coder.h):
 // ConfigurableBit reads every layout; AdaptiveBit or SingleBit only the
@@ -865,6 +971,28 @@ class BitplaneCoder {
     uint64_t later = m & s.refined[block];
     uint64_t first = m & ~later;
     s.refined[block] |= m;
+    if constexpr (Side::kEncode) {
+      // The state and |d| of the whole block first (refine_kernel_: AVX2
+      // where the CPU has it), then the symbols: the first refinements
+      // (adaptive, row-major), the later ones' bits 8 to a raw_bits.
+      const RefineResult r = refine_kernel_(value, known, mag, absu, m, later, p);
+      if (first) {
+        const uint16_t* const f = &s.flags[block_flag_index(s, block)];
+        const int32_t* const offset = s.flag_offset.data();
+        Model* const ctx = &ctx_.refine[s.cls][2];
+        for (; first; first &= first - 1) {
+          const int k = lowest_bit(first);
+          Side::bit_select(c, ctx[(f[offset[k]] & kNb4) ? 1 : 0], static_cast<int>((r.bits >> k) & 1));
+        }
+      }
+      const int count = __builtin_popcountll(later);
+      for (int j = 0; j < count; j += 8)
+        Side::raw_bits(c, static_cast<uint32_t>(r.w >> j) & 0xFFu, std::min(8, count - j));
+      const double h = 0.5 * static_cast<double>(mid);
+      error += n * h * h - 2 * h * r.sum;
+      cursor = c;
+      return;
+    }
     if (first) {
       const uint16_t* const f = &s.flags[block_flag_index(s, block)];
       const int32_t* const offset = s.flag_offset.data();
@@ -1086,6 +1214,7 @@ class BitplaneCoder {
   bool lazy_ = false;
   bool zero_block_ = false;
   bool packed_ = false;
+  RefineKernel refine_kernel_ = refine_kernel();  // encoder
   uint64_t total_blocks_ = 0;
   uint64_t total_steps_ = 0;
   uint64_t steps_done_ = 0;

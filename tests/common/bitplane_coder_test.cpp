@@ -1,6 +1,9 @@
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <bit>
+#include <cmath>
+#include <cstring>
 #include <random>
 #include <vector>
 
@@ -341,6 +344,77 @@ TEST_CASE("bit-plane coder: the encoder's kept block contexts against the active
       REQUIRE(with_neighbour > 0);
       REQUIRE(with_neighbour < checked);  // (some blocks were seen before a neighbour became active)
     }
+}
+
+TEST_CASE("bit-plane coder: the packed refinement's kernels against the definition, AVX2 bit for bit", "[coding]") {
+  // refine_block_scalar against the definition (bit p of q, value |= q &
+  // 2^p, known = p over m, the rest untouched; w the bits of `later` in
+  // order; the sum of |absu - (value + 2^p)| by lane k % 4 in increasing k,
+  // then (0 + 2) + (1 + 3)), and refine_block_avx2 against it bit for bit,
+  // sums included (they label the packets' PSNRs: every CPU must give the
+  // same double). Lanes outside m hold garbage (NaN |u|, any value), which
+  // the AVX2 kernel reads and must neither use nor change.
+  std::mt19937_64 rng(17);
+  const RefineKernel best = refine_kernel();
+  const bool simd = best != refine_kernel(true);
+  if (!simd) WARN("no AVX2 + BMI2 on this CPU: only the scalar kernel is checked");
+  int compared = 0;
+  for (int trial = 0; trial < 20000; ++trial) {
+    const int p = static_cast<int>(rng() % 30);
+    uint32_t mag[64], value[64];
+    uint8_t known[64];
+    double absu[64];
+    const uint64_t m = rng() & rng() & (trial % 7 == 0 ? ~0ull : rng() | rng());
+    const uint64_t later = m & rng();
+    for (int k = 0; k < 64; ++k) {
+      if ((m >> k) & 1) {
+        const int width = p + 2 + static_cast<int>(rng() % static_cast<uint64_t>(30 - p - 1 + 1));  // q >= 2^(p+1)
+        const uint32_t q = static_cast<uint32_t>(((1ull << (std::min(width, 30) - 1)) | rng()) & ((1ull << std::min(width, 30)) - 1));
+        mag[k] = q | (2u << p);
+        value[k] = mag[k] & ~((2u << p) - 1);  // the bits above p
+        known[k] = static_cast<uint8_t>(p + 1);
+        absu[k] = static_cast<double>(mag[k]) + static_cast<double>(rng() % 1000000) / 1e6;
+      } else {
+        mag[k] = static_cast<uint32_t>(rng());
+        value[k] = static_cast<uint32_t>(rng());
+        known[k] = static_cast<uint8_t>(rng());
+        absu[k] = k % 5 == 0 ? std::nan("") : static_cast<double>(rng() % 1000);
+      }
+    }
+    // The definition.
+    uint32_t want_value[64];
+    uint8_t want_known[64];
+    double lane[4] = {0, 0, 0, 0};
+    uint64_t want_bits = 0, want_w = 0;
+    int i = 0;
+    for (int k = 0; k < 64; ++k) {
+      want_value[k] = value[k];
+      want_known[k] = known[k];
+      if (!((m >> k) & 1)) continue;
+      const uint32_t bit = (mag[k] >> p) & 1u;
+      want_bits |= static_cast<uint64_t>(bit) << k;
+      if ((later >> k) & 1) want_w |= static_cast<uint64_t>(bit) << i++;
+      lane[k % 4] += std::fabs(absu[k] - (static_cast<double>(value[k]) + std::ldexp(1.0, p)));
+      want_value[k] = value[k] | (bit << p);
+      want_known[k] = static_cast<uint8_t>(p);
+    }
+    const double want_sum = (lane[0] + lane[2]) + (lane[1] + lane[3]);
+    for (const RefineKernel kernel : {refine_kernel(true), best}) {
+      uint32_t v[64];
+      uint8_t kn[64];
+      std::copy(value, value + 64, v);
+      std::copy(known, known + 64, kn);
+      const RefineResult r = kernel(v, kn, mag, absu, m, later, p);
+      INFO("trial " << trial << ", p " << p << (kernel == refine_kernel(true) ? ", scalar" : ", best"));
+      REQUIRE(r.bits == want_bits);
+      REQUIRE(r.w == want_w);
+      REQUIRE(std::memcmp(&r.sum, &want_sum, sizeof(double)) == 0);
+      REQUIRE(std::equal(v, v + 64, want_value));
+      REQUIRE(std::equal(kn, kn + 64, want_known));
+      ++compared;
+    }
+  }
+  CHECK(compared == 40000);
 }
 
 TEST_CASE("bit-plane coder: the streams of fixed bands keep their bytes", "[coding]") {
