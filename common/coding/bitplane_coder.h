@@ -962,84 +962,49 @@ class BitplaneCoder {
     const size_t base = static_cast<size_t>(block) * 64;
     uint32_t* const value = s.value.data() + base;
     uint8_t* const known = s.known.data() + base;
-    const uint32_t mid = 1u << p;
-    [[maybe_unused]] const uint32_t* const mag = Side::kEncode ? s.mag.data() + base : nullptr;
-    [[maybe_unused]] const double* const absu = Side::kEncode ? s.absu.data() + base : nullptr;
-    [[maybe_unused]] const int n = __builtin_popcountll(m);
-    double sum_d = 0;
     s.dirty = true;
     uint64_t later = m & s.refined[block];
     uint64_t first = m & ~later;
     s.refined[block] |= m;
+    // First refinements: the context of coefficient k of the block.
+    const uint16_t* const f = first ? &s.flags[block_flag_index(s, block)] : nullptr;
+    const int32_t* const offset = s.flag_offset.data();
+    Model* const ctx = &ctx_.refine[s.cls][2];
     if constexpr (Side::kEncode) {
       // The state and |d| of the whole block first (refine_kernel_: AVX2
       // where the CPU has it), then the symbols: the first refinements
       // (adaptive, row-major), the later ones' bits 8 to a raw_bits.
-      const RefineResult r = refine_kernel_(value, known, mag, absu, m, later, p);
-      if (first) {
-        const uint16_t* const f = &s.flags[block_flag_index(s, block)];
-        const int32_t* const offset = s.flag_offset.data();
-        Model* const ctx = &ctx_.refine[s.cls][2];
-        for (; first; first &= first - 1) {
-          const int k = lowest_bit(first);
-          Side::bit_select(c, ctx[(f[offset[k]] & kNb4) ? 1 : 0], static_cast<int>((r.bits >> k) & 1));
-        }
+      const RefineResult r = refine_kernel_(value, known, s.mag.data() + base, s.absu.data() + base, m, later, p);
+      for (; first; first &= first - 1) {
+        const int k = lowest_bit(first);
+        Side::bit_select(c, ctx[(f[offset[k]] & kNb4) ? 1 : 0], static_cast<int>((r.bits >> k) & 1));
       }
       const int count = __builtin_popcountll(later);
       for (int j = 0; j < count; j += 8)
         Side::raw_bits(c, static_cast<uint32_t>(r.w >> j) & 0xFFu, std::min(8, count - j));
-      const double h = 0.5 * static_cast<double>(mid);
-      error += n * h * h - 2 * h * r.sum;
+      const double h = 0.5 * static_cast<double>(1u << p);
+      error += __builtin_popcountll(m) * h * h - 2 * h * r.sum;
       cursor = c;
       return;
     }
-    if (first) {
-      const uint16_t* const f = &s.flags[block_flag_index(s, block)];
-      const int32_t* const offset = s.flag_offset.data();
-      Model* const ctx = &ctx_.refine[s.cls][2];
-      for (; first; first &= first - 1) {
-        const int k = lowest_bit(first);
-        const uint32_t v = value[k];
-        int bit = 0;
-        if constexpr (Side::kEncode) bit = (mag[k] >> p) & 1;
-        bit = Side::bit_select(c, ctx[(f[offset[k]] & kNb4) ? 1 : 0], bit);
-        if constexpr (Side::kEncode) sum_d += std::fabs(absu[k] - static_cast<double>(v + mid));
-        value[k] = v | (static_cast<uint32_t>(bit) << p);
+    // The decoder learns the bits: the first refinements one by one, the
+    // later ones 8 to a raw_bits.
+    for (; first; first &= first - 1) {
+      const int k = lowest_bit(first);
+      const int bit = Side::bit_select(c, ctx[(f[offset[k]] & kNb4) ? 1 : 0], 0);
+      value[k] |= static_cast<uint32_t>(bit) << p;
+      known[k] = static_cast<uint8_t>(p);
+    }
+    while (later) {
+      int ks[8];
+      int count = 0;
+      for (; later && count < 8; later &= later - 1) ks[count++] = lowest_bit(later);
+      const uint32_t w = Side::raw_bits(c, 0, count);
+      for (int j = 0; j < count; ++j) {
+        const int k = ks[j];
+        value[k] |= ((w >> j) & 1u) << p;
         known[k] = static_cast<uint8_t>(p);
       }
-    }
-    if constexpr (Side::kEncode) {
-      // The encoder knows the bits: one walk over each group of 8 gathers
-      // them and updates the state, then codes the group.
-      while (later) {
-        uint32_t w = 0;
-        int count = 0;
-        for (; later && count < 8; later &= later - 1, ++count) {
-          const int k = lowest_bit(later);
-          const uint32_t v = value[k], bit = (mag[k] >> p) & 1u;
-          w |= bit << count;
-          sum_d += std::fabs(absu[k] - static_cast<double>(v + mid));
-          value[k] = v | (bit << p);
-          known[k] = static_cast<uint8_t>(p);
-        }
-        Side::raw_bits(c, w, count);
-      }
-    } else {
-      while (later) {
-        int ks[8];
-        int count = 0;
-        for (; later && count < 8; later &= later - 1) ks[count++] = lowest_bit(later);
-        const uint32_t w = Side::raw_bits(c, 0, count);
-        for (int j = 0; j < count; ++j) {
-          const int k = ks[j];
-          value[k] |= ((w >> j) & 1u) << p;
-          known[k] = static_cast<uint8_t>(p);
-        }
-      }
-    }
-    if constexpr (Side::kEncode) {
-      const double h = 0.5 * static_cast<double>(mid);
-      error += n * h * h - 2 * h * sum_d;
     }
     cursor = c;
   }
