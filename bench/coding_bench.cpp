@@ -11,7 +11,8 @@
 // affine map (not rounded).
 //   fwvr_raw      int16 bands, stage by stage (server/quantiser.h)
 //   fwvr_coded    every packet end of the coded stream (CodingOptions{}: final_psnr_db 80);
-//                 for Haar also the stream without Haar prediction (wavelet haar-unpredicted_J3)
+//                 for Haar and spline2 also the stream without detail prediction
+//                 (wavelets haar-unpredicted_J3, spline2-unpredicted_J3)
 //   jpeg2000      opj_compress -I -r R (9/7 irreversible, 5 levels), several R;
 //                 jpeg2000_lossless: opj_compress (5/3 reversible)
 //   htj2k         ojph_compress -qstep Q, several Q
@@ -35,7 +36,8 @@
 // of 256, 512), --no-codecs (fwvr only: no JPEG 2000, HTJ2K, JPEG XL),
 // --final-psnr DB (CodingOptions::final_psnr_db, 80), --old-form (the FWC2
 // form of before: CodingOptions::zero_block, packed_refinement and
-// one_estimator off), --no-haar-prediction (CodingOptions::haar_prediction off).
+// one_estimator off), --no-prediction (CodingOptions::haar_prediction and
+// spline2_prediction off).
 
 #include <time.h>
 #include <unistd.h>
@@ -405,18 +407,18 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codec
       final_db = psnr16(ref, mapped(pic, map));
       row("fwvr_coded", wn, "est" + std::to_string(p.psnr_db), static_cast<double>(p.offset + p.length), final_db);
     }
-    // Haar: the same bands in the form before Haar prediction (kV6), for the
-    // comparison in the same run (rows of wavelet haar-unpredicted_J<J>).
-    if (w == Wavelet::kHaar && coding.haar_prediction) {
+    // Haar and spline2: the same bands without detail prediction (kV6), for
+    // the comparison in the same run (rows of wavelet <w>-unpredicted_J<J>).
+    if ((w == Wavelet::kHaar && coding.haar_prediction) || (w == Wavelet::kSpline2 && coding.spline2_prediction)) {
       CodingOptions plain = coding;
-      plain.haar_prediction = false;
+      plain.haar_prediction = plain.spline2_prediction = false;
       const EncodedView e6 = encode_view(bands, bank, plain);
       BandDecoder d6(e6.layout);
       ProgressiveImage img6(bank, J, FftEffort::kEstimate);
       for (const CodedPacket& p : e6.packets) {
         d6.feed(p.offset, e6.payload(p), p.steps);
         d6.refine(img6);
-        row("fwvr_coded", "haar-unpredicted_J" + std::to_string(J), "est" + std::to_string(p.psnr_db),
+        row("fwvr_coded", wavelet_name(w) + "-unpredicted_J" + std::to_string(J), "est" + std::to_string(p.psnr_db),
             static_cast<double>(p.offset + p.length), psnr16(ref, mapped(img6.image(), map)));
       }
     }
@@ -461,10 +463,11 @@ int run(int argc, char** argv) {
       ->check(CLI::Range(1.0, 200.0));
   app.add_flag("--old-form", old_form,
                "Coded: the FWC2 form of before (no zero-block cleanup, packed refinement or one estimator)");
-  app.add_flag("--no-haar-prediction", no_prediction, "Coded: Haar views without Haar prediction (the v6 form)");
+  app.add_flag("--no-prediction", no_prediction,
+               "Coded: Haar and spline2 views without detail prediction (the v6 form)");
   if (const auto code = parse_command_line(app, argc, argv)) return *code;
   if (old_form) coding.zero_block = coding.packed_refinement = coding.one_estimator = false;
-  if (no_prediction) coding.haar_prediction = false;
+  if (no_prediction) coding.haar_prediction = coding.spline2_prediction = false;
 
   const auto path = [&](const char* name) { return prefix.empty() ? std::string() : prefix + name; };
   Csvs out{{path("coding_rd.csv"), "dataset,size,direction,method,wavelet,config,bytes,psnr_db"},

@@ -6,7 +6,7 @@
 
 #include "client/fourier_wavelet_reconstruction.h"
 #include "client/progressive_image.h"
-#include "common/coding/haar_prediction.h"
+#include "common/coding/detail_prediction.h"
 #include "common/coding/spatial_dwt.h"
 #include "common/error.h"
 
@@ -105,8 +105,8 @@ void BandDecoder::current_approximation(float* out) const {
 
 template <class SendChange>
 int BandDecoder::refine_predicted(SendChange& send_change) {
-  // The Haar details are the decoded ones less the prediction from the
-  // current approximation of their level (common/coding/haar_prediction.h),
+  // The details are the decoded ones less the prediction from the current
+  // approximation of their level (common/coding/detail_prediction.h),
   // so a change of a coarser band changes every finer one: from the
   // coarsest changed level on, every level's bands are handed on again.
   auto& states = coder_.bands();
@@ -134,10 +134,10 @@ int BandDecoder::refine_predicted(SendChange& send_change) {
       d[k].resize(static_cast<size_t>(L) * L);
       current(static_cast<int>(b1 + k), d[k].data());
     }
-    coding::haar_predict_inverse(a.data(), d[0].data(), d[1].data(), d[2].data(), L);
+    coding::predict_inverse(layout_.wavelet, a.data(), d[0].data(), d[1].data(), d[2].data(), L);
     if (j > layout_.finest_level) {
       finer.resize(4 * static_cast<size_t>(L) * L);
-      coding::haar_synthesis(a.data(), d[0].data(), d[1].data(), d[2].data(), L, finer.data());
+      coding::wavelet_synthesis(layout_.wavelet, a.data(), d[0].data(), d[1].data(), d[2].data(), L, finer.data());
     }
     if (j <= top)
       for (int k = 0; k < 3; ++k) changed += send_change(d[k], sent_[b1 + k], L, j, static_cast<BandKind>(k + 1), true);
@@ -170,7 +170,7 @@ int BandDecoder::refine(const std::function<void(int, BandKind, const HalfSpectr
   auto& states = coder_.bands();
   size_t first = 0;
   const int K = layout_.spatial_levels;
-  if (layout_.haar_prediction) return refine_predicted(send_change);
+  if (layout_.detail_prediction) return refine_predicted(send_change);
   if (K > 0) {
     // A_J from its spatial bands (common/coding/spatial_dwt.h), then the
     // change since the last refine as for any band.

@@ -69,7 +69,7 @@ class BandDecoder {
   void current(int band, float* out) const;
   // A_J's current estimate (L_J^2, row-major): band 0, or the inverse spatial DWT of its K levels.
   void current_approximation(float* out) const;
-  // refine() of a layout with Haar prediction (common/coding/haar_prediction.h).
+  // refine() of a layout with detail prediction (common/coding/detail_prediction.h).
   template <class SendChange>
   int refine_predicted(SendChange& send_change);
   const FftPlan& r2c_plan(int L);

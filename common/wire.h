@@ -47,11 +47,13 @@ namespace fwvr {
 // form; a version 3-5 client gets the form without them, which its decoder
 // reads (server/coded_view.h, CoderForm). 7: a Haar view's coded details
 // may travel less their prediction from the level's approximation (layout
-// option bit 4, common/coding/haar_prediction.h), the default form; a
-// version 3-6 client gets its form.
+// option bit 4, common/coding/detail_prediction.h), the default form; a
+// version 3-6 client gets its form. 8: the same for a spline2 view's details
+// (their own predictor); a version-7 client, whose decoder refuses bit 4 on
+// spline2, gets them unpredicted.
 // fwvr-server's TCP port, and the clients', unless --port says otherwise.
 inline constexpr uint16_t kDefaultPort = 7341;
-inline constexpr uint32_t kProtocolVersion = 7;
+inline constexpr uint32_t kProtocolVersion = 8;
 inline constexpr uint32_t kMinProtocolVersion = 1;
 inline constexpr uint32_t kFirstChunkedVersion = 2;
 inline constexpr uint32_t kFirstCodedVersion = 3;
@@ -59,6 +61,7 @@ inline constexpr uint32_t kFirstCdf97DefaultVersion = 4;
 inline constexpr uint32_t kFirstStreamedVersion = 5;
 inline constexpr uint32_t kFirstFastCoderVersion = 6;
 inline constexpr uint32_t kFirstHaarPredictionVersion = 7;
+inline constexpr uint32_t kFirstSpline2PredictionVersion = 8;
 
 // Client -> server frames are small (the largest, a ViewRequest, is ~100 bytes).
 inline constexpr size_t kMaxClientFrameBytes = 64 * 1024;

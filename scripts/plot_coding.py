@@ -64,7 +64,7 @@ def main(d):
     views = curves(rows)
     datasets = sorted({k[0] for k in views})
     styles = {"jpeg2000": ("k", "-", "o"), "htj2k": ("tab:gray", "--", "s"), "jpegxl": ("tab:purple", ":", "^")}
-    wcol = {"haar": "tab:red", "haar-unpredicted": "tab:pink", "spline2": "tab:orange", "cdf97": "tab:blue"}
+    wcol = {"haar": "tab:red", "haar-unpredicted": "tab:pink", "spline2": "tab:orange", "spline2-unpredicted": "tab:brown", "cdf97": "tab:blue"}
     for ds in datasets:
         keys = sorted(k for k in views if k[0] == ds and k[2] == "oblique")
         if not keys:

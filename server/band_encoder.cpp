@@ -10,7 +10,7 @@
 #include <string>
 
 #include "common/coding/bitplane_coder.h"
-#include "common/coding/haar_prediction.h"
+#include "common/coding/detail_prediction.h"
 #include "common/coding/spatial_dwt.h"
 #include "common/error.h"
 #include "common/fft.h"
@@ -143,10 +143,11 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
   // Every Fourier band, coded or not (the uncoded fine ones count in the error).
   const std::vector<coding::CodedBandInfo> all = coding::coded_band_order(M, J, 1);
   std::vector<double> gains = coding::band_gains(bank, J, all);
-  layout.haar_prediction = o.haar_prediction && bands.wavelet == Wavelet::kHaar;
-  if (layout.haar_prediction) {
-    // The coded levels' units move the predicted details too (common/coding/haar_prediction.h).
-    const std::vector<double> predicted = coding::haar_predicted_gains(M, J, o.finest_level, all);
+  layout.detail_prediction = (bands.wavelet == Wavelet::kHaar && o.haar_prediction) ||
+                             (bands.wavelet == Wavelet::kSpline2 && o.spline2_prediction);
+  if (layout.detail_prediction) {
+    // The coded levels' units move the predicted details too (common/coding/detail_prediction.h).
+    const std::vector<double> predicted = coding::predicted_gains(bands.wavelet, M, J, o.finest_level, all);
     for (size_t b = 0; b < all.size(); ++b)
       if (all[b].level >= o.finest_level) gains[b] = predicted[b];
   }
@@ -219,12 +220,12 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
     approx_dwt = approx;
     coding::spatial_dwt_forward(approx_dwt.data(), LJ, K);
   }
-  // Haar prediction: the coded detail bands' spatial coefficients less their
-  // prediction, level J first (A_J is the approximation above; each level's
-  // Haar synthesis gives the next finer one's before its details change).
+  // Detail prediction: the coded detail bands' spatial coefficients less
+  // their prediction, level J first (A_J is the approximation above; each
+  // level's synthesis gives the next finer one's before its details change).
   // predicted[j - 1][kind - 1], j >= finest_level.
   std::vector<std::array<std::vector<float>, 3>> predicted;
-  if (layout.haar_prediction) {
+  if (layout.detail_prediction) {
     predicted.resize(J);
     std::vector<float> a = approx, finer;
     for (int j = J; j >= o.finest_level && j >= 1; --j) {
@@ -233,9 +234,9 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
       const int L = M >> j;
       if (j > o.finest_level) {
         finer.resize(4 * static_cast<size_t>(L) * L);
-        coding::haar_synthesis(a.data(), d[0].data(), d[1].data(), d[2].data(), L, finer.data());
+        coding::wavelet_synthesis(bands.wavelet, a.data(), d[0].data(), d[1].data(), d[2].data(), L, finer.data());
       }
-      coding::haar_predict_forward(a.data(), d[0].data(), d[1].data(), d[2].data(), L);
+      coding::predict_forward(bands.wavelet, a.data(), d[0].data(), d[1].data(), d[2].data(), L);
       a.swap(finer);
     }
   }
@@ -249,7 +250,7 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
     // instead of in a pass of its own.
     const float* c = nullptr;
     float c_scale = 1.f;
-    if (b > ext && layout.haar_prediction) {
+    if (b > ext && layout.detail_prediction) {
       c = predicted[all[b - ext].level - 1][static_cast<int>(all[b - ext].kind) - 1].data();
     } else if (b > ext) {
       const HalfSpectrum& x = band_of(bands, all[b - ext].level, all[b - ext].kind);

@@ -75,11 +75,12 @@ struct CodingOptions {
   // One estimator per context (layout option bit 3; common/coding/range_coder.h,
   // SingleBit): half the model update. Part of the stream's identity.
   bool one_estimator = true;
-  // Haar views only (layout option bit 4; common/coding/haar_prediction.h):
+  // Detail prediction (layout option bit 4; common/coding/detail_prediction.h):
   // the coded details less their prediction from the level's approximation,
-  // the S+P transform's predict step. Ignored for the other wavelets. Part
-  // of the stream's identity.
+  // on Haar views (the S+P transform's predict step; protocol v7) and on
+  // spline2 views (v8); cdf97 has none. Part of the stream's identity.
   bool haar_prediction = true;
+  bool spline2_prediction = true;
   // K: A_J is coded as K more levels of a spatial CDF 9/7 DWT
   // (common/coding/spatial_dwt.h), fewer where the top band would fall below
   // 4 x 4 (M = 256, J = 3: K = 2, an 8 x 8 top band); 0..coding::kMaxSpatialLevels.

@@ -18,9 +18,10 @@ constexpr double kFinalPsnrDb = 80;
 }  // namespace
 
 CoderForm coder_form(uint32_t protocol_version) {
-  return protocol_version >= kFirstHaarPredictionVersion ? CoderForm::kV7
-         : protocol_version >= kFirstFastCoderVersion    ? CoderForm::kV6
-                                                         : CoderForm::kV3;
+  return protocol_version >= kFirstSpline2PredictionVersion ? CoderForm::kV8
+         : protocol_version >= kFirstHaarPredictionVersion   ? CoderForm::kV7
+         : protocol_version >= kFirstFastCoderVersion        ? CoderForm::kV6
+                                                             : CoderForm::kV3;
 }
 
 const std::string& coder_name(CoderForm form) {
@@ -29,7 +30,10 @@ const std::string& coder_name(CoderForm form) {
   static const std::string v6 = "fwvr-bitplane/3 final_psnr_db=80 lazy zero_block packed one_estimator spatial_levels=2";
   static const std::string v7 =
       "fwvr-bitplane/4 final_psnr_db=80 lazy zero_block packed one_estimator haar_prediction spatial_levels=2";
-  return form == CoderForm::kV7 ? v7 : form == CoderForm::kV6 ? v6 : v3;
+  static const std::string v8 =
+      "fwvr-bitplane/5 final_psnr_db=80 lazy zero_block packed one_estimator haar_prediction spline2_prediction "
+      "spatial_levels=2";
+  return form == CoderForm::kV8 ? v8 : form == CoderForm::kV7 ? v7 : form == CoderForm::kV6 ? v6 : v3;
 }
 
 uint64_t prefix_bytes_for(uint64_t held_bytes, uint64_t byte_budget) {
@@ -45,11 +49,12 @@ std::shared_ptr<const CodedStream> encode_coded_view(const ViewPlan& plan, const
   // forms' names say.
   o.lazy_refinement = true;
   o.spatial_levels = 2;
-  const bool v6 = form != CoderForm::kV3;  // kV6 and kV7
+  const bool v6 = form != CoderForm::kV3;  // kV6 and later
   o.zero_block = v6;
   o.packed_refinement = v6;
   o.one_estimator = v6;
-  o.haar_prediction = form == CoderForm::kV7;
+  o.haar_prediction = form == CoderForm::kV7 || form == CoderForm::kV8;
+  o.spline2_prediction = form == CoderForm::kV8;
   o.finest_level = plan.finest_level;
   o.code_bytes = code_bytes;
   PacketSink packet_sink;

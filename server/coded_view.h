@@ -42,11 +42,13 @@ uint64_t prefix_bytes_for(uint64_t held_bytes, uint64_t byte_budget);
 // coefficients after every step, about 0.6x the encode's instructions and
 // 0.99-1.015x the bytes (docs/coding.md); a client built before them refuses
 // the bits, so only a version-6 client gets it. kV7 adds Haar prediction
-// (bit 4, Haar views only; common/coding/haar_prediction.h): 0.35-0.66x
+// (bit 4, Haar views only; common/coding/detail_prediction.h): 0.35-0.66x
 // kV6's bytes for the same picture of a CT head view (medians, 35-75 dB;
-// docs/results.md); a version-7 client gets it. Views
-// of the other wavelets have kV6's bytes in kV7 (under another stream key).
-enum class CoderForm { kV3, kV6, kV7 };
+// docs/results.md); a version-7 client gets it. kV8 adds the same bit on
+// spline2 views (their predictor); a version-8 client gets it. Views of the
+// wavelets a form does not predict have kV6's bytes in it (under another
+// stream key).
+enum class CoderForm { kV3, kV6, kV7, kV8 };
 CoderForm coder_form(uint32_t protocol_version);
 
 // Name and version of a form's coder (ViewHeader.coder, and part of the

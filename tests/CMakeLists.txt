@@ -103,7 +103,7 @@ elseif(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
     ${CMAKE_SOURCE_DIR}/client/band_decoder.cpp ${CMAKE_SOURCE_DIR}/client/progressive_image.cpp
     ${CMAKE_SOURCE_DIR}/client/fourier_wavelet_reconstruction.cpp ${CMAKE_SOURCE_DIR}/client/dequantiser.cpp
     ${CMAKE_SOURCE_DIR}/common/coding/coded_layout.cpp ${CMAKE_SOURCE_DIR}/common/coding/spatial_dwt.cpp
-    ${CMAKE_SOURCE_DIR}/common/coding/haar_prediction.cpp
+    ${CMAKE_SOURCE_DIR}/common/coding/detail_prediction.cpp
     ${CMAKE_SOURCE_DIR}/common/wavelet_filters.cpp
     ${CMAKE_SOURCE_DIR}/common/fft.cpp ${CMAKE_SOURCE_DIR}/common/image_synthesis.cpp)
   target_include_directories(sanitize_coded_payload_loop PRIVATE ${CMAKE_SOURCE_DIR})

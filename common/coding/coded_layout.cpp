@@ -5,6 +5,7 @@
 #include <cstring>
 #include <string>
 
+#include "common/coding/detail_prediction.h"
 #include "common/error.h"
 
 namespace fwvr::coding {
@@ -16,9 +17,9 @@ constexpr unsigned kOptionLazy = 1;
 constexpr unsigned kOptionZeroBlock = 2;
 constexpr unsigned kOptionPacked = 4;
 constexpr unsigned kOptionOneEstimator = 8;
-constexpr unsigned kOptionHaarPrediction = 16;
+constexpr unsigned kOptionDetailPrediction = 16;
 constexpr unsigned kKnownOptions =
-    kOptionLazy | kOptionZeroBlock | kOptionPacked | kOptionOneEstimator | kOptionHaarPrediction;
+    kOptionLazy | kOptionZeroBlock | kOptionPacked | kOptionOneEstimator | kOptionDetailPrediction;
 
 void put_u8(std::vector<uint8_t>& out, unsigned v) { out.push_back(static_cast<uint8_t>(v)); }
 void put_u16(std::vector<uint8_t>& out, unsigned v) {
@@ -100,7 +101,8 @@ void validate_layout(const CodedLayout& l) {
   require(std::isfinite(l.image_range) && l.image_range >= 0.f,
           "coded view: image range is not a finite number >= 0");
   require(!l.packed_refinement || l.lazy_refinement, "coded view: packed refinement without lazy refinement");
-  require(!l.haar_prediction || l.wavelet == Wavelet::kHaar, "coded view: Haar prediction on a view of another wavelet");
+  require(!l.detail_prediction || has_detail_prediction(l.wavelet),
+          "coded view: detail prediction on a " + wavelet_name(l.wavelet) + " view (only haar and spline2 have one)");
   require(l.spatial_levels >= 0 && l.spatial_levels <= kMaxSpatialLevels,
           "coded view: " + std::to_string(l.spatial_levels) + " spatial levels, at most " +
               std::to_string(kMaxSpatialLevels));
@@ -131,7 +133,7 @@ std::vector<uint8_t> serialise_layout(const CodedLayout& l) {
   put_u8(out, static_cast<unsigned>(l.planes));
   put_u8(out, (l.lazy_refinement ? kOptionLazy : 0u) | (l.zero_block ? kOptionZeroBlock : 0u) |
                  (l.packed_refinement ? kOptionPacked : 0u) | (l.one_estimator ? kOptionOneEstimator : 0u) |
-                 (l.haar_prediction ? kOptionHaarPrediction : 0u));
+                 (l.detail_prediction ? kOptionDetailPrediction : 0u));
   put_u8(out, static_cast<unsigned>(l.spatial_levels));
   put_f32(out, l.delta);
   put_f32(out, l.image_range);
@@ -160,7 +162,7 @@ CodedLayout parse_layout(std::span<const uint8_t> bytes, size_t* consumed) {
     l.zero_block = (options & kOptionZeroBlock) != 0;
     l.packed_refinement = (options & kOptionPacked) != 0;
     l.one_estimator = (options & kOptionOneEstimator) != 0;
-    l.haar_prediction = (options & kOptionHaarPrediction) != 0;
+    l.detail_prediction = (options & kOptionDetailPrediction) != 0;
     l.spatial_levels = static_cast<int>(in.u8());
     require(l.spatial_levels <= kMaxSpatialLevels, "coded view: " + std::to_string(l.spatial_levels) +
                                                        " spatial levels, at most " + std::to_string(kMaxSpatialLevels));

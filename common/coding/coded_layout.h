@@ -60,9 +60,9 @@ struct CodedLayout {
   bool packed_refinement = false;
   // One estimator per context instead of two mixed (common/coding/range_coder.h, SingleBit).
   bool one_estimator = false;
-  // Haar views only: the details travel less their prediction from the
-  // level's approximation (common/coding/haar_prediction.h).
-  bool haar_prediction = false;
+  // Haar and spline2 views only: the details travel less their prediction
+  // from the level's approximation (common/coding/detail_prediction.h).
+  bool detail_prediction = false;
   // K: A_J is coded as K more levels of a spatial DWT of its coefficients
   // (common/coding/spatial_dwt.h), bands of levels J + 1 .. J + K, 0..kMaxSpatialLevels.
   int spatial_levels = 0;
@@ -89,7 +89,7 @@ void validate_layout(const CodedLayout& layout);
 //   "FWC2", u8 wavelet (0 haar, 1 spline2, 2 cdf97), u16 M, u8 J,
 //   u8 finest_level, u8 planes, u8 options (bit 0: lazy refinement, bit 1:
 //   zero-block cleanup, bit 2: packed refinement, only with bit 0, bit 3: one
-//   estimator, bit 4: Haar prediction, only for wavelet 0; the other bits 0), u8 spatial levels K, f32 delta, f32 image_range,
+//   estimator, bit 4: detail prediction, only for wavelets 0 and 1; the other bits 0), u8 spatial levels K, f32 delta, f32 image_range,
 //   f32 step per band (in schedule order; the count follows from J, K and
 //   finest_level): 20 + 4 x bands bytes. serialise_layout writes it;
 //   parse_layout also reads the first coded servers' "FWC1" form, which is

@@ -38,7 +38,8 @@ std::vector<CodingOptions> stream_forms() {
     o.zero_block = f == 0 || f == 3 || f == 4 || f == 5;
     o.packed_refinement = f == 0 || f == 2;
     o.one_estimator = f == 0 || f == 3;
-    o.haar_prediction = f != 1 && f != 5;  // (Haar views only; the FWC2 form of before has none)
+    // (Haar and spline2 views only; the FWC2 form of before has none)
+    o.haar_prediction = o.spline2_prediction = f != 1 && f != 5;
     forms.push_back(o);
   }
   return forms;
@@ -47,7 +48,7 @@ std::vector<CodingOptions> stream_forms() {
 std::string form_name(const CodingOptions& o) {
   return std::string(o.lazy_refinement ? "lazy" : "adaptive") + (o.zero_block ? " zero-block" : "") +
          (o.packed_refinement && o.lazy_refinement ? " packed" : "") + (o.one_estimator ? " one-estimator" : "") +
-         (o.haar_prediction ? " haar-prediction" : "");
+         (o.haar_prediction ? " detail-prediction" : "");
 }
 
 }  // namespace
@@ -65,7 +66,7 @@ TEST_CASE("band decoder: every packet boundary decodes, and the error never grow
     REQUIRE(header.zero_block == form.zero_block);
     REQUIRE(header.packed_refinement == (form.packed_refinement && form.lazy_refinement));
     REQUIRE(header.one_estimator == form.one_estimator);
-    REQUIRE(header.haar_prediction == (form.haar_prediction && w == Wavelet::kHaar));
+    REQUIRE(header.detail_prediction == (form.haar_prediction && w != Wavelet::kCdf97));
     const Image ref = testing::exact_image(view, bank, J);
     BandDecoder d(header);
     ProgressiveImage img(bank, J);
@@ -299,7 +300,7 @@ TEST_CASE("band decoder: every stream form of a view decodes to the same coeffic
     REQUIRE_FALSE(old.layout.one_estimator);
     for (const CodingOptions& form : forms) {
       // Haar prediction codes other coefficients (the predicted details).
-      if (w == Wavelet::kHaar && form.haar_prediction) continue;
+      if (w != Wavelet::kCdf97 && form.haar_prediction) continue;
       const EncodedView e = encode_view(view.bands, bank, form);
       REQUIRE(e.layout.total_steps() == old.layout.total_steps());
       INFO(form_name(form) << " " << wavelet_name(w) << ": " << e.stream.size() << " bytes, FWC2 lazy "

@@ -265,10 +265,12 @@ void coded_seeds(const DatasetRegistry& registry) {
       limits.max_band_queue_bytes = size_t{1} << 20;
       const ViewPlan plan = plan_view(request, *registry.find("phantom"), 0, limits);
       const ViewComputation computed = compute_view(plan, 1);
-      // Both forms a server sends (server/coded_view.h), so the fuzzer starts
+      // The forms a server sends (server/coded_view.h), so the fuzzer starts
       // from the option bits of each.
-      for (const CoderForm form : {CoderForm::kV3, CoderForm::kV6, CoderForm::kV7}) {
-      if (form == CoderForm::kV7 && std::string(wavelet) != "haar") continue;  // kV6's bytes there
+      for (const CoderForm form : {CoderForm::kV3, CoderForm::kV6, CoderForm::kV7, CoderForm::kV8}) {
+      // kV7 predicts Haar only, kV8 spline2 too: other views have an earlier form's bytes.
+      if (form == CoderForm::kV7 && std::string(wavelet) != "haar") continue;
+      if (form == CoderForm::kV8 && std::string(wavelet) != "spline2") continue;
       const auto coded = encode_coded_view(plan, computed, form);
       const size_t n = coded->packets.size();
       for (size_t cut : {size_t{1}, size_t{3}, n}) {
@@ -278,7 +280,7 @@ void coded_seeds(const DatasetRegistry& registry) {
         for (int i = 0; i < 8; ++i) buf += static_cast<char>((last.steps >> (8 * i)) & 0xff);
         buf += coded->bytes.substr(0, last.offset + last.size);
         decode_coded_buffer(std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(buf.data()), buf.size()));
-        put("coded_payload", std::string(wavelet) + "_" + std::to_string(M) + (form == CoderForm::kV7 ? "_v7" : form == CoderForm::kV6 ? "_v6" : "_v3") +
+        put("coded_payload", std::string(wavelet) + "_" + std::to_string(M) + (form == CoderForm::kV8 ? "_v8" : form == CoderForm::kV7 ? "_v7" : form == CoderForm::kV6 ? "_v6" : "_v3") +
                                  "_packets" + std::to_string(cut),
             buf);
       }

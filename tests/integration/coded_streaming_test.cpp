@@ -136,16 +136,17 @@ TEST_CASE("coded views: whole stream close to the direct picture and PSNR estima
 
 namespace {
 
-// The phantom's coded 64^2 view (1, 0.3, 0.2) of `wavelet` at J, for a
+// The phantom's coded M^2 view (1, 0.3, 0.2) of `wavelet` at J, for a
 // client of protocol `version`; `layout` gets its parsed header.
-Recorded coded_view_at_version(Server& s, uint32_t version, const char* wavelet, int J, coding::CodedLayout& layout) {
+Recorded coded_view_at_version(Server& s, uint32_t version, const char* wavelet, int J, coding::CodedLayout& layout,
+                               int M = 64) {
   StreamClientOptions o = s.client();
   o.max_version = version;
   StreamClient c(o);
   c.connect();
   REQUIRE(c.server_hello().version() == version);
   c.open_dataset("phantom");
-  Recorded r = record(c, c.request_view(view({1, 0.3, 0.2}, 64, J, wavelet)));
+  Recorded r = record(c, c.request_view(view({1, 0.3, 0.2}, M, J, wavelet)));
   const v1::ViewHeader& h = r.summary.header;
   REQUIRE(h.coding() == v1::CODING_EMBEDDED);
   const std::string& l = h.layout();
@@ -198,39 +199,52 @@ TEST_CASE("a version 3-5 client gets the coded form it decodes, a version-6 clie
   CHECK(p >= 120);
 }
 
-TEST_CASE("a version-6 client gets a Haar view without Haar prediction, a version-7 client with it",
+TEST_CASE("detail prediction by client version: Haar from version 7, spline2 from version 8, never cdf97",
           "[coded][compat]") {
-  // server/coded_view.h CoderForm::kV7: layout option bit 4 on Haar views
-  // only; a version-6 decoder refuses the bit. The two streams code other
-  // coefficients (the predicted details), so their pictures agree to the
-  // final quantisation, not to float rounding: both end near the 80 dB
-  // step of the image's range (the pair measured at 76 dB of each other;
-  // allowed 65 dB), the predicted one in fewer bytes.
+  // server/coded_view.h CoderForm::kV7 and kV8: layout option bit 4 on Haar
+  // views from version 7, on spline2 views from version 8; an older decoder
+  // refuses the bit on those wavelets. A predicted and an unpredicted stream
+  // code other coefficients (the predicted details), so their pictures
+  // agree to the final quantisation, not to float rounding: both end near
+  // the 80 dB step of the image's range (measured at 76 dB of each other
+  // for Haar and spline2; allowed 65 dB), the predicted one in fewer bytes
+  // (3,813 -> 3,093 for Haar's 64^2 view, 6,567 -> 3,826 for spline2's 128^2).
   Server s;
-  std::map<uint32_t, Recorded> got;
-  for (const uint32_t version : {kFirstFastCoderVersion, kFirstHaarPredictionVersion}) {
-    coding::CodedLayout layout;
-    got[version] = coded_view_at_version(s, version, "haar", 3, layout);
-    const v1::ViewHeader& h = got[version].summary.header;
-    INFO("version " << version << ", coder " << h.coder());
-    const bool v7 = version >= kFirstHaarPredictionVersion;
-    CHECK(layout.wavelet == Wavelet::kHaar);
-    CHECK(layout.zero_block);
-    CHECK(layout.haar_prediction == v7);
-    CHECK(h.coder() == coder_name(v7 ? CoderForm::kV7 : CoderForm::kV6));
-    CHECK(got[version].summary.done.stop() == v1::STOP_END);
+  for (const char* wavelet : {"haar", "spline2", "cdf97"}) {
+    const Wavelet w = parse_wavelet(wavelet);
+    std::map<uint32_t, Recorded> got;
+    for (const uint32_t version : {kFirstFastCoderVersion, kFirstHaarPredictionVersion, kFirstSpline2PredictionVersion}) {
+      coding::CodedLayout layout;
+      // The level-J reach needs 4 R_J <= M: spline2 J = 2 at 128^2, cdf97 J = 2 at 64^2.
+      got[version] = w == Wavelet::kSpline2 ? coded_view_at_version(s, version, wavelet, 2, layout, 128)
+                     : w == Wavelet::kCdf97 ? coded_view_at_version(s, version, wavelet, 2, layout)
+                                            : coded_view_at_version(s, version, wavelet, 3, layout);
+      const v1::ViewHeader& h = got[version].summary.header;
+      INFO(wavelet << ", version " << version << ", coder " << h.coder());
+      const bool predicted = (w == Wavelet::kHaar && version >= kFirstHaarPredictionVersion) ||
+                             (w == Wavelet::kSpline2 && version >= kFirstSpline2PredictionVersion);
+      CHECK(layout.wavelet == w);
+      CHECK(layout.zero_block);
+      CHECK(layout.detail_prediction == predicted);
+      CHECK(h.coder() == coder_name(coder_form(version)));
+      CHECK(got[version].summary.done.stop() == v1::STOP_END);
+    }
+    const v1::ViewHeader& h6 = got[kFirstFastCoderVersion].summary.header;
+    const v1::ViewHeader& h8 = got[kFirstSpline2PredictionVersion].summary.header;
+    CHECK(h6.stream_key() != h8.stream_key());
+    INFO(wavelet << " stream bytes: v6 " << h6.stream_bytes() << ", v8 " << h8.stream_bytes());
+    if (w == Wavelet::kCdf97) CHECK(h8.stream_bytes() == h6.stream_bytes());
+    else CHECK(h8.stream_bytes() < h6.stream_bytes());
+    if (w == Wavelet::kSpline2)  // version 7: spline2 unpredicted, kV6's bytes
+      CHECK(got[kFirstHaarPredictionVersion].summary.header.stream_bytes() == h6.stream_bytes());
+    const Image& a = got[kFirstFastCoderVersion].summary.final_image;
+    const Image& b = got[kFirstSpline2PredictionVersion].summary.final_image;
+    REQUIRE(a.width == b.width);
+    const double p = psnr(b, a);
+    INFO(wavelet << ": stream bytes v6 " << h6.stream_bytes() << ", v8 " << h8.stream_bytes()
+                 << "; version 6 against version 8 picture: " << p << " dB");
+    CHECK(p >= 65);
   }
-  const v1::ViewHeader& h6 = got[kFirstFastCoderVersion].summary.header;
-  const v1::ViewHeader& h7 = got[kFirstHaarPredictionVersion].summary.header;
-  CHECK(h6.stream_key() != h7.stream_key());
-  INFO("stream bytes: v6 " << h6.stream_bytes() << ", v7 " << h7.stream_bytes());
-  CHECK(h7.stream_bytes() < h6.stream_bytes());
-  const Image& a = got[kFirstFastCoderVersion].summary.final_image;
-  const Image& b = got[kFirstHaarPredictionVersion].summary.final_image;
-  REQUIRE(a.width == b.width);
-  const double p = psnr(b, a);
-  INFO("version 6 against version 7 picture: " << p << " dB");
-  CHECK(p >= 65);
 }
 
 TEST_CASE("raw mode and a version-2 client still work against the v3 server", "[coded][compat]") {

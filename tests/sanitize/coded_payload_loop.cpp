@@ -12,6 +12,7 @@
 
 #include "client/band_decoder.h"
 #include "common/coding/coded_layout.h"
+#include "common/coding/detail_prediction.h"
 #include "common/coding/range_coder.h"
 #include "common/error.h"
 
@@ -39,7 +40,7 @@ int main(int argc, char** argv) {
       l.zero_block = (rng() & 1) != 0;
       l.packed_refinement = l.lazy_refinement && (rng() & 1) != 0;
       l.one_estimator = (rng() & 1) != 0;
-      l.haar_prediction = w == Wavelet::kHaar && (rng() & 1) != 0;
+      l.detail_prediction = coding::has_detail_prediction(w) && (rng() & 1) != 0;
       // Spatial levels of A_J where its side allows them (a top band of >= 2).
       l.spatial_levels = static_cast<int>(rng() % 3);
       while (l.spatial_levels > 0 && (M >> (J + l.spatial_levels)) < 2) --l.spatial_levels;
