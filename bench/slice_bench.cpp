@@ -13,10 +13,15 @@
 // Column gather (slice rows): "avx2" or "portable" (server/slice_extractor.h),
 // "-" elsewhere; in_cell: the samples inside the spectrum's cell (the rest
 // are zero without a gather), ns_per_cell_sample = median_ms over those.
-// Section "memory" (N = 512 only): per storage, kernel column "-", median_ms
-// column = MiB the spectrum holds, ns_per_sample column = the process's peak
-// RSS in MiB after that build (getrusage; monotone, so the storages are built
-// smallest first).
+// Section "memory" (every N, cubic builds): per storage, kernel column "-",
+// median_ms column = MiB the spectrum holds, ns_per_sample column = the
+// process's peak RSS in MiB over that storage's builds, ratio_c2r column =
+// that peak less the RSS just before the build (the build's own peak: its
+// arrays, the volume and the bench's buffers excluded). The peak is reset
+// before each build (writing 5 to /proc/self/clear_refs) and read from
+// VmHWM in /proc/self/status; where the reset is refused, getrusage's
+// monotone peak instead (so the storages are built smallest first) and the
+// ratio_c2r column 0.
 // Usage: fwvr-slice-bench [repeats=7] [max_n=256: 128 skips the 256^3 rows,
 // 512 adds 512^3 -> 1024^2 with a shorter list of cases] [--pre-only: the
 // bare transforms and preprocessing rows, no slices]
@@ -29,6 +34,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <functional>
 #include <random>
 #include <string>
@@ -120,6 +126,31 @@ double peak_rss_mib() {
   return ru.ru_maxrss / 1024.0;  // ru_maxrss is in KiB on Linux
 }
 
+// A "Vm...:" line of /proc/self/status in MiB, -1 when missing.
+double proc_status_mib(const char* key) {
+  std::FILE* f = std::fopen("/proc/self/status", "r");
+  if (!f) return -1;
+  char line[256];
+  double mib = -1;
+  const size_t n = std::strlen(key);
+  while (std::fgets(line, sizeof line, f))
+    if (std::strncmp(line, key, n) == 0 && line[n] == ':') {
+      mib = std::atof(line + n + 1) / 1024.0;  // kB
+      break;
+    }
+  std::fclose(f);
+  return mib;
+}
+
+// Resets the process's peak RSS (VmHWM) to its current RSS; false where
+// the kernel refuses it.
+bool reset_peak_rss() {
+  std::FILE* f = std::fopen("/proc/self/clear_refs", "w");
+  if (!f) return false;
+  const bool ok = std::fputs("5", f) >= 0;
+  return std::fclose(f) == 0 && ok;
+}
+
 void row(const char* section, int n, int p, int m, const std::string& kernel, const std::string& storage,
          int threads, double ms, double ns_per_sample, double c2r_ms, double r2c_ms, const char* gather = "-",
          double ns_per_cell_sample = 0) {
@@ -207,11 +238,16 @@ void run(int repeats, int max_n, bool pre_only, const Filter& filter) {
         o.kernel = parse_kernel(kname);
         o.storage = st;
         std::vector<double> pad, weight, fft, store, total, unit;
-        double held_mib = 0;
+        double held_mib = 0, peak_mib = 0, build_peak_mib = 0;
         for (int r = 0; r < std::max(3, repeats / 2); ++r) {
           unit.push_back(time_r2c());
           SpectrumBuildStats s;
+          const bool reset = reset_peak_rss();
+          const double before_mib = proc_status_mib("VmRSS");
           held_mib = Spectrum::build(vol, o, &s).bytes_held() / 1048576.0;
+          const double hwm = reset ? proc_status_mib("VmHWM") : -1;
+          peak_mib = std::max(peak_mib, hwm >= 0 ? hwm : peak_rss_mib());
+          if (hwm >= 0 && before_mib >= 0) build_peak_mib = std::max(build_peak_mib, hwm - before_mib);
           pad.push_back(s.pad_ms);
           weight.push_back(s.weight_ms);
           fft.push_back(s.fft_ms);
@@ -225,7 +261,11 @@ void run(int repeats, int max_n, bool pre_only, const Filter& filter) {
         row("pre_fft", n, P, 0, kname, sn, all, median(fft), 0, c2r_ms, r2c_here);
         row("pre_store", n, P, 0, kname, sn, all, median(store), 0, c2r_ms, r2c_here);
         row("pre_total", n, P, 0, kname, sn, all, median(total), 0, c2r_ms, r2c_here);
-        if (large && std::string(kname) == "cubic") row("memory", n, P, 0, "-", sn, all, held_mib, peak_rss_mib(), 0, 0);
+        if (std::string(kname) == "cubic") {
+          std::printf("memory,%d,%d,0,-,%s,%d,%.1f,%.1f,%.1f,0,-,0\n", n, P, sn.c_str(), all, held_mib, peak_mib,
+                      build_peak_mib);
+          std::fflush(stdout);
+        }
       }
     }
     if (pre_only) continue;
