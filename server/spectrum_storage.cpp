@@ -63,6 +63,28 @@ void HugeArray<T>::Free::operator()(T* p) const {
   else fftwf_free(p);
 }
 
+template <class T>
+template <class U>
+HugeArray<U> HugeArray<T>::reuse_as(size_t n) && {
+  assert(n * sizeof(U) <= size_ * sizeof(T));
+  HugeArray<U> out;
+  const size_t mapped = data_.get_deleter().mapped_bytes;
+  out.data_ = std::unique_ptr<U, typename HugeArray<U>::Free>(reinterpret_cast<U*>(data_.release()),
+                                                              typename HugeArray<U>::Free{mapped});
+  out.size_ = n;
+  size_ = 0;
+  return out;
+}
+
+template <class T>
+void HugeArray<T>::trim() {
+  constexpr size_t kHuge = static_cast<size_t>(2) << 20;
+  size_t& mapped = data_.get_deleter().mapped_bytes;
+  const size_t keep = (size_ * sizeof(T) + kHuge - 1) / kHuge * kHuge;
+  if (keep == 0 || mapped <= keep) return;  // fftwf_malloc's (mapped 0), or no whole page above size()
+  if (munmap(reinterpret_cast<char*>(data_.get()) + keep, mapped - keep) == 0) mapped = keep;
+}
+
 void touch_pages(void* p, size_t bytes) {
   constexpr uintptr_t kPage = 4096;
   if (bytes == 0) return;
@@ -75,6 +97,8 @@ void touch_pages(void* p, size_t bytes) {
 template class HugeArray<float>;
 template class HugeArray<int16_t>;
 template class HugeArray<uint16_t>;
+template HugeArray<int16_t> HugeArray<float>::reuse_as<int16_t>(size_t) &&;
+template HugeArray<uint16_t> HugeArray<float>::reuse_as<uint16_t>(size_t) &&;
 
 SpectrumStorage parse_storage(const std::string& name) {
   if (name == "float" || name == "float32") return SpectrumStorage::kFloat32;
@@ -129,9 +153,41 @@ StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, HugeArray<float
 StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float lo, float hi)
     : storage_(storage) {
   set_layout(padded);
-  const size_t count = count_;
+  set_map(lo, hi);
   switch (storage) {
-    case SpectrumStorage::kFloat32: f32_ = HugeArray<float>(2 * count); break;
+    case SpectrumStorage::kFloat32: f32_ = HugeArray<float>(2 * count_); break;
+    case SpectrumStorage::kInt16: i16_ = HugeArray<int16_t>(2 * count_); break;
+    case SpectrumStorage::kHalf: f16_ = HugeArray<uint16_t>(2 * count_); break;
+  }
+  point_values();
+}
+
+StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float lo, float hi,
+                               HugeArray<float>&& values)
+    : storage_(storage) {
+  require(storage != SpectrumStorage::kFloat32, "stored spectrum: in-place encoding is for two-byte storage");
+  set_layout(padded);
+  require(values.size() == 2 * count_, "stored spectrum: float array of the wrong size for the layout");
+  set_map(lo, hi);
+  if (storage == SpectrumStorage::kInt16) i16_ = std::move(values).reuse_as<int16_t>(2 * count_);
+  else f16_ = std::move(values).reuse_as<uint16_t>(2 * count_);
+  point_values();
+}
+
+void StoredSpectrum::release_float_tail() {
+  i16_.trim();
+  f16_.trim();
+}
+
+void StoredSpectrum::point_values() {
+  values_ = storage_ == SpectrumStorage::kFloat32 ? static_cast<const void*>(f32_.data())
+            : storage_ == SpectrumStorage::kInt16 ? static_cast<const void*>(i16_.data())
+                                                  : static_cast<const void*>(f16_.data());
+}
+
+void StoredSpectrum::set_map(float lo, float hi) {
+  switch (storage_) {
+    case SpectrumStorage::kFloat32: break;
     case SpectrumStorage::kInt16: {
       // Map [lo, hi] onto [-32768, 32767]: c = q scale + offset, with the
       // offset snapped to a whole number of steps (offset = k scale) so that
@@ -150,7 +206,6 @@ StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage
       scale_ = static_cast<float>(range / 65534.0);
       const double k = std::floor(lo / static_cast<double>(scale_) + 32768.0);
       offset_ = static_cast<float>(k) * scale_;
-      i16_ = HugeArray<int16_t>(2 * count);
       break;
     }
     case SpectrumStorage::kHalf: {
@@ -158,14 +213,10 @@ StoredSpectrum::StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage
       // so components down to 2^-29 of the maximum keep full relative precision.
       const double amax = std::max({std::abs(static_cast<double>(lo)), static_cast<double>(hi), 1e-30});
       scale_ = static_cast<float>(amax / 32768.0);
-      f16_ = HugeArray<uint16_t>(2 * count);
       break;
     }
   }
   inv_scale_ = 1.0 / scale_;
-  values_ = storage == SpectrumStorage::kFloat32 ? static_cast<const void*>(f32_.data())
-            : storage == SpectrumStorage::kInt16 ? static_cast<const void*>(i16_.data())
-                                                 : static_cast<const void*>(f16_.data());
 }
 
 size_t StoredSpectrum::bytes_held() const { return value_bytes() + (y_offset_.size() + z_offset_.size()) * sizeof(int); }

@@ -66,6 +66,9 @@ struct RawView {
 // HugeArray(n, kZero): zeros, the kernel's (fresh anonymous pages, 2 MiB
 // aligned, never written by us) for large n, so a writer may skip the
 // regions it wants zero and only touch their pages (touch_pages).
+// An array can be taken over as one of another type over the same memory
+// (reuse_as: what Spectrum::build does to encode the FFT's float array
+// into two-byte storage in place) and its unused tail given back (trim).
 enum class HugeFill { kUninitialised, kZero };
 
 template <class T>
@@ -79,7 +82,21 @@ class HugeArray {
   T& operator[](size_t i) { return data_.get()[i]; }
   const T& operator[](size_t i) const { return data_.get()[i]; }
 
+  // The same memory as n values of U (requires n sizeof(U) <= size()
+  // sizeof(T)), its bytes unchanged; *this is left empty. The whole
+  // allocation stays owned, and is freed as one, until trim().
+  template <class U>
+  HugeArray<U> reuse_as(size_t n) &&;
+  // Gives the memory past size() back to the kernel where it is a mapping
+  // (HugeFill::kZero, large): the bytes from size() sizeof(T) rounded up to
+  // 2 MiB (whole huge pages stay whole) to the mapping's end are unmapped,
+  // and the destructor unmaps the rest. fftwf_malloc memory (small arrays)
+  // is kept whole.
+  void trim();
+
  private:
+  template <class U>
+  friend class HugeArray;
   struct Free {
     size_t mapped_bytes = 0;  // > 0: a mapping of this size, else fftwf_malloc's
     void operator()(T* p) const;
@@ -110,6 +127,17 @@ class StoredSpectrum {
   // Float32 rows for padded dims P over `values` (2 row_len P_y P_z floats
   // in this layout, taken over; ghosts still to be encoded).
   StoredSpectrum(const std::array<int, 3>& padded, HugeArray<float>&& values);
+  // Two-byte rows (int16 or half) for padded dims P, the map chosen for
+  // [lo, hi] as above, over the memory of `values` (the float array of
+  // this layout, 2 row_len P_y P_z floats, taken over): element e's two
+  // components at bytes [4e, 4e + 4), where its floats are at [8e, 8e + 8).
+  // Values unset until encoded, in place (Spectrum::build: element e's
+  // floats read before any write to bytes [8e, 8e + 8)), after which
+  // release_float_tail() gives the upper half of the memory back.
+  StoredSpectrum(const std::array<int, 3>& padded, SpectrumStorage storage, float lo, float hi,
+                 HugeArray<float>&& values);
+  // HugeArray::trim of the two-byte array (see above).
+  void release_float_tail();
   // Rows for padded dims P whose values live in memory someone else owns
   // (server/spectrum_file.h: a read-only file mapping): `values` holds the
   // 2 row_len P_y P_z raw components, decoded by (scale, offset); `owner`
@@ -151,6 +179,8 @@ class StoredSpectrum {
 
  private:
   void set_layout(const std::array<int, 3>& padded);
+  void set_map(float lo, float hi);  // scale_, offset_, inv_scale_ of storage_ for [lo, hi]
+  void point_values();               // values_ at the array in use
 
   SpectrumStorage storage_ = SpectrumStorage::kFloat32;
   int row_len_ = 0;
