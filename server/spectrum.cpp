@@ -13,6 +13,8 @@
 #include <functional>
 #include <limits>
 #include <mutex>
+#include <thread>
+#include <vector>
 
 #include "common/error.h"
 #include "common/parallel.h"
@@ -27,7 +29,7 @@ struct Spectrum::Impl {
   SpectrumOptions options;       // kernel resolved
   double sigma = 1;              // min_i P_i / N_i
   StoredSpectrum stored;
-  double storage_error = 0;      // measured by encode_rows
+  double storage_error = 0;      // measured by encode_in_place
 };
 
 namespace {
@@ -74,17 +76,14 @@ void check_voxel_count(const Volume& volume) {
 }
 
 // Size checks before any allocation: element indices are int (the gather's
-// offset tables), and the peak (the in-place FFT array, plus the stored copy
-// for two-byte storage) must fit in 3/4 of physical memory.
-void check_memory(const std::array<int, 3>& P, SpectrumStorage storage) {
+// offset tables), and the peak (the in-place FFT array, which two-byte
+// storage is encoded into, in place) must fit in 3/4 of physical memory.
+void check_memory(const std::array<int, 3>& P) {
   const int px = P[0], py = P[1], pz = P[2];
   const size_t stored_count = static_cast<size_t>(StoredSpectrum::row_length(px)) * py * pz;
   require(stored_count < static_cast<size_t>(std::numeric_limits<int>::max()),
           "spectrum: padded size " + dims_text(P) + " has too many elements for 32-bit offsets");
-  // The FFT's array has the stored layout; float keeps it, two-byte storage
-  // is encoded from it into a second array.
-  const size_t peak = stored_count * sizeof(cfloat) +
-                      (storage == SpectrumStorage::kFloat32 ? 0 : stored_count * StoredSpectrum::element_bytes(storage));
+  const size_t peak = stored_count * sizeof(cfloat);
   const size_t limit = physical_memory_bytes() / 4 * 3;
   require(peak <= limit, "spectrum: padded size " + dims_text(P) + " needs " + std::to_string(peak >> 20) +
                              " MiB, over the limit of " + std::to_string(limit >> 20) + " MiB");
@@ -162,8 +161,8 @@ int slab_depth(int pz) {
 //     into a column-major buffer (slab_depth), c2c along z there, and
 //     copied back with each row's ghost columns from its mirrored row
 //     (-kz, -ky), which lies in the other slab's buffer, measuring on the
-//     way the component range int16 storage needs, and for half storage
-//     encoding each finished row into the store.
+//     way the component range two-byte storage needs (its encoding, step 5,
+//     is a third pass: encode_in_place).
 // Against FFTW's 3-D r2c on the whole padded grid this skips the x
 // transforms of the (1 - (N/P)^2) zero rows and the y transforms of the
 // (1 - N/P) zero planes, and walks the array twice instead of the pad's
@@ -182,18 +181,14 @@ struct PrunedR2c {
 // x and y transforms, on an array that is zero (HugeFill::kZero): only the
 // voxels are written; every page is first touched here by a write (the
 // zero rows and planes by touch_pages), in parallel.
-// With `l1` set, also sum |value| over every written (weighted) value, in a
-// fixed order (per plane, then over the planes): the bound of every |F(k)|
-// that half storage's scale takes (Spectrum::build).
 void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>, 3>& w, const std::array<int, 3>& P,
-                      int row, const PrunedR2c& fft, cfloat* grid, int threads, double* l1 = nullptr) {
+                      int row, const PrunedR2c& fft, cfloat* grid, int threads) {
   const auto& N = volume.dims;
   const int px = P[0], py = P[1], pz = P[2];
   const int L = StoredSpectrum::kGhostLeft;
   const int hx = N[0] / 2, right = N[0] - hx;
   const bool weighted = !w[0].empty();
   const size_t plane = static_cast<size_t>(py) * row;
-  std::vector<double> plane_l1(l1 ? pz : 0, 0.0);
   for_each_index(pz, threads, 0, [&](int z, cfloat*) {
     cfloat* pl = grid + z * plane;
     const int k = source_index(z, N[2], pz);
@@ -220,20 +215,10 @@ void pad_transform_xy(const Volume& volume, const std::array<std::vector<float>,
         for (int x = 0; x < right; ++x) r[x] = src[hx + x] * (wyz * wx[x]);
         for (int x = px - hx; x < px; ++x) r[x] = src[x - (px - hx)] * (wyz * wx[x]);
       }
-      if (l1) {
-        double a = 0;
-        for (int x = 0; x < right; ++x) a += std::fabs(r[x]);
-        for (int x = px - hx; x < px; ++x) a += std::fabs(r[x]);
-        plane_l1[z] += a;
-      }
       fft.x.execute_r2c(r, line + L);
     }
     fft.y.execute_c2c(pl + L, pl + L);
   });
-  if (l1) {
-    *l1 = 0;
-    for (double a : plane_l1) *l1 += a;
-  }
 }
 
 // GCC 12's avx512fintrin.h initialises its "undefined" pass-through
@@ -390,12 +375,10 @@ double encode_row_counted(StoredSpectrum& stored, const cfloat* src, int row, in
 // A slab (P_z rows of P_x/2 + 1 elements, 450 KB at P = 320) is transformed
 // in a per-thread buffer: the pair's two buffers stay in L2 from the copy in
 // to the copy back, which reads and writes every row once, in order.
-// With `store` set (and `range`, for norm2), every row is also encoded
-// into it, ghosts and all, once finished, while it is in cache (what
-// encode_rows does in a pass of its own), and *lost gets the encoding's
-// squared error summed as encode_rows sums it.
+// norm2 is summed per ky pair and the pairs added in order (independent
+// of threads).
 void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2c& fft, cfloat* grid, int threads,
-                            SpectrumRange* range, StoredSpectrum* store = nullptr, double* lost = nullptr) {
+                            SpectrumRange* range) {
   const int px = P[0], py = P[1], pz = P[2];
   const int L = StoredSpectrum::kGhostLeft, hw = px / 2 + 1;
   const int right_ghosts = row - L - hw;
@@ -405,7 +388,7 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
   auto row_at = [&](int kz, int ky) { return grid + (static_cast<size_t>(kz) * py + ky) * row + L; };
   std::mutex mu;
   float lo_all = std::numeric_limits<float>::max(), hi_all = -lo_all;
-  double norm2_all = 0, lost_all = 0;
+  std::vector<double> pair_norm2(py / 2 + 1, 0.0);
   const size_t zstep = static_cast<size_t>(py) * row;  // from row (kz, ky) to (kz + 1, ky)
   const bool avx = cpu_has_avx();
   // Work items: ky in [0, P_y/2] with its mirror P_y - ky (ky = 0 and, even
@@ -422,7 +405,7 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
       fft.z.execute_c2c(buf, buf);
     }
     float lo = std::numeric_limits<float>::max(), hi = -lo;
-    double norm2 = 0, pair_lost = 0;
+    double norm2 = 0;
     for (int s = 0; s < n_slabs; ++s) {
       const int ky = slabs[s];
       const cfloat* buf = buffers + s * slab;
@@ -445,20 +428,21 @@ void transform_z_and_ghosts(const std::array<int, 3>& P, int row, const PrunedR2
             norm2 += 2 * row_norm2 - std::norm(std::complex<double>(own[0])) -
                      (px % 2 == 0 ? std::norm(std::complex<double>(own[hw - 1])) : 0.0);
           }
-          if (store) pair_lost += encode_row_counted(*store, own, row, px, ky, kz0 + i);
         }
       }
     }
     if (range) {
+      pair_norm2[y] = norm2;
       std::lock_guard<std::mutex> lock(mu);
       lo_all = std::min(lo_all, lo);
       hi_all = std::max(hi_all, hi);
-      norm2_all += norm2;
-      lost_all += pair_lost;
     }
   });
-  if (range) *range = {lo_all, hi_all, norm2_all};
-  if (lost) *lost = lost_all;
+  if (range) {
+    double norm2_all = 0;
+    for (double n2 : pair_norm2) norm2_all += n2;
+    *range = {lo_all, hi_all, norm2_all};
+  }
 }
 
 // The ghost columns of tiny P_x (some wrap back into [0, P_x/2]), from the
@@ -483,26 +467,95 @@ void fill_wrapped_ghosts(const std::array<int, 3>& P, int row, cfloat* grid) {
     }
 }
 
-// Step 5 for int16 storage (and half for tiny P_x): every row of the
-// finished float array encoded into `stored` in one pass
-// (encode_row_counted). Returns what the encoding lost,
-// sqrt(sum |decode(encode(F)) - F|^2 / norm2) over the full spectrum,
-// norm2 = sum |F|^2 counted the same way (SpectrumRange).
-double encode_rows(const cfloat* grid, int row, const std::array<int, 3>& P, double norm2, StoredSpectrum& stored,
-                   int threads) {
-  const int px = P[0], py = P[1], pz = P[2];
+// bytes (a multiple of 16) from src to dst (16-byte aligned) by
+// non-temporal stores: the destination lines were read long before (a row
+// half the array back), and a normal store would read each line in again
+// before overwriting all of it. The caller fences (_mm_sfence) before it
+// publishes the writes.
+void stream_copy(void* dst, const void* src, size_t bytes) {
+  assert(reinterpret_cast<uintptr_t>(dst) % 16 == 0 && bytes % 16 == 0);
+  auto* d = static_cast<__m128i*>(dst);
+  const auto* s = static_cast<const __m128i*>(src);
+  for (size_t i = 0; i < bytes / 16; ++i) _mm_stream_si128(d + i, _mm_loadu_si128(s + i));
+}
+
+// Step 5 for two-byte storage, in place: every row of the finished float
+// array (ghosts included) encoded by encode_row_counted, the result in the
+// same memory (StoredSpectrum's in-place constructor): element e's floats
+// at bytes [8e, 8e + 8), its two-byte components to [4e, 4e + 4). Returns
+// what the encoding lost, sqrt(sum |decode(encode(F)) - F|^2 / norm2) over
+// the full spectrum, norm2 = sum |F|^2 counted the same way
+// (SpectrumRange); the sum is taken per chunk and the chunks added in
+// order, so it does not depend on threads.
+//
+// A row is copied out (memcpy) into a per-thread float buffer, encoded into
+// a one-row StoredSpectrum of the same map (the same storage and [lo, hi]:
+// the same scale and offset, so the same bits and error as encoding into
+// the store itself), and that row copied to its place by stream_copy. The
+// encode kernels never see overlapping source and destination, and every
+// access to the shared memory is a byte copy (no float load can be moved
+// past a two-byte store to the same bytes by type-based aliasing).
+//
+// Order. Row r (r = kz P_y + ky, of `row` elements, a multiple of 4) holds
+// float bytes [8 r row, 8 (r + 1) row) and its encoding goes to bytes
+// [4 r row, 4 (r + 1) row), inside row floor(r / 2)'s floats. Rows go in
+// chunks of kChunk consecutive rows, claimed in increasing order; a thread
+// takes its chunk's rows in increasing order, each copied out before it is
+// written. Claim: when chunk c = rows [a, b) writes row r's encoding, row
+// s = floor(r / 2) has been copied out. If s >= a, s is in the chunk: s <= r,
+// and the thread copied s before writing r (s = r only for r = 0, copied
+// just before). If s < a, s lies in a chunk c' < c holding rows of
+// [floor(a / 2), floor((b - 1) / 2)]; before its first write, chunk c waits
+// until every such c' has set done[c'] (release, after its last copy and a
+// store fence; the waiter's acquire load orders those copies before its
+// writes). Each byte has one writer (the destinations are disjoint), so no
+// other write reaches a row before its copy either. Progress: a chunk waits
+// only for lower chunks, each claimed earlier by a body that runs it to the
+// end before claiming another, so the lowest unfinished chunk never waits
+// (also when parallel_for runs the bodies one after another). After chunk
+// 1 (which waits for chunk 0), chunk c waits for chunks near c / 2: with
+// 2 threads, hardly ever.
+double encode_in_place(cfloat* grid, int row, const std::array<int, 3>& P, const SpectrumRange& range,
+                       const StoredSpectrum& stored, int threads) {
+  constexpr int kChunk = 32;  // rows: 45 KB of floats at P = 320
+  const int px = P[0];
   const int L = StoredSpectrum::kGhostLeft;
-  std::mutex mu;
+  const int rows = P[1] * P[2];
+  const int chunks = (rows + kChunk - 1) / kChunk;
+  const size_t out_bytes = StoredSpectrum::element_bytes(stored.storage()) * row;
+  assert(stored.values() == static_cast<const void*>(grid) && row % 4 == 0);
+  std::unique_ptr<std::atomic<bool>[]> done(new std::atomic<bool>[chunks]);
+  for (int c = 0; c < chunks; ++c) done[c].store(false, std::memory_order_relaxed);
+  std::vector<double> chunk_lost(chunks, 0.0);
+  std::atomic<int> next{0};
+  const int workers = std::clamp(threads, 1, chunks);
+  char* bytes = reinterpret_cast<char*>(grid);
+  parallel_for(0, workers, [&](int, int) {
+    AlignedVector<cfloat> buffer(row);
+    StoredSpectrum one_row({px, 1, 1}, stored.storage(), range.lo, range.hi);
+    assert(one_row.scale() == stored.scale() && one_row.offset() == stored.offset());
+    const void* encoded = one_row.values();  // the row at element 0, as (kx, ky, kz) = (-L, 0, 0)
+    for (int c; (c = next.fetch_add(1, std::memory_order_relaxed)) < chunks;) {
+      const int a = c * kChunk, b = std::min(rows, a + kChunk);
+      if (a > 0) {
+        const int first = a / 2, last = std::min((b - 1) / 2, a - 1);  // source rows below the chunk
+        for (int w = first / kChunk; w <= last / kChunk; ++w)
+          while (!done[w].load(std::memory_order_acquire)) std::this_thread::yield();
+      }
+      double lost = 0;
+      for (int r = a; r < b; ++r) {
+        std::memcpy(buffer.data(), bytes + sizeof(cfloat) * row * r, sizeof(cfloat) * row);
+        lost += encode_row_counted(one_row, buffer.data() + L, row, px, 0, 0);
+        stream_copy(bytes + out_bytes * r, encoded, out_bytes);
+      }
+      chunk_lost[c] = lost;
+      _mm_sfence();  // the streamed rows before the flag (and before parallel_for's end)
+      done[c].store(true, std::memory_order_release);
+    }
+  }, workers);
   double lost = 0;
-  parallel_for(0, pz, [&](int lo, int hi) {
-    double l = 0;
-    for (int kz = lo; kz < hi; ++kz)
-      for (int ky = 0; ky < py; ++ky)
-        l += encode_row_counted(stored, grid + (static_cast<size_t>(kz) * py + ky) * row + L, row, px, ky, kz);
-    std::lock_guard<std::mutex> lock(mu);
-    lost += l;
-  }, threads);
-  return norm2 > 0 ? std::sqrt(lost / norm2) : 0.0;
+  for (double l : chunk_lost) lost += l;
+  return range.norm2 > 0 ? std::sqrt(lost / range.norm2) : 0.0;
 }
 
 }  // namespace
@@ -587,7 +640,7 @@ std::unique_ptr<Spectrum::Impl> Spectrum::describe(const std::array<int, 3>& dim
   m->dims = dims;
   m->spacing = spacing;
   m->padded = padded_dims_for(dims, options.pad);
-  check_memory(m->padded, options.storage);
+  check_memory(m->padded);
   m->sigma = 1e300;
   for (int a = 0; a < 3; ++a) m->sigma = std::min(m->sigma, double(m->padded[a]) / m->dims[a]);
   m->options = options;
@@ -645,47 +698,37 @@ Spectrum Spectrum::build(const Volume& volume, const SpectrumOptions& options, S
   auto t0 = Clock::now();
   HugeArray<float> array(2 * elements, HugeFill::kZero);
   cfloat* grid = reinterpret_cast<cfloat*>(array.data());
-  // Half storage is encoded in pass B, each row once finished, where pass B
-  // fills every ghost (all but tiny P_x). Its scale needs a bound of every
-  // component before the transform: |F(k)| <= sum |f w| over the weighted
-  // padded volume (the triangle inequality; equal at k = 0 for a nonnegative
-  // volume and weight, so the scale is the one the measured range gives
-  // there, and larger, never overflowing, otherwise). int16's map needs the
-  // measured range (a bound would cost it up to a bit), so it keeps its pass.
-  const int hw = P[0] / 2 + 1;
-  const bool fused_half = options.storage == SpectrumStorage::kHalf &&
-                          P[0] / 2 + std::max(StoredSpectrum::kGhostLeft, row - StoredSpectrum::kGhostLeft - hw) < P[0];
-  double l1 = 0;
-  pad_transform_xy(volume, axis_weights(m->options.kernel, m->dims, P), P, row, fft, grid, threads,
-                   fused_half ? &l1 : nullptr);
+  pad_transform_xy(volume, axis_weights(m->options.kernel, m->dims, P), P, row, fft, grid, threads);
   st.pad_ms = ms_since(t0);
 
-  // Step 4's z transforms with the ghost columns (pass B).
+  // Step 4's z transforms with the ghost columns (pass B), and for
+  // two-byte storage the component range its map needs.
   step("fft");
   t0 = Clock::now();
-  const bool in_place = options.storage == SpectrumStorage::kFloat32;
+  const bool as_float = options.storage == SpectrumStorage::kFloat32;
   SpectrumRange range;
-  double lost = 0;
-  if (fused_half) {
-    const float bound = static_cast<float>(l1);
-    m->stored = StoredSpectrum(P, options.storage, -bound, bound);
-  }
-  transform_z_and_ghosts(P, row, fft, grid, threads, in_place ? nullptr : &range, fused_half ? &m->stored : nullptr,
-                         &lost);
+  transform_z_and_ghosts(P, row, fft, grid, threads, as_float ? nullptr : &range);
   st.fft_ms = ms_since(t0);
 
-  // Step 5: float keeps the FFT's array; int16 storage (and half for tiny
-  // P_x) encodes it, ghosts and all, into its own, and the FFT's array goes.
+  // Step 5: float keeps the FFT's array; two-byte storage is encoded into
+  // its lower half, ghosts and all (encode_in_place), and the upper half
+  // goes back to the kernel. Half takes the measured range like int16,
+  // not a bound known before pass B: encoding each row in pass B into a
+  // separate store (2a7d2f1, scale from sum |f w|) cost the store's first
+  // touch (3-250 ms for 68 MB at 256^3, with huge pages that had to be
+  // compacted) and 68 MB more peak memory; in three interleaved runs here
+  // (2026-12-25, load 4-5.6) pass B plus the store took 0.59, 0.65, 0.67
+  // of the bare r2c in place against 0.85, 0.73, 0.43 fused
+  // (docs/results/preprocessing_inplace_2026-12-25e/fused_vs_inplace).
   step("store");
   t0 = Clock::now();
   fill_wrapped_ghosts(P, row, grid);
-  if (in_place) {
+  if (as_float) {
     m->stored = StoredSpectrum(P, std::move(array));
-  } else if (fused_half) {
-    m->storage_error = range.norm2 > 0 ? std::sqrt(lost / range.norm2) : 0.0;
   } else {
-    m->stored = StoredSpectrum(P, options.storage, range.lo, range.hi);
-    m->storage_error = encode_rows(grid, row, P, range.norm2, m->stored, threads);
+    m->stored = StoredSpectrum(P, options.storage, range.lo, range.hi, std::move(array));
+    m->storage_error = encode_in_place(grid, row, P, range, m->stored, threads);
+    m->stored.release_float_tail();
   }
   st.store_ms = ms_since(t0);
   if (stats) *stats = st;

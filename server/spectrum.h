@@ -15,7 +15,9 @@
 //     int16 (the paper: one linear map of every component to the full range
 //     of short, decoded with one multiply and one add) or half (fp16 of
 //     F / global scale, relative precision 2^-11 over the spectrum's whole
-//     dynamic range).
+//     dynamic range); both two-byte maps from the measured component range,
+//     encoded in place into the FFT's array, whose upper half is then
+//     unmapped (peak memory: that array alone, 8 bytes an element).
 // Frequency convention: F[k] = sum_n f[n] exp(-2 pi i k.n / P) with n the
 // centred (signed) index, so at world frequency w (cycles per world unit) the
 // index is kappa_i = P_i s_i w_i. Values at negative kx come from
@@ -57,8 +59,9 @@ inline constexpr const char* kSpectrumBuildSteps[] = {"plan", "pad", "fft", "sto
 // the pass that pads, centres and weights the volume into it (its first
 // touch) and transforms each plane along x and y; fft_ms the pass of the
 // z transforms, which also fills the ghost columns and, for two-byte
-// storage, measures the component range; store_ms the encoding into
-// two-byte storage (near 0 for float32). weight_ms is 0 (the weight is
+// storage, measures the component range; store_ms the in-place encoding
+// into two-byte storage and the unmapping of the freed half (near 0 for
+// float32). weight_ms is 0 (the weight is
 // fused into the pad; kept for the reports' columns). Plans are made
 // before, untimed.
 struct SpectrumBuildStats {

@@ -2,6 +2,7 @@
 
 #include "tests/support/test_support.h"
 
+#include <sys/mman.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -12,6 +13,7 @@
 #include <numbers>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "common/error.h"
@@ -413,53 +415,158 @@ TEST_CASE("encode_row stores the bits encode() stores and returns their squared 
   }
 }
 
+namespace {
+
+// The component range pass B measures for two-byte storage, taken from a
+// float build: re, -|im| and |im| over kx in [0, P_x/2] of every row.
+std::pair<float, float> component_range(const Spectrum& float_build) {
+  const StoredSpectrum& f = float_build.stored();
+  const auto P = float_build.padded_dims();
+  float lo = std::numeric_limits<float>::max(), hi = -lo;
+  for (int kz = 0; kz < P[2]; ++kz)
+    for (int ky = 0; ky < P[1]; ++ky)
+      for (int kx = 0; kx <= P[0] / 2; ++kx) {
+        const cfloat c = f.decode(f.element(kx, ky, kz));
+        lo = std::min({lo, c.real(), -std::abs(c.imag())});
+        hi = std::max({hi, c.real(), std::abs(c.imag())});
+      }
+  return {lo, hi};
+}
+
+// Every whole row of a float build (ghosts included) encoded by encode_row
+// into a separate StoredSpectrum of `storage` for [lo, hi]: what the
+// in-place encoding of a build must equal byte for byte.
+StoredSpectrum separately_encoded(const Spectrum& float_build, SpectrumStorage storage, float lo, float hi) {
+  const StoredSpectrum& f = float_build.stored();
+  const auto P = float_build.padded_dims();
+  StoredSpectrum ref(P, storage, lo, hi);
+  const auto* values = static_cast<const cfloat*>(f.values());
+  for (int r = 0; r < P[1] * P[2]; ++r)
+    ref.encode_row(static_cast<size_t>(r) * f.row_len(), values + static_cast<size_t>(r) * f.row_len(), f.row_len());
+  return ref;
+}
+
+}  // namespace
+
 TEST_CASE("two-byte storage holds encode() of the float build's values, bit for bit", "[spectrum][storage]") {
-  // int16: the build measures the component range in pass B and encodes
-  // the finished float array, ghosts included; half: pass B encodes each
-  // finished row, with the scale from the bound sum |f w| of pass A
-  // (server/spectrum.cpp). Reference: the float build of the same volume
-  // (same plans and code, so the same values), its range taken as pass B
-  // takes it (re, -|im|, |im| over kx in [0, P_x/2]), and every whole row
-  // encoded into a separate StoredSpectrum: of that range for int16, of the
-  // half build's own scale for half, which must bound the range and, the
-  // volume and the kb6 weights being positive, equal its maximum (the DC
-  // term) to float rounding of the two sums (1e-5 allowed). 40 x 36 x 32 has an fftwf_malloc array, 80^3 (P = 96,
-  // 4.5 MiB) a 2 MiB-page mapping. A range missing one row, or an element
-  // encoded from a stale or unfinished value, differs by more than a bit.
+  // Both two-byte storages take the component range pass B measures and
+  // encode the finished float array, ghosts included, in place
+  // (server/spectrum.cpp, encode_in_place). Reference: the float build of
+  // the same volume (same plans and code, so the same values), its range
+  // taken as pass B takes it, and every whole row encoded into a separate
+  // StoredSpectrum of that range; for half the scale is then max |c| / 2^15
+  // of the range, the DC term for this positive volume and weight. 40 x 36
+  // x 32 has an fftwf_malloc array, 80^3 (P = 96, 4.5 MiB) a 2 MiB-page
+  // mapping (whose upper part the build unmaps). A range missing one row,
+  // or an element encoded from a stale, unfinished or overwritten value,
+  // differs by more than a bit.
   for (const std::array<int, 3> n : {std::array<int, 3>{40, 36, 32}, std::array<int, 3>{80, 80, 80}}) {
     const Volume v = random_volume(n, {1, 1, 1}, 13);
     const Spectrum sf = Spectrum::build(v, options_for("kb6", 0.2, SpectrumStorage::kFloat32, 2));
-    const StoredSpectrum& f = sf.stored();
-    const auto P = sf.padded_dims();
-    const int hw = P[0] / 2 + 1;
-    float lo = std::numeric_limits<float>::max(), hi = -lo;
-    for (int kz = 0; kz < P[2]; ++kz)
-      for (int ky = 0; ky < P[1]; ++ky)
-        for (int kx = 0; kx < hw; ++kx) {
-          const cfloat c = f.decode(f.element(kx, ky, kz));
-          lo = std::min({lo, c.real(), -std::abs(c.imag())});
-          hi = std::max({hi, c.real(), std::abs(c.imag())});
-        }
+    const auto [lo, hi] = component_range(sf);
     for (SpectrumStorage st : {SpectrumStorage::kInt16, SpectrumStorage::kHalf}) {
       INFO("N " << n[0] << " storage " << storage_name(st));
       const Spectrum s2 = Spectrum::build(v, options_for("kb6", 0.2, st, 2));
-      const float amax = std::max(-lo, hi), bound = s2.stored().scale() * 32768.f;
-      if (st == SpectrumStorage::kHalf) {
-        CHECK(bound >= amax * (1 - 1e-6f));
-        CHECK(bound <= amax * (1 + 1e-5f));
-      }
-      StoredSpectrum ref = st == SpectrumStorage::kHalf ? StoredSpectrum(P, st, -bound, bound) : StoredSpectrum(P, st, lo, hi);
+      const StoredSpectrum ref = separately_encoded(sf, st, lo, hi);
       CHECK(s2.stored().scale() == ref.scale());
       CHECK(s2.stored().offset() == ref.offset());
-      const float* values = static_cast<const float*>(f.values());
-      for (int r = 0; r < P[1] * P[2]; ++r)
-        ref.encode_row(static_cast<size_t>(r) * f.row_len(),
-                       reinterpret_cast<const cfloat*>(values) + static_cast<size_t>(r) * f.row_len(), f.row_len());
+      if (st == SpectrumStorage::kHalf) CHECK(s2.stored().scale() * 32768.f == Approx(std::abs(sf.at(0, 0, 0).real())).epsilon(1e-6));
       REQUIRE(s2.stored().value_bytes() == ref.value_bytes());
       CHECK(std::memcmp(s2.stored().values(), ref.values(), ref.value_bytes()) == 0);
       CHECK(s2.bytes_held() == ref.bytes_held());
     }
   }
+}
+
+TEST_CASE("in-place two-byte stores equal a separate encoding, for any P_x and thread count", "[spectrum][storage]") {
+  // The in-place encoding writes row r's two-byte values over the floats of
+  // row r / 2, by chunks of 32 rows that wait for the rows their output
+  // overlaps (server/spectrum.cpp, encode_in_place): with 1, 2, 3 and 7
+  // threads the bytes must equal a separate store encoded row by row from
+  // the float build of the same thread count (its values; the 1-D plans
+  // are the same for every count, so they are expected equal across counts
+  // too), and the storage error, summed per chunk in chunk order, must not
+  // depend on the count. Sizes: P_x = 30 and 48 (P_x/2 odd and even; a
+  // build's P_x is always even, next_fast_size giving even lengths), and
+  // P_x = 8, whose ghosts wrap back into [0, P_x/2] (fill_wrapped_ghosts
+  // before the encoding); each has over 40 chunks of rows. The error must equal the
+  // separate store's sqrt(sum |decode - F|^2 / sum |F|^2), F counted twice
+  // for interior kx, to double rounding of the reordered sums (1e-12).
+  for (const std::array<int, 3> n : {std::array<int, 3>{25, 30, 40}, std::array<int, 3>{40, 36, 32},
+                                     std::array<int, 3>{6, 40, 30}}) {
+    const Volume v = random_volume(n, {1, 1, 1}, 21);
+    for (SpectrumStorage st : {SpectrumStorage::kInt16, SpectrumStorage::kHalf}) {
+      std::vector<unsigned char> first_bytes;
+      double first_error = -1;
+      for (int threads : {1, 2, 3, 7}) {
+        const Spectrum sf = Spectrum::build(v, options_for("kb6", 0.2, SpectrumStorage::kFloat32, threads));
+        const auto P = sf.padded_dims();
+        INFO("P " << P[0] << " x " << P[1] << " x " << P[2] << " storage " << storage_name(st) << " threads "
+                  << threads);
+        if (n[0] == 25) REQUIRE(P[0] / 2 % 2 == 1);
+        if (n[0] == 6) REQUIRE(P[0] <= 16);  // P_x/2 + L >= P_x: wrapping ghosts
+        REQUIRE(P[1] * P[2] > 40 * 32);
+        const auto [lo, hi] = component_range(sf);
+        const Spectrum s2 = Spectrum::build(v, options_for("kb6", 0.2, st, threads));
+        const StoredSpectrum ref = separately_encoded(sf, st, lo, hi);
+        REQUIRE(s2.stored().value_bytes() == ref.value_bytes());
+        CHECK(std::memcmp(s2.stored().values(), ref.values(), ref.value_bytes()) == 0);
+        // The error of the separate store, counted as the build counts it.
+        double lost = 0, norm2 = 0;
+        for (int kz = 0; kz < P[2]; ++kz)
+          for (int ky = 0; ky < P[1]; ++ky)
+            for (int kx = 0; kx <= P[0] / 2; ++kx) {
+              const double twice = kx == 0 || (P[0] % 2 == 0 && kx == P[0] / 2) ? 1 : 2;
+              const size_t e = ref.element(kx, ky, kz);
+              const std::complex<double> c(sf.stored().decode(e));
+              lost += twice * std::norm(std::complex<double>(ref.decode(e)) - c);
+              norm2 += twice * std::norm(c);
+            }
+        CHECK(s2.storage_error() == Approx(std::sqrt(lost / norm2)).epsilon(1e-12).margin(0));
+        const auto* bytes = static_cast<const unsigned char*>(s2.stored().values());
+        if (first_error < 0) {
+          first_bytes.assign(bytes, bytes + s2.stored().value_bytes());
+          first_error = s2.storage_error();
+        } else {
+          CHECK(std::memcmp(first_bytes.data(), bytes, first_bytes.size()) == 0);
+          CHECK(s2.storage_error() == first_error);
+        }
+      }
+    }
+  }
+}
+
+TEST_CASE("a huge array reused as another type keeps its bytes and gives back its tail", "[spectrum][storage]") {
+  // 10 MiB of floats (a mapping of five 2 MiB pages) reused as 3 MiB of
+  // int16: trim() keeps the two pages that hold them and unmaps the other
+  // three (mincore fails with ENOMEM on an unmapped range); the bytes below
+  // 3 MiB are unchanged. A small (fftwf_malloc) array is kept whole.
+  constexpr size_t kMiB = size_t(1) << 20;
+  HugeArray<float> f(10 * kMiB / sizeof(float), HugeFill::kZero);
+  for (size_t i = 0; i < f.size(); i += 1000) f[i] = float(i);
+  const char* base = reinterpret_cast<const char*>(f.data());
+  std::vector<char> head(base, base + 3 * kMiB);
+  HugeArray<int16_t> q = std::move(f).reuse_as<int16_t>(3 * kMiB / sizeof(int16_t));
+  CHECK(f.size() == 0);
+  CHECK(f.data() == nullptr);
+  REQUIRE(reinterpret_cast<const char*>(q.data()) == base);
+  CHECK(q.size() == 3 * kMiB / sizeof(int16_t));
+  const size_t page = static_cast<size_t>(sysconf(_SC_PAGE_SIZE));
+  std::vector<unsigned char> residency(2 * kMiB / page);
+  auto mapped = [&](size_t offset) {
+    return mincore(const_cast<char*>(base) + offset, 2 * kMiB, residency.data()) == 0;
+  };
+  CHECK(mapped(8 * kMiB));
+  q.trim();
+  CHECK(std::memcmp(q.data(), head.data(), head.size()) == 0);
+  CHECK(mapped(2 * kMiB));
+  CHECK_FALSE(mapped(4 * kMiB));
+  CHECK_FALSE(mapped(8 * kMiB));
+  HugeArray<float> small(1000, HugeFill::kZero);
+  small[999] = 1.f;
+  HugeArray<uint16_t> h = std::move(small).reuse_as<uint16_t>(10);
+  h.trim();
+  CHECK(reinterpret_cast<const float*>(h.data())[999] == 1.f);
 }
 
 TEST_CASE("storage names", "[spectrum]") {
@@ -536,12 +643,13 @@ TEST_CASE("build reports its steps and keeps FFTW wisdom in the named file", "[s
 }
 
 TEST_CASE("a 512^3 volume in half storage is built and sliced (1024^2 view)", "[spectrum][slow]") {
-  // Peak memory: the volume (512 MiB float), the in-place FFT array of the
-  // padded 630^3 (1.0 GB) and the half copy with ghosts (0.5 GB): ~2 GB.
+  // Peak memory: the volume (512 MiB float) and the in-place FFT array of
+  // the padded 630^3 (1.0 GB), which the half values (0.5 GB) are encoded
+  // into in place: ~1.6 GB.
   // Left out with a notice on machines with less than 6 GB of RAM.
   const double ram_gb = double(sysconf(_SC_PHYS_PAGES)) * double(sysconf(_SC_PAGE_SIZE)) / 1e9;
   if (ram_gb < 6) {
-    WARN("skipped: this machine has " << ram_gb << " GB of RAM, the 512^3 build needs ~2 GB with room to spare");
+    WARN("skipped: this machine has " << ram_gb << " GB of RAM, the 512^3 build needs ~1.6 GB with room to spare");
     return;
   }
   // Separable volume f(i, j, k) = g(i) g(j) g(k): its DFT is G(kx) G(ky) G(kz)
