@@ -57,6 +57,16 @@ const FilterTaps& synthesis_taps(Wavelet wavelet) {
   return wavelet == Wavelet::kHaar ? haar : spline2;
 }
 
+// y = k x (assign) or y += k x over n values: one tap of a filter applied
+// to a whole row, so that a sum over taps, formed tap by tap in increasing
+// order, vectorises over the row.
+void scaled_add(float k, const float* x, size_t n, bool assign, float* y) {
+  if (assign)
+    for (size_t c = 0; c < n; ++c) y[c] = k * x[c];
+  else
+    for (size_t c = 0; c < n; ++c) y[c] += k * x[c];
+}
+
 // x[-pad .. n + pad) of the periodic row x[0 .. n), into ext (size n + 2 pad).
 void periodic_copy(const float* x, int n, int pad, float* ext) {
   for (int i = -pad; i < n + pad; ++i) ext[i + pad] = x[wrap(i, n)];
@@ -73,15 +83,9 @@ void add_predict_c(const FloatTaps& t, const float* in, float* out, int L, float
   std::vector<float> ext(static_cast<size_t>(L) + 2 * pad), sum(static_cast<size_t>(L));
   for (int r = 0; r < L; ++r) {
     periodic_copy(in + static_cast<size_t>(r) * L, L, pad, ext.data());
-    // sum_c = sum_i k_i x_c+i in increasing i (tap by tap, so the loops over c vectorise).
-    for (size_t i = 0; i < n; ++i) {
-      const float k = sign * t.value[i];
-      const float* x = ext.data() + pad + t.offset[i];
-      if (i == 0)
-        for (int c = 0; c < L; ++c) sum[c] = k * x[c];
-      else
-        for (int c = 0; c < L; ++c) sum[c] += k * x[c];
-    }
+    // sum_c = sum_i k_i x_c+i in increasing i.
+    for (size_t i = 0; i < n; ++i)
+      scaled_add(sign * t.value[i], ext.data() + pad + t.offset[i], sum.size(), i == 0, sum.data());
     float* y = out + static_cast<size_t>(r) * L;
     for (int c = 0; c < L; ++c) y[c] += sum[c];
   }
@@ -93,14 +97,9 @@ void add_predict_r(const FloatTaps& t, const float* in, float* out, int L, float
   const size_t n = t.value.size();
   std::vector<float> sum(static_cast<size_t>(L));
   for (int r = 0; r < L; ++r) {
-    for (size_t i = 0; i < n; ++i) {  // (as in add_predict_c)
-      const float k = sign * t.value[i];
-      const float* x = in + static_cast<size_t>(wrap(r + t.offset[i], L)) * L;
-      if (i == 0)
-        for (int c = 0; c < L; ++c) sum[c] = k * x[c];
-      else
-        for (int c = 0; c < L; ++c) sum[c] += k * x[c];
-    }
+    for (size_t i = 0; i < n; ++i)  // (as in add_predict_c)
+      scaled_add(sign * t.value[i], in + static_cast<size_t>(wrap(r + t.offset[i], L)) * L, sum.size(), i == 0,
+                 sum.data());
     float* y = out + static_cast<size_t>(r) * L;
     for (int c = 0; c < L; ++c) y[c] += sum[c];
   }
@@ -160,14 +159,7 @@ const Polyphase& polyphase(Wavelet wavelet) {
 // v_m = sum_i c_i x_m+o_i (i = 0 assigns), m in [0, L), for a polyphase's taps on a padded row.
 void add_taps(const std::vector<int>& offset, const std::vector<float>& tap, const float* x, int L, bool first,
               float* v) {
-  for (size_t i = 0; i < tap.size(); ++i) {
-    const float c = tap[i];
-    const float* xi = x + offset[i];
-    if (first && i == 0)
-      for (int m = 0; m < L; ++m) v[m] = c * xi[m];
-    else
-      for (int m = 0; m < L; ++m) v[m] += c * xi[m];
-  }
+  for (size_t i = 0; i < tap.size(); ++i) scaled_add(tap[i], x + offset[i], static_cast<size_t>(L), first && i == 0, v);
 }
 
 // One row: x (2L) from s and d (L each), through padded copies sx, dx and
@@ -269,14 +261,7 @@ void wavelet_synthesis(Wavelet wavelet, const float* a, const float* d1, const f
       taps.push_back(ph.d_tap[i]);
     }
     float* y = finer + static_cast<size_t>(n) * W;
-    for (size_t i = 0; i < rows.size(); ++i) {
-      const float c = taps[i];
-      const float* x = rows[i];
-      if (i == 0)
-        for (size_t k = 0; k < W; ++k) y[k] = c * x[k];
-      else
-        for (size_t k = 0; k < W; ++k) y[k] += c * x[k];
-    }
+    for (size_t i = 0; i < rows.size(); ++i) scaled_add(taps[i], rows[i], W, i == 0, y);
   }
 }
 
