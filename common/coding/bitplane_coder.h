@@ -169,6 +169,19 @@ struct BandCodingState {
   std::vector<uint64_t> valid;    // blocks^2: inside the band
   // Offset of bit k of a block from the block's first coefficient in `flags`: (k / 8) stride + k % 8.
   std::array<int32_t, 64> flag_offset{};
+  // Where block i = by * blocks + bx lies, so that no pass divides by `blocks` (a 32-bit idiv per use, ~14 k
+  // per 256^2 encode): place[i] below, set up with the band's size (kept by the reusing constructor where the
+  // size is the same); child_flag where place_child_stride is the child band's stride, parent_block where
+  // place_parent_blocks is the parent band's blocks per side (-1: not set up).
+  struct BlockPlace {
+    int32_t flag = 0;          // flag_index(8 by, 8 bx): the block's first coefficient in `flags`
+    int32_t child_flag = 0;    // the child band's flag_index(16 by, 16 bx): its children's corner (with a child)
+    int32_t parent_block = 0;  // the parent band's block (min(by / 2, n - 1), min(bx / 2, n - 1)) (with a parent)
+    uint16_t bx = 0, by = 0;   // block column and row
+  };
+  std::vector<BlockPlace> place;  // blocks^2
+  int place_child_stride = -1;
+  int place_parent_blocks = -1;
   // Encoder only (block-major as value):
   // (resize() leaves them uninitialised; entries outside the band are never read)
   UninitialisedVector<uint32_t> mag;  // blocks^2 x 64: q
@@ -561,6 +574,16 @@ class BitplaneCoder {
       s.visited.assign(nblocks, 0);
       if (layout.packed_refinement) s.refined.assign(nblocks, 0);
       if (same) continue;
+      s.place.resize(nblocks);
+      s.place_child_stride = -1;
+      s.place_parent_blocks = -1;
+      for (int by = 0; by < s.blocks; ++by)
+        for (int bx = 0; bx < s.blocks; ++bx) {
+          BandCodingState::BlockPlace& pl = s.place[static_cast<size_t>(by) * s.blocks + bx];
+          pl.flag = static_cast<int32_t>(s.flag_index(by * kBlockSide, bx * kBlockSide));
+          pl.bx = static_cast<uint16_t>(bx);
+          pl.by = static_cast<uint16_t>(by);
+        }
       s.valid.resize(nblocks);
       for (int by = 0; by < s.blocks; ++by)
         for (int bx = 0; bx < s.blocks; ++bx) {
@@ -580,6 +603,22 @@ class BitplaneCoder {
       const int pb = bands_[b].parent;
       assert(pb < 0 || bands_[b].size == 2 * bands_[pb].size);
       if (pb >= 0 && bands_[b].size == 2 * bands_[pb].size) bands_[pb].child = b;
+    }
+    // The places' child and parent entries (the relatives' shapes may change where a band's size does not).
+    for (int b = 0; b < nb; ++b) {
+      BandCodingState& s = bands_[b];
+      if (s.child >= 0 && s.place_child_stride != bands_[s.child].stride) {
+        const BandCodingState& cs = bands_[s.child];
+        for (BandCodingState::BlockPlace& pl : s.place)
+          pl.child_flag = static_cast<int32_t>(cs.flag_index(2 * pl.by * kBlockSide, 2 * pl.bx * kBlockSide));
+        s.place_child_stride = cs.stride;
+      }
+      if (s.parent >= 0 && s.place_parent_blocks != bands_[s.parent].blocks) {
+        const int pn = bands_[s.parent].blocks;
+        for (BandCodingState::BlockPlace& pl : s.place)
+          pl.parent_block = std::min(pl.by >> 1, pn - 1) * pn + std::min(pl.bx >> 1, pn - 1);
+        s.place_parent_blocks = pn;
+      }
     }
     if constexpr (Side::kEncode) {
       for (BandCodingState& s : bands_) {
@@ -663,9 +702,9 @@ class BitplaneCoder {
   };
 
   Block block_of(BandCodingState& s, int block, int p) {
-    const int r0 = (block / s.blocks) * kBlockSide, c0 = (block % s.blocks) * kBlockSide;
+    const BandCodingState::BlockPlace& pl = s.place[block];
     Block b;
-    b.f = &s.flags[s.flag_index(r0, c0)];
+    b.f = &s.flags[pl.flag];
     b.stride = s.stride;
     b.flag_offset = s.flag_offset.data();
     const size_t i = static_cast<size_t>(block) * 64;
@@ -678,7 +717,7 @@ class BitplaneCoder {
     }
     if (s.child >= 0) {
       BandCodingState& cs = bands_[s.child];
-      b.child = &cs.flags[cs.flag_index(2 * r0, 2 * c0)];
+      b.child = &cs.flags[pl.child_flag];
       b.child_stride = cs.stride;
     }
     b.sig_ctx = &ctx_.sig[s.cls][0][0];
@@ -733,7 +772,7 @@ class BitplaneCoder {
   // `block`, as positions of `block` (a coefficient on the W block's column 7
   // marks rows r - 1 .. r + 1 of column 0, and so on); 0 beyond the band.
   uint64_t halo(const BandCodingState& s, int block) const {
-    const int n = s.blocks, by = block / n, bx = block % n;
+    const int n = s.blocks, by = s.place[block].by, bx = s.place[block].bx;
     const uint64_t* g = s.sig.data();
     const bool w = bx > 0, e = bx + 1 < n, up = by > 0, dn = by + 1 < n;
     uint64_t h = 0, col = 0;
@@ -796,7 +835,8 @@ class BitplaneCoder {
   Cold cold_of(BandCodingState& s, int block, int p, double err) {
     Cold x;
     const size_t base = static_cast<size_t>(block) * 64;
-    x.f0 = &s.flags[block_flag_index(s, block)];
+    const BandCodingState::BlockPlace& pl = s.place[block];
+    x.f0 = &s.flags[pl.flag];
     x.stride = s.stride;
     x.p = p;
     x.value = s.value.data() + base;
@@ -805,7 +845,7 @@ class BitplaneCoder {
     x.sign_ctx = &ctx_.sign[s.cls][0];
     if (s.child >= 0) {
       BandCodingState& cs = bands_[s.child];
-      x.child = &cs.flags[cs.flag_index(2 * (block / s.blocks) * kBlockSide, 2 * (block % s.blocks) * kBlockSide)];
+      x.child = &cs.flags[pl.child_flag];
       x.child_stride = cs.stride;
     }
     x.sig = s.sig[block];
@@ -835,9 +875,8 @@ class BitplaneCoder {
   // The parent mask of a block (Block::parent_sig).
   uint64_t parent_mask(const BandCodingState& s, int block) const {
     if (s.parent < 0) return 0;
-    const BandCodingState& ps = bands_[s.parent];
-    const int by = block / s.blocks, bx = block % s.blocks;
-    return upsample_quadrant(ps.sig[static_cast<size_t>(by >> 1) * ps.blocks + (bx >> 1)], by & 1, bx & 1);
+    const BandCodingState::BlockPlace& pl = s.place[block];
+    return upsample_quadrant(bands_[s.parent].sig[pl.parent_block], pl.by & 1, pl.bx & 1);
   }
 
   [[gnu::noinline]] void propagation_block(Cursor& cursor, double& error, BandCodingState& s, int p, int block,
@@ -1010,21 +1049,17 @@ class BitplaneCoder {
   }
 
   static size_t block_flag_index(const BandCodingState& s, int block) {
-    return s.flag_index((block / s.blocks) * kBlockSide, (block % s.blocks) * kBlockSide);
+    return static_cast<size_t>(s.place[block].flag);
   }
 
   int block_context(const BandCodingState& s, int block) const {
-    const int by = block / s.blocks, bx = block % s.blocks, n = s.blocks;
+    const int by = s.place[block].by, bx = s.place[block].bx, n = s.blocks;
     // (| of the 0/1 flags, not ||: the short circuit's branches on them were mispredicted)
     const uint8_t* const a = s.active.data();
     const int nbr = (bx > 0 ? a[block - 1] : 0) | (bx + 1 < n ? a[block + 1] : 0) | (by > 0 ? a[block - n] : 0) |
                     (by + 1 < n ? a[block + n] : 0);
     int parent = 0;
-    if (s.parent >= 0) {
-      const BandCodingState& ps = bands_[s.parent];
-      const int px = std::min(bx >> 1, ps.blocks - 1), py = std::min(by >> 1, ps.blocks - 1);
-      parent = ps.active[static_cast<size_t>(py) * ps.blocks + px];
-    }
+    if (s.parent >= 0) parent = bands_[s.parent].active[s.place[block].parent_block];
     return nbr * 2 + parent;
   }
 
@@ -1035,7 +1070,7 @@ class BitplaneCoder {
   // for n blocks per side here: 2 bx, 2 bx + 1 and, in the last column,
   // every child column beyond (rows the same).
   void activate_contexts(BandCodingState& s, int block) {
-    const int n = s.blocks, by = block / n, bx = block % n;
+    const int n = s.blocks, by = s.place[block].by, bx = s.place[block].bx;
     uint8_t* const a = s.block_ctx.data();
     if (bx > 0) a[block - 1] |= 2;
     if (bx + 1 < n) a[block + 1] |= 2;
@@ -1089,9 +1124,8 @@ class BitplaneCoder {
   int any_context(const BandCodingState& s, int block, uint64_t m) const {
     int parent = 0;
     if (s.parent >= 0) {
-      const BandCodingState& ps = bands_[s.parent];
-      const int by = block / s.blocks, bx = block % s.blocks;
-      parent = (upsample_quadrant(ps.sig[static_cast<size_t>(by >> 1) * ps.blocks + (bx >> 1)], by & 1, bx & 1) & m) != 0;
+      const BandCodingState::BlockPlace& pl = s.place[block];
+      parent = (upsample_quadrant(bands_[s.parent].sig[pl.parent_block], pl.by & 1, pl.bx & 1) & m) != 0;
     }
     return parent * 2 + (__builtin_popcountll(m) > 16 ? 1 : 0);
   }

@@ -495,3 +495,57 @@ TEST_CASE("bit-plane coder: the encoder's reusing constructor starts every view 
         }
   CHECK(compared == 8 * 3 * 3 * 4);
 }
+
+TEST_CASE("bit-plane coder: the blocks' places against the division by the blocks per side", "[coding]") {
+  // BandCodingState::place replaces block / blocks and block % blocks in the
+  // passes: every entry must be what the division gives, for band sides that
+  // are no multiple of 8 (25, 50, 100: partial blocks) and blocks per side
+  // that are no power of two (3, 4, 7, 13), on both sides and after the
+  // reusing constructor changed the shapes (a band of the same size keeps its
+  // places; its relatives' entries follow the relatives).
+  struct Shape {
+    int M, J;
+  };
+  const Shape shapes[] = {{48, 2}, {200, 3}, {200, 2}, {40, 1}, {200, 3}, {32, 2}, {48, 2}};
+  const auto check = [](const std::vector<BandCodingState>& bands) {
+    int checked = 0;
+    for (const BandCodingState& s : bands) {
+      const int n = s.blocks;
+      REQUIRE(s.place.size() == static_cast<size_t>(n) * n);
+      for (int i = 0; i < n * n; ++i) {
+        const int by = i / n, bx = i % n;
+        const BandCodingState::BlockPlace& pl = s.place[i];
+        INFO("band of size " << s.size << ", block " << i);
+        REQUIRE(pl.by == by);
+        REQUIRE(pl.bx == bx);
+        REQUIRE(static_cast<size_t>(pl.flag) == s.flag_index(by * kBlockSide, bx * kBlockSide));
+        if (s.child >= 0) {
+          const BandCodingState& cs = bands[s.child];
+          REQUIRE(static_cast<size_t>(pl.child_flag) == cs.flag_index(2 * by * kBlockSide, 2 * bx * kBlockSide));
+        }
+        if (s.parent >= 0) {
+          const BandCodingState& ps = bands[s.parent];
+          REQUIRE(pl.parent_block == (by / 2) * ps.blocks + bx / 2);  // (the clamp to n - 1 never acts)
+        }
+        ++checked;
+      }
+    }
+    return checked;
+  };
+  std::vector<RandomBands> rs;
+  for (const Shape& sh : shapes) rs.push_back(random_bands(21, Options{true, true, true, true}, sh.M, sh.J));
+  int checked = 0;
+  for (const RandomBands& r : rs) {
+    BitplaneCoder<DecoderSide> dec(r.layout);
+    checked += check(dec.bands());
+    BitplaneCoder<EncoderSide> enc(r.layout);
+    checked += check(enc.bands());
+  }
+  std::vector<BandCodingState> states = BitplaneCoder<EncoderSide>(rs[0].layout).take_states();
+  for (const RandomBands& r : rs) {
+    BitplaneCoder<EncoderSide> reused(r.layout, std::move(states));
+    checked += check(reused.bands());
+    states = reused.take_states();
+  }
+  CHECK(checked > 3 * 2000);
+}
