@@ -210,16 +210,22 @@ inline constexpr uint16_t kNbNW = 64, kNbNE = 128, kNbSW = 256, kNbSE = 512;
 inline constexpr uint16_t kParentSig = 1024;
 inline constexpr uint16_t kNb4 = kNbW | kNbE | kNbN | kNbS;
 
-// Significance context index of flags >> 2 (the neighbour bits and, as bit
-// 8, kParentSig): parent * 27 + h * 9 + v * 3 + min(d, 2), the index into
-// CodingContexts::sig[cls] as [parent][neighbourhood].
+// Significance context index of a whole flag word f (every flag is below
+// 2^11; kSig and kNeg, its bits 0 and 1, are ignored): with n = f >> 2 (the
+// neighbour bits and, as bit 8, kParentSig), parent * 27 + h * 9 + v * 3 +
+// min(d, 2), the index into CodingContexts::sig[cls] as
+// [parent][neighbourhood]. Indexed by f itself, so that a context is one
+// load (no shift and mask).
+inline constexpr int kFlagWords = 2048;
+static_assert((kParentSig << 1) == kFlagWords, "kNeighbourContexts covers every flag word");
 inline constexpr struct NeighbourContexts {
-  uint8_t ctx[512] = {};
+  uint8_t ctx[kFlagWords] = {};
   constexpr NeighbourContexts() {
-    for (int n = 0; n < 512; ++n) {
+    for (int f = 0; f < kFlagWords; ++f) {
+      const int n = f >> 2;
       const int h = (n & 1) + ((n >> 1) & 1), v = ((n >> 2) & 1) + ((n >> 3) & 1);
       const int d = ((n >> 4) & 1) + ((n >> 5) & 1) + ((n >> 6) & 1) + ((n >> 7) & 1);
-      ctx[n] = static_cast<uint8_t>((n >> 8) * 27 + h * 9 + v * 3 + (d < 2 ? d : 2));
+      ctx[f] = static_cast<uint8_t>((n >> 8) * 27 + h * 9 + v * 3 + (d < 2 ? d : 2));
     }
   }
 } kNeighbourContexts;
@@ -648,11 +654,26 @@ class BitplaneCoder {
 
   // h = #significant W/E, v = #N/S, d = #diagonal (clamped to 2): h * 9 + v * 3 + d.
   // With the parent: parent * 27 + h * 9 + v * 3 + d, the index into ctx_.sig[cls].
-  static int sig_context(uint16_t f) { return kNeighbourContexts.ctx[(f >> 2) & 0x1FF]; }
+  static int sig_context(uint16_t f) {
+    assert(f < kFlagWords);
+    return kNeighbourContexts.ctx[f];
+  }
 
   // 0 insignificant, 1 positive, 2 negative, from kSig | kNeg (the encoder
   // pre-sets kNeg on insignificant coefficients: state 0 all the same).
   static int sign_state(uint16_t f) { return (0x2010 >> (4 * (f & 3))) & 3; }
+
+  // The sign context of a coefficient whose W and N neighbours have flags w
+  // and n: sign_state(w) * 3 + sign_state(n), one look-up of their kSig | kNeg bits.
+  static int sign_context(uint16_t w, uint16_t n) {
+    static constexpr struct Table {
+      uint8_t ctx[16] = {};
+      constexpr Table() {
+        for (int i = 0; i < 16; ++i) ctx[i] = static_cast<uint8_t>(((0x2010 >> (4 * (i >> 2))) & 3) * 3 + ((0x2010 >> (4 * (i & 3))) & 3));
+      }
+    } kTable;
+    return kTable.ctx[(w & 3) * 4 + (n & 3)];
+  }
 
   // Bit k of a block became significant: tell its 4 children, the 2 x 2
   // cells at (2 r, 2 c) of the child band (child: the child band's flags at
@@ -742,7 +763,7 @@ class BitplaneCoder {
       bit = Side::bit(c, b.sig_ctx[sig_context(*f)], bit);
     }
     if (kMostlyZero ? __builtin_expect(!bit, 1) : !bit) return 0;
-    const int sctx = sign_state(f[-1]) * 3 + sign_state(f[-b.stride]);
+    const int sctx = sign_context(f[-1], f[-b.stride]);
     int neg = 0;
     if constexpr (Side::kEncode) neg = (*f & kNeg) ? 1 : 0;  // the encoder pre-sets kNeg
     neg = Side::bit_select(c, b.sign_ctx[sctx], neg);
@@ -855,7 +876,7 @@ class BitplaneCoder {
 
   // Coefficient k (flags f) became significant: its sign, then the state.
   [[gnu::noinline]] static void became_significant(Cursor& c, Cold& x, uint16_t* f, int k) {
-    const int sctx = sign_state(f[-1]) * 3 + sign_state(f[-x.stride]);
+    const int sctx = sign_context(f[-1], f[-x.stride]);
     int neg = 0;
     if constexpr (Side::kEncode) neg = (*f & kNeg) ? 1 : 0;  // the encoder pre-sets kNeg
     neg = Side::bit_select(c, x.sign_ctx[sctx], neg);

@@ -288,12 +288,16 @@ TEST_CASE("bit-plane coder: the flags' neighbour and parent bits against the sig
     }
     REQUIRE(checks > 5);
   }
-  // The context of each flag pattern: parent * 27 + h * 9 + v * 3 + min(d, 2).
-  for (int n = 0; n < 512; ++n) {
+  // The context of each flag word (indexed by the whole word, kSig and kNeg
+  // ignored): with n = f >> 2, parent * 27 + h * 9 + v * 3 + min(d, 2).
+  for (int f = 0; f < kFlagWords; ++f) {
+    const int n = f >> 2;
     const int h = std::popcount(static_cast<unsigned>(n & 3)), v = std::popcount(static_cast<unsigned>(n & 12));
     const int d = std::min(std::popcount(static_cast<unsigned>(n & 0xF0)), 2);
-    REQUIRE(kNeighbourContexts.ctx[n] == (n >> 8) * 27 + h * 9 + v * 3 + d);
+    REQUIRE(kNeighbourContexts.ctx[f] == (n >> 8) * 27 + h * 9 + v * 3 + d);
   }
+  // Every flag bit is below kFlagWords.
+  REQUIRE((kSig | kNeg | kNbW | kNbE | kNbN | kNbS | kNbNW | kNbNE | kNbSW | kNbSE | kParentSig) == kFlagWords - 1);
 }
 
 TEST_CASE("bit-plane coder: the encoder's kept block contexts against the active blocks", "[coding]") {
