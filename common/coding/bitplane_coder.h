@@ -290,16 +290,16 @@ inline uint64_t later_candidates(int k, uint64_t valid, uint64_t sig) {
 // axes into a whole 8 x 8 mask: a parent block's significance as seen by
 // the child block that covers that quadrant (child (r, c) has parent (r / 2, c / 2)).
 inline uint64_t upsample_quadrant(uint64_t m, int qr, int qc) {
-  // Spread of a nibble: bit i to bits 2i and 2i + 1.
-  static constexpr uint8_t kSpread[16] = {0x00, 0x03, 0x0C, 0x0F, 0x30, 0x33, 0x3C, 0x3F,
-                                          0xC0, 0xC3, 0xCC, 0xCF, 0xF0, 0xF3, 0xFC, 0xFF};
-  const uint64_t q = m >> (32 * qr + 4 * qc);
-  uint64_t out = 0;
-  for (int j = 0; j < 4; ++j) {
-    const uint64_t row = kSpread[(q >> (8 * j)) & 0xF];
-    out |= (row | (row << 8)) << (16 * j);
-  }
-  return out;
+  // The quadrant's 4 rows as the low nibbles of 4 bytes; in each byte bit i
+  // to bits 2i and 2i + 1; then byte j to bytes 2j and 2j + 1 (shifts and
+  // masks, no loop or table).
+  uint64_t x = (m >> (32 * qr + 4 * qc)) & 0x0F0F0F0Full;
+  x = (x | (x << 2)) & 0x33333333ull;
+  x = (x | (x << 1)) & 0x55555555ull;
+  x |= x << 1;
+  x = (x | (x << 16)) & 0x0000FFFF0000FFFFull;
+  x = (x | (x << 8)) & 0x00FF00FF00FF00FFull;
+  return x | (x << 8);
 }
 
 // Bit k set where top[k] > p, for the 64 bytes of a block (the encoder's
@@ -843,6 +843,8 @@ class BitplaneCoder {
     uint16_t* f0 = nullptr;  // flags of the block's first coefficient
     int stride = 0;
     int p = 0;
+    uint32_t mid = 0;  // 2^p
+    double r1 = 0;     // encoder: 1.5 2^p, the estimate of a coefficient that becomes significant at p
     uint32_t* value = nullptr;
     uint8_t* known = nullptr;
     const double* absu = nullptr;  // encoder
@@ -860,6 +862,8 @@ class BitplaneCoder {
     x.f0 = &s.flags[pl.flag];
     x.stride = s.stride;
     x.p = p;
+    x.mid = 1u << p;
+    if constexpr (Side::kEncode) x.r1 = 1.5 * static_cast<double>(1u << p);
     x.value = s.value.data() + base;
     x.known = s.known.data() + base;
     if constexpr (Side::kEncode) x.absu = s.absu.data() + base;
@@ -884,12 +888,11 @@ class BitplaneCoder {
     *f = static_cast<uint16_t>((*f & ~kNeg) | kSig | (neg ? kNeg : 0));
     mark_neighbours(f, x.stride);
     if (x.child) mark_children(x.child, x.child_stride, k);
-    x.value[k] = 1u << x.p;
+    x.value[k] = x.mid;
     x.known[k] = static_cast<uint8_t>(x.p);
     if constexpr (Side::kEncode) {
       const double u = x.absu[k];
-      const double r1 = 1.5 * static_cast<double>(1u << x.p);
-      x.err += (u - r1) * (u - r1) - u * u;
+      x.err += (u - x.r1) * (u - x.r1) - u * u;
     }
   }
 
