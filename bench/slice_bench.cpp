@@ -15,13 +15,13 @@
 // are zero without a gather), ns_per_cell_sample = median_ms over those.
 // Section "memory" (every N, cubic builds): per storage, kernel column "-",
 // median_ms column = MiB the spectrum holds, ns_per_sample column = the
-// process's peak RSS in MiB over that storage's builds, ratio_c2r column =
-// that peak less the RSS just before the build (the build's own peak: its
-// arrays, the volume and the bench's buffers excluded). The peak is reset
-// before each build (writing 5 to /proc/self/clear_refs) and read from
-// VmHWM in /proc/self/status; where the reset is refused, getrusage's
-// monotone peak instead (so the storages are built smallest first) and the
-// ratio_c2r column 0.
+// process's peak RSS in MiB during one more (untimed) build after the timed
+// ones, ratio_c2r column = that peak less the RSS just before the build (the
+// build's own peak: its arrays, the volume and the bench's buffers
+// excluded). The peak is reset before that build (writing 5 to
+// /proc/self/clear_refs) and read from VmHWM in /proc/self/status; where the
+// reset is refused, getrusage's monotone peak instead (so the storages are
+// built smallest first) and the ratio_c2r column 0.
 // Usage: fwvr-slice-bench [repeats=7] [max_n=256: 128 skips the 256^3 rows,
 // 512 adds 512^3 -> 1024^2 with a shorter list of cases] [--pre-only: the
 // bare transforms and preprocessing rows, no slices]
@@ -238,16 +238,10 @@ void run(int repeats, int max_n, bool pre_only, const Filter& filter) {
         o.kernel = parse_kernel(kname);
         o.storage = st;
         std::vector<double> pad, weight, fft, store, total, unit;
-        double held_mib = 0, peak_mib = 0, build_peak_mib = 0;
         for (int r = 0; r < std::max(3, repeats / 2); ++r) {
           unit.push_back(time_r2c());
           SpectrumBuildStats s;
-          const bool reset = reset_peak_rss();
-          const double before_mib = proc_status_mib("VmRSS");
-          held_mib = Spectrum::build(vol, o, &s).bytes_held() / 1048576.0;
-          const double hwm = reset ? proc_status_mib("VmHWM") : -1;
-          peak_mib = std::max(peak_mib, hwm >= 0 ? hwm : peak_rss_mib());
-          if (hwm >= 0 && before_mib >= 0) build_peak_mib = std::max(build_peak_mib, hwm - before_mib);
+          (void)Spectrum::build(vol, o, &s);
           pad.push_back(s.pad_ms);
           weight.push_back(s.weight_ms);
           fft.push_back(s.fft_ms);
@@ -262,6 +256,14 @@ void run(int repeats, int max_n, bool pre_only, const Filter& filter) {
         row("pre_store", n, P, 0, kname, sn, all, median(store), 0, c2r_ms, r2c_here);
         row("pre_total", n, P, 0, kname, sn, all, median(total), 0, c2r_ms, r2c_here);
         if (std::string(kname) == "cubic") {
+          // One more build, untimed, for the memory row (the peak's reset
+          // kept out of the timed builds).
+          const bool reset = reset_peak_rss();
+          const double before_mib = proc_status_mib("VmRSS");
+          const double held_mib = Spectrum::build(vol, o).bytes_held() / 1048576.0;
+          const double hwm = reset ? proc_status_mib("VmHWM") : -1;
+          const double peak_mib = hwm >= 0 ? hwm : peak_rss_mib();
+          const double build_peak_mib = hwm >= 0 && before_mib >= 0 ? hwm - before_mib : 0;
           std::printf("memory,%d,%d,0,-,%s,%d,%.1f,%.1f,%.1f,0,-,0\n", n, P, sn.c_str(), all, held_mib, peak_mib,
                       build_peak_mib);
           std::fflush(stdout);
