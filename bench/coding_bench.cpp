@@ -409,7 +409,7 @@ void bench_view(const ViewSpec& v, Csvs& out, const std::string& tmp, bool codec
     }
     // Haar and spline2: the same bands without detail prediction (kV6), for
     // the comparison in the same run (rows of wavelet <w>-unpredicted_J<J>).
-    if ((w == Wavelet::kHaar && coding.haar_prediction) || (w == Wavelet::kSpline2 && coding.spline2_prediction)) {
+    if (coding.predicts(w)) {
       CodingOptions plain = coding;
       plain.haar_prediction = plain.spline2_prediction = false;
       const EncodedView e6 = encode_view(bands, bank, plain);

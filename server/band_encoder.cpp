@@ -143,8 +143,7 @@ EncodedView encode_with(const WaveletBands& bands, const FilterBank& bank, const
   // Every Fourier band, coded or not (the uncoded fine ones count in the error).
   const std::vector<coding::CodedBandInfo> all = coding::coded_band_order(M, J, 1);
   std::vector<double> gains = coding::band_gains(bank, J, all);
-  layout.detail_prediction = (bands.wavelet == Wavelet::kHaar && o.haar_prediction) ||
-                             (bands.wavelet == Wavelet::kSpline2 && o.spline2_prediction);
+  layout.detail_prediction = o.predicts(bands.wavelet);
   if (layout.detail_prediction) {
     // The coded levels' units move the predicted details too (common/coding/detail_prediction.h).
     const std::vector<double> predicted = coding::predicted_gains(bands.wavelet, M, J, o.finest_level, all);

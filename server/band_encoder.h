@@ -81,6 +81,10 @@ struct CodingOptions {
   // spline2 views (v8); cdf97 has none. Part of the stream's identity.
   bool haar_prediction = true;
   bool spline2_prediction = true;
+  // Whether a view of `wavelet` travels predicted under these options.
+  bool predicts(Wavelet wavelet) const {
+    return (wavelet == Wavelet::kHaar && haar_prediction) || (wavelet == Wavelet::kSpline2 && spline2_prediction);
+  }
   // K: A_J is coded as K more levels of a spatial CDF 9/7 DWT
   // (common/coding/spatial_dwt.h), fewer where the top band would fall below
   // 4 x 4 (M = 256, J = 3: K = 2, an 8 x 8 top band); 0..coding::kMaxSpatialLevels.

@@ -661,7 +661,7 @@ class BitplaneCoder {
 
   // 0 insignificant, 1 positive, 2 negative, from kSig | kNeg (the encoder
   // pre-sets kNeg on insignificant coefficients: state 0 all the same).
-  static int sign_state(uint16_t f) { return (0x2010 >> (4 * (f & 3))) & 3; }
+  static constexpr int sign_state(uint16_t f) { return (0x2010 >> (4 * (f & 3))) & 3; }
 
   // The sign context of a coefficient whose W and N neighbours have flags w
   // and n: sign_state(w) * 3 + sign_state(n), one look-up of their kSig | kNeg bits.
@@ -669,7 +669,7 @@ class BitplaneCoder {
     static constexpr struct Table {
       uint8_t ctx[16] = {};
       constexpr Table() {
-        for (int i = 0; i < 16; ++i) ctx[i] = static_cast<uint8_t>(((0x2010 >> (4 * (i >> 2))) & 3) * 3 + ((0x2010 >> (4 * (i & 3))) & 3));
+        for (int i = 0; i < 16; ++i) ctx[i] = static_cast<uint8_t>(sign_state(i >> 2) * 3 + sign_state(i & 3));
       }
     } kTable;
     return kTable.ctx[(w & 3) * 4 + (n & 3)];

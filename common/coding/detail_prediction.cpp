@@ -15,14 +15,10 @@ struct Predictor {
   std::vector<double> p;
 };
 
-const Predictor& predictor(Wavelet wavelet) {
-  static const Predictor haar{-1, {-1.0 / 8, 0.0, 1.0 / 8}};
-  static const Predictor spline2 = [] {
-    const double a = 15.0 / 256, b = -7.0 / 768;
-    return Predictor{-2, {b, a, -a - b, -a - b, a, b}};
-  }();
-  require(has_detail_prediction(wavelet), "detail prediction: no predictor for wavelet " + wavelet_name(wavelet));
-  return wavelet == Wavelet::kHaar ? haar : spline2;
+Predictor predictor_of(Wavelet wavelet) {
+  if (wavelet == Wavelet::kHaar) return {-1, {-1.0 / 8, 0.0, 1.0 / 8}};
+  const double a = 15.0 / 256, b = -7.0 / 768;  // spline2
+  return {-2, {b, a, -a - b, -a - b, a, b}};
 }
 
 // The predictor's taps in float, zero taps left out (Haar's middle one), in
@@ -32,30 +28,17 @@ struct FloatTaps {
   std::vector<float> value;
 };
 
-const FloatTaps& float_taps(Wavelet wavelet) {
-  auto make = [](Wavelet w) {
-    const Predictor& pr = predictor(w);
-    FloatTaps t;
-    for (size_t i = 0; i < pr.p.size(); ++i)
-      if (pr.p[i] != 0) {
-        t.offset.push_back(pr.first + static_cast<int>(i));
-        t.value.push_back(static_cast<float>(pr.p[i]));
-      }
-    return t;
-  };
-  static const FloatTaps haar = make(Wavelet::kHaar), spline2 = make(Wavelet::kSpline2);
-  require(has_detail_prediction(wavelet), "detail prediction: no predictor for wavelet " + wavelet_name(wavelet));
-  return wavelet == Wavelet::kHaar ? haar : spline2;
+FloatTaps float_taps_of(const Predictor& pr) {
+  FloatTaps t;
+  for (size_t i = 0; i < pr.p.size(); ++i)
+    if (pr.p[i] != 0) {
+      t.offset.push_back(pr.first + static_cast<int>(i));
+      t.value.push_back(static_cast<float>(pr.p[i]));
+    }
+  return t;
 }
 
 int wrap(int n, int L) { return ((n % L) + L) % L; }
-
-// The synthesis filters h, g (common/wavelet_filters.h), computed once.
-const FilterTaps& synthesis_taps(Wavelet wavelet) {
-  static const FilterTaps haar = filter_taps(Wavelet::kHaar), spline2 = filter_taps(Wavelet::kSpline2);
-  require(has_detail_prediction(wavelet), "detail prediction: no predictor for wavelet " + wavelet_name(wavelet));
-  return wavelet == Wavelet::kHaar ? haar : spline2;
-}
 
 // y = k x (assign) or y += k x over n values: one tap of a filter applied
 // to a whole row, so that a sum over taps, formed tap by tap in increasing
@@ -134,24 +117,40 @@ struct Polyphase {
   int pad = 0;  // largest |o|
 };
 
-const Polyphase& polyphase(Wavelet wavelet) {
-  auto make = [](Wavelet w) {
-    const FilterTaps& f = synthesis_taps(w);
-    Polyphase out;
-    auto add = [&](const Filter1D& filter, bool high) {
-      for (size_t i = 0; i < filter.taps.size(); ++i) {
-        const int t = filter.first + static_cast<int>(i), p = ((t % 2) + 2) % 2, o = (p - t) / 2;
-        Phase& ph = out.phase[p];
-        (high ? ph.d_offset : ph.s_offset).push_back(o);
-        (high ? ph.d_tap : ph.s_tap).push_back(static_cast<float>(filter.taps[i]));
-        out.pad = std::max(out.pad, std::abs(o));
-      }
-    };
-    add(f.h, false);
-    add(f.g, true);
-    return out;
+Polyphase polyphase_of(const FilterTaps& f) {
+  Polyphase out;
+  auto add = [&](const Filter1D& filter, bool high) {
+    for (size_t i = 0; i < filter.taps.size(); ++i) {
+      const int t = filter.first + static_cast<int>(i), p = ((t % 2) + 2) % 2, o = (p - t) / 2;
+      Phase& ph = out.phase[p];
+      (high ? ph.d_offset : ph.s_offset).push_back(o);
+      (high ? ph.d_tap : ph.s_tap).push_back(static_cast<float>(filter.taps[i]));
+      out.pad = std::max(out.pad, std::abs(o));
+    }
   };
-  static const Polyphase haar = make(Wavelet::kHaar), spline2 = make(Wavelet::kSpline2);
+  add(f.h, false);
+  add(f.g, true);
+  return out;
+}
+
+// Everything a wavelet's prediction uses, built once per wavelet: the
+// predictor, its float taps, the synthesis filters h, g
+// (common/wavelet_filters.h) and their polyphase form.
+struct Tables {
+  Predictor predictor;
+  FloatTaps taps;
+  FilterTaps synthesis;
+  Polyphase polyphase;
+};
+
+const Tables& tables(Wavelet wavelet) {
+  auto make = [](Wavelet w) {
+    Tables t{predictor_of(w), {}, filter_taps(w), {}};
+    t.taps = float_taps_of(t.predictor);
+    t.polyphase = polyphase_of(t.synthesis);
+    return t;
+  };
+  static const Tables haar = make(Wavelet::kHaar), spline2 = make(Wavelet::kSpline2);
   require(has_detail_prediction(wavelet), "detail prediction: no predictor for wavelet " + wavelet_name(wavelet));
   return wavelet == Wavelet::kHaar ? haar : spline2;
 }
@@ -184,8 +183,8 @@ void synthesise_row(const Polyphase& pp, const float* s, const float* d, int L, 
 // an M-long predicted transform: d = d' - P(s) at every level from `level`
 // down to `finest` on the way, then the synthesis x_n = sum_k h_n-2k s_k + g_n-2k d_k.
 double energy_1d(Wavelet wavelet, int M, int level, int finest, bool high) {
-  const FilterTaps& taps = synthesis_taps(wavelet);
-  const Predictor& pr = predictor(wavelet);
+  const FilterTaps& taps = tables(wavelet).synthesis;
+  const Predictor& pr = tables(wavelet).predictor;
   const int n = M >> level;
   std::vector<double> s(static_cast<size_t>(n), 0.0), d(static_cast<size_t>(n), 0.0);
   (high ? d : s)[0] = 1.0;
@@ -214,7 +213,7 @@ double energy_1d(Wavelet wavelet, int M, int level, int finest, bool high) {
 bool has_detail_prediction(Wavelet wavelet) { return wavelet == Wavelet::kHaar || wavelet == Wavelet::kSpline2; }
 
 void predict_forward(Wavelet wavelet, const float* a, float* d1, float* d2, float* d3, int L) {
-  const FloatTaps& t = float_taps(wavelet);
+  const FloatTaps& t = tables(wavelet).taps;
   // D3 first: it takes the unpredicted D2 and the predicted D1.
   add_predict_c(t, d2, d3, L, 1.f);
   add_predict_c(t, a, d1, L, 1.f);
@@ -223,7 +222,7 @@ void predict_forward(Wavelet wavelet, const float* a, float* d1, float* d2, floa
 }
 
 void predict_inverse(Wavelet wavelet, const float* a, float* d1, float* d2, float* d3, int L) {
-  const FloatTaps& t = float_taps(wavelet);
+  const FloatTaps& t = tables(wavelet).taps;
   add_predict_r(t, d1, d3, L, -1.f);  // with D1' (before D1 is restored)
   add_predict_c(t, a, d1, L, -1.f);
   add_predict_r(t, a, d2, L, -1.f);
@@ -233,7 +232,7 @@ void predict_inverse(Wavelet wavelet, const float* a, float* d1, float* d2, floa
 void wavelet_synthesis(Wavelet wavelet, const float* a, const float* d1, const float* d2, const float* d3, int L,
                        float* finer) {
   if (wavelet == Wavelet::kHaar) return haar_synthesis(a, d1, d2, d3, L, finer);
-  const Polyphase& pp = polyphase(wavelet);
+  const Polyphase& pp = tables(wavelet).polyphase;
   const size_t W = 2 * static_cast<size_t>(L);
   // Along c: low[r] from (A, D1) and high[r] from (D2, D3), rows of W; then
   // along r, each output row from the rows of low and high its phase takes.
